@@ -1,0 +1,180 @@
+"""REINFORCE with a TF1 graph: the essay's Algorithm 1 (full return) and Algorithm 2 (reward-to-go)."""
+from __future__ import annotations
+
+import time
+from typing import Callable, Iterable
+
+import gymnasium as gym
+import numpy as np
+
+from blocs import returns
+from blocs.batch import PaddedBatch
+from blocs.collector import Collector
+from blocs.config import Config
+from blocs.envs import check_spaces, make_vector_env
+from blocs.loss import pseudo_loss
+from blocs.optimizer import adam_train_op
+from blocs.placeholders import make_inputs
+from blocs.policy import categorical_policy, mode_action, sample_action
+from blocs.summaries import GRAPH_SCALARS, build_summaries
+from blocs.tf1 import tf, tf1
+
+EpochCallback = Callable[[dict, list], None]
+"""Called after each epoch with the progress row and the serialized summaries of that epoch."""
+
+
+class ReinforceAgent:
+    """Owns one ``tf.Graph`` and its ``Session``; builds the graph in a fixed order from bloc calls.
+
+    ``env`` defaults to ``make_vector_env(config.env_id, config.num_envs)``; pass one to use your own.
+    ``session`` may be given (for tests); it must belong to a fresh graph, which the agent fills.
+    """
+
+    def __init__(self, config: Config, session: tf1.Session | None = None,
+                 env: gym.vector.VectorEnv | None = None):
+        self.config = config
+        self.env = env if env is not None else make_vector_env(config.env_id, config.num_envs)
+        obs_space, act_space = self.env.single_observation_space, self.env.single_action_space
+        check_spaces(obs_space, act_space, config.env_id)
+        self.graph = session.graph if session is not None else tf.Graph()
+        with self.graph.as_default():
+            tf1.set_random_seed(config.seed)
+            self.inputs = make_inputs(obs_space, act_space)
+            self.policy = categorical_policy(self.inputs.obs, self.inputs.act, int(act_space.n),
+                                             config.hidden_sizes, config.activation)
+            self.action = sample_action(self.policy.logits, self.inputs.sample_seed)
+            self.mode = mode_action(self.policy.logits)
+            self.loss = pseudo_loss(self.policy.logp, self.inputs.q_values, self.inputs.mask,
+                                    self.policy.entropy, check_numerics=config.check_numerics)
+            self.optimizer = adam_train_op(self.loss.total, self.policy.variables, config.lr)
+            self.summaries = build_summaries(
+                dict(zip(GRAPH_SCALARS, (self.loss.pseudo_loss, self.loss.entropy, self.optimizer.grad_norm))),
+                self.policy.variables, self.inputs.act, self.inputs.q_values, self.inputs.mask)
+            self.saver = tf1.train.Saver(max_to_keep=2, name="saver")
+            init = tf1.global_variables_initializer()
+        self.session = session if session is not None else tf1.Session(graph=self.graph, config=tf1.ConfigProto(
+            intra_op_parallelism_threads=config.tf_threads, inter_op_parallelism_threads=config.tf_threads))
+        self.session.run(init)
+        self._sample = self.session.make_callable(self.action, [self.inputs.obs, self.inputs.sample_seed])
+        self._sample_calls = 0
+        self.collector = Collector(self.env, seed=config.seed)
+        self.epoch = 0
+        self.env_steps = 0
+        self.train_seconds = 0.0
+
+    # --- acting -------------------------------------------------------------------------------------------
+    def act(self, obs_batch: np.ndarray) -> np.ndarray:
+        """One action per row of ``obs_batch`` [n, obs_dim], sampled in the graph with one ``sess.run``."""
+        seed = np.array([self.config.seed, self._sample_calls], np.int64)
+        self._sample_calls += 1
+        return self._sample(obs_batch[:, None, :], seed)[:, 0]
+
+    def act_deterministic(self, obs_batch: np.ndarray) -> np.ndarray:
+        """The most probable action per row."""
+        return self.session.run(self.mode, {self.inputs.obs: obs_batch[:, None, :]})[:, 0]
+
+    def action_probabilities(self, obs_batch: np.ndarray) -> np.ndarray:
+        logits = self.session.run(self.policy.logits, {self.inputs.obs: obs_batch[:, None, :]})[:, 0]
+        z = np.exp(logits - logits.max(axis=1, keepdims=True))
+        return z / z.sum(axis=1, keepdims=True)
+
+    # --- learning -----------------------------------------------------------------------------------------
+    def weights(self, batch: PaddedBatch) -> np.ndarray:
+        """[N, T] float32 weights of log pi(a_t|s_t): reward-to-go or full return, per the config."""
+        return returns.weights(batch.rew, batch.mask, self.config.gamma,
+                               self.config.reward_to_go).astype(np.float32)
+
+    def update(self, batch: PaddedBatch, weights: np.ndarray | None = None, *, sample_seconds: float = 0.0,
+               histograms: bool = False) -> dict:
+        """One Adam step on the batch; returns the loss terms, the gradient norm and the epoch's summaries.
+
+        Loss, entropy and gradient norm are those of the policy before the step (the one that sampled).
+        """
+        if weights is None:
+            weights = self.weights(batch)
+        if self.config.check_numerics:
+            batch.check()
+            assert weights.shape == batch.mask.shape, \
+                f"weights: expected shape {batch.mask.shape} like the mask, got {weights.shape}"
+        feed = self.inputs.feed(batch, weights)
+        fed = batch_scalars(batch, sample_seconds)
+        feed.update({self.summaries.fed[tag]: value for tag, value in fed.items()})
+        fetches = {"train": self.optimizer.train_op, "loss": self.loss.pseudo_loss, "entropy": self.loss.entropy,
+                   "grad_norm": self.optimizer.grad_norm, "scalars": self.summaries.scalars}
+        if histograms:
+            fetches["histograms"] = self.summaries.histograms
+        out = self.session.run(fetches, feed)
+        summaries = [out["scalars"]] + ([out["histograms"]] if histograms else [])
+        return {"loss": float(out["loss"]), "entropy": float(out["entropy"]),
+                "grad_norm": float(out["grad_norm"]), "summaries": summaries}
+
+    def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = ()) -> list[dict]:
+        """Run epochs up to ``epochs`` in total (default: the config's): collect, weigh, one update, report.
+
+        Returns the progress rows of the epochs run (the ``progress.csv`` columns).
+        """
+        total = self.config.epochs if epochs is None else epochs
+        callbacks = list(callbacks)
+        rows = []
+        while self.epoch < total:
+            t0 = time.perf_counter()
+            batch = self.collector.collect(self.act, self.config.batch_size)
+            t1 = time.perf_counter()
+            weights = self.weights(batch)
+            t2 = time.perf_counter()
+            last = self.epoch == total - 1
+            stats = self.update(batch, weights, sample_seconds=t1 - t0,
+                                histograms=last or self.epoch % self.config.histogram_every == 0)
+            t3 = time.perf_counter()
+            self.env_steps += batch.env_steps
+            self.train_seconds += t3 - t0
+            row = progress_row(self.epoch, self.env_steps, batch, stats, self.train_seconds)
+            row.update(time_sampling=t1 - t0, time_weights=t2 - t1, time_update=t3 - t2,
+                       vector_steps=batch.vector_steps, idle_steps=batch.idle_steps)
+            for callback in callbacks:
+                callback(row, stats["summaries"])
+            self.train_seconds += time.perf_counter() - t3  # logging counts as training time
+            rows.append(row)
+            self.epoch += 1
+        return rows
+
+    # --- persistence --------------------------------------------------------------------------------------
+    def save(self, path: str) -> str:
+        """Write the variables (policy and Adam slots) to a ``Saver`` checkpoint at ``path``."""
+        with self.graph.as_default():
+            return self.saver.save(self.session, path, write_meta_graph=False)
+
+    def restore(self, path: str) -> None:
+        with self.graph.as_default():
+            self.saver.restore(self.session, path)
+
+    def close(self) -> None:
+        self.session.close()
+        self.env.close()
+
+    def __enter__(self) -> "ReinforceAgent":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def batch_scalars(batch: PaddedBatch, sample_seconds: float) -> dict:
+    """The Python-side summary values of a batch, keyed by TensorBoard tag."""
+    return {
+        "returns/average": float(batch.returns.mean()), "returns/max": float(batch.returns.max()),
+        "returns/min": float(batch.returns.min()), "returns/std": float(batch.returns.std()),
+        "episodes/length_average": float(batch.lengths.mean()), "episodes/count": float(batch.num_trajectories),
+        "time/env_steps_per_second": batch.env_steps / sample_seconds if sample_seconds > 0 else 0.0,
+    }
+
+
+def progress_row(epoch: int, env_steps: int, batch: PaddedBatch, stats: dict, seconds: float) -> dict:
+    """One ``progress.csv`` row (DESIGN.md's columns first)."""
+    return {
+        "epoch": epoch, "env_steps": env_steps, "trajectories": batch.num_trajectories,
+        "return_mean": float(batch.returns.mean()), "return_std": float(batch.returns.std()),
+        "return_min": float(batch.returns.min()), "return_max": float(batch.returns.max()),
+        "length_mean": float(batch.lengths.mean()), "loss": stats["loss"], "entropy": stats["entropy"],
+        "seconds": seconds, "grad_norm": stats["grad_norm"], "batch_steps": batch.env_steps,
+    }

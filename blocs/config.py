@@ -1,0 +1,155 @@
+"""The one typed, frozen configuration of a REINFORCE run, validated on construction and saved as JSON."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Any, Mapping
+
+from blocs.errors import ConfigError
+
+ACTIVATIONS = ("tanh", "relu", "elu", "sigmoid", "identity")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Every hyperparameter of a run. Loading the saved JSON rebuilds the same agent."""
+
+    name: str = "custom"
+    """Experiment name: the run folder goes under ``<logdir>/<name>/``."""
+    env_id: str = "CartPole-v0"
+    """gymnasium id, or ``package.module:EnvName-v0`` to import a user's module first."""
+    epochs: int = 50
+    """Number of training epochs (one batch and one gradient step each); >= 1."""
+    batch_size: int = 5000
+    """Minimum number of env steps per batch; complete trajectories only, so a batch may overshoot; >= 1."""
+    num_envs: int = 25
+    """Number of sub-environments of the vector env that collects a batch; >= 1."""
+    seed: int = 0
+    """Seed of the graph, the env resets and the action sampling; >= 0."""
+    lr: float = 1e-2
+    """Adam learning rate; > 0."""
+    gamma: float = 1.0
+    """Discount factor of the weights, in (0, 1]; 1 is the undiscounted essay setting."""
+    hidden_sizes: tuple[int, ...] = (64,)
+    """Units of each hidden layer of the policy MLP; at least one layer, each >= 1."""
+    activation: str = "tanh"
+    """Hidden-layer activation: one of tanh, relu, elu, sigmoid, identity."""
+    reward_to_go: bool = True
+    """Weight log pi(a_t|s_t) by the reward-to-go (True) or by the full trajectory return (False)."""
+    histogram_every: int = 10
+    """Write the histogram summaries every this many epochs (and on the last); >= 1."""
+    check_numerics: bool = True
+    """Graph-side NaN/Inf checks on the loss and Python-side shape/dtype assertions; off for speed."""
+    tf_threads: int = 1
+    """Intra- and inter-op threads of the TF session; 1 gives bit-exact CPU determinism; >= 1."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.hidden_sizes, list):
+            object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
+        _check_type(self)
+        _require(self, "name", bool(self.name) and "/" not in self.name and self.name not in (".", ".."),
+                 "a non-empty folder name without '/'")
+        _require(self, "env_id", bool(self.env_id.strip()), "a gymnasium id such as CartPole-v0")
+        _require(self, "epochs", self.epochs >= 1, ">= 1")
+        _require(self, "batch_size", self.batch_size >= 1, ">= 1")
+        _require(self, "num_envs", self.num_envs >= 1, ">= 1")
+        _require(self, "seed", self.seed >= 0, ">= 0")
+        _require(self, "lr", math.isfinite(self.lr) and self.lr > 0, "> 0 and finite")
+        _require(self, "gamma", 0 < self.gamma <= 1, "in (0, 1]")
+        _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
+                 "at least one layer, each >= 1")
+        _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
+        _require(self, "histogram_every", self.histogram_every >= 1, ">= 1")
+        _require(self, "tf_threads", self.tf_threads >= 1, ">= 1")
+
+    def replace(self, **changes: Any) -> "Config":
+        """A copy with some fields changed, validated again."""
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        if unknown:
+            raise ConfigError(f"unknown config field(s) {', '.join(unknown)}; known: {', '.join(field_names())}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = dataclasses.asdict(self)
+        data["hidden_sizes"] = list(self.hidden_sizes)
+        return data
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n"
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Config":
+        """Build from a mapping holding every field exactly once (as written by :meth:`to_json`)."""
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"a config must be a JSON object, got {type(data).__name__}")
+        names = set(field_names())
+        unknown = sorted(set(data) - names)
+        missing = sorted(names - set(data))
+        if unknown:
+            raise ConfigError(f"unknown config field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+        if missing:
+            raise ConfigError(f"config is missing field(s) {', '.join(missing)}")
+        return cls(**dict(data))
+
+    @classmethod
+    def from_json(cls, text: str) -> "Config":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"config is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        return cls.from_dict(data)
+
+    def describe(self) -> list[tuple[str, str, str]]:
+        """(field, value, meaning) rows, for the TensorBoard text summary and the README."""
+        return [(f.name, json.dumps(getattr(self, f.name) if f.name != "hidden_sizes" else list(self.hidden_sizes)),
+                 FIELD_DOCS.get(f.name, "")) for f in dataclasses.fields(self)]
+
+    def markdown_table(self) -> str:
+        lines = ["| field | value | meaning |", "|---|---|---|"]
+        lines += [f"| {name} | `{value}` | {doc} |" for name, value, doc in self.describe()]
+        return "\n".join(lines)
+
+
+def field_names() -> list[str]:
+    return [f.name for f in dataclasses.fields(Config)]
+
+
+def _require(config: Config, field: str, ok: bool, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"invalid {field}={getattr(config, field)!r}: must be {allowed}")
+
+
+_TYPES = {"str": (str,), "int": (int,), "float": (int, float), "bool": (bool,)}
+
+
+def _check_type(config: Config) -> None:
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if f.type == "tuple[int, ...]":
+            ok = isinstance(value, tuple) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+            expected = "a list of integers"
+        else:
+            kinds = _TYPES[f.type]
+            ok = isinstance(value, kinds) and (f.type == "bool" or not isinstance(value, bool))
+            expected = f"of type {f.type}"
+        if not ok:
+            raise ConfigError(f"invalid {f.name}={value!r}: must be {expected}")
+
+
+def _field_docs() -> dict[str, str]:
+    """Field docstrings, read from this module's source so they are written once."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(Config))
+    body = tree.body[0].body
+    docs = {}
+    for node, following in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(following, ast.Expr) \
+                and isinstance(following.value, ast.Constant):
+            docs[node.target.id] = following.value.value
+    return docs
+
+
+FIELD_DOCS = _field_docs()

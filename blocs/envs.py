@@ -1,0 +1,72 @@
+"""Vector environments from gymnasium ids, with errors a user can act on."""
+from __future__ import annotations
+
+import difflib
+import importlib
+import warnings
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from blocs.errors import UsageError
+
+
+def resolve_env_id(env_id: str) -> str:
+    """Import the module of a ``package.module:EnvName-v0`` id and return the registered name.
+
+    Plain ids are checked against the registry; an unknown id raises :class:`UsageError` with close matches.
+    """
+    name = env_id
+    if ":" in env_id:
+        module, name = env_id.split(":", 1)
+        try:
+            importlib.import_module(module)
+        except Exception as exc:  # any import-time failure of the user's module is a usage problem
+            raise UsageError(f"env {env_id!r}: cannot import module {module!r} "
+                             f"({type(exc).__name__}: {exc}); check the module path and that it is importable "
+                             f"from the current directory") from None
+    if name not in gym.registry:
+        close = difflib.get_close_matches(name, list(gym.registry), n=3, cutoff=0.6)
+        hint = f"; did you mean {', '.join(close)}?" if close else "; see gymnasium.pprint_registry() for ids"
+        where = f" after importing {env_id.split(':', 1)[0]!r}" if ":" in env_id else ""
+        raise UsageError(f"unknown env id {name!r}{where}{hint}")
+    return name
+
+
+def make_vector_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
+    """``gym.make_vec``: the env's own vector entry point where it has one (CartPole), sync otherwise.
+
+    The collector relies on next-step autoreset; any other mode is refused.
+    """
+    name = resolve_env_id(env_id)
+    with warnings.catch_warnings():
+        # CartPole-v0 is the essay's env; gymnasium flags it as out of date.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            env = gym.make_vec(name, num_envs=num_envs)
+        except gym.error.DependencyNotInstalled as exc:
+            raise UsageError(f"env {name!r} needs an extra package: {exc}") from None
+    mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+    if mode != AutoresetMode.NEXT_STEP:
+        env.close()
+        raise UsageError(f"env {name!r} uses autoreset mode {mode}; the collector needs NEXT_STEP")
+    check_spaces(env.single_observation_space, env.single_action_space, name)
+    return env
+
+
+def check_spaces(observation_space: gym.Space, action_space: gym.Space, env_id: str = "env") -> None:
+    """Refuse spaces this agent does not handle yet, naming the space."""
+    if not isinstance(action_space, gym.spaces.Discrete):
+        raise UsageError(f"{env_id}: action space {action_space} is not supported yet; "
+                         f"this agent handles Discrete action spaces")
+    if not (isinstance(observation_space, gym.spaces.Box) and len(observation_space.shape) == 1):
+        raise UsageError(f"{env_id}: observation space {observation_space} is not supported; "
+                         f"this agent handles 1-D Box observations")
+    if action_space.start != 0:
+        raise UsageError(f"{env_id}: Discrete action space starting at {action_space.start} is not supported; "
+                         f"actions must start at 0")
+
+
+def observation_dim(space: gym.spaces.Box) -> int:
+    return int(np.prod(space.shape))

@@ -1,0 +1,105 @@
+"""Making the run talk: an aligned console table, ``progress.csv`` and the TensorBoard event file."""
+from __future__ import annotations
+
+import csv
+import io
+import os
+import sys
+from typing import Sequence
+
+from blocs.tf1 import tf, tf1
+
+PROGRESS_COLUMNS = ("epoch", "env_steps", "trajectories", "return_mean", "return_std", "return_min",
+                    "return_max", "length_mean", "loss", "entropy", "seconds", "grad_norm", "batch_steps",
+                    "vector_steps", "idle_steps", "time_sampling", "time_weights", "time_update")
+"""``progress.csv`` columns: DESIGN.md's contract first, then the extras (steps of the batch, timings)."""
+
+CONSOLE_COLUMNS = (  # (row key, header, width, format)
+    ("epoch", "epoch", 5, "d"), ("env_steps", "env steps", 10, "d"), ("trajectories", "trajs", 5, "d"),
+    ("return_mean", "ret mean", 8, ".1f"), ("return_min", "ret min", 7, ".1f"), ("return_max", "ret max", 7, ".1f"),
+    ("length_mean", "len mean", 8, ".1f"), ("loss", "loss", 9, ".3f"), ("entropy", "entropy", 7, ".3f"),
+    ("seconds", "seconds", 7, ".1f"),
+)
+
+
+class ConsolePrinter:
+    """One aligned row per epoch, the same keys every epoch, under a header; a progress bar over epochs."""
+
+    def __init__(self, total_epochs: int, first_epoch: int = 0, stream=None, progress_bar: bool = True):
+        self.stream = stream if stream is not None else sys.stdout
+        self.header = "  ".join(f"{head:>{width}}" for _, head, width, _ in CONSOLE_COLUMNS)
+        self._bar = None
+        self._write(self.header)
+        self._write("-" * len(self.header))
+        if progress_bar:
+            from tqdm import tqdm
+            self._bar = tqdm(total=total_epochs, initial=first_epoch, unit="epoch", file=sys.stderr,
+                             leave=False, dynamic_ncols=True, disable=None)
+
+    def format_row(self, row: dict) -> str:
+        return "  ".join(f"{row[key]:>{width}{fmt}}" for key, _, width, fmt in CONSOLE_COLUMNS)
+
+    def _write(self, line: str) -> None:
+        if self._bar is not None:
+            self._bar.clear()
+        print(line, file=self.stream, flush=True)
+        if self._bar is not None:
+            self._bar.refresh()
+
+    def __call__(self, row: dict, summaries: Sequence[bytes] = ()) -> None:
+        self._write(self.format_row(row))
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.set_postfix(ret=f"{row['return_mean']:.1f}", refresh=False)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+class ProgressCsv:
+    """Appends one complete row per epoch to ``progress.csv``; each row is written and flushed in one go."""
+
+    def __init__(self, path: str, columns: Sequence[str] = PROGRESS_COLUMNS):
+        self.path = path
+        self.columns = tuple(columns)
+        new = not os.path.exists(path) or os.path.getsize(path) == 0
+        self._file = open(path, "a", newline="", encoding="utf-8")
+        if new:
+            self._write_line(self.columns)
+
+    def _write_line(self, values) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(values)
+        self._file.write(buf.getvalue())
+        self._file.flush()
+
+    def __call__(self, row: dict, summaries: Sequence[bytes] = ()) -> None:
+        self._write_line([_fmt(row[c]) for c in self.columns])
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _fmt(value) -> str:
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+class TensorBoardWriter:
+    """The run's event file: the graph (Graphs tab), the config text table, and each epoch's summaries."""
+
+    def __init__(self, logdir: str, graph=None, config_markdown: str | None = None):
+        with (graph if graph is not None else tf.Graph()).as_default():  # FileWriter refuses eager mode
+            self.writer = tf1.summary.FileWriter(logdir, graph=graph)
+        if config_markdown is not None:
+            from blocs.summaries import text_summary
+            self.writer.add_summary(text_summary("config", config_markdown), 0)
+        self.writer.flush()
+
+    def __call__(self, row: dict, summaries: Sequence[bytes] = ()) -> None:
+        for summary in summaries:
+            self.writer.add_summary(summary, row["epoch"])
+        self.writer.flush()
+
+    def close(self) -> None:
+        self.writer.close()

@@ -1,0 +1,21 @@
+"""Adam train op in scope ``optimizer``, exposing the gradients' global norm."""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from blocs.tf1 import tf, tf1
+
+
+class TrainOp(NamedTuple):
+    train_op: tf.Operation
+    grad_norm: tf.Tensor
+    """Global L2 norm of the gradient of the loss w.r.t. the variables, before the step."""
+
+
+def adam_train_op(loss: tf.Tensor, variables: list, lr: float) -> TrainOp:
+    with tf1.variable_scope("optimizer"):
+        opt = tf1.train.AdamOptimizer(learning_rate=lr, name="adam")
+        grads_and_vars = opt.compute_gradients(loss, var_list=variables)
+        grad_norm = tf.linalg.global_norm([g for g, _ in grads_and_vars], name="grad_norm")
+        train_op = opt.apply_gradients(grads_and_vars, name="train_op")
+    return TrainOp(train_op, grad_norm)

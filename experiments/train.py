@@ -1,0 +1,90 @@
+"""Train REINFORCE on a gymnasium env: ``python -m experiments.train --config essay-cartpole``.
+
+Every flag overrides the chosen preset. The run goes to ``<logdir>/<experiment>/<run>/``.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+from blocs.config import Config
+from experiments.cli import ArgumentParser, folder_name, int_list, run_main
+from experiments.configs import PRESETS, get_preset
+
+PROG = "python -m experiments.train"
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description="Train REINFORCE (basic policy gradient) as a TF1 graph.")
+    p.add_argument("--config", default="essay-cartpole", metavar="NAME",
+                   help=f"preset to start from: {', '.join(sorted(PRESETS))} (default: essay-cartpole)")
+    p.add_argument("--env", dest="env_id", metavar="ID",
+                   help="gymnasium env id, or package.module:EnvName-v0 to import your module first")
+    p.add_argument("--epochs", type=int, metavar="N", help="number of epochs (one batch, one update each)")
+    p.add_argument("--batch-size", type=int, metavar="STEPS",
+                   help="minimum env steps per batch; complete trajectories only, so batches may overshoot")
+    p.add_argument("--num-envs", type=int, metavar="N", help="sub-environments of the vector env")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of graph, env and sampling")
+    p.add_argument("--lr", type=float, metavar="X", help="Adam learning rate")
+    p.add_argument("--gamma", type=float, metavar="X", help="discount factor in (0, 1]")
+    p.add_argument("--hidden", dest="hidden_sizes", type=int_list, metavar="32,32",
+                   help="hidden layer sizes of the policy MLP, comma-separated")
+    p.add_argument("--full-return", dest="reward_to_go", action="store_false", default=None,
+                   help="weight every step by the full trajectory return instead of the reward-to-go")
+    p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
+    p.add_argument("--run-name", type=folder_name, metavar="NAME",
+                   help="run folder name (default: date-time and seed); never overwritten, a suffix is added")
+    return p
+
+
+def config_from_args(args) -> Config:
+    overrides = {key: getattr(args, key) for key in
+                 ("env_id", "epochs", "batch_size", "num_envs", "seed", "lr", "gamma", "hidden_sizes",
+                  "reward_to_go") if getattr(args, key) is not None}
+    return get_preset(args.config).replace(**overrides)
+
+
+def tensorboard_command(logdir: str) -> str:
+    exe = os.path.join(os.path.dirname(sys.executable), "tensorboard")
+    exe = os.path.relpath(exe) if os.path.exists(exe) else "tensorboard"
+    return f"{exe} --logdir {logdir} --host 127.0.0.1"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    config = config_from_args(args)  # validates every field before anything is built or written
+
+    # Heavy imports after the cheap checks, so `--help` and bad flags answer at once.
+    from agents import ReinforceAgent
+    from blocs.envs import make_vector_env
+    from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
+    from experiments import runs
+
+    env = make_vector_env(config.env_id, config.num_envs)
+    agent = ReinforceAgent(config, env=env)
+    run_dir = runs.create_run_dir(args.logdir, config.name, args.run_name or runs.default_run_name(config))
+    runs.write_config(run_dir, config)
+    shown = os.path.relpath(run_dir) if not os.path.relpath(run_dir).startswith("..") else run_dir
+    print(f"run folder: {shown}")
+    loggers = [ConsolePrinter(config.epochs), ProgressCsv(os.path.join(run_dir, runs.PROGRESS_FILE)),
+               TensorBoardWriter(run_dir, graph=agent.graph, config_markdown=config.markdown_table())]
+    code = 0
+    try:
+        agent.train(callbacks=loggers)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {agent.epoch} completed epoch(s) are kept in {shown}", file=sys.stderr)
+        code = 130
+    finally:
+        for logger in loggers:
+            logger.close()
+        agent.save(os.path.join(run_dir, runs.CHECKPOINT_DIR, "last"))
+        agent.close()
+    print(f"trained {agent.epoch} epochs, {agent.env_steps} env steps in {agent.train_seconds:.1f} s "
+          f"of training time")
+    print(f"run folder: {shown}")
+    print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main, prog=PROG))

@@ -1,0 +1,28 @@
+"""Packaging for reinforce-blocs: REINFORCE as TF1-style graphs on gymnasium."""
+from pathlib import Path
+
+from setuptools import setup
+
+HERE = Path(__file__).resolve().parent
+
+setup(
+    name="reinforce-blocs",
+    version="0.1.0",
+    description="REINFORCE (basic policy gradient) as tf.compat.v1 graphs on gymnasium environments",
+    long_description=(HERE / "README.md").read_text(encoding="utf-8"),
+    long_description_content_type="text/markdown",
+    packages=["blocs", "agents", "experiments"],
+    python_requires=">=3.10",
+    install_requires=[
+        "tensorflow>=2.16,<2.23",
+        "gymnasium[classic-control]>=1.0,<2",
+        "numpy>=1.24",
+        "tensorboard>=2.16",
+        "tqdm>=4.60",
+    ],
+    extras_require={
+        "dev": [
+            "pytest>=7",
+        ],
+    },
+)
