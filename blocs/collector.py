@@ -60,7 +60,9 @@ class Collector:
         completed = []
         completed_steps = 0
         vector_steps = idle_steps = 0
-        while recording.any():
+        # Once the budget is met no trajectory starts again, so the loop ends when the last one in flight does.
+        # Until then a sub-env that just ended an episode restarts after its autoreset step.
+        while recording.any() or completed_steps < batch_size:
             if int(t.max()) >= self._act.shape[1]:
                 self._grow()
             actions = act_fn(obs)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Callable
 
@@ -33,6 +34,12 @@ def int_list(text: str) -> tuple[int, ...]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers such as 32,32, got {text!r}") from None
     return values
+
+
+def display_path(path: str) -> str:
+    """``path`` relative to the working directory when it lies below it, absolute otherwise."""
+    rel = os.path.relpath(path)
+    return rel if not rel.startswith("..") else os.path.abspath(path)
 
 
 def folder_name(text: str) -> str:

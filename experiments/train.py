@@ -8,7 +8,7 @@ import os
 import sys
 
 from blocs.config import Config
-from experiments.cli import ArgumentParser, folder_name, int_list, run_main
+from experiments.cli import ArgumentParser, display_path, folder_name, int_list, run_main
 from experiments.configs import PRESETS, get_preset
 
 PROG = "python -m experiments.train"
@@ -46,7 +46,7 @@ def config_from_args(args) -> Config:
 
 def tensorboard_command(logdir: str) -> str:
     exe = os.path.join(os.path.dirname(sys.executable), "tensorboard")
-    exe = os.path.relpath(exe) if os.path.exists(exe) else "tensorboard"
+    exe = display_path(exe) if os.path.exists(exe) else "tensorboard"
     return f"{exe} --logdir {logdir} --host 127.0.0.1"
 
 
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     agent = ReinforceAgent(config, env=env)
     run_dir = runs.create_run_dir(args.logdir, config.name, args.run_name or runs.default_run_name(config))
     runs.write_config(run_dir, config)
-    shown = os.path.relpath(run_dir) if not os.path.relpath(run_dir).startswith("..") else run_dir
+    shown = display_path(run_dir)
     print(f"run folder: {shown}")
     loggers = [ConsolePrinter(config.epochs), ProgressCsv(os.path.join(run_dir, runs.PROGRESS_FILE)),
                TensorBoardWriter(run_dir, graph=agent.graph, config_markdown=config.markdown_table())]

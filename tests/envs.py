@@ -1,0 +1,48 @@
+"""Purpose-built environments for the collector tests, registered on import.
+
+``Counter-v0``: the observation is ``[t, L]`` where t is the step counter of the episode and L its length
+(drawn at reset from the env's RNG). The reward after action a in state t is ``100 * t + a + 1``, never 0,
+so an autoreset transition (reward 0) or a shifted observation is caught at once. The episode terminates
+after L steps. ``CounterTruncated-v0`` is the same with a 4-step time limit, which truncates.
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+MAX_LENGTH = 12
+
+
+class CounterEnv(gym.Env):
+    metadata = {"render_modes": []}
+
+    def __init__(self, max_length: int = MAX_LENGTH, num_actions: int = 2):
+        self.max_length = max_length
+        self.observation_space = gym.spaces.Box(0.0, float(max_length), shape=(2,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(num_actions)
+        self.t = 0
+        self.length = 1
+
+    def _obs(self) -> np.ndarray:
+        return np.array([self.t, self.length], np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        self.length = int(self.np_random.integers(1, self.max_length + 1))
+        return self._obs(), {}
+
+    def step(self, action):
+        reward = 100.0 * self.t + int(action) + 1.0
+        self.t += 1
+        return self._obs(), reward, self.t >= self.length, False, {}
+
+
+def reward_of(obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+    """The reward Counter-v0 gives after ``act`` in ``obs`` (vectorised)."""
+    return 100.0 * obs[..., 0] + act + 1.0
+
+
+if "Counter-v0" not in gym.registry:
+    gym.register("Counter-v0", entry_point=CounterEnv)
+    gym.register("CounterTruncated-v0", entry_point=CounterEnv, max_episode_steps=4)

@@ -1,0 +1,111 @@
+"""The collector against Counter-v0, whose observation is its own step counter."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tests.envs  # noqa: F401  (registers the counter envs)
+from blocs.collector import Collector
+from tests.envs import reward_of
+
+
+def parity_policy(obs: np.ndarray) -> np.ndarray:
+    """Action = step counter mod 2: proves each action was chosen from the s_t stored with it."""
+    return (obs[:, 0].astype(np.int64) % 2).astype(np.int32)
+
+
+def make(env_id="Counter-v0", n=4):
+    return gym.make_vec(env_id, num_envs=n, vectorization_mode="sync")
+
+
+def check_alignment(batch):
+    batch.check()
+    for i, length in enumerate(batch.lengths):
+        obs, act, rew = batch.obs[i, :length], batch.act[i, :length], batch.rew[i, :length]
+        # Starts at a reset observation and runs to its end: counter 0..L-1 with L the drawn length.
+        np.testing.assert_array_equal(obs[:, 0], np.arange(length))
+        assert obs[0, 1] == length, f"trajectory {i} is not complete: {length} steps of {obs[0, 1]}"
+        np.testing.assert_array_equal(act, np.arange(length) % 2)  # a_t chosen from s_t
+        np.testing.assert_array_equal(rew, reward_of(obs, act))  # r that followed (s_t, a_t)
+        assert np.all(rew > 0), "an autoreset transition (reward 0) entered the batch"
+        assert not np.any(batch.obs[i, length:]) and not np.any(batch.act[i, length:])
+
+
+@pytest.mark.parametrize("n", [1, 3, 8])
+def test_alignment_and_completeness(n):
+    collector = Collector(make(n=n), seed=123)
+    for batch_size in (1, 17, 200):
+        batch = collector.collect(parity_policy, batch_size)
+        check_alignment(batch)
+        assert batch.env_steps >= batch_size
+        assert batch.terminated.all() and not batch.truncated.any()
+        np.testing.assert_array_equal(batch.returns, batch.rew.sum(axis=1))
+
+
+def test_single_env_stops_as_soon_as_the_budget_is_met():
+    collector = Collector(make(n=1), seed=5)
+    for batch_size in (10, 50, 333):
+        batch = collector.collect(parity_policy, batch_size)
+        steps = batch.lengths
+        # A new trajectory starts only while fewer than batch_size steps are done, so the batch is the
+        # shortest prefix of episodes reaching the budget.
+        assert steps.sum() >= batch_size > steps[:-1].sum()
+
+
+def test_no_trajectory_starts_once_the_budget_is_met():
+    n, batch_size = 8, 40
+    collector = Collector(make(n=n), seed=9)
+    batch = collector.collect(parity_policy, batch_size)
+    # Every sub-env starts one trajectory at the reset; all other starts need the budget unmet, so
+    # the overshoot is below what the trajectories in flight can add.
+    assert batch.env_steps < batch_size + n * tests.envs.MAX_LENGTH
+    assert batch.num_trajectories >= n
+
+
+def test_truncation_is_kept_apart_from_termination():
+    collector = Collector(make("CounterTruncated-v0", n=4), seed=0)
+    batch = collector.collect(parity_policy, 300)
+    assert batch.lengths.max() <= 4
+    assert batch.truncated.any() and batch.terminated.any()
+    drawn = batch.obs[:, 0, 1]
+    # Both facts are kept as the env reported them: terminal when the drawn length was reached, truncated
+    # when the time limit hit (both at once when the drawn length is exactly the limit).
+    np.testing.assert_array_equal(batch.terminated, batch.lengths == drawn)
+    np.testing.assert_array_equal(batch.truncated, batch.lengths == 4)
+    assert np.any(batch.truncated & ~batch.terminated)
+    for i, length in enumerate(batch.lengths):
+        np.testing.assert_array_equal(batch.obs[i, :length, 0], np.arange(length))
+
+
+def test_consecutive_batches_never_start_mid_episode():
+    # Many sub-envs and a small budget leave episodes in flight in idle sub-envs at the end of a batch.
+    collector = Collector(make(n=16), seed=1)
+    for _ in range(5):
+        check_alignment(collector.collect(parity_policy, 5))
+
+
+def test_one_policy_call_per_vector_step_with_all_observations():
+    calls = []
+
+    def policy(obs):
+        calls.append(obs.shape)
+        return parity_policy(obs)
+
+    collector = Collector(make(n=5), seed=2)
+    batch = collector.collect(policy, 60)
+    assert len(calls) == batch.vector_steps
+    assert all(shape == (5, 2) for shape in calls)
+    assert batch.idle_steps == 5 * batch.vector_steps - batch.env_steps
+
+
+def test_same_seed_same_batch():
+    a = Collector(make(n=3), seed=42).collect(parity_policy, 100)
+    b = Collector(make(n=3), seed=42).collect(parity_policy, 100)
+    np.testing.assert_array_equal(a.lengths, b.lengths)
+    np.testing.assert_array_equal(a.obs, b.obs)
+
+
+def test_buffers_grow_past_initial_capacity():
+    env = gym.make_vec("Counter-v0", num_envs=2, vectorization_mode="sync", max_length=700)
+    batch = Collector(env, seed=3).collect(parity_policy, 2000)
+    check_alignment(batch)
+    assert batch.lengths.max() > 256
