@@ -39,14 +39,15 @@ def build_summaries(graph_scalars: dict, variables: list, actions: tf.Tensor, we
         scalar_ops = [tf.raw_ops.ScalarSummary(tags=tag, values=values[tag], name=tag.replace("/", "_"))
                       for tag in SCALAR_TAGS]
         real = mask > 0
-        hist_ops = [tf.raw_ops.HistogramSummary(tag="policy/" + v.op.name.split("/", 1)[1], values=v)
-                    for v in variables]
-        hist_ops.append(tf.raw_ops.HistogramSummary(tag="actions/sampled", values=tf.boolean_mask(actions, real)))
-        hist_ops.append(tf.raw_ops.HistogramSummary(tag="weights/q_values", values=tf.boolean_mask(weights, real)))
-        return Summaries(fed=fed, scalars=tf1.summary.merge(scalar_ops, name="scalars"),
-                         histograms=tf1.summary.merge(hist_ops, name="histograms"))
+        histogram_values = {"policy/" + v.op.name.split("/", 1)[1]: v for v in variables}
+        histogram_values["actions/sampled"] = tf.boolean_mask(actions, real, name="real_actions")
+        histogram_values["weights/q_values"] = tf.boolean_mask(weights, real, name="real_weights")
+        hist_ops = [tf.raw_ops.HistogramSummary(tag=tag, values=value, name=tag.replace("/", "_"))
+                    for tag, value in histogram_values.items()]
+        return Summaries(fed=fed, scalars=tf.raw_ops.MergeSummary(inputs=scalar_ops, name="scalars"),
+                         histograms=tf.raw_ops.MergeSummary(inputs=hist_ops, name="histograms"))
 
 
-def text_summary(tag: str, markdown: str):
-    """A text Summary proto (TensorBoard's Text tab renders the markdown), written once per run."""
-    return text_plugin.pb(tag, markdown)
+def text_summary(tag: str, markdown: str) -> bytes:
+    """A serialized text Summary (TensorBoard's Text tab renders the markdown), written once per run."""
+    return text_plugin.text_pb(tag, markdown).SerializeToString()

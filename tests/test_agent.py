@@ -1,0 +1,112 @@
+"""The agent end to end in-process: event file contents, progress rows, determinism, save/restore."""
+import glob
+import os
+
+import numpy as np
+import pytest
+
+from agents import ReinforceAgent
+from blocs.logger import PROGRESS_COLUMNS, ProgressCsv, TensorBoardWriter
+from blocs.summaries import SCALAR_TAGS
+from blocs.tf1 import tf1
+
+TIMING = {"seconds", "time_sampling", "time_weights", "time_update"}
+
+
+def train_into(run_dir, config):
+    with ReinforceAgent(config) as agent:
+        writers = [ProgressCsv(os.path.join(run_dir, "progress.csv")),
+                   TensorBoardWriter(run_dir, agent.graph, config.markdown_table())]
+        rows = agent.train(callbacks=writers)
+        for w in writers:
+            w.close()
+    return rows
+
+
+def read_events(run_dir):
+    (path,) = glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))
+    events = list(tf1.train.summary_iterator(path))
+    tags = {}
+    graph_def = None
+    for event in events:
+        if event.HasField("graph_def"):
+            graph_def = tf1.GraphDef.FromString(event.graph_def)
+        for value in event.summary.value:
+            tags.setdefault(value.tag, []).append((event.step, value))
+    return graph_def, tags
+
+
+def test_event_file_holds_graph_and_every_tag(tmp_path, small_config):
+    rows = train_into(str(tmp_path), small_config)
+    graph_def, tags = read_events(str(tmp_path))
+    assert graph_def is not None
+    nodes = {node.name for node in graph_def.node}
+    for name in ("inputs/obs", "inputs/act", "inputs/q_values", "inputs/mask", "policy/dense_0/kernel",
+                 "sample_action/action", "loss/pseudo_loss", "optimizer/train_op"):
+        assert name in nodes, name
+    for tag in SCALAR_TAGS:
+        steps = [step for step, _ in tags[tag]]
+        assert steps == [0, 1, 2], (tag, steps)
+    for tag in ("policy/dense_0/kernel", "policy/out/bias", "actions/sampled", "weights/q_values"):
+        assert tags[tag][0][1].HasField("histo"), tag
+    assert "config" in tags
+    text = tags["config"][0][1].tensor.string_val[0].decode()
+    assert "| lr |" in text and "| hidden_sizes | `[8]` |" in text
+    # The Python-side numbers are the batch's.
+    averages = [v.simple_value for _, v in tags["returns/average"]]
+    np.testing.assert_allclose(averages, [r["return_mean"] for r in rows], rtol=1e-6)
+    counts = [v.simple_value for _, v in tags["episodes/count"]]
+    assert counts == [r["trajectories"] for r in rows]
+
+
+def test_progress_rows_are_consistent(tmp_path, small_config):
+    rows = train_into(str(tmp_path), small_config)
+    lines = (tmp_path / "progress.csv").read_text().splitlines()
+    assert lines[0].split(",") == list(PROGRESS_COLUMNS)
+    assert len(lines) == 1 + small_config.epochs
+    assert [r["epoch"] for r in rows] == [0, 1, 2]
+    assert np.all(np.diff([r["seconds"] for r in rows]) > 0)
+    steps = [r["batch_steps"] for r in rows]
+    assert all(s >= small_config.batch_size for s in steps)
+    assert [r["env_steps"] for r in rows] == list(np.cumsum(steps))
+    for r in rows:
+        assert r["return_min"] <= r["return_mean"] <= r["return_max"]
+        assert r["length_mean"] == r["return_mean"]  # CartPole pays 1 per step
+        assert r["batch_steps"] == pytest.approx(r["length_mean"] * r["trajectories"])
+
+
+def deterministic_part(path):
+    lines = open(path).read().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, h in enumerate(header) if h not in TIMING]
+    return [[line.split(",")[i] for i in keep] for line in lines[1:]]
+
+
+def test_same_seed_same_numbers_different_seed_differs(tmp_path, small_config):
+    for name, seed in (("a", 7), ("b", 7), ("c", 8)):
+        os.makedirs(tmp_path / name)
+        train_into(str(tmp_path / name), small_config.replace(seed=seed))
+    a, b, c = (deterministic_part(tmp_path / n / "progress.csv") for n in "abc")
+    assert a == b
+    assert a != c
+
+
+def test_save_restore_gives_identical_probabilities(tmp_path, small_config):
+    obs = np.random.default_rng(0).normal(size=(32, 4)).astype(np.float32)
+    with ReinforceAgent(small_config) as agent:
+        agent.train(epochs=2)
+        before = agent.action_probabilities(obs)
+        path = agent.save(str(tmp_path / "ckpt" / "last"))
+    with ReinforceAgent(small_config.replace(seed=99)) as fresh:
+        assert not np.allclose(fresh.action_probabilities(obs), before)
+        fresh.restore(path)
+        np.testing.assert_array_equal(fresh.action_probabilities(obs), before)
+
+
+def test_a_given_session_is_used(small_config):
+    graph = tf1.Graph()
+    session = tf1.Session(graph=graph)
+    agent = ReinforceAgent(small_config, session=session)
+    assert agent.session is session and agent.graph is graph
+    agent.train(epochs=1)
+    agent.close()

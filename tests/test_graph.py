@@ -1,0 +1,125 @@
+"""Graph contract: placeholders, scopes, the masked loss and its gradient."""
+import numpy as np
+import pytest
+
+from agents import ReinforceAgent
+from blocs.tf1 import tf, tf1
+
+
+@pytest.fixture
+def agent(small_config):
+    with ReinforceAgent(small_config) as agent:
+        yield agent
+
+
+def test_placeholders_names_shapes_dtypes(agent):
+    g = agent.graph
+    expected = {"inputs/obs": (tf.float32, [None, None, 4]), "inputs/act": (tf.int32, [None, None]),
+                "inputs/q_values": (tf.float32, [None, None]), "inputs/mask": (tf.float32, [None, None])}
+    for name, (dtype, shape) in expected.items():
+        tensor = g.get_tensor_by_name(name + ":0")
+        assert tensor.op.type == "Placeholder"
+        assert tensor.dtype == dtype
+        assert tensor.shape.as_list() == shape
+    assert agent.inputs.obs is g.get_tensor_by_name("inputs/obs:0")
+
+
+def test_scopes_exist_in_build_order(agent):
+    names = [op.name for op in agent.graph.get_operations()]
+    first = {}
+    for i, name in enumerate(names):
+        first.setdefault(name.split("/")[0], i)
+    order = ["inputs", "policy", "sample_action", "loss", "optimizer", "summaries"]
+    assert all(scope in first for scope in order), sorted(first)
+    assert [first[s] for s in order] == sorted(first[s] for s in order)
+    variables = [v.op.name for v in agent.policy.variables]
+    assert variables == ["policy/dense_0/kernel", "policy/dense_0/bias", "policy/out/kernel", "policy/out/bias"]
+    assert not any(op.name.startswith("Placeholder") for op in agent.graph.get_operations())
+
+
+def random_batch_arrays(rng, lengths, t_max, obs_dim=4):
+    n = len(lengths)
+    mask = (np.arange(t_max)[None, :] < np.asarray(lengths)[:, None]).astype(np.float32)
+    obs = rng.normal(size=(n, t_max, obs_dim)).astype(np.float32)
+    act = rng.integers(0, 2, size=(n, t_max)).astype(np.int32)
+    w = rng.normal(size=(n, t_max)).astype(np.float32)
+    return obs, act, w, mask
+
+
+def loss_and_grads(agent, obs, act, w, mask):
+    inputs = agent.inputs
+    with agent.graph.as_default():
+        grads = tf.gradients(agent.loss.total, agent.policy.variables)
+    feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
+    return agent.session.run([agent.loss.total, grads, agent.policy.logits], feed)
+
+
+def test_loss_matches_the_formula_by_hand(agent):
+    rng = np.random.default_rng(0)
+    obs, act, w, mask = random_batch_arrays(rng, [5, 2, 3], 5)
+    loss, _, logits = loss_and_grads(agent, obs, act, w, mask)
+    logp_all = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
+    logp = np.take_along_axis(logp_all, act[..., None], -1)[..., 0]
+    expected = -(mask * logp * w).sum() / mask.sum()
+    assert loss == pytest.approx(expected, rel=1e-5)
+
+
+def test_padding_does_not_change_loss_or_gradient(agent):
+    rng = np.random.default_rng(1)
+    obs, act, w, mask = random_batch_arrays(rng, [6, 1, 4], 6)
+    loss, grads, _ = loss_and_grads(agent, obs, act, w, mask)
+    pad = mask == 0
+    obs2, act2, w2 = obs.copy(), act.copy(), w.copy()
+    obs2[pad] = 1e3 * rng.normal(size=obs2[pad].shape)
+    act2[pad] = 1 - act2[pad]
+    w2[pad] = 1e6
+    loss2, grads2, _ = loss_and_grads(agent, obs2, act2, w2, mask)
+    assert loss2 == loss
+    for g1, g2 in zip(grads, grads2):
+        np.testing.assert_array_equal(g1, g2)
+
+
+def test_gradient_wrt_logits_is_the_score_function(agent):
+    """d(-w log softmax(z)_a)/dz = -w (onehot(a) - p) / steps, the log-derivative trick by hand."""
+    rng = np.random.default_rng(2)
+    obs, act, w, mask = random_batch_arrays(rng, [3, 2], 3)
+    with agent.graph.as_default():
+        dlogits = tf.gradients(agent.loss.total, agent.policy.logits)[0]
+    inputs = agent.inputs
+    feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
+    got, logits = agent.session.run([dlogits, agent.policy.logits], feed)
+    p = np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)
+    onehot = np.eye(2)[act]
+    expected = -(mask * w)[..., None] * (onehot - p) / mask.sum()
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-7)
+
+
+def test_weights_get_no_gradient(agent):
+    with agent.graph.as_default():
+        assert tf.gradients(agent.loss.total, agent.inputs.q_values)[0] is None
+
+
+def test_check_numerics_stops_a_nan_loss(agent):
+    rng = np.random.default_rng(3)
+    obs, act, w, mask = random_batch_arrays(rng, [2], 2)
+    w[0, 0] = np.nan
+    inputs = agent.inputs
+    with pytest.raises(tf.errors.InvalidArgumentError, match="pseudo_loss"):
+        agent.session.run(agent.loss.total, {inputs.obs: obs, inputs.act: act, inputs.q_values: w,
+                                             inputs.mask: mask})
+
+
+def test_sampling_follows_the_policy_and_the_seed(agent):
+    obs = np.zeros((20000, 4), np.float32)
+    probs = agent.action_probabilities(obs[:1])[0]
+    actions = agent.act(obs)
+    assert set(np.unique(actions)) <= {0, 1}
+    assert actions.mean() == pytest.approx(probs[1], abs=0.02)
+    # Stateless sampling: the counter fed with each call decides the draw.
+    again = agent.act(obs)
+    assert not np.array_equal(actions, again)
+
+
+def test_act_deterministic_is_the_mode(agent):
+    obs = np.random.default_rng(4).normal(size=(50, 4)).astype(np.float32)
+    np.testing.assert_array_equal(agent.act_deterministic(obs), agent.action_probabilities(obs).argmax(1))
