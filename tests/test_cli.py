@@ -1,0 +1,96 @@
+"""``python -m experiments.train`` as a user runs it: a short run, a user's own env, and every bad input."""
+import os
+
+import pytest
+
+from experiments.runs import CONFIG_FILE, PROGRESS_FILE
+from tests.helpers import run_module
+
+SHORT = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
+
+
+def test_short_run_writes_the_run_folder_and_prints_how_to_look(tmp_path):
+    result = run_module("experiments.train", *SHORT, "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 0, result.stderr
+    run = tmp_path / "essay-cartpole" / "r"
+    assert sorted(os.listdir(run))[:2] == ["checkpoints", CONFIG_FILE]
+    assert any(name.startswith("events.out.tfevents") for name in os.listdir(run))
+    assert len((run / PROGRESS_FILE).read_text().splitlines()) == 3
+    assert (run / "checkpoints" / "last.index").exists()
+    out = result.stdout
+    assert "epoch" in out.splitlines()[1] and "ret mean" in out.splitlines()[1]
+    assert f"--logdir {tmp_path / 'essay-cartpole'} --host 127.0.0.1" in out
+    assert str(run) in out
+    assert "Traceback" not in result.stderr
+
+
+def test_flags_override_the_preset_in_config_json(tmp_path):
+    result = run_module("experiments.train", *SHORT, "--seed", "3", "--lr", "0.005", "--gamma", "0.99",
+                        "--hidden", "16,8", "--full-return", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 0, result.stderr
+    from blocs.config import Config
+    config = Config.from_json((tmp_path / "essay-cartpole" / "r" / CONFIG_FILE).read_text())
+    assert (config.seed, config.lr, config.gamma, config.hidden_sizes, config.reward_to_go) == \
+        (3, 0.005, 0.99, (16, 8), False)
+    assert (config.epochs, config.batch_size, config.num_envs) == (2, 200, 4)
+
+
+def test_run_folder_is_never_overwritten(tmp_path):
+    for _ in range(2):
+        result = run_module("experiments.train", *SHORT, "--logdir", str(tmp_path), "--run-name", "same")
+        assert result.returncode == 0, result.stderr
+    assert sorted(os.listdir(tmp_path / "essay-cartpole")) == ["same", "same-1"]
+    assert len((tmp_path / "essay-cartpole" / "same" / PROGRESS_FILE).read_text().splitlines()) == 3
+
+
+def test_users_own_env_by_module_path(tmp_path):
+    result = run_module("experiments.train", *SHORT, "--env", "tests.envs:Counter-v0", "--logdir", str(tmp_path),
+                        "--run-name", "counter")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "essay-cartpole" / "counter" / PROGRESS_FILE).exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'; did you mean CartPole-v"),
+    (("--env", "no_such_module_xyz:Foo-v0"), "cannot import module 'no_such_module_xyz'"),
+    (("--env", "tests.envs:NoSuchEnv-v0"), "unknown env id 'NoSuchEnv-v0' after importing 'tests.envs'"),
+    (("--lr", "0"), "invalid lr=0.0: must be > 0"),
+    (("--lr=-1e-3",), "invalid lr=-0.001: must be > 0"),
+    (("--batch-size", "0"), "invalid batch_size=0: must be >= 1"),
+    (("--gamma", "1.5"), "invalid gamma=1.5: must be in (0, 1]"),
+    (("--gamma", "0"), "invalid gamma=0.0: must be in (0, 1]"),
+    (("--hidden", ""), "invalid hidden_sizes=(): must be at least one layer"),
+    (("--hidden", "32,x"), "expected comma-separated integers"),
+    (("--num-envs", "0"), "invalid num_envs=0: must be >= 1"),
+    (("--epochs", "0"), "invalid epochs=0: must be >= 1"),
+    (("--config", "nope"), "unknown preset 'nope'"),
+    (("--env", "Pendulum-v1"), "action space Box"),
+    (("--run-name", "a/b"), "expected a plain folder name"),
+    (("--epochs", "two"), "invalid int value"),
+])
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
+    logdir = tmp_path / "logs"
+    result = run_module("experiments.train", *SHORT, *args, "--logdir", str(logdir))
+    assert result.returncode == 2, (result.returncode, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert message in lines[0]
+    assert "Traceback" not in result.stderr
+    assert not logdir.exists()
+
+
+def test_unwritable_logdir_is_a_usage_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    result = run_module("experiments.train", *SHORT, "--logdir", str(blocker / "sub"))
+    assert result.returncode == 2
+    assert "cannot create log folder" in result.stderr and "Traceback" not in result.stderr
+    assert blocker.read_text() == "not a folder"
+
+
+def test_help_documents_every_flag():
+    result = run_module("experiments.train", "--help")
+    assert result.returncode == 0
+    for flag in ("--config", "--env", "--epochs", "--batch-size", "--num-envs", "--seed", "--lr", "--gamma",
+                 "--hidden", "--full-return", "--logdir", "--run-name"):
+        assert flag in result.stdout
