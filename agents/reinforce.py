@@ -18,6 +18,7 @@ from blocs.placeholders import make_inputs
 from blocs.policy import categorical_policy, mode_action, sample_action
 from blocs.summaries import GRAPH_SCALARS, build_summaries
 from blocs.tf1 import tf, tf1
+from tensorflow.core.protobuf import config_pb2
 
 EpochCallback = Callable[[dict, list], None]
 """Called after each epoch with the progress row and the serialized summaries of that epoch."""
@@ -55,7 +56,7 @@ class ReinforceAgent:
         self.session = session if session is not None else tf1.Session(graph=self.graph, config=tf1.ConfigProto(
             intra_op_parallelism_threads=config.tf_threads, inter_op_parallelism_threads=config.tf_threads))
         self.session.run(init)
-        self._sample = self.session.make_callable(self.action, [self.inputs.obs, self.inputs.sample_seed])
+        self._sample = fast_callable(self.session, [self.inputs.obs, self.inputs.sample_seed], self.action)
         self._sample_calls = 0
         self.collector = Collector(self.env, seed=config.seed)
         self.epoch = 0
@@ -157,6 +158,21 @@ class ReinforceAgent:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def fast_callable(session: tf1.Session, feeds: list, fetch: tf.Tensor) -> Callable:
+    """``f(*feed_values) -> fetch value`` through the C++ ``Session::MakeCallable`` API.
+
+    ``Session.make_callable`` with a feed list falls back to a plain ``Session.run`` (about 250 us a call
+    here); the C++ callable skips the per-call feed/fetch bookkeeping (about 130 us). TF has carried it since
+    1.x as ``_make_callable_from_options``; where it is missing, the public ``make_callable`` is used.
+    """
+    make = getattr(session, "_make_callable_from_options", None)
+    if make is None:
+        return session.make_callable(fetch, feeds)
+    options = config_pb2.CallableOptions(feed=[t.name for t in feeds], fetch=[fetch.name])
+    call = make(options)
+    return lambda *values: call(*values)[0]
 
 
 def batch_scalars(batch: PaddedBatch, sample_seconds: float) -> dict:
