@@ -46,3 +46,37 @@ def folder_name(text: str) -> str:
     if not text or "/" in text or "\\" in text or text in (".", ".."):
         raise argparse.ArgumentTypeError(f"expected a plain folder name without '/', got {text!r}")
     return text
+
+
+def add_config_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags every experiment command shares: a preset, then overrides of its fields."""
+    from experiments.configs import PRESETS
+
+    p.add_argument("--config", default="essay-cartpole", metavar="NAME",
+                   help=f"preset to start from: {', '.join(sorted(PRESETS))} (default: essay-cartpole)")
+    p.add_argument("--env", dest="env_id", metavar="ID",
+                   help="gymnasium env id, or package.module:EnvName-v0 to import your module first")
+    p.add_argument("--epochs", type=int, metavar="N", help="number of epochs (one batch, one update each)")
+    p.add_argument("--batch-size", type=int, metavar="STEPS",
+                   help="minimum env steps per batch; complete trajectories only, so batches may overshoot")
+    p.add_argument("--num-envs", type=int, metavar="N", help="sub-environments of the vector env")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of graph, env and sampling")
+    p.add_argument("--lr", type=float, metavar="X", help="Adam learning rate")
+    p.add_argument("--gamma", type=float, metavar="X", help="discount factor in (0, 1]")
+    p.add_argument("--hidden", dest="hidden_sizes", type=int_list, metavar="32,32",
+                   help="hidden layer sizes of the policy MLP, comma-separated")
+    p.add_argument("--full-return", dest="reward_to_go", action="store_false", default=None,
+                   help="weight every step by the full trajectory return instead of the reward-to-go")
+
+
+CONFIG_FLAG_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "seed", "lr", "gamma", "hidden_sizes",
+                      "reward_to_go")
+"""Config fields set by :func:`add_config_arguments` (argparse dest = field name)."""
+
+
+def config_from_args(args: argparse.Namespace):
+    """The preset named by ``--config`` with every given flag applied; validated (ConfigError otherwise)."""
+    from experiments.configs import get_preset
+
+    overrides = {key: getattr(args, key) for key in CONFIG_FLAG_FIELDS if getattr(args, key, None) is not None}
+    return get_preset(args.config).replace(**overrides)

@@ -7,41 +7,19 @@ from __future__ import annotations
 import os
 import sys
 
-from blocs.config import Config
-from experiments.cli import ArgumentParser, display_path, folder_name, int_list, run_main
-from experiments.configs import PRESETS, get_preset
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
+    run_main
 
 PROG = "python -m experiments.train"
 
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Train REINFORCE (basic policy gradient) as a TF1 graph.")
-    p.add_argument("--config", default="essay-cartpole", metavar="NAME",
-                   help=f"preset to start from: {', '.join(sorted(PRESETS))} (default: essay-cartpole)")
-    p.add_argument("--env", dest="env_id", metavar="ID",
-                   help="gymnasium env id, or package.module:EnvName-v0 to import your module first")
-    p.add_argument("--epochs", type=int, metavar="N", help="number of epochs (one batch, one update each)")
-    p.add_argument("--batch-size", type=int, metavar="STEPS",
-                   help="minimum env steps per batch; complete trajectories only, so batches may overshoot")
-    p.add_argument("--num-envs", type=int, metavar="N", help="sub-environments of the vector env")
-    p.add_argument("--seed", type=int, metavar="S", help="seed of graph, env and sampling")
-    p.add_argument("--lr", type=float, metavar="X", help="Adam learning rate")
-    p.add_argument("--gamma", type=float, metavar="X", help="discount factor in (0, 1]")
-    p.add_argument("--hidden", dest="hidden_sizes", type=int_list, metavar="32,32",
-                   help="hidden layer sizes of the policy MLP, comma-separated")
-    p.add_argument("--full-return", dest="reward_to_go", action="store_false", default=None,
-                   help="weight every step by the full trajectory return instead of the reward-to-go")
+    add_config_arguments(p)
     p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--run-name", type=folder_name, metavar="NAME",
                    help="run folder name (default: date-time and seed); never overwritten, a suffix is added")
     return p
-
-
-def config_from_args(args) -> Config:
-    overrides = {key: getattr(args, key) for key in
-                 ("env_id", "epochs", "batch_size", "num_envs", "seed", "lr", "gamma", "hidden_sizes",
-                  "reward_to_go") if getattr(args, key) is not None}
-    return get_preset(args.config).replace(**overrides)
 
 
 def tensorboard_command(logdir: str) -> str:
