@@ -14,7 +14,7 @@ setup(
     packages=["blocs", "agents", "experiments"],
     python_requires=">=3.10",
     install_requires=[
-        "tensorflow>=2.16,<2.23",
+        "tensorflow>=2.16,<2.22",
         "gymnasium[classic-control]>=1.0,<2",
         "numpy>=1.24",
         "tensorboard>=2.16",

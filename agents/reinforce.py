@@ -7,6 +7,7 @@ from typing import Callable, Iterable
 import gymnasium as gym
 import numpy as np
 
+from agents.callables import SessionCallable
 from blocs import returns
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
@@ -18,7 +19,6 @@ from blocs.placeholders import make_inputs
 from blocs.policy import categorical_policy, mode_action, sample_action
 from blocs.summaries import GRAPH_SCALARS, build_summaries
 from blocs.tf1 import tf, tf1
-from tensorflow.core.protobuf import config_pb2
 
 EpochCallback = Callable[[dict, list], None]
 """Called after each epoch with the progress row and the serialized summaries of that epoch."""
@@ -56,7 +56,16 @@ class ReinforceAgent:
         self.session = session if session is not None else tf1.Session(graph=self.graph, config=tf1.ConfigProto(
             intra_op_parallelism_threads=config.tf_threads, inter_op_parallelism_threads=config.tf_threads))
         self.session.run(init)
-        self._sample = fast_callable(self.session, [self.inputs.obs, self.inputs.sample_seed], self.action)
+        self._sample = SessionCallable(self.session, [self.inputs.obs, self.inputs.sample_seed],
+                                       {"action": self.action})
+        update_feeds = [self.inputs.obs, self.inputs.act, self.inputs.q_values, self.inputs.mask,
+                        *self.summaries.fed.values()]
+        update_fetches = {"loss": self.loss.pseudo_loss, "entropy": self.loss.entropy,
+                          "grad_norm": self.optimizer.grad_norm, "scalars": self.summaries.scalars}
+        self._update = {histograms: SessionCallable(
+            self.session, update_feeds,
+            {**update_fetches, **({"histograms": self.summaries.histograms} if histograms else {})},
+            targets=[self.optimizer.train_op]) for histograms in (False, True)}
         self._sample_calls = 0
         self.collector = Collector(self.env, seed=config.seed)
         self.epoch = 0
@@ -68,7 +77,7 @@ class ReinforceAgent:
         """One action per row of ``obs_batch`` [n, obs_dim], sampled in the graph with one ``sess.run``."""
         seed = np.array([self.config.seed, self._sample_calls], np.int64)
         self._sample_calls += 1
-        return self._sample(obs_batch[:, None, :], seed)[:, 0]
+        return self._sample(obs_batch[:, None, :], seed)[0][:, 0]
 
     def act_deterministic(self, obs_batch: np.ndarray) -> np.ndarray:
         """The most probable action per row."""
@@ -99,12 +108,8 @@ class ReinforceAgent:
                 f"weights: expected shape {batch.mask.shape} like the mask, got {weights.shape}"
         feed = self.inputs.feed(batch, weights)
         fed = batch_scalars(batch, sample_seconds)
-        feed.update({self.summaries.fed[tag]: value for tag, value in fed.items()})
-        fetches = {"train": self.optimizer.train_op, "loss": self.loss.pseudo_loss, "entropy": self.loss.entropy,
-                   "grad_norm": self.optimizer.grad_norm, "scalars": self.summaries.scalars}
-        if histograms:
-            fetches["histograms"] = self.summaries.histograms
-        out = self.session.run(fetches, feed)
+        feed.update({self.summaries.fed[tag]: np.float32(value) for tag, value in fed.items()})
+        out = self._update[histograms].run(feed)
         summaries = [out["scalars"]] + ([out["histograms"]] if histograms else [])
         return {"loss": float(out["loss"]), "entropy": float(out["entropy"]),
                 "grad_norm": float(out["grad_norm"]), "summaries": summaries}
@@ -158,21 +163,6 @@ class ReinforceAgent:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def fast_callable(session: tf1.Session, feeds: list, fetch: tf.Tensor) -> Callable:
-    """``f(*feed_values) -> fetch value`` through the C++ ``Session::MakeCallable`` API.
-
-    ``Session.make_callable`` with a feed list falls back to a plain ``Session.run`` (about 250 us a call
-    here); the C++ callable skips the per-call feed/fetch bookkeeping (about 130 us). TF has carried it since
-    1.x as ``_make_callable_from_options``; where it is missing, the public ``make_callable`` is used.
-    """
-    make = getattr(session, "_make_callable_from_options", None)
-    if make is None:
-        return session.make_callable(fetch, feeds)
-    options = config_pb2.CallableOptions(feed=[t.name for t in feeds], fetch=[fetch.name])
-    call = make(options)
-    return lambda *values: call(*values)[0]
 
 
 def batch_scalars(batch: PaddedBatch, sample_seconds: float) -> dict:

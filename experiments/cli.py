@@ -25,6 +25,10 @@ def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = N
     except UsageError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return USAGE_EXIT
+    except BrokenPipeError:
+        # The reader of our output went away (e.g. `| head`): stop quietly, as shell tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 def int_list(text: str) -> tuple[int, ...]:
@@ -48,25 +52,35 @@ def folder_name(text: str) -> str:
     return text
 
 
-def add_config_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags every experiment command shares: a preset, then overrides of its fields."""
+def add_config_arguments(p: argparse.ArgumentParser, exclude: tuple[str, ...] = ()) -> None:
+    """The flags every experiment command shares: a preset, then overrides of its fields.
+
+    ``exclude`` names config fields (argparse dests) a command sets in its own way.
+    """
     from experiments.configs import PRESETS
 
     p.add_argument("--config", default="essay-cartpole", metavar="NAME",
                    help=f"preset to start from: {', '.join(sorted(PRESETS))} (default: essay-cartpole)")
-    p.add_argument("--env", dest="env_id", metavar="ID",
-                   help="gymnasium env id, or package.module:EnvName-v0 to import your module first")
-    p.add_argument("--epochs", type=int, metavar="N", help="number of epochs (one batch, one update each)")
-    p.add_argument("--batch-size", type=int, metavar="STEPS",
-                   help="minimum env steps per batch; complete trajectories only, so batches may overshoot")
-    p.add_argument("--num-envs", type=int, metavar="N", help="sub-environments of the vector env")
-    p.add_argument("--seed", type=int, metavar="S", help="seed of graph, env and sampling")
-    p.add_argument("--lr", type=float, metavar="X", help="Adam learning rate")
-    p.add_argument("--gamma", type=float, metavar="X", help="discount factor in (0, 1]")
-    p.add_argument("--hidden", dest="hidden_sizes", type=int_list, metavar="32,32",
-                   help="hidden layer sizes of the policy MLP, comma-separated")
-    p.add_argument("--full-return", dest="reward_to_go", action="store_false", default=None,
-                   help="weight every step by the full trajectory return instead of the reward-to-go")
+    flags = (
+        ("--env", dict(dest="env_id", metavar="ID",
+                       help="gymnasium env id, or package.module:EnvName-v0 to import your module first")),
+        ("--epochs", dict(dest="epochs", type=int, metavar="N",
+                          help="number of epochs (one batch, one update each)")),
+        ("--batch-size", dict(dest="batch_size", type=int, metavar="STEPS",
+                              help="minimum env steps per batch; complete trajectories only, so batches may "
+                                   "overshoot")),
+        ("--num-envs", dict(dest="num_envs", type=int, metavar="N", help="sub-environments of the vector env")),
+        ("--seed", dict(dest="seed", type=int, metavar="S", help="seed of graph, env and sampling")),
+        ("--lr", dict(dest="lr", type=float, metavar="X", help="Adam learning rate")),
+        ("--gamma", dict(dest="gamma", type=float, metavar="X", help="discount factor in (0, 1]")),
+        ("--hidden", dict(dest="hidden_sizes", type=int_list, metavar="32,32",
+                          help="hidden layer sizes of the policy MLP, comma-separated")),
+        ("--full-return", dict(dest="reward_to_go", action="store_false", default=None,
+                               help="weight every step by the full trajectory return instead of the reward-to-go")),
+    )
+    for flag, kwargs in flags:
+        if kwargs["dest"] not in exclude:
+            p.add_argument(flag, **kwargs)
 
 
 CONFIG_FLAG_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "seed", "lr", "gamma", "hidden_sizes",

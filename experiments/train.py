@@ -32,13 +32,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     config = config_from_args(args)  # validates every field before anything is built or written
 
-    # Heavy imports after the cheap checks, so `--help` and bad flags answer at once.
-    from agents import ReinforceAgent
     from blocs.envs import make_vector_env
+
+    env = make_vector_env(config.env_id, config.num_envs)  # env id and spaces checked before TF loads
+    # Heavy imports after the cheap checks, so `--help` and bad input answer at once.
+    from agents import ReinforceAgent
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
     from experiments import runs
 
-    env = make_vector_env(config.env_id, config.num_envs)
     agent = ReinforceAgent(config, env=env)
     run_dir = runs.create_run_dir(args.logdir, config.name, args.run_name or runs.default_run_name(config))
     runs.write_config(run_dir, config)
