@@ -34,19 +34,28 @@ def resolve_env_id(env_id: str) -> str:
     return name
 
 
+def _make(maker, name: str, *args, **kwargs):
+    with warnings.catch_warnings():
+        # CartPole-v0 is the essay's env; gymnasium flags it as out of date.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            return maker(name, *args, **kwargs)
+        except gym.error.DependencyNotInstalled as exc:
+            raise UsageError(f"env {name!r} needs an extra package: {exc}") from None
+
+
+def make_env(env_id: str, **kwargs) -> gym.Env:
+    """One (non-vector) env from an id as :func:`resolve_env_id` takes it."""
+    return _make(gym.make, resolve_env_id(env_id), **kwargs)
+
+
 def make_vector_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
     """``gym.make_vec``: the env's own vector entry point where it has one (CartPole), sync otherwise.
 
     The collector relies on next-step autoreset; any other mode is refused.
     """
     name = resolve_env_id(env_id)
-    with warnings.catch_warnings():
-        # CartPole-v0 is the essay's env; gymnasium flags it as out of date.
-        warnings.simplefilter("ignore", DeprecationWarning)
-        try:
-            env = gym.make_vec(name, num_envs=num_envs)
-        except gym.error.DependencyNotInstalled as exc:
-            raise UsageError(f"env {name!r} needs an extra package: {exc}") from None
+    env = _make(gym.make_vec, name, num_envs=num_envs)
     mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
     if mode != AutoresetMode.NEXT_STEP:
         env.close()

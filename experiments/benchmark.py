@@ -168,14 +168,12 @@ def bench_single_step(config, epochs: int) -> dict:
     Same network, loss and optimizer blocs and the same hyperparameters as the agent; only the sampling
     design differs: obs [None, obs_dim] fed one at a time, lists appended per step, reward-to-go per episode.
     """
-    import gymnasium as gym
-
-    from blocs.envs import resolve_env_id
+    from blocs.envs import make_env
     from blocs.networks import mlp
     from blocs.optimizer import adam_train_op
     from blocs.tf1 import tf, tf1
 
-    env = gym.make(resolve_env_id(config.env_id))
+    env = make_env(config.env_id)
     obs_dim, n_act = env.observation_space.shape[0], int(env.action_space.n)
     graph = tf.Graph()
     with graph.as_default():

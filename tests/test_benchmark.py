@@ -1,0 +1,36 @@
+"""The benchmark in a tiny configuration: it runs and writes valid JSON with every field (no timing checks)."""
+import json
+
+from tests.helpers import run_module
+
+
+def test_tiny_benchmark_writes_every_field(tmp_path):
+    out = tmp_path / "bench.json"
+    result = run_module("experiments.benchmark", "--epochs", "1", "--batch-size", "300", "--num-envs", "1,4",
+                        "--single-step-epochs", "1", "--scaling", "300,600", "--full-run-epochs", "2",
+                        "--json", str(out))
+    assert result.returncode == 0, result.stderr
+    data = json.loads(out.read_text())
+    assert [e["num_envs"] for e in data["per_num_envs"]] == [1, 4]
+    for entry in data["per_num_envs"]:
+        for part in ("random", "acting", "collect", "train"):
+            assert entry[part]["steps_per_second"] > 0, part
+        assert entry["train"]["env_steps"] >= 300
+        assert set(entry["train"]["breakdown_seconds"]) == {"sampling", "weights", "update", "logging", "other"}
+        assert entry["ratio_train_acting"] > 0 and entry["ratio_train_random"] > 0
+    assert data["single_step"]["env_steps"] >= 300
+    assert data["best"]["num_envs"] in (1, 4) and data["best"]["ratio_train_single_step"] > 0
+    assert [s["batch_size"] for s in data["scaling"]] == [300, 600]
+    assert data["scaling"][0]["relative_cost_per_step"] == 1.0
+    assert data["full_run"]["epochs"] == 2
+    assert data["peak_rss_mb"] > 0
+    for heading in ("(a) random", "(a') acting", "(c) train", "(d) one sess.run", "scaling", "peak memory"):
+        assert heading in result.stdout
+
+
+def test_bad_benchmark_input_is_one_line(tmp_path):
+    for args, message in ((("--num-envs", "0"), "--num-envs"), (("--json", str(tmp_path / "no" / "x.json")),
+                                                              "not writable")):
+        result = run_module("experiments.benchmark", *args)
+        assert result.returncode == 2
+        assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
