@@ -19,10 +19,16 @@ setup(
         "numpy>=1.24",
         "tensorboard>=2.16",
         "tqdm>=4.60",
+        "matplotlib>=3.7",
     ],
     extras_require={
+        # Sweeps on a Ray cluster (python -m experiments.sweep --backend ray).
+        "ray": [
+            "ray[tune]>=2.9",
+        ],
         "dev": [
             "pytest>=7",
+            "ray[tune]>=2.9",
         ],
     },
 )

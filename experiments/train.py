@@ -32,32 +32,17 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     config = config_from_args(args)  # validates every field before anything is built or written
 
-    from blocs.envs import make_vector_env
-
-    env = make_vector_env(config.env_id, config.num_envs)  # env id and spaces checked before TF loads
-    # Heavy imports after the cheap checks, so `--help` and bad input answer at once.
-    from agents import ReinforceAgent
-    from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
     from experiments import runs
 
-    agent = ReinforceAgent(config, env=env)
+    agent = runs.build_agent(config)  # env id and spaces checked before TF loads
     run_dir = runs.create_run_dir(args.logdir, config.name, args.run_name or runs.default_run_name(config))
-    runs.write_config(run_dir, config)
     shown = display_path(run_dir)
     print(f"run folder: {shown}")
-    loggers = [ConsolePrinter(config.epochs), ProgressCsv(os.path.join(run_dir, runs.PROGRESS_FILE)),
-               TensorBoardWriter(run_dir, graph=agent.graph, config_markdown=config.markdown_table())]
+    outcome = runs.train_in_folder(agent, run_dir)
     code = 0
-    try:
-        agent.train(callbacks=loggers)
-    except KeyboardInterrupt:
+    if outcome.interrupted:
         print(f"\ninterrupted: {agent.epoch} completed epoch(s) are kept in {shown}", file=sys.stderr)
         code = 130
-    finally:
-        for logger in loggers:
-            logger.close()
-        agent.save(os.path.join(run_dir, runs.CHECKPOINT_DIR, "last"))
-        agent.close()
     print(f"trained {agent.epoch} epochs, {agent.env_steps} env steps in {agent.train_seconds:.1f} s "
           f"of training time")
     print(f"run folder: {shown}")

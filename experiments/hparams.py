@@ -1,0 +1,62 @@
+"""TensorBoard HParams summaries of a run: its hyperparameters at the start, its final metrics at the end.
+
+No experiment summary is written: TensorBoard's HParams dashboard then builds its table from the runs it
+finds (one row per run, a column per hyperparameter and per scalar tag), so several sweeps under one log
+root each keep their own columns. The final metrics are ordinary scalars under ``final/``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+from blocs.config import Config
+
+MOVING_AVERAGE_EPOCHS = 5
+"""Window of the final moving average, the same as the README's learning criterion."""
+
+FINAL_TAGS = ("final/return_moving_average", "final/return_average", "final/env_steps", "final/epochs")
+"""Scalar tags written once at the end of a run, for the HParams table."""
+
+
+def config_hparams(config: Config) -> dict:
+    """Every config field as an HParams value (bool, int, float or str); layer sizes become ``"64,64"``."""
+    values = {}
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        values[field.name] = ",".join(str(v) for v in value) if isinstance(value, tuple) else value
+    return values
+
+
+def session_start(hparams: dict, trial_id: str | None = None) -> bytes:
+    from tensorboard.plugins.hparams import summary_v2
+
+    return summary_v2.hparams_pb(hparams, trial_id=trial_id).SerializeToString()
+
+
+def session_end(status: str) -> bytes:
+    """``status``: success, failure or aborted (the proto has no aborted status: it is left unknown)."""
+    from tensorboard.plugins.hparams import api_pb2
+    from tensorboard.plugins.hparams import summary as summary_v1
+
+    code = {"success": api_pb2.STATUS_SUCCESS, "failure": api_pb2.STATUS_FAILURE,
+            "aborted": api_pb2.STATUS_UNKNOWN}[status]
+    return summary_v1.session_end_pb(code).SerializeToString()
+
+
+def final_values(rows: Sequence[dict]) -> dict:
+    """The ``FINAL_TAGS`` values of a run from its progress rows (empty if no epoch completed)."""
+    if not rows:
+        return {}
+    window = [row["return_mean"] for row in rows[-MOVING_AVERAGE_EPOCHS:]]
+    return {"final/return_moving_average": sum(window) / len(window),
+            "final/return_average": rows[-1]["return_mean"],
+            "final/env_steps": rows[-1]["env_steps"], "final/epochs": len(rows)}
+
+
+def final_metrics(rows: Sequence[dict]) -> list[bytes]:
+    """Serialized scalar Summaries of :func:`final_values`."""
+    from tensorboard.compat.proto import summary_pb2
+
+    values = [summary_pb2.Summary.Value(tag=tag, simple_value=float(value))
+              for tag, value in final_values(rows).items()]
+    return [summary_pb2.Summary(value=values).SerializeToString()] if values else []
