@@ -1,0 +1,320 @@
+"""Learning curves over seeds, with a 95% confidence band, and a summary table: ``python -m experiments.plot DIR``.
+
+Every run folder under DIR (a folder holding ``progress.csv``) belongs to the variant named by its parent
+folder relative to DIR (a sweep's ``<variant>/seed-<s>/`` layout; runs directly in DIR form one variant
+named after DIR).
+
+- The curve of a variant is the mean over its seeds of the metric, on a common x grid. With ``--x epoch``
+  the grid is the epochs themselves. With ``--x env_steps`` (each run has its own cumulative step counts)
+  it is ``GRID_POINTS`` evenly spaced points from the smallest first x to the largest last x of all runs,
+  and each run is linearly interpolated between its own epochs, never extrapolated: outside its own range
+  a run does not count, so where seeds stop early the mean is over the seeds that got there.
+- The band is the 95% Student-t interval of that mean: mean +- t(0.975, n-1) * s / sqrt(n), with s the
+  sample standard deviation (ddof 1) of the n seeds present at that x; it needs n >= 2.
+- The table, per variant: seeds; the final average (the last ``--window`` epochs of each seed, then mean
+  +- the same t half-width over seeds); and the epochs and env steps until the ``--window``-epoch moving
+  average first reaches ``--goal`` (median over all seeds, a seed that never reached it counting as later
+  than any that did, so the median is "not reached" when half the seeds or more never got there), with
+  how many seeds reached it.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from blocs.errors import UsageError
+from experiments.cli import ArgumentParser, display_path, run_main
+
+PROG = "python -m experiments.plot"
+PROGRESS_FILE = "progress.csv"
+CONFIG_FILE = "config.json"
+GRID_POINTS = 200
+WINDOW = 5
+CONFIDENCE = 0.95
+FIGURE_INCHES = (8.0, 5.0)
+DPI = 100
+"""The PNG is FIGURE_INCHES * DPI pixels: 800 x 500."""
+
+
+# --- statistics ----------------------------------------------------------------------------------------------
+def t_two_sided_probability(t: float, df: int) -> float:
+    """P(|T| < t) for Student's t with an integer ``df`` >= 1, by the closed-form finite series."""
+    theta = math.atan(t / math.sqrt(df))
+    c, s = math.cos(theta), math.sin(theta)
+    if df % 2 == 1:
+        total, term = 0.0, c
+        for k in range(1, (df - 1) // 2 + 1):  # cos + (2/3) cos^3 + (2*4)/(3*5) cos^5 ...
+            total += term
+            term *= c * c * (2 * k) / (2 * k + 1)
+        return 2.0 / math.pi * (theta + s * total)
+    total, term = 0.0, 1.0
+    for k in range(1, df // 2 + 1):  # 1 + (1/2) cos^2 + (1*3)/(2*4) cos^4 ...
+        total += term
+        term *= c * c * (2 * k - 1) / (2 * k)
+    return s * total
+
+
+def t_quantile(df: int, confidence: float = CONFIDENCE) -> float:
+    """The t such that P(|T| < t) = ``confidence`` (e.g. 12.706 for df 1, 2.262 for df 9), by bisection."""
+    low, high = 0.0, 1.0
+    while t_two_sided_probability(high, df) < confidence:
+        high *= 2.0
+    for _ in range(100):
+        mid = (low + high) / 2.0
+        if t_two_sided_probability(mid, df) < confidence:
+            low = mid
+        else:
+            high = mid
+    return (low + high) / 2.0
+
+
+def mean_and_ci(values: np.ndarray, confidence: float = CONFIDENCE):
+    """Column-wise over rows (seeds), ignoring NaN: (mean, t half-width, count). Half-width is NaN if count < 2."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 1:
+        values = values[:, None]
+    present = np.isfinite(values)
+    count = present.sum(axis=0)
+    safe = np.where(present, values, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, safe.sum(axis=0) / np.maximum(count, 1), np.nan)
+        squares = np.where(present, (values - mean) ** 2, 0.0).sum(axis=0)
+        std = np.sqrt(squares / (count - 1))
+        t = np.array([t_quantile(int(n) - 1, confidence) if n >= 2 else np.nan for n in count])
+        half = np.where(count >= 2, t * std / np.sqrt(count), np.nan)
+    return mean, half, count
+
+
+def first_epoch_reaching(values: Sequence[float], goal: float, window: int = WINDOW) -> int | None:
+    """Index of the last epoch of the first full ``window`` whose average reaches ``goal``, or None."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < window:
+        return None
+    averages = np.convolve(values, np.ones(window) / window, mode="valid")
+    hits = np.nonzero(averages >= goal)[0]
+    return int(hits[0]) + window - 1 if len(hits) else None
+
+
+def interpolate(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """``y(x)`` linearly interpolated at ``grid``; NaN outside ``[x[0], x[-1]]`` (no extrapolation)."""
+    return np.interp(grid, x, y, left=np.nan, right=np.nan)
+
+
+# --- reading runs --------------------------------------------------------------------------------------------
+class Run(NamedTuple):
+    variant: str
+    seed: int | None
+    path: str
+    columns: dict
+    """column name -> float array, one value per epoch."""
+    env_id: str | None
+
+
+def find_runs(root: str) -> tuple[list[Run], list[str]]:
+    """Every run folder under ``root`` with at least one epoch in ``progress.csv``; and the empty ones."""
+    if not os.path.isdir(root):
+        raise UsageError(f"{root!r} is not a folder; pass a sweep or experiment folder such as tb_logs/NAME")
+    runs, empty = [], []
+    top = os.path.basename(os.path.abspath(root))
+    for folder, dirs, files in os.walk(root):
+        dirs.sort()
+        if PROGRESS_FILE not in files:
+            continue
+        columns = read_progress(os.path.join(folder, PROGRESS_FILE))
+        if not columns or len(next(iter(columns.values()))) == 0:
+            empty.append(folder)
+            continue
+        parent = os.path.relpath(os.path.dirname(folder), root)
+        if os.path.abspath(folder) == os.path.abspath(root):
+            parent = "."
+        variant = top if parent == "." else parent.replace(os.sep, "/")
+        seed, env_id = None, None
+        try:
+            with open(os.path.join(folder, CONFIG_FILE), encoding="utf-8") as f:
+                config = json.load(f)
+            seed, env_id = config.get("seed"), config.get("env_id")
+        except (OSError, ValueError):
+            pass
+        runs.append(Run(variant, seed, folder, columns, env_id))
+    return runs, empty
+
+
+def read_progress(path: str) -> dict:
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    columns = {}
+    for name in rows[0]:
+        try:
+            columns[name] = np.array([float(row[name]) for row in rows])
+        except (TypeError, ValueError):
+            pass  # not a numeric column
+    return columns
+
+
+def group(runs: list[Run]) -> dict[str, list[Run]]:
+    variants: dict[str, list[Run]] = {}
+    for run in runs:
+        variants.setdefault(run.variant, []).append(run)
+    return variants
+
+
+def common_grid(runs: list[Run], x: str) -> np.ndarray:
+    if x == "epoch":
+        return np.arange(int(min(r.columns[x][0] for r in runs)), int(max(r.columns[x][-1] for r in runs)) + 1,
+                         dtype=float)
+    return np.linspace(min(r.columns[x][0] for r in runs), max(r.columns[x][-1] for r in runs), GRID_POINTS)
+
+
+def curves(runs: list[Run], metric: str, x: str, grid: np.ndarray) -> np.ndarray:
+    """[seeds, grid] matrix of the metric of each run on the grid (NaN where a run does not reach)."""
+    return np.array([interpolate(r.columns[x], r.columns[metric], grid) for r in runs])
+
+
+# --- summary -------------------------------------------------------------------------------------------------
+def summarize(variants: dict[str, list[Run]], metric: str, goal: float | None, window: int = WINDOW) -> list[dict]:
+    rows = []
+    for variant, runs in variants.items():
+        finals = np.array([r.columns[metric][-window:].mean() for r in runs])
+        mean, half, _ = mean_and_ci(finals)
+        row = {"variant": variant, "seeds": len(runs), "final_mean": float(mean[0]), "final_ci95": float(half[0])}
+        if goal is not None:
+            reached = [first_epoch_reaching(r.columns[metric], goal, window) for r in runs]
+            epochs = np.array([np.inf if e is None else e for e in reached], dtype=float)
+            steps = np.array([np.inf if e is None else r.columns["env_steps"][e] for r, e in zip(runs, reached)])
+            row.update(epochs_to_goal=float(np.median(epochs)), env_steps_to_goal=float(np.median(steps)),
+                       reached=sum(e is not None for e in reached))
+        rows.append(row)
+    return rows
+
+
+def _number(value: float, digits: int = 0) -> str:
+    if not math.isfinite(value):
+        return "not reached" if value == math.inf else "-"
+    return f"{value:,.{digits}f}" if digits else f"{value:,.0f}"
+
+
+def markdown_table(rows: list[dict], metric: str, goal: float | None, window: int = WINDOW) -> str:
+    head = ["variant", "seeds", f"{metric}, last {window} epochs (mean ± 95% CI)"]
+    if goal is not None:
+        head += [f"epochs to {goal:g} (median)", f"env steps to {goal:g} (median)", "seeds reaching it"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        ci = f" ± {row['final_ci95']:.1f}" if math.isfinite(row["final_ci95"]) else ""
+        cells = [row["variant"], str(row["seeds"]), f"{row['final_mean']:.1f}{ci}"]
+        if goal is not None:
+            cells += [_number(row["epochs_to_goal"]), _number(row["env_steps_to_goal"]),
+                      f"{row['reached']}/{row['seeds']}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(path: str, rows: list[dict], metric: str, goal: float | None, window: int = WINDOW) -> None:
+    fields = ["variant", "seeds", "metric", "window", "final_mean", "final_ci95"]
+    if goal is not None:
+        fields += ["goal", "epochs_to_goal", "env_steps_to_goal", "reached"]
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n", extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({**row, "metric": metric, "window": window, "goal": goal})
+
+
+# --- the figure ----------------------------------------------------------------------------------------------
+def draw(path: str, variants: dict[str, list[Run]], metric: str, x: str, goal: float | None, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display needed
+    import matplotlib.pyplot as plt
+
+    all_runs = [r for runs in variants.values() for r in runs]
+    grid = common_grid(all_runs, x)
+    fig, ax = plt.subplots(figsize=FIGURE_INCHES, dpi=DPI)
+    for variant, runs in variants.items():
+        mean, half, count = mean_and_ci(curves(runs, metric, x, grid))
+        line, = ax.plot(grid, mean, label=f"{variant} ({len(runs)} seeds)", linewidth=1.5)
+        ax.fill_between(grid, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+    if goal is not None:
+        ax.axhline(goal, color="grey", linestyle="--", linewidth=1, label=f"goal {goal:g}")
+    ax.set_xlabel("env steps" if x == "env_steps" else "epoch")
+    ax.set_ylabel(metric)
+    ax.set_title(f"{title}: mean over seeds, 95% t-interval band")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+# --- the command ---------------------------------------------------------------------------------------------
+def default_goal(runs: list[Run], metric: str) -> float | None:
+    """The env's own solved threshold (CartPole-v0: 195) when every run has the same env and the metric is a return."""
+    env_ids = {r.env_id for r in runs}
+    if not metric.startswith("return") or len(env_ids) != 1 or None in env_ids:
+        return None
+    import gymnasium as gym
+
+    try:
+        return gym.spec(env_ids.pop().split(":")[-1]).reward_threshold
+    except Exception:  # not registered here: no default goal
+        return None
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description="Plot learning curves over seeds with a 95%% confidence band and "
+                                              "write a summary table (markdown and CSV).")
+    p.add_argument("dir", metavar="DIR", help="sweep or experiment folder: every progress.csv below it is read")
+    p.add_argument("--metric", default="return_mean", metavar="COLUMN",
+                   help="progress.csv column to plot (default: return_mean)")
+    p.add_argument("--x", default="env_steps", choices=("env_steps", "epoch"), help="x axis (default: env_steps)")
+    p.add_argument("--goal", type=float, metavar="Y",
+                   help="threshold of the moving average for the to-goal columns (default: the env's solved "
+                        "threshold if it has one, e.g. 195 on CartPole-v0)")
+    p.add_argument("--window", type=int, default=WINDOW, metavar="N",
+                   help=f"epochs of the final and to-goal moving averages (default: {WINDOW})")
+    p.add_argument("--out", metavar="FILE.png",
+                   help="the figure; the tables go beside it as FILE.md and FILE.csv (default: DIR/METRIC.png)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.window < 1:
+        raise UsageError(f"invalid --window {args.window}: must be >= 1")
+    out = args.out or os.path.join(args.dir, f"{args.metric}.png")
+    if not out.lower().endswith(".png"):
+        raise UsageError(f"--out {out!r}: the figure is a PNG; give a file name ending in .png")
+    runs, empty = find_runs(args.dir)
+    if not runs:
+        raise UsageError(f"no run with a non-empty {PROGRESS_FILE} under {args.dir!r}")
+    numeric = sorted(set.intersection(*(set(r.columns) for r in runs)))
+    if args.metric not in numeric:
+        raise UsageError(f"--metric {args.metric!r} is not a numeric column of every progress.csv; "
+                         f"choose one of {', '.join(numeric)}")
+    goal = args.goal if args.goal is not None else default_goal(runs, args.metric)
+    variants = group(runs)
+    rows = summarize(variants, args.metric, goal, args.window)
+    stem = out[:-4]
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    table = markdown_table(rows, args.metric, goal, args.window)
+    draw(out, variants, args.metric, args.x, goal, os.path.basename(os.path.abspath(args.dir)))
+    with open(stem + ".md", "w", encoding="utf-8") as f:
+        f.write(table)
+    write_csv(stem + ".csv", rows, args.metric, goal, args.window)
+    print(table, end="")
+    if empty:
+        print(f"left out {len(empty)} run(s) without a completed epoch: "
+              f"{', '.join(display_path(p) for p in empty)}")
+    print(f"wrote {display_path(out)}, {display_path(stem + '.md')}, {display_path(stem + '.csv')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main, prog=PROG))
