@@ -1,0 +1,225 @@
+"""``python -m experiments.sweep`` as a user runs it: a local grid x seeds, a failing run, Ray, Ctrl-C, HParams."""
+import csv
+import glob
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from blocs.config import Config
+from blocs.errors import UsageError
+from experiments.runs import CONFIG_FILE, PROGRESS_FILE
+from experiments.sweep import parse_grid, parse_seeds
+from tests.helpers import ROOT, run_module
+
+SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
+TIMING_COLUMNS = {"seconds", "time_sampling", "time_weights", "time_update"}
+
+
+def progress(run_dir):
+    with open(os.path.join(run_dir, PROGRESS_FILE), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def without_timing(rows):
+    return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows]
+
+
+def assert_complete_run(run_dir, epochs):
+    names = os.listdir(run_dir)
+    assert {CONFIG_FILE, PROGRESS_FILE, "checkpoints", "console.log"} <= set(names), names
+    assert any(name.startswith("events.out.tfevents") for name in names)
+    assert [row["epoch"] for row in progress(run_dir)] == [str(e) for e in range(epochs)]
+    assert os.path.exists(os.path.join(run_dir, "checkpoints", "last.index"))
+
+
+# --- parsing -------------------------------------------------------------------------------------------------
+def test_seeds_by_hand():
+    assert parse_seeds("0-3") == (0, 1, 2, 3)
+    assert parse_seeds("5,0-2,1") == (5, 0, 1, 2)
+    for bad in ("3-1", "x", "-1", ""):
+        with pytest.raises(UsageError):
+            parse_seeds(bad)
+
+
+def test_grid_values_take_the_field_types():
+    grid = parse_grid(["lr=0.01,0.02", "hidden=32,64x64", "reward_to_go=false,1", "--batch-size=100"])
+    assert grid == [("lr", [("0.01", 0.01), ("0.02", 0.02)]),
+                    ("hidden_sizes", [("32", (32,)), ("64x64", (64, 64))]),
+                    ("reward_to_go", [("false", False), ("1", True)]),
+                    ("batch_size", [("100", 100)])]
+    for bad, message in ((["seed=1,2"], "--seeds"), (["nope=1"], "unknown config field"),
+                         (["full-return=true"], "unknown config field"), (["lr=fast"], "bad value"),
+                         (["lr"], "expected key=value"), (["lr=1", "lr=2"], "given twice"),
+                         (["env=a/b"], "cannot contain '/'"), (["reward_to_go=maybe"], "expected true or false")):
+        with pytest.raises(UsageError, match=message):
+            parse_grid(bad)
+
+
+# --- a local sweep -------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    logdir = tmp_path_factory.mktemp("sweeps")
+    result = run_module("experiments.sweep", *SMALL, "--seeds", "0-1", "--grid", "lr=0.01,0.02",
+                        "--logdir", str(logdir), "--name", "grid", "--workers", "2")
+    return logdir / "grid", result
+
+
+def test_local_sweep_writes_one_complete_run_folder_per_run(local_sweep):
+    root, result = local_sweep
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert sorted(os.listdir(root)) == ["lr=0.01", "lr=0.02", "sweep.json"]
+    for lr in ("0.01", "0.02"):
+        assert sorted(os.listdir(root / f"lr={lr}")) == ["seed-0", "seed-1"]
+        for seed in (0, 1):
+            run_dir = root / f"lr={lr}" / f"seed-{seed}"
+            assert_complete_run(run_dir, epochs=2)
+            config = Config.from_json((run_dir / CONFIG_FILE).read_text())
+            assert (config.lr, config.seed, config.epochs, config.batch_size, config.name) == \
+                (float(lr), seed, 2, 200, "grid")
+    sweep = json.loads((root / "sweep.json").read_text())
+    assert sweep["variants"] == ["lr=0.01", "lr=0.02"] and sweep["seeds"] == [0, 1]
+    out = result.stdout
+    assert out.count("done ") == 4 and "[4/4]" in out
+    assert "sweep finished: 4 done, 0 running, 0 failed of 4" in out
+    assert "Traceback" not in result.stderr
+
+
+def test_a_sweep_run_is_the_same_as_a_training_run(local_sweep, tmp_path):
+    root, _ = local_sweep
+    result = run_module("experiments.train", *SMALL, "--seed", "1", "--lr", "0.02", "--logdir", str(tmp_path),
+                        "--run-name", "r")
+    assert result.returncode == 0, result.stderr
+    assert without_timing(progress(tmp_path / "essay-cartpole" / "r")) == \
+        without_timing(progress(root / "lr=0.02" / "seed-1"))
+
+
+def test_the_summary_of_the_sweep_matches_its_runs(local_sweep, tmp_path):
+    root, _ = local_sweep
+    out = tmp_path / "summary.png"
+    result = run_module("experiments.plot", str(root), "--goal", "1000", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    with open(tmp_path / "summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["variant"] for row in rows] == ["lr=0.01", "lr=0.02"]
+    for row in rows:
+        finals = [sum(float(r["return_mean"]) for r in progress(root / row["variant"] / f"seed-{s}")) / 2
+                  for s in (0, 1)]
+        assert row["seeds"] == "2" and row["reached"] == "0"
+        assert float(row["final_mean"]) == pytest.approx(sum(finals) / 2)
+        assert row["epochs_to_goal"] == "inf"
+
+
+def test_hparams_summaries_are_in_each_run_event_file(local_sweep):
+    from tensorboard.plugins.hparams import api_pb2, metadata
+
+    from blocs.tf1 import tf1
+
+    root, _ = local_sweep
+    run_dir = root / "lr=0.02" / "seed-1"
+    (path,) = glob.glob(str(run_dir / "events.out.tfevents.*"))
+    values = {}
+    for event in tf1.train.summary_iterator(path):
+        for value in event.summary.value:
+            values[value.tag] = value
+    start = values[metadata.SESSION_START_INFO_TAG]
+    assert start.metadata.plugin_data.plugin_name == metadata.PLUGIN_NAME
+    info = metadata.parse_session_start_info_plugin_data(start.metadata.plugin_data.content)
+    assert info.hparams["lr"].number_value == pytest.approx(0.02)
+    assert info.hparams["seed"].number_value == 1
+    assert info.hparams["variant"].string_value == "lr=0.02"
+    assert info.hparams["hidden_sizes"].string_value == "64"
+    end = metadata.parse_session_end_info_plugin_data(
+        values[metadata.SESSION_END_INFO_TAG].metadata.plugin_data.content)
+    assert end.status == api_pb2.STATUS_SUCCESS
+    rows = progress(run_dir)
+    assert values["final/return_average"].simple_value == pytest.approx(float(rows[-1]["return_mean"]))
+    assert values["final/return_moving_average"].simple_value == \
+        pytest.approx(sum(float(r["return_mean"]) for r in rows) / len(rows))
+    assert values["final/env_steps"].simple_value == float(rows[-1]["env_steps"])
+
+
+def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
+    result = run_module("experiments.sweep", *SMALL, "--seeds", "3", "--grid", "env=CartPole-v9,CartPole-v0",
+                        "--logdir", str(tmp_path), "--name", "fails")
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert_complete_run(tmp_path / "fails" / "env_id=CartPole-v0" / "seed-3", epochs=2)
+    failed = tmp_path / "fails" / "env_id=CartPole-v9" / "seed-3"
+    assert not (failed / PROGRESS_FILE).exists()
+    assert "unknown env id 'CartPole-v9'" in (failed / "console.log").read_text()  # the traceback is kept
+    assert "FAILED env_id=CartPole-v9/seed-3: unknown env id 'CartPole-v9'" in result.stderr
+    assert "1 done, 0 running, 1 failed of 2" in result.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--grid", "seed=1,2"), "seed cannot be swept; give the seeds with --seeds"),
+    (("--grid", "lr=0,0.1"), "invalid lr=0.0: must be > 0"),
+    (("--grid", "colour=red"), "unknown config field 'colour'"),
+    (("--seeds", "4-2"), "--seeds '4-2'"),
+    (("--workers", "0"), "invalid --workers 0"),
+    (("--ray-address", "127.0.0.1:1"), "--ray-address needs --backend ray"),
+    (("--backend", "slurm"), "invalid choice"),
+    (("--config", "nope"), "unknown preset 'nope'"),
+])
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
+    logdir = tmp_path / "logs"
+    result = run_module("experiments.sweep", *SMALL, *args, "--logdir", str(logdir))
+    assert result.returncode == 2, (result.returncode, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert not logdir.exists()
+
+
+def test_an_existing_sweep_folder_is_never_reused(tmp_path):
+    (tmp_path / "taken").mkdir()
+    result = run_module("experiments.sweep", *SMALL, "--logdir", str(tmp_path), "--name", "taken")
+    assert result.returncode == 2 and "exists already; choose another --name" in result.stderr
+    assert os.listdir(tmp_path / "taken") == []
+
+
+def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
+    args = [sys.executable, "-m", "experiments.sweep", "--epochs", "500", "--batch-size", "200", "--num-envs",
+            "4", "--seeds", "0-2", "--workers", "2", "--logdir", str(tmp_path), "--name", "stop"]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        first = tmp_path / "stop" / "base" / "seed-0" / PROGRESS_FILE
+        while not (first.exists() and len(first.read_text().splitlines()) >= 3):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no epoch completed in time"
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)  # to the sweep only: it passes the interrupt on to its runs
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, (out, err)
+    assert "interrupted: no new runs" in err and "Traceback" not in err
+    run = tmp_path / "stop" / "base" / "seed-0"
+    rows = progress(run)
+    assert 2 <= len(rows) < 500
+    assert os.path.exists(run / "checkpoints" / "last.index")
+    assert not (tmp_path / "stop" / "base" / "seed-2").exists()  # never started
+    assert "not run (1): base/seed-2" in out
+
+
+# --- Ray -----------------------------------------------------------------------------------------------------
+def test_ray_backend_gives_the_same_layout_and_numbers_as_local(local_sweep, tmp_path):
+    pytest.importorskip("ray.tune")
+    root, _ = local_sweep
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    result = run_module("experiments.sweep", *SMALL, "--seeds", "0-1", "--grid", "lr=0.01", "--backend", "ray",
+                        "--workers", "2", "--logdir", str(tmp_path), "--name", "grid", env=env, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert sorted(os.listdir(tmp_path / "grid")) == ["lr=0.01", "sweep.json"]
+    assert sorted(os.listdir(tmp_path / "grid" / "lr=0.01")) == ["seed-0", "seed-1"]
+    for seed in (0, 1):
+        ray_run = tmp_path / "grid" / "lr=0.01" / f"seed-{seed}"
+        assert_complete_run(ray_run, epochs=2)
+        assert without_timing(progress(ray_run)) == without_timing(progress(root / "lr=0.01" / f"seed-{seed}"))
+    assert "sweep finished: 2 done, 0 running, 0 failed of 2" in result.stdout
