@@ -8,7 +8,8 @@ named after DIR).
   the grid is the epochs themselves. With ``--x env_steps`` (each run has its own cumulative step counts)
   it is ``GRID_POINTS`` evenly spaced points from the smallest first x to the largest last x of all runs,
   and each run is linearly interpolated between its own epochs, never extrapolated: outside its own range
-  a run does not count, so where seeds stop early the mean is over the seeds that got there.
+  a run does not count, so where seeds stop early the mean is over the seeds that got there, and the
+  curve is drawn only where at least half of the variant's seeds are (``MIN_SEED_FRACTION``).
 - The band is the 95% Student-t interval of that mean: mean +- t(0.975, n-1) * s / sqrt(n), with s the
   sample standard deviation (ddof 1) of the n seeds present at that x; it needs n >= 2.
 - The table, per variant: seeds; the final average (the last ``--window`` epochs of each seed, then mean
@@ -35,6 +36,8 @@ PROG = "python -m experiments.plot"
 PROGRESS_FILE = "progress.csv"
 CONFIG_FILE = "config.json"
 GRID_POINTS = 200
+MIN_SEED_FRACTION = 0.5
+"""A variant's curve is drawn where at least this fraction of its seeds have data."""
 WINDOW = 5
 CONFIDENCE = 0.95
 FIGURE_INCHES = (8.0, 5.0)
@@ -239,6 +242,8 @@ def draw(path: str, variants: dict[str, list[Run]], metric: str, x: str, goal: f
     fig, ax = plt.subplots(figsize=FIGURE_INCHES, dpi=DPI)
     for variant, runs in variants.items():
         mean, half, count = mean_and_ci(curves(runs, metric, x, grid))
+        thin = count < max(1, math.ceil(MIN_SEED_FRACTION * len(runs)))
+        mean, half = np.where(thin, np.nan, mean), np.where(thin, np.nan, half)
         line, = ax.plot(grid, mean, label=f"{variant} ({len(runs)} seeds)", linewidth=1.5)
         ax.fill_between(grid, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
     if goal is not None:

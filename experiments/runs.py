@@ -83,14 +83,15 @@ def build_agent(config: Config):
 
 
 def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = True,
-                    hparams: dict | None = None) -> RunOutcome:
+                    hparams: dict | None = None, trial_id: str | None = None) -> RunOutcome:
     """One complete run of ``agent`` into the existing folder ``run_dir``, with every file of the contract.
 
     Writes ``config.json``, then trains with the console table (on ``stream``), ``progress.csv`` and the
     event file; Ctrl-C stops it after the epoch in progress is dropped, and the completed epochs are kept.
     The checkpoint of the last completed epoch is saved and the agent closed in every case. ``hparams``
     (name -> bool/int/float/str) adds TensorBoard HParams summaries: the values at the start, the final
-    metrics at the end. Other exceptions propagate after the same clean-up.
+    metrics at the end, grouped in the HParams table under ``trial_id`` (unique per run; by default one
+    derived from the values). Other exceptions propagate after the same clean-up.
     """
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
@@ -103,7 +104,7 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     loggers.append(lambda row, summaries=(): rows.append(row))
     if hparams is not None:
         from experiments import hparams as hp
-        board.writer.add_summary(hp.session_start(hparams, trial_id=os.path.basename(run_dir)))
+        board.writer.add_summary(hp.session_start(hparams, trial_id=trial_id))
     interrupted = False
     status = "failure"
     try:

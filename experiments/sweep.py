@@ -175,7 +175,7 @@ def execute(spec: RunSpec) -> dict:
 
             agent = runs.build_agent(Config.from_dict(spec.config))
             outcome = runs.train_in_folder(agent, spec.run_dir, stream=sys.stdout, progress_bar=False,
-                                           hparams=spec.hparams)
+                                           hparams=spec.hparams, trial_id=spec.key)
             final = hparams.final_values(outcome.rows)
             result.update(status="interrupted" if outcome.interrupted else "done", epochs=outcome.epochs,
                           env_steps=outcome.env_steps, train_seconds=outcome.train_seconds,

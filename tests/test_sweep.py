@@ -133,6 +133,7 @@ def test_hparams_summaries_are_in_each_run_event_file(local_sweep):
     assert info.hparams["seed"].number_value == 1
     assert info.hparams["variant"].string_value == "lr=0.02"
     assert info.hparams["hidden_sizes"].string_value == "64"
+    assert info.group_name == "lr=0.02/seed-1"  # one row per run in the HParams table
     end = metadata.parse_session_end_info_plugin_data(
         values[metadata.SESSION_END_INFO_TAG].metadata.plugin_data.content)
     assert end.status == api_pb2.STATUS_SUCCESS
@@ -183,7 +184,7 @@ def test_an_existing_sweep_folder_is_never_reused(tmp_path):
 
 def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     args = [sys.executable, "-m", "experiments.sweep", "--epochs", "500", "--batch-size", "200", "--num-envs",
-            "4", "--seeds", "0-2", "--workers", "2", "--logdir", str(tmp_path), "--name", "stop"]
+            "4", "--seeds", "0-1", "--workers", "1", "--logdir", str(tmp_path), "--name", "stop"]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 240
@@ -204,8 +205,9 @@ def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     rows = progress(run)
     assert 2 <= len(rows) < 500
     assert os.path.exists(run / "checkpoints" / "last.index")
-    assert not (tmp_path / "stop" / "base" / "seed-2").exists()  # never started
-    assert "not run (1): base/seed-2" in out
+    assert not (tmp_path / "stop" / "base" / "seed-1").exists()  # never started
+    assert "not run (1): base/seed-1" in out
+    assert "interrupted (1), completed epochs kept: base/seed-0" in out
 
 
 # --- Ray -----------------------------------------------------------------------------------------------------
