@@ -385,6 +385,15 @@ def run_ray(specs: list[RunSpec], workers: int | None, address: str | None, prog
     return len(progress.results) == len(specs)
 
 
+def _has_ray_tune() -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("ray.tune") is not None
+    except ImportError:  # no ray at all
+        return False
+
+
 def _ray_trial(config: dict, specs: list[RunSpec]) -> dict:
     return {"run_result": execute(specs[config["index"]])}
 
@@ -419,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
         raise UsageError(f"invalid --workers {args.workers}: must be >= 1")
     if args.ray_address and args.backend != "ray":
         raise UsageError("--ray-address needs --backend ray")
+    if args.backend == "ray" and not _has_ray_tune():
+        raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'")
     name = args.name or f"{args.config}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     root = os.path.abspath(os.path.join(args.logdir, name))
     specs = expand(base, grid, seeds, root, name)  # every config validated before anything is written
@@ -461,7 +472,7 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
     if interrupted:
         print(f"interrupted ({len(interrupted)}), completed epochs kept: {', '.join(interrupted)}")
     if missing:
-        print(f"not run ({len(missing)}): {', '.join(missing)}")
+        print(f"not finished ({len(missing)}; never started, or stopped by Ray): {', '.join(missing)}")
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
     if len(failed) < len(results):

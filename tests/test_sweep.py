@@ -206,7 +206,7 @@ def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     assert 2 <= len(rows) < 500
     assert os.path.exists(run / "checkpoints" / "last.index")
     assert not (tmp_path / "stop" / "base" / "seed-1").exists()  # never started
-    assert "not run (1): base/seed-1" in out
+    assert "not finished (1; never started, or stopped by Ray): base/seed-1" in out
     assert "interrupted (1), completed epochs kept: base/seed-0" in out
 
 
