@@ -26,9 +26,13 @@ setup(
         "ray": [
             "ray[tune]>=2.9",
         ],
+        # Environments beyond classic control, named after gymnasium's own extras.
+        "box2d": ["gymnasium[box2d]>=1.0,<2"],
+        "mujoco": ["gymnasium[mujoco]>=1.0,<2"],
         "dev": [
             "pytest>=7",
             "ray[tune]>=2.9",
+            "gymnasium[box2d,mujoco]>=1.0,<2",
         ],
     },
 )

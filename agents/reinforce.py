@@ -12,11 +12,13 @@ from blocs import returns
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
 from blocs.config import Config
-from blocs.envs import check_spaces, make_vector_env
+from blocs.envs import check_spaces, is_discrete, make_vector_env
 from blocs.loss import pseudo_loss
 from blocs.optimizer import adam_train_op
+from blocs.normalizer import observation_normalizer
 from blocs.placeholders import make_inputs
-from blocs.policy import categorical_policy, mode_action, sample_action
+from blocs.policy import (categorical_policy, gaussian_mode_action, gaussian_policy, mode_action,
+                          sample_action, sample_gaussian_action)
 from blocs.summaries import GRAPH_SCALARS, build_summaries
 from blocs.tf1 import tf, tf1
 
@@ -41,10 +43,20 @@ class ReinforceAgent:
         with self.graph.as_default():
             tf1.set_random_seed(config.seed)
             self.inputs = make_inputs(obs_space, act_space)
-            self.policy = categorical_policy(self.inputs.obs, self.inputs.act, int(act_space.n),
-                                             config.hidden_sizes, config.activation)
-            self.action = sample_action(self.policy.logits, self.inputs.sample_seed)
-            self.mode = mode_action(self.policy.logits)
+            self.normalizer = (observation_normalizer(self.inputs.obs, self.inputs.mask)
+                               if config.normalize_obs else None)
+            policy_obs = self.normalizer.normalized if self.normalizer else self.inputs.obs
+            self.discrete = is_discrete(act_space)
+            if self.discrete:
+                self.policy = categorical_policy(policy_obs, self.inputs.act, int(act_space.n),
+                                                 config.hidden_sizes, config.activation)
+                self.action = sample_action(self.policy.logits, self.inputs.sample_seed)
+                self.mode = mode_action(self.policy.logits)
+            else:
+                self.policy = gaussian_policy(policy_obs, self.inputs.act, int(act_space.shape[0]),
+                                              config.hidden_sizes, config.activation, config.log_std_init)
+                self.action = sample_gaussian_action(self.policy.mean, self.policy.log_std, self.inputs.sample_seed)
+                self.mode = gaussian_mode_action(self.policy.mean)
             self.loss = pseudo_loss(self.policy.logp, self.inputs.q_values, self.inputs.mask,
                                     self.policy.entropy, check_numerics=config.check_numerics)
             self.optimizer = adam_train_op(self.loss.total, self.policy.variables, config.lr)
@@ -66,6 +78,8 @@ class ReinforceAgent:
             self.session, update_feeds,
             {**update_fetches, **({"histograms": self.summaries.histograms} if histograms else {})},
             targets=[self.optimizer.train_op]) for histograms in (False, True)}
+        self._normalize = (SessionCallable(self.session, [self.inputs.obs, self.inputs.mask], {},
+                                           targets=[self.normalizer.update]) if self.normalizer else None)
         self._sample_calls = 0
         self.collector = Collector(self.env, seed=config.seed)
         self.epoch = 0
@@ -77,13 +91,15 @@ class ReinforceAgent:
         """One action per row of ``obs_batch`` [n, obs_dim], sampled in the graph with one ``sess.run``."""
         seed = np.array([self.config.seed, self._sample_calls], np.int64)
         self._sample_calls += 1
-        return self._sample(obs_batch[:, None, :], seed)[0][:, 0]
+        # The C++ callable wants the placeholder's dtype; some envs (MuJoCo) return float64 observations.
+        return self._sample(np.asarray(obs_batch, np.float32)[:, None, :], seed)[0][:, 0]
 
     def act_deterministic(self, obs_batch: np.ndarray) -> np.ndarray:
         """The most probable action per row."""
-        return self.session.run(self.mode, {self.inputs.obs: obs_batch[:, None, :]})[:, 0]
+        return self.session.run(self.mode, {self.inputs.obs: np.asarray(obs_batch, np.float32)[:, None, :]})[:, 0]
 
     def action_probabilities(self, obs_batch: np.ndarray) -> np.ndarray:
+        """Discrete actions only: pi(a|s) per row, [n, num_actions]."""
         logits = self.session.run(self.policy.logits, {self.inputs.obs: obs_batch[:, None, :]})[:, 0]
         z = np.exp(logits - logits.max(axis=1, keepdims=True))
         return z / z.sum(axis=1, keepdims=True)
@@ -110,6 +126,8 @@ class ReinforceAgent:
         fed = batch_scalars(batch, sample_seconds)
         feed.update({self.summaries.fed[tag]: np.float32(value) for tag, value in fed.items()})
         out = self._update[histograms].run(feed)
+        if self._normalize is not None:  # after the step: the batch was sampled with the old statistics
+            self._normalize(batch.obs, batch.mask)
         summaries = [out["scalars"]] + ([out["histograms"]] if histograms else [])
         return {"loss": float(out["loss"]), "entropy": float(out["entropy"]),
                 "grad_norm": float(out["grad_norm"]), "summaries": summaries}

@@ -16,7 +16,7 @@ class PaddedBatch:
     obs: np.ndarray
     """[N, T, obs_dim] float32: s_t, the observation the action a_t was chosen from."""
     act: np.ndarray
-    """[N, T] int32: a_t."""
+    """[N, T] int32 (Discrete) or [N, T, act_dim] float32 (Box, the raw sample before clipping): a_t."""
     rew: np.ndarray
     """[N, T] float64: r_{t+1}, the reward that followed a_t."""
     mask: np.ndarray
@@ -45,8 +45,10 @@ class PaddedBatch:
     def check(self) -> None:
         """Shape/dtype/padding contract, with messages that say what was expected and what came."""
         n, t = self.mask.shape
+        act_dtype = np.int32 if self.act.ndim == 2 else np.float32
+        assert self.act.ndim in (2, 3), f"PaddedBatch.act: expected [N, T] or [N, T, act_dim], got {self.act.shape}"
         for name, arr, shape, dtype in (
-                ("obs", self.obs, (n, t), np.float32), ("act", self.act, (n, t), np.int32),
+                ("obs", self.obs, (n, t), np.float32), ("act", self.act, (n, t), act_dtype),
                 ("rew", self.rew, (n, t), np.float64), ("mask", self.mask, (n, t), np.float32),
                 ("lengths", self.lengths, (n,), np.int64), ("returns", self.returns, (n,), np.float64)):
             assert arr.shape[:len(shape)] == shape, f"PaddedBatch.{name}: expected leading shape {shape}, got {arr.shape}"
@@ -57,13 +59,14 @@ class PaddedBatch:
         assert not np.any(self.rew[self.mask == 0]), "PaddedBatch.rew: padding must be zero"
 
 
-def pad_trajectories(trajectories, obs_dim: int, vector_steps: int = 0, idle_steps: int = 0) -> PaddedBatch:
-    """Pack a list of ``(obs[L, obs_dim], act[L], rew[L], terminated, truncated)`` into a PaddedBatch."""
+def pad_trajectories(trajectories, obs_dim: int, vector_steps: int = 0, idle_steps: int = 0,
+                     act_shape: tuple = (), act_dtype=np.int32) -> PaddedBatch:
+    """Pack a list of ``(obs[L, obs_dim], act[L, *act_shape], rew[L], terminated, truncated)`` into a PaddedBatch."""
     n = len(trajectories)
     lengths = np.array([len(tr[1]) for tr in trajectories], dtype=np.int64)
     t_max = int(lengths.max()) if n else 0
     obs = np.zeros((n, t_max, obs_dim), np.float32)
-    act = np.zeros((n, t_max), np.int32)
+    act = np.zeros((n, t_max) + tuple(act_shape), act_dtype)
     rew = np.zeros((n, t_max), np.float64)
     for i, (o, a, r, _, _) in enumerate(trajectories):
         length = lengths[i]

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from blocs.batch import PaddedBatch, pad_trajectories
-from blocs.envs import observation_dim
+from blocs.envs import action_dtype, action_shape, observation_dim
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -26,7 +26,9 @@ class Collector:
     - s_t is stored with the a_t chosen from it and the reward r_{t+1} that followed;
     - the step after an episode end (next-step autoreset: action ignored, reward 0) is never data;
     - a trajectory starts only at a reset observation, and only while the steps completed plus the steps
-      in progress are below ``batch_size``; every started trajectory runs to its end and is used.
+      in progress are below ``batch_size``; every started trajectory runs to its end and is used;
+    - for a Box action space the stored action is the raw sample the log-prob is computed on; only the
+      copy handed to the env is clipped to the action bounds.
     """
 
     def __init__(self, env: gym.vector.VectorEnv, seed: int | None = None):
@@ -36,7 +38,9 @@ class Collector:
         self._seed = seed
         cap = INITIAL_CAPACITY
         self._obs = np.zeros((self.num_envs, cap, self.obs_dim), np.float32)
-        self._act = np.zeros((self.num_envs, cap), np.int32)
+        space = env.single_action_space
+        self._act = np.zeros((self.num_envs, cap) + action_shape(space), action_dtype(space))
+        self._bounds = (space.low, space.high) if isinstance(space, gym.spaces.Box) else None
         self._rew = np.zeros((self.num_envs, cap), np.float64)
         self.total_vector_steps = 0
 
@@ -70,7 +74,7 @@ class Collector:
             ti = t[idx]
             self._obs[idx, ti] = obs[idx]
             self._act[idx, ti] = actions[idx]
-            obs, rew, terminated, truncated, _ = self.env.step(actions)
+            obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
             vector_steps += 1
             self._rew[idx, ti] = rew[idx]
             t[idx] += 1
@@ -90,4 +94,11 @@ class Collector:
                 recording[restart] = True
                 t[restart] = 0
         self.total_vector_steps += vector_steps
-        return pad_trajectories(completed, self.obs_dim, vector_steps=vector_steps, idle_steps=idle_steps)
+        return pad_trajectories(completed, self.obs_dim, vector_steps=vector_steps, idle_steps=idle_steps,
+                                act_shape=self._act.shape[2:], act_dtype=self._act.dtype)
+
+    def to_env(self, actions: np.ndarray) -> np.ndarray:
+        """The actions as the env gets them: Box actions clipped to the bounds (a copy), Discrete as they are."""
+        if self._bounds is None:
+            return actions
+        return np.clip(actions, *self._bounds)

@@ -37,6 +37,10 @@ class Config:
     """Hidden-layer activation: one of tanh, relu, elu, sigmoid, identity."""
     reward_to_go: bool = True
     """Weight log pi(a_t|s_t) by the reward-to-go (True) or by the full trajectory return (False)."""
+    log_std_init: float = -0.5
+    """Initial log standard deviation of the Gaussian policy (Box actions only); finite."""
+    normalize_obs: bool = False
+    """Feed the policy observations normalised by a running mean/std (kept in the checkpoint)."""
     histogram_every: int = 10
     """Write the histogram summaries every this many epochs (and on the last); >= 1."""
     check_numerics: bool = True
@@ -60,6 +64,7 @@ class Config:
         _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
                  "at least one layer, each >= 1")
         _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
+        _require(self, "log_std_init", math.isfinite(self.log_std_init), "finite")
         _require(self, "histogram_every", self.histogram_every >= 1, ">= 1")
         _require(self, "tf_threads", self.tf_threads >= 1, ">= 1")
 

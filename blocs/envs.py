@@ -41,7 +41,7 @@ def _make(maker, name: str, *args, **kwargs):
         try:
             return maker(name, *args, **kwargs)
         except gym.error.DependencyNotInstalled as exc:
-            raise UsageError(f"env {name!r} needs an extra package: {exc}") from None
+            raise UsageError(missing_extra_message(name, exc)) from None
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:
@@ -65,16 +65,49 @@ def make_vector_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
 
 
 def check_spaces(observation_space: gym.Space, action_space: gym.Space, env_id: str = "env") -> None:
-    """Refuse spaces this agent does not handle yet, naming the space."""
-    if not isinstance(action_space, gym.spaces.Discrete):
-        raise UsageError(f"{env_id}: action space {action_space} is not supported yet; "
-                         f"this agent handles Discrete action spaces")
+    """Refuse spaces this agent does not handle, naming the space: it handles Discrete and 1-D Box actions."""
+    if isinstance(action_space, gym.spaces.Discrete):
+        if action_space.start != 0:
+            raise UsageError(f"{env_id}: Discrete action space starting at {action_space.start} is not supported; "
+                             f"actions must start at 0")
+    elif isinstance(action_space, gym.spaces.Box):
+        if len(action_space.shape) != 1:
+            raise UsageError(f"{env_id}: action space {action_space} is not supported; Box actions must be 1-D "
+                             f"(shape (act_dim,)), got shape {action_space.shape}")
+    else:
+        raise UsageError(f"{env_id}: action space {action_space} ({type(action_space).__name__}) is not "
+                         f"supported; this agent handles Discrete and 1-D Box action spaces")
     if not (isinstance(observation_space, gym.spaces.Box) and len(observation_space.shape) == 1):
         raise UsageError(f"{env_id}: observation space {observation_space} is not supported; "
                          f"this agent handles 1-D Box observations")
-    if action_space.start != 0:
-        raise UsageError(f"{env_id}: Discrete action space starting at {action_space.start} is not supported; "
-                         f"actions must start at 0")
+
+
+EXTRAS = {"gymnasium.envs.box2d": "box2d", "gymnasium.envs.mujoco": "mujoco"}
+"""Entry-point module prefix -> the extra of this package that installs what those envs need."""
+
+
+def missing_extra_message(env_id: str, exc: Exception) -> str:
+    """What to install when ``gym.make`` reports a missing dependency: the extra and the pip command."""
+    entry_point = str(gym.spec(env_id).entry_point)
+    for prefix, extra in EXTRAS.items():
+        if entry_point.startswith(prefix):
+            return (f"env {env_id!r} needs the {extra!r} extra, which is not installed: "
+                    f"pip install 'reinforce-blocs[{extra}]' (or pip install -e '.[{extra}]' in a checkout)")
+    return f"env {env_id!r} needs a package that is not installed: {exc}"
+
+
+def is_discrete(action_space: gym.Space) -> bool:
+    return isinstance(action_space, gym.spaces.Discrete)
+
+
+def action_shape(action_space: gym.Space) -> tuple[int, ...]:
+    """Per-step shape of an action: () for Discrete, (act_dim,) for a 1-D Box."""
+    return () if is_discrete(action_space) else tuple(int(d) for d in action_space.shape)
+
+
+def action_dtype(action_space: gym.Space) -> type:
+    """int32 for Discrete (an index), float32 for Box (the raw sample, before any clipping)."""
+    return np.int32 if is_discrete(action_space) else np.float32
 
 
 def observation_dim(space: gym.spaces.Box) -> int:

@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 
 from blocs.batch import PaddedBatch
-from blocs.envs import observation_dim
+from blocs.envs import action_shape, is_discrete, observation_dim
 from blocs.tf1 import tf, tf1
 
 
@@ -17,7 +17,7 @@ class Inputs(NamedTuple):
     obs: tf.Tensor
     """[N, T, obs_dim] float32."""
     act: tf.Tensor
-    """[N, T] int32."""
+    """[N, T] int32 for Discrete actions, [N, T, act_dim] float32 for 1-D Box actions."""
     q_values: tf.Tensor
     """[N, T] float32: the weight of each log-probability (reward-to-go, return, minus a baseline)."""
     mask: tf.Tensor
@@ -29,12 +29,13 @@ class Inputs(NamedTuple):
         return {self.obs: batch.obs, self.act: batch.act, self.q_values: weights, self.mask: batch.mask}
 
 
-def make_inputs(observation_space: gym.spaces.Box, action_space: gym.spaces.Discrete) -> Inputs:
-    """Placeholders shaped from the single-env spaces of a vector env."""
+def make_inputs(observation_space: gym.spaces.Box, action_space: gym.Space) -> Inputs:
+    """Placeholders shaped from the single-env spaces of a vector env (Discrete or 1-D Box actions)."""
+    act_dtype = tf.int32 if is_discrete(action_space) else tf.float32
     with tf1.name_scope("inputs"):
         return Inputs(
             obs=tf1.placeholder(tf.float32, [None, None, observation_dim(observation_space)], name="obs"),
-            act=tf1.placeholder(tf.int32, [None, None], name="act"),
+            act=tf1.placeholder(act_dtype, [None, None, *action_shape(action_space)], name="act"),
             q_values=tf1.placeholder(tf.float32, [None, None], name="q_values"),
             mask=tf1.placeholder(tf.float32, [None, None], name="mask"),
             sample_seed=tf1.placeholder(tf.int64, [2], name="sample_seed"),

@@ -1,6 +1,11 @@
-"""Categorical policy head: logits from an MLP, in-graph sampling, log-prob of fed actions, entropy."""
+"""Policy heads: categorical (Discrete actions) and diagonal Gaussian (1-D Box actions).
+
+Each one builds an MLP in variable scope ``policy``, the log-prob of fed actions and the entropy; the
+``sample_action`` scope draws actions in the graph from a stateless seed.
+"""
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Sequence
 
 from blocs.tf1 import tf, tf1
@@ -50,3 +55,56 @@ def mode_action(logits: tf.Tensor) -> tf.Tensor:
     """[N, T] int32: the most probable action."""
     with tf1.name_scope("sample_action"):
         return tf.argmax(logits, axis=-1, output_type=tf.int32, name="mode")
+
+
+HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+class GaussianPolicy(NamedTuple):
+    """A diagonal Gaussian over ``act_dim`` continuous actions: MLP mean, state-independent log-std."""
+
+    mean: tf.Tensor
+    """[N, T, act_dim]."""
+    log_std: tf.Tensor
+    """[act_dim]: the variable ``policy/log_std``, shared by every state."""
+    logp: tf.Tensor
+    """[N, T]: log pi(act|obs) of the fed actions, summed over the action dimensions."""
+    entropy: tf.Tensor
+    """[N, T]: entropy of pi(.|obs) (the same for every state, since the std does not depend on it)."""
+    variables: list
+    """The trainable variables under ``policy/``."""
+
+
+def gaussian_policy(obs: tf.Tensor, act: tf.Tensor, act_dim: int, hidden_sizes: Sequence[int], activation: str,
+                    log_std_init: float) -> GaussianPolicy:
+    """The Gaussian policy in variable scope ``policy``; ``act`` [N, T, act_dim] float32 is the raw sample.
+
+    The log-probability is of the action as sampled, never of a clipped one: clipping to the action bounds
+    is the collector's job, when the action is handed to the env.
+    """
+    with tf1.variable_scope("policy") as scope:
+        obs_dim = int(obs.shape[-1])
+        leading = tf.shape(obs)[:2]
+        flat_mean = mlp(tf.reshape(obs, [-1, obs_dim]), hidden_sizes, activation, act_dim, out_scale=0.01)
+        mean = tf.reshape(flat_mean, tf.concat([leading, [act_dim]], axis=0), name="mean")
+        log_std = tf1.get_variable("log_std", [act_dim], tf.float32,
+                                   initializer=tf1.constant_initializer(log_std_init))
+        z = (act - mean) * tf.exp(-log_std)
+        logp = tf.reduce_sum(-0.5 * tf.square(z) - log_std - HALF_LOG_2PI, axis=-1, name="logp")
+        per_step = tf.reduce_sum(log_std + 0.5 + HALF_LOG_2PI)
+        entropy = tf.fill(leading, per_step, name="entropy")
+        variables = tf1.get_collection(tf1.GraphKeys.TRAINABLE_VARIABLES, scope=scope.name + "/")
+    return GaussianPolicy(mean, log_std, logp, entropy, variables)
+
+
+def sample_gaussian_action(mean: tf.Tensor, log_std: tf.Tensor, seed: tf.Tensor) -> tf.Tensor:
+    """[N, T, act_dim] float32 draws ``mean + std * noise`` in scope ``sample_action``, noise stateless-seeded."""
+    with tf1.name_scope("sample_action"):
+        noise = tf.random.stateless_normal(tf.shape(mean), seed=seed, dtype=tf.float32)
+        return tf.add(mean, tf.exp(log_std) * noise, name="action")
+
+
+def gaussian_mode_action(mean: tf.Tensor) -> tf.Tensor:
+    """[N, T, act_dim]: the most probable action, the mean."""
+    with tf1.name_scope("sample_action"):
+        return tf.identity(mean, name="mode")

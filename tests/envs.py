@@ -4,6 +4,10 @@
 (drawn at reset from the env's RNG). The reward after action a in state t is ``100 * t + a + 1``, never 0,
 so an autoreset transition (reward 0) or a shifted observation is caught at once. The episode terminates
 after L steps. ``CounterTruncated-v0`` is the same with a 4-step time limit, which truncates.
+
+``BoxEcho-v0``: a 2-D Box action with bounds [-1, 1] x [0, 2]; the env keeps every action it receives in
+``received`` and pays the first component, so a test can see what reached it. Episodes last 5 steps.
+``MultiDiscrete-v0``: a MultiDiscrete action space, which the agent does not handle.
 """
 from __future__ import annotations
 
@@ -43,6 +47,35 @@ def reward_of(obs: np.ndarray, act: np.ndarray) -> np.ndarray:
     return 100.0 * obs[..., 0] + act + 1.0
 
 
+class BoxEchoEnv(gym.Env):
+    metadata = {"render_modes": []}
+    LENGTH = 5
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(0.0, float(self.LENGTH), shape=(1,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(np.array([-1.0, 0.0], np.float32), np.array([1.0, 2.0], np.float32))
+        self.received = []
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([self.t], np.float32), {}
+
+    def step(self, action):
+        self.received.append(np.array(action, copy=True))
+        self.t += 1
+        return np.array([self.t], np.float32), float(action[0]), self.t >= self.LENGTH, False, {}
+
+
+class MultiDiscreteEnv(CounterEnv):
+    def __init__(self):
+        super().__init__()
+        self.action_space = gym.spaces.MultiDiscrete([2, 3])
+
+
 if "Counter-v0" not in gym.registry:
     gym.register("Counter-v0", entry_point=CounterEnv)
     gym.register("CounterTruncated-v0", entry_point=CounterEnv, max_episode_steps=4)
+    gym.register("BoxEcho-v0", entry_point=BoxEchoEnv)
+    gym.register("MultiDiscrete-v0", entry_point=MultiDiscreteEnv)

@@ -64,7 +64,7 @@ def test_users_own_env_by_module_path(tmp_path):
     (("--num-envs", "0"), "invalid num_envs=0: must be >= 1"),
     (("--epochs", "0"), "invalid epochs=0: must be >= 1"),
     (("--config", "nope"), "unknown preset 'nope'"),
-    (("--env", "Pendulum-v1"), "action space Box"),
+    (("--env", "tests.envs:MultiDiscrete-v0"), "action space MultiDiscrete([2 3])"),
     (("--run-name", "a/b"), "expected a plain folder name"),
     (("--epochs", "two"), "invalid int value"),
 ])
