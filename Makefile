@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: train test test-fast tensorboard clean-venv
+.PHONY: train test test-fast tensorboard reproduce clean-venv
 
 # Re-install only when setup.py changes (or the venv is missing).
 $(STAMP): setup.py
@@ -21,6 +21,10 @@ test: $(STAMP)
 # Everything except the slow learning tests.
 test-fast: $(STAMP)
 	$(PY) -m pytest -m "not slow"
+
+# Every preset on seeds 0,1,2: docs/results.md and docs/curves/*.png (tens of minutes on 2 cores).
+reproduce: $(STAMP)
+	$(PY) -m experiments.reproduce $(REPRODUCE_ARGS)
 
 tensorboard: $(STAMP)
 	$(PY) -m tensorboard.main --logdir tb_logs --host 127.0.0.1

@@ -1,6 +1,10 @@
 """Named experiment presets: ``--config NAME`` starts from one of these, flags override fields."""
 from __future__ import annotations
 
+import dataclasses
+
+import numpy as np
+
 from blocs.config import Config
 from blocs.errors import UsageError
 
@@ -14,7 +18,70 @@ PRESETS: dict[str, Config] = {
     "essay-cartpole-full-return": Config(
         name="essay-cartpole-full-return", env_id="CartPole-v0", epochs=50, batch_size=5000, num_envs=25,
         seed=0, lr=1e-2, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=False),
+    # The environments people try next, each with the learning target of TARGETS below. Hyperparameters
+    # chosen by measurement (README, "Presets with learning targets").
+    "cartpole-v1": Config(
+        name="cartpole-v1", env_id="CartPole-v1", epochs=100, batch_size=5000, num_envs=16, seed=0,
+        lr=1e-2, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=True),
+    "acrobot": Config(
+        name="acrobot", env_id="Acrobot-v1", epochs=100, batch_size=5000, num_envs=16, seed=0,
+        lr=1e-2, gamma=0.99, hidden_sizes=(64,), activation="tanh", reward_to_go=True),
+    "lunarlander": Config(
+        name="lunarlander", env_id="LunarLander-v3", epochs=200, batch_size=10000, num_envs=8, seed=0,
+        lr=5e-3, gamma=0.99, hidden_sizes=(64, 64), activation="tanh", reward_to_go=True, normalize_obs=True),
+    "inverted-pendulum": Config(
+        name="inverted-pendulum", env_id="InvertedPendulum-v5", epochs=100, batch_size=5000, num_envs=16,
+        seed=0, lr=1e-2, gamma=0.99, hidden_sizes=(64, 64), activation="tanh", reward_to_go=True,
+        log_std_init=-0.5),
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """A learning target: the ``window``-epoch moving average of the batch mean return reaches ``threshold``
+    within the preset's epochs, and, when ``max_env_steps`` is set, by then at most that many env steps."""
+
+    threshold: float
+    max_env_steps: int | None = None
+    window: int = 5
+
+
+TARGETS: dict[str, Target] = {
+    "essay-cartpole": Target(195.0),
+    "essay-cartpole-full-return": Target(195.0),
+    "cartpole-v1": Target(475.0),
+    "acrobot": Target(-100.0),
+    "lunarlander": Target(100.0, max_env_steps=2_000_000),
+    "inverted-pendulum": Target(950.0),
+}
+"""The learning target of each preset."""
+
+
+def epoch_reaching(rows, target: Target):
+    """First epoch (of ``progress.csv``-style rows) at which ``target`` is met, or None."""
+    epoch = first_epoch_reaching([row["return_mean"] for row in rows], target.threshold, target.window)
+    if epoch is None or (target.max_env_steps is not None and rows[epoch]["env_steps"] > target.max_env_steps):
+        return None
+    return epoch
+
+
+def first_epoch_reaching(returns, threshold: float, window: int = 5):
+    """Last epoch of the first ``window`` epochs whose mean reaches ``threshold``, or None."""
+    returns = np.asarray(returns, dtype=np.float64)
+    if len(returns) < window:
+        return None
+    averages = np.convolve(returns, np.ones(window) / window, mode="valid")
+    hits = np.nonzero(averages >= threshold)[0]
+    return int(hits[0]) + window - 1 if len(hits) else None
+
+
+def moving_average(returns, window: int = 5) -> np.ndarray:
+    """Trailing mean over up to ``window`` epochs (shorter at the start)."""
+    returns = np.asarray(returns, dtype=np.float64)
+    sums = np.cumsum(returns)
+    out = sums.copy()
+    out[window:] = sums[window:] - sums[:-window]
+    return out / np.minimum(np.arange(1, len(returns) + 1), window)
 
 
 def get_preset(name: str) -> Config:

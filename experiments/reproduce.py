@@ -1,0 +1,213 @@
+"""Reproduce every preset's learning target: ``python -m experiments.reproduce`` (or ``make reproduce``).
+
+Trains each preset on several seeds with ``python -m experiments.train`` (one process per run, ``--jobs`` at
+a time), then writes ``<out>/results.md`` (preset, seeds, env steps, final 5-epoch moving average of the
+batch mean return, mean +- std over seeds, target reached, wall-clock) and one learning-curve PNG per preset
+under ``<out>/curves/``. The runs stay in ``<logdir>/<preset>/`` as ordinary run folders.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import datetime
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from blocs.errors import UsageError
+from experiments.cli import ArgumentParser, display_path, int_list, run_main
+
+PROG = "python -m experiments.reproduce"
+DEFAULT_SEEDS = (0, 1, 2)
+RUN_FOLDER_PREFIX = "run folder: "
+
+
+def build_parser() -> ArgumentParser:
+    from experiments.configs import PRESETS
+
+    p = ArgumentParser(prog=PROG, description="Train every preset on several seeds; write a results table "
+                                              "and learning curves.")
+    p.add_argument("--presets", default=",".join(PRESETS), metavar="A,B",
+                   help="comma-separated presets (default: all: %(default)s)")
+    p.add_argument("--seeds", type=int_list, default=DEFAULT_SEEDS, metavar="0,1,2",
+                   help="seeds of each preset (default: 0,1,2)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="runs at a time, one process each (default: 1; wall-clock numbers are cleanest at 1)")
+    p.add_argument("--epochs", type=int, metavar="N",
+                   help="override every preset's epochs, for a quick look (the targets need the preset's own)")
+    p.add_argument("--logdir", default=os.path.join("tb_logs", "reproduce"), metavar="DIR",
+                   help="log root of the runs (default: tb_logs/reproduce)")
+    p.add_argument("--out", default="docs", metavar="DIR",
+                   help="where results.md and curves/ are written (default: docs)")
+    return p
+
+
+def parse_presets(text: str) -> list[str]:
+    from experiments.configs import PRESETS, TARGETS
+
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in PRESETS]
+    if not names or unknown:
+        raise UsageError(f"unknown preset(s) {', '.join(unknown) or '(none given)'}; "
+                         f"choose from {', '.join(PRESETS)}")
+    untargeted = [name for name in names if name not in TARGETS]
+    if untargeted:
+        raise UsageError(f"preset(s) {', '.join(untargeted)} have no learning target in experiments.configs.TARGETS")
+    return names
+
+
+def train_one(preset: str, seed: int, logdir: str, epochs: int | None = None) -> dict:
+    """One run through the training CLI; returns its folder, progress rows and wall-clock."""
+    start = time.perf_counter()
+    extra = ["--epochs", str(epochs)] if epochs is not None else []
+    result = subprocess.run([sys.executable, "-m", "experiments.train", "--config", preset, "--seed", str(seed),
+                             "--logdir", logdir, "--run-name", f"seed{seed}", *extra],
+                            capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if result.returncode != 0:
+        tail = result.stderr.strip().splitlines()[-1:] or ["(no output)"]
+        raise UsageError(f"training {preset} seed {seed} failed (exit {result.returncode}): {tail[0]}")
+    run_dir = next(line[len(RUN_FOLDER_PREFIX):] for line in result.stdout.splitlines()
+                   if line.startswith(RUN_FOLDER_PREFIX))
+    return {"preset": preset, "seed": seed, "run_dir": run_dir, "rows": read_progress(run_dir), "wall": wall}
+
+
+def read_progress(run_dir: str) -> list[dict]:
+    from experiments.runs import PROGRESS_FILE
+
+    with open(os.path.join(run_dir, PROGRESS_FILE), newline="", encoding="utf-8") as f:
+        return [{key: float(value) for key, value in row.items()} for row in csv.DictReader(f)]
+
+
+def summarize(preset: str, runs: list[dict]) -> dict:
+    from experiments.configs import PRESETS, TARGETS, epoch_reaching, moving_average
+
+    target = TARGETS[preset]
+    finals = [moving_average([r["return_mean"] for r in run["rows"]], target.window)[-1] for run in runs]
+    reached = [epoch_reaching(run["rows"], target) for run in runs]
+    return {
+        "preset": preset, "env_id": PRESETS[preset].env_id, "target": target,
+        "seeds": [run["seed"] for run in runs],
+        "env_steps": float(np.mean([run["rows"][-1]["env_steps"] for run in runs])),
+        "final_mean": float(np.mean(finals)), "final_std": float(np.std(finals)),
+        "reached": reached,
+        "train_seconds": float(np.mean([run["rows"][-1]["seconds"] for run in runs])),
+        "wall": float(np.mean([run["wall"] for run in runs])),
+    }
+
+
+def machine_description() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            names = [line.split(":", 1)[1].strip() for line in f if line.startswith("model name")]
+        if names:
+            cpu = names[0]
+    except OSError:
+        pass
+    import gymnasium
+
+    from blocs.tf1 import tf
+    return (f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; Python "
+            f"{platform.python_version()}, TensorFlow {tf.__version__}, gymnasium {gymnasium.__version__}")
+
+
+def results_markdown(summaries: list[dict], machine: str, command: str, jobs: int) -> str:
+    lines = [
+        "# Reproduction results", "",
+        f"Written by `{command}` on {datetime.date.today().isoformat()}.", "",
+        f"Machine: {machine}. Runs at a time: {jobs}.", "",
+        "Final MA is the moving average of the batch mean return over the last 5 epochs, as mean ± std over "
+        "the seeds. Reached lists, per seed, the first epoch whose 5-epoch moving average meets the target "
+        "(– if never). Train s is the training wall-clock of one run (sampling, update, logging); wall s adds "
+        "the process start, the TensorFlow import and the graph build. Both are means over the seeds.", "",
+        "| preset | env | target | seeds | env steps | final MA (mean ± std) | reached (epoch per seed) "
+        "| train s | wall s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summaries:
+        target = s["target"]
+        within = f" within {target.max_env_steps / 1e6:g}M steps" if target.max_env_steps else ""
+        reached = ", ".join("–" if epoch is None else str(epoch) for epoch in s["reached"])
+        hits = sum(epoch is not None for epoch in s["reached"])
+        lines.append(
+            f"| `{s['preset']}` | {s['env_id']} | ≥ {target.threshold:g}{within} | "
+            f"{','.join(map(str, s['seeds']))} | {s['env_steps']:,.0f} | {s['final_mean']:.1f} ± {s['final_std']:.1f} "
+            f"| {hits}/{len(s['reached'])}: {reached} | {s['train_seconds']:.0f} | {s['wall']:.0f} |")
+    lines += ["", "Learning curves (batch mean return per epoch, one line per seed; the dashed line is the target):", ""]
+    lines += [f"![{s['preset']}](curves/{s['preset']}.png)" for s in summaries]
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(preset: str, runs: list[dict], path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from experiments.configs import PRESETS, TARGETS, moving_average
+
+    target = TARGETS[preset]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
+    for run in runs:
+        steps = np.array([r["env_steps"] for r in run["rows"]])
+        returns = np.array([r["return_mean"] for r in run["rows"]])
+        line, = ax.plot(steps, returns, alpha=0.3, linewidth=0.8)
+        ax.plot(steps, moving_average(returns, target.window), color=line.get_color(), linewidth=1.6,
+                label=f"seed {run['seed']} ({target.window}-epoch average)")
+    ax.axhline(target.threshold, color="black", linestyle="--", linewidth=1, label=f"target {target.threshold:g}")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("batch mean return")
+    ax.set_title(f"{preset} ({PRESETS[preset].env_id})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    presets = parse_presets(args.presets)
+    if not args.seeds or any(seed < 0 for seed in args.seeds):
+        raise UsageError(f"--seeds must be non-negative integers, got {args.seeds}")
+    if args.epochs is not None and args.epochs < 1:
+        raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
+    if args.jobs < 1:
+        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise UsageError("the learning curves need matplotlib: pip install 'reinforce-blocs[plots]'") from None
+    jobs = [(preset, seed) for preset in presets for seed in args.seeds]
+    print(f"{len(jobs)} runs ({len(presets)} presets x {len(args.seeds)} seeds), {args.jobs} at a time, "
+          f"logs in {args.logdir}", flush=True)
+    done: dict[tuple[str, int], dict] = {}
+    with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = {pool.submit(train_one, preset, seed, args.logdir, args.epochs): (preset, seed) for preset, seed in jobs}
+        for future in concurrent.futures.as_completed(futures):
+            run = future.result()
+            done[futures[future]] = run
+            print(f"  {run['preset']} seed {run['seed']}: final return {run['rows'][-1]['return_mean']:.1f} "
+                  f"after {int(run['rows'][-1]['env_steps'])} env steps, {run['wall']:.0f} s", flush=True)
+    curves = os.path.join(args.out, "curves")
+    os.makedirs(curves, exist_ok=True)
+    summaries = []
+    for preset in presets:
+        runs = [done[(preset, seed)] for seed in args.seeds]
+        summaries.append(summarize(preset, runs))
+        plot_curves(preset, runs, os.path.join(curves, f"{preset}.png"))
+    given = sys.argv[1:] if argv is None else list(argv)
+    command = " ".join([PROG, *given])
+    path = os.path.join(args.out, "results.md")
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(results_markdown(summaries, machine_description(), command, args.jobs))
+    print(f"wrote {display_path(path)} and {len(presets)} curve(s) in {display_path(curves)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main, prog=PROG))
