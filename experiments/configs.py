@@ -27,7 +27,7 @@ PRESETS: dict[str, Config] = {
         name="acrobot", env_id="Acrobot-v1", epochs=100, batch_size=5000, num_envs=16, seed=0,
         lr=1e-2, gamma=0.99, hidden_sizes=(64,), activation="tanh", reward_to_go=True),
     "lunarlander": Config(
-        name="lunarlander", env_id="LunarLander-v3", epochs=200, batch_size=10000, num_envs=8, seed=0,
+        name="lunarlander", env_id="LunarLander-v3", epochs=100, batch_size=10000, num_envs=16, seed=0,
         lr=5e-3, gamma=0.99, hidden_sizes=(64, 64), activation="tanh", reward_to_go=True, normalize_obs=True),
     "inverted-pendulum": Config(
         name="inverted-pendulum", env_id="InvertedPendulum-v5", epochs=100, batch_size=5000, num_envs=16,
