@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import os
 import warnings
 
 import gymnasium as gym
@@ -10,6 +11,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from blocs.errors import UsageError
+
+if "DISPLAY" not in os.environ and "WAYLAND_DISPLAY" not in os.environ:
+    # Headless: MuJoCo's default GL backend needs a window system; EGL renders off-screen (rgb_array frames).
+    # Only a default: set MUJOCO_GL yourself to choose another backend.
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def resolve_env_id(env_id: str) -> str:

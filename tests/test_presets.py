@@ -129,3 +129,25 @@ def test_missing_extra_names_the_extra_and_the_pip_command(tmp_path, module, env
     assert f"env {env_id!r} needs the {extra!r} extra" in lines[0]
     assert f"pip install 'reinforce-blocs[{extra}]'" in lines[0]
     assert not (tmp_path / "logs").exists()
+
+
+RENDER = ("import blocs.envs, gymnasium as gym; env = gym.make({env_id!r}, render_mode='rgb_array'); "
+          "env.reset(seed=0); frame = env.render(); env.close(); "
+          "print(frame.ndim, frame.shape[2], frame.shape[0] >= 200, frame.std() > 0)")
+
+
+@pytest.mark.parametrize("env_id", ["LunarLander-v3", "InvertedPendulum-v5"])
+def test_rgb_array_rendering_works_headless(env_id):
+    """Frames without a display (MuJoCo through EGL). In a process without TensorFlow: MuJoCo's EGL
+    renderer and TensorFlow crash each other when loaded in one process on this stack."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.helpers import ROOT
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MUJOCO_GL")}
+    result = subprocess.run([sys.executable, "-c", RENDER.format(env_id=env_id)], cwd=ROOT, env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split() == ["3", "3", "True", "True"]
