@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.callables import SessionCallable
-from blocs import returns
+from blocs import baselines, returns
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
 from blocs.config import Config
@@ -17,11 +17,16 @@ from blocs.loss import pseudo_loss
 from blocs.optimizer import adam_train_op
 from blocs.placeholders import make_inputs
 from blocs.policy import categorical_policy, mode_action, sample_action
+from blocs.per_trajectory import unflatten
 from blocs.summaries import GRAPH_SCALARS, build_summaries
 from blocs.tf1 import tf, tf1
+from blocs.value import value_function
 
 EpochCallback = Callable[[dict, list], None]
 """Called after each epoch with the progress row and the serialized summaries of that epoch."""
+
+BASELINE_STATS = ("baseline_value", "explained_variance", "value_loss")
+"""Keys a baseline adds to the update's stats and the progress row (not to progress.csv's columns)."""
 
 
 class ReinforceAgent:
@@ -47,10 +52,16 @@ class ReinforceAgent:
             self.mode = mode_action(self.policy.logits)
             self.loss = pseudo_loss(self.policy.logp, self.inputs.q_values, self.inputs.mask,
                                     self.policy.entropy, check_numerics=config.check_numerics)
-            self.optimizer = adam_train_op(self.loss.total, self.policy.variables, config.lr)
+            # The optimal baseline acts on the gradient, so its scope comes before the optimizer's.
+            self.optimal = self._build_optimal_baseline() if config.baseline == "optimal" else None
+            self.optimizer = adam_train_op(self.loss.total, self.policy.variables, config.lr,
+                                           gradients=self.optimal_gradients)
+            self.value = value_function(self.inputs.obs, self.inputs.mask, config.value_hidden_sizes,
+                                        config.activation, config.value_lr) if config.baseline == "value" else None
             self.summaries = build_summaries(
                 dict(zip(GRAPH_SCALARS, (self.loss.pseudo_loss, self.loss.entropy, self.optimizer.grad_norm))),
-                self.policy.variables, self.inputs.act, self.inputs.q_values, self.inputs.mask)
+                self.policy.variables, self.inputs.act, self.inputs.q_values, self.inputs.mask,
+                **self._baseline_summaries())
             self.saver = tf1.train.Saver(max_to_keep=2, name="saver")
             init = tf1.global_variables_initializer()
         self.session = session if session is not None else tf1.Session(graph=self.graph, config=tf1.ConfigProto(
@@ -62,15 +73,70 @@ class ReinforceAgent:
                         *self.summaries.fed.values()]
         update_fetches = {"loss": self.loss.pseudo_loss, "entropy": self.loss.entropy,
                           "grad_norm": self.optimizer.grad_norm, "scalars": self.summaries.scalars}
+        if self.optimal is not None:
+            update_fetches["baseline_value"] = self.optimal.mean_b
+        if self.value is not None:
+            update_feeds.append(self.value.targets)
+            update_fetches.update(baseline_value=self.value.mean_prediction, value_loss=self.value.loss,
+                                  explained_variance=self.value.explained_variance)
+            value_feeds = [self.inputs.obs, self.inputs.mask]
+            self._predict = SessionCallable(self.session, value_feeds, {"predictions": self.value.predictions})
+            self._fit = SessionCallable(self.session, value_feeds + [self.value.targets], {},
+                                        targets=[self.value.fit_op])
         self._update = {histograms: SessionCallable(
             self.session, update_feeds,
             {**update_fetches, **({"histograms": self.summaries.histograms} if histograms else {})},
             targets=[self.optimizer.train_op]) for histograms in (False, True)}
         self._sample_calls = 0
         self.collector = Collector(self.env, seed=config.seed)
+        self.baseline = baselines.make_baseline(config.baseline, trajectory_level=not config.reward_to_go,
+                                                leave_one_out=config.baseline_leave_one_out,
+                                                predict=self.predict_values if self.value is not None else None)
         self.epoch = 0
         self.env_steps = 0
         self.train_seconds = 0.0
+
+    # --- baselines (graph side) ----------------------------------------------------------------------------
+    def _build_optimal_baseline(self) -> baselines.OptimalBaseline:
+        optimal = baselines.optimal_baseline(self.policy.layers, self.policy.logp, self.inputs.mask,
+                                             self.inputs.q_values, self.policy.variables,
+                                             self.config.baseline_leave_one_out)
+        with tf1.name_scope("baseline/"):  # re-enter the scope: the gradient of the loss, same normaliser
+            steps = tf.maximum(tf.reduce_sum(self.inputs.mask), 1.0)
+            loss_gradient = tf.cast(-optimal.estimate_sum, tf.float32) / steps
+            self.optimal_gradients = unflatten(loss_gradient, self.policy.variables)
+        return optimal
+
+    optimal_gradients = None
+    """With baseline=optimal: d loss / d variable with the per-component baseline (else None)."""
+
+    def _baseline_summaries(self) -> dict:
+        if self.config.baseline == "mean":
+            return {"extra_fed": ("baseline/value",)}
+        if self.optimal is not None:
+            return {"extra_graph": {"baseline/value": self.optimal.mean_b},
+                    "extra_histograms": {"baseline/optimal_b": tf.cast(self.optimal.b, tf.float32)}}
+        if self.value is not None:
+            return {"extra_graph": {"baseline/value": self.value.mean_prediction,
+                                    "baseline/explained_variance": self.value.explained_variance,
+                                    "loss/value": self.value.loss},
+                    "extra_histograms": {"value/predictions": tf.boolean_mask(self.value.predictions,
+                                                                              self.inputs.mask > 0)}}
+        return {}
+
+    def predict_values(self, batch: PaddedBatch) -> np.ndarray:
+        """[N, T] V(s_t) of the value net as it is now (baseline=value)."""
+        return self._predict(batch.obs, batch.mask)[0]
+
+    def value_targets(self, batch: PaddedBatch) -> np.ndarray:
+        """The regression targets of the value fit: the reward-to-go, discounted by gamma."""
+        return returns.reward_to_go(batch.rew, batch.mask, self.config.gamma).astype(np.float32)
+
+    def fit_value(self, batch: PaddedBatch, targets: np.ndarray | None = None) -> None:
+        """``value_iters`` full-batch Adam steps of V on the batch's reward-to-go."""
+        targets = self.value_targets(batch) if targets is None else targets
+        for _ in range(self.config.value_iters):
+            self._fit(batch.obs, batch.mask, targets)
 
     # --- acting -------------------------------------------------------------------------------------------
     def act(self, obs_batch: np.ndarray) -> np.ndarray:
@@ -89,10 +155,17 @@ class ReinforceAgent:
         return z / z.sum(axis=1, keepdims=True)
 
     # --- learning -----------------------------------------------------------------------------------------
+    def raw_weights(self, batch: PaddedBatch) -> np.ndarray:
+        """[N, T] float64: reward-to-go or full return, per the config, before any baseline."""
+        return returns.weights(batch.rew, batch.mask, self.config.gamma, self.config.reward_to_go)
+
     def weights(self, batch: PaddedBatch) -> np.ndarray:
-        """[N, T] float32 weights of log pi(a_t|s_t): reward-to-go or full return, per the config."""
-        return returns.weights(batch.rew, batch.mask, self.config.gamma,
-                               self.config.reward_to_go).astype(np.float32)
+        """[N, T] float32 weights of log pi(a_t|s_t): reward-to-go or full return, minus the baseline
+        (``optimal`` acts later, on the gradient), normalised if the config says so."""
+        weights = self.baseline(self.raw_weights(batch), batch)
+        if self.config.normalize_advantages:
+            weights = baselines.normalize_advantages(weights, batch.mask)
+        return weights.astype(np.float32)
 
     def update(self, batch: PaddedBatch, weights: np.ndarray | None = None, *, sample_seconds: float = 0.0,
                histograms: bool = False) -> dict:
@@ -108,11 +181,23 @@ class ReinforceAgent:
                 f"weights: expected shape {batch.mask.shape} like the mask, got {weights.shape}"
         feed = self.inputs.feed(batch, weights)
         fed = batch_scalars(batch, sample_seconds)
+        if self.config.baseline == "mean":  # the b subtracted, recomputed from the batch (weights may be scaled)
+            raw = self.raw_weights(batch)
+            fed["baseline/value"] = baselines.masked_mean(raw - self.baseline(raw, batch), batch.mask)
+        if self.value is not None:  # V before this epoch's fit: the one that made the weights
+            targets = self.value_targets(batch)
+            feed[self.value.targets] = targets
         feed.update({self.summaries.fed[tag]: np.float32(value) for tag, value in fed.items()})
         out = self._update[histograms].run(feed)
+        if self.value is not None:
+            self.fit_value(batch, targets)
         summaries = [out["scalars"]] + ([out["histograms"]] if histograms else [])
-        return {"loss": float(out["loss"]), "entropy": float(out["entropy"]),
-                "grad_norm": float(out["grad_norm"]), "summaries": summaries}
+        stats = {"loss": float(out["loss"]), "entropy": float(out["entropy"]),
+                 "grad_norm": float(out["grad_norm"]), "summaries": summaries}
+        if "baseline/value" in fed:
+            stats["baseline_value"] = fed["baseline/value"]
+        stats.update({key: float(out[key]) for key in BASELINE_STATS if key in out})
+        return stats
 
     def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = ()) -> list[dict]:
         """Run epochs up to ``epochs`` in total (default: the config's): collect, weigh, one update, report.
@@ -137,6 +222,7 @@ class ReinforceAgent:
             row = progress_row(self.epoch, self.env_steps, batch, stats, self.train_seconds)
             row.update(time_sampling=t1 - t0, time_weights=t2 - t1, time_update=t3 - t2,
                        vector_steps=batch.vector_steps, idle_steps=batch.idle_steps)
+            row.update({key: stats[key] for key in BASELINE_STATS if key in stats})
             for callback in callbacks:
                 callback(row, stats["summaries"])
             self.train_seconds += time.perf_counter() - t3  # logging counts as training time

@@ -9,6 +9,7 @@ from typing import Any, Mapping
 from blocs.errors import ConfigError
 
 ACTIVATIONS = ("tanh", "relu", "elu", "sigmoid", "identity")
+BASELINES = ("none", "mean", "optimal", "value")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +38,18 @@ class Config:
     """Hidden-layer activation: one of tanh, relu, elu, sigmoid, identity."""
     reward_to_go: bool = True
     """Weight log pi(a_t|s_t) by the reward-to-go (True) or by the full trajectory return (False)."""
+    baseline: str = "none"
+    """Subtracted from the weights: none, mean (batch average), optimal (per parameter) or value (learned V)."""
+    baseline_leave_one_out: bool = False
+    """mean/optimal only: trajectory i's baseline is computed from the other trajectories (removes the O(1/N) bias)."""
+    normalize_advantages: bool = False
+    """Rescale the weights after the baseline to zero mean and unit std over the real steps of the batch."""
+    value_hidden_sizes: tuple[int, ...] = (64,)
+    """Units of each hidden layer of the value MLP (baseline=value); at least one layer, each >= 1."""
+    value_lr: float = 1e-2
+    """Adam learning rate of the value fit (baseline=value); > 0."""
+    value_iters: int = 25
+    """Full-batch Adam steps of the value fit per epoch (baseline=value); >= 1."""
     histogram_every: int = 10
     """Write the histogram summaries every this many epochs (and on the last); >= 1."""
     check_numerics: bool = True
@@ -45,8 +58,9 @@ class Config:
     """Intra- and inter-op threads of the TF session; 1 gives bit-exact CPU determinism; >= 1."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.hidden_sizes, list):
-            object.__setattr__(self, "hidden_sizes", tuple(self.hidden_sizes))
+        for name in ("hidden_sizes", "value_hidden_sizes"):
+            if isinstance(getattr(self, name), list):
+                object.__setattr__(self, name, tuple(getattr(self, name)))
         _check_type(self)
         _require(self, "name", bool(self.name) and "/" not in self.name and self.name not in (".", ".."),
                  "a non-empty folder name without '/'")
@@ -60,6 +74,16 @@ class Config:
         _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
                  "at least one layer, each >= 1")
         _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
+        _require(self, "baseline", self.baseline in BASELINES, "one of " + ", ".join(BASELINES))
+        _require(self, "baseline_leave_one_out", not self.baseline_leave_one_out or self.baseline in ("mean", "optimal"),
+                 "False unless baseline is mean or optimal")
+        _require(self, "normalize_advantages", not (self.normalize_advantages and self.baseline == "optimal"),
+                 "False with baseline=optimal, which acts per parameter component, not on the per-step weights")
+        _require(self, "value_hidden_sizes",
+                 len(self.value_hidden_sizes) >= 1 and all(h >= 1 for h in self.value_hidden_sizes),
+                 "at least one layer, each >= 1")
+        _require(self, "value_lr", math.isfinite(self.value_lr) and self.value_lr > 0, "> 0 and finite")
+        _require(self, "value_iters", self.value_iters >= 1, ">= 1")
         _require(self, "histogram_every", self.histogram_every >= 1, ">= 1")
         _require(self, "tf_threads", self.tf_threads >= 1, ">= 1")
 
@@ -73,6 +97,7 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         data = dataclasses.asdict(self)
         data["hidden_sizes"] = list(self.hidden_sizes)
+        data["value_hidden_sizes"] = list(self.value_hidden_sizes)
         return data
 
     def to_json(self) -> str:
@@ -102,8 +127,8 @@ class Config:
 
     def describe(self) -> list[tuple[str, str, str]]:
         """(field, value, meaning) rows, for the TensorBoard text summary and the README."""
-        return [(f.name, json.dumps(getattr(self, f.name) if f.name != "hidden_sizes" else list(self.hidden_sizes)),
-                 FIELD_DOCS.get(f.name, "")) for f in dataclasses.fields(self)]
+        data = self.to_dict()
+        return [(f.name, json.dumps(data[f.name]), FIELD_DOCS.get(f.name, "")) for f in dataclasses.fields(self)]
 
     def markdown_table(self) -> str:
         lines = ["| field | value | meaning |", "|---|---|---|"]

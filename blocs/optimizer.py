@@ -12,10 +12,15 @@ class TrainOp(NamedTuple):
     """Global L2 norm of the gradient of the loss w.r.t. the variables, before the step."""
 
 
-def adam_train_op(loss: tf.Tensor, variables: list, lr: float) -> TrainOp:
+def adam_train_op(loss: tf.Tensor, variables: list, lr: float, gradients: list | None = None) -> TrainOp:
+    """Adam on ``variables``; ``gradients`` (one per variable) replaces d loss / d variables when given."""
     with tf1.variable_scope("optimizer"):
         opt = tf1.train.AdamOptimizer(learning_rate=lr, name="adam")
-        grads_and_vars = opt.compute_gradients(loss, var_list=variables)
+        if gradients is None:
+            grads_and_vars = opt.compute_gradients(loss, var_list=variables)
+        else:
+            assert len(gradients) == len(variables), f"{len(gradients)} gradients for {len(variables)} variables"
+            grads_and_vars = list(zip(gradients, variables))
         grad_norm = tf.linalg.global_norm([g for g, _ in grads_and_vars], name="grad_norm")
         train_op = opt.apply_gradients(grads_and_vars, name="train_op")
     return TrainOp(train_op, grad_norm)

@@ -16,6 +16,8 @@ class CategoricalPolicy(NamedTuple):
     """[N, T]: entropy of pi(.|obs)."""
     variables: list
     """The trainable variables under ``policy/``."""
+    layers: tuple = ()
+    """The MLP's :class:`blocs.networks.DenseLayer` s in order (rows = the N*T flattened steps)."""
 
 
 def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_sizes: Sequence[int],
@@ -24,13 +26,15 @@ def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_
     with tf1.variable_scope("policy") as scope:
         obs_dim = int(obs.shape[-1])
         leading = tf.shape(obs)[:2]
-        flat_logits = mlp(tf.reshape(obs, [-1, obs_dim]), hidden_sizes, activation, num_actions, out_scale=0.01)
+        layers = []
+        flat_logits = mlp(tf.reshape(obs, [-1, obs_dim]), hidden_sizes, activation, num_actions, out_scale=0.01,
+                          layers=layers)
         logits = tf.reshape(flat_logits, tf.concat([leading, [num_actions]], axis=0), name="logits")
         log_probs = tf.nn.log_softmax(logits, name="log_probs")
         logp = tf.reduce_sum(tf.one_hot(act, num_actions) * log_probs, axis=-1, name="logp")
         entropy = -tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1, name="entropy")
         variables = tf1.get_collection(tf1.GraphKeys.TRAINABLE_VARIABLES, scope=scope.name + "/")
-    return CategoricalPolicy(logits, logp, entropy, variables)
+    return CategoricalPolicy(logits, logp, entropy, variables, tuple(layers))
 
 
 def sample_action(logits: tf.Tensor, seed: tf.Tensor) -> tf.Tensor:

@@ -1,0 +1,69 @@
+"""Per-trajectory policy gradients in one backward pass, through the pre-activations of each dense layer.
+
+For a layer ``z = x @ W + b`` evaluated on the rows (n, t) of a batch, the gradient of log pi(a_t|s_t) with
+respect to W is the outer product x_nt^T delta_nt, where delta_nt = d log pi(a_t|s_t) / d z_nt. Rows do not
+interact in the network, so one ``tf.gradients`` of sum(mask * logp) with respect to every layer's z gives
+every delta at once. Then, per trajectory n:
+
+    g_n(W) = sum_t x_nt^T delta_nt             g_n(b) = sum_t delta_nt           (the score of tau_n)
+    G_n(W) = sum_t w_nt x_nt^T delta_nt        G_n(b) = sum_t w_nt delta_nt      (its weighted gradient)
+
+Cost: the backward pass to the pre-activations, which the ordinary gradient does anyway, then batched
+products of the same number of multiply-adds as the ordinary x^T delta (2 N T sum_l in_l units_l for g and G
+together); memory grows from P numbers (one gradient) to 2 N P (two per trajectory), N trajectories times P
+policy parameters. Nothing is looped in Python and no per-trajectory graph is built.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+from blocs.networks import DenseLayer
+from blocs.tf1 import tf, tf1
+
+
+class PerTrajectoryGradients(NamedTuple):
+    score: tf.Tensor
+    """[N, P] float32: g_n = grad_theta log pi(tau_n) = sum_t grad log pi(a_t|s_t)."""
+    weighted: tf.Tensor
+    """[N, P] float32: G_n = sum_t w_nt grad log pi(a_t|s_t); the batch gradient estimate is (1/N) sum_n G_n."""
+    variables: list
+    """The policy variables, in the order their components are laid out along P."""
+
+
+def per_trajectory_gradients(layers: Sequence[DenseLayer], logp: tf.Tensor, mask: tf.Tensor,
+                             weights: tf.Tensor, variables: Sequence[tf.Variable]) -> PerTrajectoryGradients:
+    """Score and weighted gradient of every trajectory, flattened along the variables, in scope ``per_trajectory``.
+
+    ``logp``, ``mask`` and ``weights`` are [N, T]; each layer's rows are the N*T steps in row-major order.
+    ``variables`` must be exactly the layers' kernels and biases (each used by one layer only).
+    """
+    with tf1.name_scope("per_trajectory"):
+        shape = tf.shape(mask)
+        deltas = tf.gradients(tf.reduce_sum(mask * logp), [layer.preactivation for layer in layers],
+                              name="deltas")
+        weight = weights[..., None]
+        pieces = {}
+        for i, (layer, delta) in enumerate(zip(layers, deltas)):
+            in_dim, units = int(layer.inputs.shape[-1]), int(layer.preactivation.shape[-1])
+            x = tf.reshape(layer.inputs, tf.concat([shape, [in_dim]], axis=0), name=f"inputs_{i}")
+            d = tf.reshape(delta, tf.concat([shape, [units]], axis=0), name=f"delta_{i}")
+            wd = d * weight
+            pieces[layer.kernel.name] = (tf.einsum("ntd,ntu->ndu", x, d), tf.einsum("ntd,ntu->ndu", x, wd))
+            pieces[layer.bias.name] = (tf.reduce_sum(d, axis=1), tf.reduce_sum(wd, axis=1))
+        names = [v.name for v in variables]
+        assert sorted(names) == sorted(pieces), f"variables {names} are not the layers' {sorted(pieces)}"
+        n = shape[0]
+        score = tf.concat([tf.reshape(pieces[name][0], [n, -1]) for name in names], axis=1, name="score")
+        weighted = tf.concat([tf.reshape(pieces[name][1], [n, -1]) for name in names], axis=1, name="weighted")
+    return PerTrajectoryGradients(score=score, weighted=weighted, variables=list(variables))
+
+
+def unflatten(vector: tf.Tensor, variables: Sequence[tf.Variable]) -> list:
+    """Split a [P] vector laid out like :class:`PerTrajectoryGradients` into tensors shaped like ``variables``."""
+    sizes = [int(v.shape.num_elements()) for v in variables]
+    parts = tf.split(vector, sizes)
+    return [tf.reshape(part, v.shape) for part, v in zip(parts, variables)]
+
+
+def num_parameters(variables: Sequence[tf.Variable]) -> int:
+    return sum(int(v.shape.num_elements()) for v in variables)
