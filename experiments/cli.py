@@ -77,14 +77,38 @@ def add_config_arguments(p: argparse.ArgumentParser, exclude: tuple[str, ...] = 
                           help="hidden layer sizes of the policy MLP, comma-separated")),
         ("--full-return", dict(dest="reward_to_go", action="store_false", default=None,
                                help="weight every step by the full trajectory return instead of the reward-to-go")),
+        *estimator_flags(),
     )
     for flag, kwargs in flags:
         if kwargs["dest"] not in exclude:
             p.add_argument(flag, **kwargs)
 
 
+def estimator_flags() -> tuple:
+    """Baseline, normalisation and value-fit flags, as (flag, argparse keywords) pairs."""
+    from blocs.config import BASELINES
+
+    return (
+        ("--baseline", dict(dest="baseline", choices=BASELINES, metavar="NAME",
+                            help="subtracted from the weights: none (default), mean (batch average), optimal "
+                                 "(per parameter component, in the graph) or value (a learned V(s_t))")),
+        ("--leave-one-out", dict(dest="baseline_leave_one_out", action="store_true", default=None,
+                                 help="mean/optimal: each trajectory's baseline from the other trajectories only "
+                                      "(unbiased)")),
+        ("--normalize-advantages", dict(dest="normalize_advantages", action="store_true", default=None,
+                                        help="rescale the weights to zero mean and unit std over the batch's real "
+                                             "steps")),
+        ("--value-hidden", dict(dest="value_hidden_sizes", type=int_list, metavar="64",
+                                help="hidden layer sizes of the value MLP (baseline value), comma-separated")),
+        ("--value-lr", dict(dest="value_lr", type=float, metavar="X", help="Adam learning rate of the value fit")),
+        ("--value-iters", dict(dest="value_iters", type=int, metavar="N",
+                               help="full-batch Adam steps of the value fit per epoch")),
+    )
+
+
 CONFIG_FLAG_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "seed", "lr", "gamma", "hidden_sizes",
-                      "reward_to_go")
+                      "reward_to_go", "baseline", "baseline_leave_one_out", "normalize_advantages",
+                      "value_hidden_sizes", "value_lr", "value_iters")
 """Config fields set by :func:`add_config_arguments` (argparse dest = field name)."""
 
 

@@ -16,6 +16,17 @@ PRESETS: dict[str, Config] = {
         seed=0, lr=1e-2, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=False),
 }
 
+# Presets that differ from essay-cartpole only in the estimator, for comparing learning curves over seeds.
+_ESSAY = PRESETS["essay-cartpole"]
+for _name, _changes in (
+        ("cartpole-rtg", {}),
+        ("cartpole-rtg-mean", {"baseline": "mean"}),
+        ("cartpole-rtg-value", {"baseline": "value"}),
+        ("cartpole-full", {"reward_to_go": False}),
+        ("cartpole-full-mean", {"reward_to_go": False, "baseline": "mean"}),
+        ("cartpole-full-optimal", {"reward_to_go": False, "baseline": "optimal"})):
+    PRESETS[_name] = _ESSAY.replace(name=_name, **_changes)
+
 
 def get_preset(name: str) -> Config:
     try:

@@ -76,71 +76,99 @@ def _normal_two_sided_p(z: float) -> float:
     return math.erfc(abs(z) / math.sqrt(2.0))
 
 
-def estimator_statistics(samples: dict, reference: str = REFERENCE, bootstrap: int = BOOTSTRAP,
-                         seed: int = 0) -> dict:
-    """Per estimator, from ``samples[name]`` = [M, P] gradient vectors on the same M batches (row m = batch m).
-
-    - ``total_variance``: trace of the covariance over the batches; ``variance_ratio`` to the reference,
-      with a paired bootstrap (the same resampled batches for both) standard error and 95% interval.
-    - Paired differences d_m = x_m - reference_m: per component z = mean(d) / se(d); ``max_abs_z`` and its
-      Bonferroni-corrected p-value (valid whatever the correlation between components), and the fraction
-      of components with |z| > 1.96 (about 0.05 when nothing moved).
-    - ``shift_along_gradient``: the mean of d projected on the direction u of the reference's mean gradient,
-      as a fraction of the reference's mean along u. u comes from the even batches and the test uses the odd
-      ones, so u does not depend on the differences it tests. ``z_along`` is its z-score.
-    - ``moved``: True when |z_along| > Z_MOVED or the Bonferroni p < P_MOVED.
-    - ``cosine``: between the mean gradient and the reference's.
-    """
+def variance_statistics(samples: dict, reference: str = REFERENCE, bootstrap: int = BOOTSTRAP,
+                        seed: int = 0) -> dict:
+    """Per estimator, from ``samples[name]`` = [M, P] gradient vectors on the same M batches (row m = batch m):
+    the mean norm, the norm of the mean, the total variance (trace of the covariance over the batches), its
+    ratio to the reference's with a paired bootstrap (the same resampled batches for both) standard error and
+    95% interval, and the cosine between the mean gradient and the reference's."""
     ref = np.asarray(samples[reference], np.float64)
     m = ref.shape[0]
-    rng = np.random.default_rng(seed)
-    resamples = rng.integers(0, m, size=(bootstrap, m))
+    resamples = np.random.default_rng(seed).integers(0, m, size=(bootstrap, m))
     ref_var = ref.var(axis=0, ddof=1).sum()
     ref_boot = np.array([ref[idx].var(axis=0, ddof=1).sum() for idx in resamples])
     ref_mean = ref.mean(axis=0)
-    u = ref[0::2].mean(axis=0)
-    u = u / np.linalg.norm(u) if np.linalg.norm(u) > 0 else u
-    ref_along = ref[1::2] @ u
     out = {}
     for name, x in samples.items():
         x = np.asarray(x, np.float64)
         mean = x.mean(axis=0)
         total_var = x.var(axis=0, ddof=1).sum()
         boot = np.array([x[idx].var(axis=0, ddof=1).sum() for idx in resamples]) / ref_boot
-        d = x - ref
-        d_mean, d_se = d.mean(axis=0), d.std(axis=0, ddof=1) / math.sqrt(m)
-        live = d_se > 0
-        z = d_mean[live] / d_se[live]
-        s = d[1::2] @ u
-        s_se = s.std(ddof=1) / math.sqrt(len(s)) if len(s) > 1 else 0.0
-        stats = {
+        norms = np.linalg.norm(mean) * np.linalg.norm(ref_mean)
+        out[name] = {
             "batches": m, "parameters": int(x.shape[1]),
             "mean_norm": float(np.linalg.norm(x, axis=1).mean()), "norm_of_mean": float(np.linalg.norm(mean)),
             "total_variance": float(total_var), "variance_ratio": float(total_var / ref_var),
             "variance_ratio_se": float(boot.std(ddof=1)),
             "variance_ratio_low": float(np.percentile(boot, 2.5)),
             "variance_ratio_high": float(np.percentile(boot, 97.5)),
-            "cosine": float(mean @ ref_mean / (np.linalg.norm(mean) * np.linalg.norm(ref_mean)))
-            if np.linalg.norm(mean) > 0 and np.linalg.norm(ref_mean) > 0 else float("nan"),
+            "cosine": float(mean @ ref_mean / norms) if norms > 0 else float("nan"),
         }
-        if z.size and s_se > 0:
-            max_abs_z = float(np.abs(z).max())
-            p_bonferroni = min(1.0, z.size * _normal_two_sided_p(max_abs_z))
-            z_along = float(s.mean() / s_se)
-            stats.update({
-                "max_abs_z": max_abs_z, "p_bonferroni": p_bonferroni,
-                "fraction_abs_z_over_1.96": float(np.mean(np.abs(z) > 1.96)),
-                "shift_along_gradient": float(s.mean() / ref_along.mean()),
-                "shift_along_gradient_se": float(s_se / abs(ref_along.mean())),
-                "z_along": z_along,
-                "moved": bool(abs(z_along) > Z_MOVED or p_bonferroni < P_MOVED),
-            })
-        else:  # the reference itself, or an estimator identical to it
-            stats.update({"max_abs_z": float("nan"), "p_bonferroni": float("nan"),
-                          "fraction_abs_z_over_1.96": float("nan"), "shift_along_gradient": 0.0,
-                          "shift_along_gradient_se": 0.0, "z_along": float("nan"), "moved": False})
-        out[name] = stats
     return out
+
+
+BIAS_KEYS = ("shift", "shift_se", "z_along", "max_abs_z", "p_bonferroni", "fraction_abs_z_over_1.96", "moved")
+
+
+def bias_statistics(samples: dict, reference: str) -> dict:
+    """Did each estimator's mean move away from an unbiased ``reference``'s? Paired differences
+    d_m = x_m - reference_m over the same M batches, whose mean is the estimator's bias:
+
+    - per component, z = mean(d) / se(d); ``max_abs_z`` with its Bonferroni-corrected p-value (valid whatever
+      the correlation between components; normal approximation), and the fraction of |z| > 1.96 (about 0.05
+      when nothing moved);
+    - ``shift``: the mean of d projected on the direction u of the reference's mean gradient, as a fraction
+      of the reference's mean along u (an O(1/N) shrink of the gradient shows here as about -1/N), with its
+      standard error and z-score ``z_along``. u is estimated from the even batches and the test uses the odd
+      ones, so u does not depend on the differences it tests;
+    - ``moved``: |z_along| > Z_MOVED or the Bonferroni p < P_MOVED.
+    The reference itself (d = 0) gets NaN statistics and moved = False.
+    """
+    ref = np.asarray(samples[reference], np.float64)
+    m = ref.shape[0]
+    u = ref[0::2].mean(axis=0)
+    u = u / np.linalg.norm(u) if np.linalg.norm(u) > 0 else u
+    ref_along = (ref[1::2] @ u).mean()
+    out = {}
+    for name, x in samples.items():
+        d = np.asarray(x, np.float64) - ref
+        d_mean, d_se = d.mean(axis=0), d.std(axis=0, ddof=1) / math.sqrt(m)
+        live = d_se > 0
+        z = d_mean[live] / d_se[live]
+        s = d[1::2] @ u
+        s_se = s.std(ddof=1) / math.sqrt(len(s)) if len(s) > 1 else 0.0
+        if not z.size or s_se == 0 or ref_along == 0:
+            out[name] = {key: float("nan") for key in BIAS_KEYS} | {"moved": False}
+            continue
+        max_abs_z = float(np.abs(z).max())
+        p_bonferroni = min(1.0, z.size * _normal_two_sided_p(max_abs_z))
+        z_along = float(s.mean() / s_se)
+        out[name] = {"shift": float(s.mean() / ref_along), "shift_se": float(s_se / abs(ref_along)),
+                     "z_along": z_along, "max_abs_z": max_abs_z, "p_bonferroni": p_bonferroni,
+                     "fraction_abs_z_over_1.96": float(np.mean(np.abs(z) > 1.96)),
+                     "moved": bool(abs(z_along) > Z_MOVED or p_bonferroni < P_MOVED)}
+    return out
+
+
+def is_unbiased(estimator: Estimator) -> bool:
+    """Exactly unbiased: no baseline, a leave-one-out one, or V fitted only on earlier batches."""
+    return estimator.baseline in ("none", "value") or estimator.leave_one_out
+
+
+def lab_rows(samples: dict, estimators: Sequence[Estimator], seed: int = 0) -> tuple[str, list[dict]]:
+    """The unbiased reference (the exactly unbiased estimator of lowest total variance) and one row per
+    estimator: variance statistics against ``full``, bias statistics against ``full`` (``*_vs_full``) and
+    against the unbiased reference (``*_vs_ref``), which is far more sensitive when it has low variance."""
+    variance = variance_statistics(samples, seed=seed)
+    unbiased = min((e.name for e in estimators if is_unbiased(e)), key=lambda n: variance[n]["total_variance"])
+    vs_full, vs_ref = bias_statistics(samples, REFERENCE), bias_statistics(samples, unbiased)
+    rows = []
+    for e in estimators:
+        row = {"estimator": e.name, "unbiased": is_unbiased(e), "bias_reference": unbiased, **variance[e.name]}
+        row.update({f"{key}_vs_full": value for key, value in vs_full[e.name].items()})
+        row.update({f"{key}_vs_ref": value for key, value in vs_ref[e.name].items()})
+        rows.append(row)
+    return unbiased, rows
 
 
 # --- the graph side: every estimator's gradient on one batch ------------------------------------------------------
@@ -231,33 +259,38 @@ class GradientLab:
 
 # --- output ---------------------------------------------------------------------------------------------------------
 
-CSV_COLUMNS = ("train_epochs", "estimator", "return_mean", "trajectories_mean", "batches", "parameters",
-               "mean_norm", "norm_of_mean", "total_variance", "variance_ratio", "variance_ratio_se",
-               "variance_ratio_low", "variance_ratio_high", "shift_along_gradient", "shift_along_gradient_se",
-               "z_along", "max_abs_z", "p_bonferroni", "fraction_abs_z_over_1.96", "moved", "cosine",
-               "value_explained_variance")
+CSV_COLUMNS = (("train_epochs", "estimator", "unbiased", "return_mean", "trajectories_mean", "batches",
+                "parameters", "mean_norm", "norm_of_mean", "total_variance", "variance_ratio", "variance_ratio_se",
+                "variance_ratio_low", "variance_ratio_high", "cosine", "bias_reference")
+               + tuple(f"{key}_vs_ref" for key in BIAS_KEYS) + tuple(f"{key}_vs_full" for key in BIAS_KEYS)
+               + ("value_explained_variance",))
 
 TABLE_COLUMNS = (  # (key, header, width, format)
-    ("train_epochs", "K", 3, "d"), ("estimator", "estimator", 16, "s"), ("mean_norm", "mean |g|", 9, ".3f"),
-    ("total_variance", "total var", 10, ".4g"), ("variance_ratio", "var/full", 8, ".3f"),
-    ("variance_ratio_se", "+-", 6, ".3f"), ("shift_along_gradient", "shift", 7, ".2%"),
-    ("shift_along_gradient_se", "+-", 6, ".2%"), ("z_along", "z", 6, ".1f"), ("max_abs_z", "max|z_k|", 8, ".1f"),
-    ("p_bonferroni", "p_bonf", 6, ".3f"), ("moved", "moved", 5, "s"), ("cosine", "cos", 6, ".3f"),
+    ("estimator", "estimator", 16, "s"), ("mean_norm", "mean |g|", 8, ".3g"),
+    ("total_variance", "total var", 9, ".4g"), ("variance_ratio", "var/full", 8, ".3f"),
+    ("variance_ratio_se", "+-", 5, ".3f"), ("cosine", "cos", 5, ".3f"),
+    ("shift_vs_ref", "shift", 7, ".2%"), ("shift_se_vs_ref", "+-", 6, ".2%"), ("z_along_vs_ref", "z", 5, ".1f"),
+    ("p_bonferroni_vs_ref", "p_bonf", 7, ".2g"), ("moved_vs_ref", "moved", 5, "s"),
+    ("z_along_vs_full", "z full", 6, ".1f"), ("moved_vs_full", "moved", 5, "s"),
 )
 
 
 def format_table(rows: Sequence[dict]) -> str:
-    header = "  ".join(f"{head:>{w}}" if key != "estimator" else f"{head:<{w}}" for key, head, w, _ in TABLE_COLUMNS)
+    """The aligned console table: variance against ``full``, then the bias check against the unbiased
+    reference (shift along the gradient, its z, the per-component Bonferroni p, the verdict) and against
+    ``full`` (z and verdict)."""
+    header = "  ".join(f"{head:<{w}}" if key == "estimator" else f"{head:>{w}}" for key, head, w, _ in TABLE_COLUMNS)
     lines = [header, "-" * len(header)]
     for row in rows:
         cells = []
         for key, _, width, fmt in TABLE_COLUMNS:
             value = row[key]
-            if key == "moved":
-                text = "-" if row["estimator"] == REFERENCE else ("yes" if value else "no")
+            if key.startswith("moved"):
+                reference = row["bias_reference"] if key.endswith("_ref") else REFERENCE
+                text = "-" if row["estimator"] == reference else ("yes" if value else "no")
                 cells.append(f"{text:>{width}}")
             elif key == "estimator":
-                cells.append(f"{value:<{width}}")
+                cells.append(f"{value + ('' if row['unbiased'] else ' *'):<{width}}")
             elif isinstance(value, float) and math.isnan(value):
                 cells.append(f"{'-':>{width}}")
             else:
@@ -309,8 +342,8 @@ def plot(path: str, rows: Sequence[dict], title: str) -> None:
 def tensorboard_scalars(row: dict) -> dict:
     return {"variance/total": row["total_variance"], "variance/ratio_to_full": row["variance_ratio"],
             "gradient/mean_norm": row["mean_norm"], "gradient/cosine_to_full": row["cosine"],
-            "bias/shift_along_gradient": row["shift_along_gradient"],
-            "bias/z_along_gradient": 0.0 if math.isnan(row["z_along"]) else row["z_along"],
+            "bias/shift_along_gradient": 0.0 if math.isnan(row["shift_vs_ref"]) else row["shift_vs_ref"],
+            "bias/z_along_gradient": 0.0 if math.isnan(row["z_along_vs_ref"]) else row["z_along_vs_ref"],
             "returns/average": row["return_mean"]}
 
 
@@ -405,10 +438,11 @@ def main(argv: list[str] | None = None) -> int:
                         if measured:
                             explained.append(ev)
                     bar.update(1)
-            stats = estimator_statistics({name: np.stack(v) for name, v in samples.items()}, seed=config.seed)
-            for e in estimators:
-                rows.append({"train_epochs": k, "estimator": e.name, "return_mean": float(np.mean(returns_seen)),
-                             "trajectories_mean": float(np.mean(trajectories)), **stats[e.name],
+            _, measured_rows = lab_rows({name: np.stack(v) for name, v in samples.items()}, estimators,
+                                        seed=config.seed)
+            for row in measured_rows:
+                rows.append({"train_epochs": k, "return_mean": float(np.mean(returns_seen)),
+                             "trajectories_mean": float(np.mean(trajectories)), **row,
                              "value_explained_variance": float(np.mean(explained)) if explained else float("nan")})
     finally:
         agent.close()
@@ -435,6 +469,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{picked[0]['trajectories_mean']:.1f} trajectories per batch (1/N = {1 / picked[0]['trajectories_mean']:.2%})"
               + (f", value net explained variance {picked[0]['value_explained_variance']:.3f}"
                  if lab.uses_value else ""))
+        print(f"bias checked against {picked[0]['bias_reference']} (the exactly unbiased estimator of lowest "
+              f"variance); * = baseline estimated from the same batch")
         print(format_table(picked))
     if args.batches < MIN_BATCHES_FOR_NORMAL:
         print(f"note: with fewer than {MIN_BATCHES_FOR_NORMAL} batches the z-scores' normal approximation is rough")

@@ -46,3 +46,38 @@ def reward_of(obs: np.ndarray, act: np.ndarray) -> np.ndarray:
 if "Counter-v0" not in gym.registry:
     gym.register("Counter-v0", entry_point=CounterEnv)
     gym.register("CounterTruncated-v0", entry_point=CounterEnv, max_episode_steps=4)
+
+
+class ConstantChainEnv(gym.Env):
+    """``ConstantChain-v0``: the observation is always ``[1]``, every episode lasts ``length`` steps, and
+    action a pays ``offset + a``. A policy of this env is one distribution pi over the actions, so
+    J = length * sum_a pi(a) (offset + a) and its gradient are known in closed form (see
+    :func:`chain_logit_gradient`); the offset makes baselines matter.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, length: int = 3, offset: float = 2.0, num_actions: int = 2):
+        self.length, self.offset = length, offset
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(num_actions)
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.ones(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.ones(1, np.float32), self.offset + float(action), self.t >= self.length, False, {}
+
+
+def chain_logit_gradient(probs: np.ndarray, length: int = 3, offset: float = 2.0) -> np.ndarray:
+    """dJ/dz for the logits z of the policy on ConstantChain: length * sum_a r_a pi_a (e_a - pi)."""
+    rewards = offset + np.arange(len(probs))
+    return length * (probs * rewards - probs * (probs @ rewards))
+
+
+if "ConstantChain-v0" not in gym.registry:
+    gym.register("ConstantChain-v0", entry_point=ConstantChainEnv)

@@ -34,3 +34,16 @@ def test_essay_cartpole_reaches_195_within_50_epochs(seed):
     reached = first_epoch_reaching(returns)
     best = np.convolve(returns, np.ones(WINDOW) / WINDOW, mode="valid").max()
     assert reached is not None, f"seed {seed}: best {WINDOW}-epoch average {best:.1f} < {GOAL} in 50 epochs"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["cartpole-rtg-mean", "cartpole-rtg-value"])
+@pytest.mark.parametrize("seed", range(3))
+def test_baselines_reach_195_within_50_epochs(preset, seed):
+    config = get_preset(preset).replace(seed=seed)
+    with ReinforceAgent(config) as agent:
+        rows = agent.train()
+    returns = [row["return_mean"] for row in rows]
+    reached = first_epoch_reaching(returns)
+    best = np.convolve(returns, np.ones(WINDOW) / WINDOW, mode="valid").max()
+    assert reached is not None, f"{preset} seed {seed}: best {WINDOW}-epoch average {best:.1f} < {GOAL}"
