@@ -75,7 +75,8 @@ class Config:
                  "at least one layer, each >= 1")
         _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
         _require(self, "baseline", self.baseline in BASELINES, "one of " + ", ".join(BASELINES))
-        _require(self, "baseline_leave_one_out", not self.baseline_leave_one_out or self.baseline in ("mean", "optimal"),
+        _require(self, "baseline_leave_one_out",
+                 not self.baseline_leave_one_out or self.baseline in ("mean", "optimal"),
                  "False unless baseline is mean or optimal")
         _require(self, "normalize_advantages", not (self.normalize_advantages and self.baseline == "optimal"),
                  "False with baseline=optimal, which acts per parameter component, not on the per-step weights")

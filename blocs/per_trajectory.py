@@ -8,10 +8,12 @@ every delta at once. Then, per trajectory n:
     g_n(W) = sum_t x_nt^T delta_nt             g_n(b) = sum_t delta_nt           (the score of tau_n)
     G_n(W) = sum_t w_nt x_nt^T delta_nt        G_n(b) = sum_t w_nt delta_nt      (its weighted gradient)
 
-Cost: the backward pass to the pre-activations, which the ordinary gradient does anyway, then batched
-products of the same number of multiply-adds as the ordinary x^T delta (2 N T sum_l in_l units_l for g and G
-together); memory grows from P numbers (one gradient) to 2 N P (two per trajectory), N trajectories times P
-policy parameters. Nothing is looped in Python and no per-trajectory graph is built.
+Cost: the backward pass to the pre-activations is the one the ordinary gradient makes anyway; the
+per-trajectory products then take N T sum_l in_l units_l multiply-adds for g and as many for G, twice the
+final step x^T delta of the ordinary gradient (which sums over all N T rows at once). Memory grows from P
+numbers (one gradient) to 2 N P (two per trajectory), N trajectories times P policy parameters: about
+2 x 240 x 450 floats for CartPole with a (64,) policy at the start of training. Nothing is looped in Python
+and no per-trajectory graph is built.
 """
 from __future__ import annotations
 

@@ -41,27 +41,26 @@ class ValueFunction(NamedTuple):
 
 def value_function(obs: tf.Tensor, mask: tf.Tensor, hidden_sizes: Sequence[int], activation: str,
                    lr: float) -> ValueFunction:
-    """V_phi on obs [N, T, D] (an MLP of its own, not shared with the policy), its loss and its fit op."""
+    """V_phi on obs [N, T, D] (an MLP of its own, not shared with the policy), its loss and its fit op.
+
+    The net runs on the real steps only (gathered by the mask), so padding costs nothing in the fit;
+    ``predictions`` scatters V back to [N, T] with zeros on the padding.
+    """
     with tf1.variable_scope("value") as scope:
-        obs_dim = int(obs.shape[-1])
-        flat = mlp(tf.reshape(obs, [-1, obs_dim]), hidden_sizes, activation, 1)
-        predictions = tf.reshape(flat, tf.shape(obs)[:2], name="predictions")
+        real = tf.where(mask > 0, name="real_steps_index")
+        flat = mlp(tf.gather_nd(obs, real, name="real_obs"), hidden_sizes, activation, 1)[:, 0]
+        predictions = tf.scatter_nd(real, flat, tf.shape(mask, out_type=tf.int64), name="predictions")
         variables = tf1.get_collection(tf1.GraphKeys.TRAINABLE_VARIABLES, scope=scope.name + "/")
         targets = tf1.placeholder(tf.float32, [None, None], name="targets")
-        steps = tf.maximum(tf.reduce_sum(mask), 1.0, name="real_steps")
-        residual = (targets - predictions) * mask
-        loss = tf.divide(tf.reduce_sum(tf.square(residual)), steps, name="loss")
-        explained = explained_variance(targets, predictions, mask, steps)
-        mean_prediction = tf.divide(tf.reduce_sum(predictions * mask), steps, name="mean_prediction")
+        real_targets = tf.gather_nd(targets, real, name="real_targets")
+        loss = tf.reduce_mean(tf.square(real_targets - flat), name="loss")
+        explained = tf.subtract(1.0, tf.math.divide_no_nan(_variance(real_targets - flat), _variance(real_targets)),
+                                name="explained_variance")
+        mean_prediction = tf.reduce_mean(flat, name="mean_prediction")
         opt = tf1.train.AdamOptimizer(learning_rate=lr, name="adam")
         fit_op = opt.minimize(loss, var_list=variables, name="fit_op")
     return ValueFunction(predictions, targets, loss, explained, mean_prediction, fit_op, variables, obs, mask)
 
 
-def explained_variance(targets: tf.Tensor, predictions: tf.Tensor, mask: tf.Tensor, steps: tf.Tensor) -> tf.Tensor:
-    def masked_variance(x):
-        mean = tf.reduce_sum(x * mask) / steps
-        return tf.reduce_sum(tf.square((x - mean) * mask)) / steps
-
-    return tf.subtract(1.0, tf.math.divide_no_nan(masked_variance(targets - predictions), masked_variance(targets)),
-                       name="explained_variance")
+def _variance(x: tf.Tensor) -> tf.Tensor:
+    return tf.reduce_mean(tf.square(x - tf.reduce_mean(x)))

@@ -193,15 +193,15 @@ class GradientLab:
             self.optimal = {loo: baselines.optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
                                                             policy.variables, leave_one_out=loo)
                             for loo in sorted({e.leave_one_out for e in self.estimators if e.baseline == "optimal"})}
-            self.plain = baselines.optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
-                                                    policy.variables) if not self.optimal else None
+            # Sum_i G_i for the fed weights: any optimal bloc has it; build one if none was asked for.
+            self.sums = next(iter(self.optimal.values()), None) or baselines.optimal_baseline(
+                policy.layers, policy.logp, inputs.mask, inputs.q_values, policy.variables)
             self.value = agent.value
             if self.value is None and any(e.baseline == "value" for e in self.estimators):
                 before = set(tf1.global_variables())
                 self.value = value_function(inputs.obs, inputs.mask, config.value_hidden_sizes, config.activation,
                                             config.value_lr)
                 agent.session.run(tf1.variables_initializer([v for v in tf1.global_variables() if v not in before]))
-        self._mean = {}
 
     @property
     def uses_value(self) -> bool:
@@ -224,7 +224,6 @@ class GradientLab:
         agent, cfg = self.agent, self.agent.config
         raw = {rtg: returns.weights(batch.rew, batch.mask, cfg.gamma, rtg) for rtg in (False, True)}
         values = agent.session.run(self.value.predictions, self.value.feed(batch)) if self.uses_value else None
-        reference = next(iter(self.optimal.values()), self.plain)
         out = {}
         # One run per distinct weights array; the optimal baselines are fed the raw weights.
         groups: dict = {}
@@ -233,7 +232,7 @@ class GradientLab:
             groups.setdefault((e.reward_to_go,) + weights_side, []).append(e)
         for members in groups.values():
             w = self._weights(members[0], batch, raw, values)
-            fetches = {"plain": reference.weighted_sum}
+            fetches = {"plain": self.sums.weighted_sum}
             for e in members:
                 if e.baseline == "optimal":
                     fetches[e.name] = self.optimal[e.leave_one_out].estimate_sum
@@ -451,8 +450,10 @@ def main(argv: list[str] | None = None) -> int:
     with open(os.path.join(out_dir, "variance.json"), "w", encoding="utf-8") as f:
         json.dump({"command": " ".join([PROG] + (sys.argv[1:] if argv is None else list(argv))),
                    "config": config.to_dict(), "train_epochs": list(args.train_epochs), "batches": args.batches,
-                   "value_warmup": args.value_warmup, "estimators": [e.name for e in estimators], "rows": rows},
-                  f, indent=2, allow_nan=True)
+                   "value_warmup": args.value_warmup, "estimators": [e.name for e in estimators],
+                   "rows": [{key: None if isinstance(value, float) and math.isnan(value) else value
+                             for key, value in row.items()} for row in rows]},
+                  f, indent=2, allow_nan=False)
     title = (f"{config.env_id}, batches of >= {config.batch_size} steps, M = {args.batches}, seed {config.seed}; "
              f"bars: bootstrap 95%")
     plot(os.path.join(out_dir, "variance.png"), rows, title)
@@ -465,10 +466,10 @@ def main(argv: list[str] | None = None) -> int:
 
     for k in args.train_epochs:
         picked = [r for r in rows if r["train_epochs"] == k]
-        print(f"\nK = {k}: frozen policy's batch mean return {picked[0]['return_mean']:.1f}, "
-              f"{picked[0]['trajectories_mean']:.1f} trajectories per batch (1/N = {1 / picked[0]['trajectories_mean']:.2%})"
-              + (f", value net explained variance {picked[0]['value_explained_variance']:.3f}"
-                 if lab.uses_value else ""))
+        first = picked[0]
+        print(f"\nK = {k}: frozen policy's batch mean return {first['return_mean']:.1f}, "
+              f"{first['trajectories_mean']:.1f} trajectories per batch (1/N = {1 / first['trajectories_mean']:.2%})"
+              + (f", value net explained variance {first['value_explained_variance']:.3f}" if lab.uses_value else ""))
         print(f"bias checked against {picked[0]['bias_reference']} (the exactly unbiased estimator of lowest "
               f"variance); * = baseline estimated from the same batch")
         print(format_table(picked))

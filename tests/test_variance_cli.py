@@ -1,0 +1,116 @@
+"""``python -m experiments.variance`` as a user runs it, and the estimator flags of ``experiments.train``."""
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+
+from blocs.config import Config
+from experiments.runs import CONFIG_FILE
+from experiments.variance import DEFAULT_ESTIMATORS, bias_statistics, parse_estimators, variance_statistics
+from tests.helpers import run_module
+
+SHORT = ("--train-epochs", "0,1", "--batches", "4", "--batch-size", "200", "--num-envs", "4", "--value-warmup", "1")
+
+
+def test_short_lab_run_writes_every_file(tmp_path):
+    out = tmp_path / "lab"
+    result = run_module("experiments.variance", *SHORT, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    names = [e.name for e in parse_estimators(DEFAULT_ESTIMATORS)]
+    with open(out / "variance.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(int(r["train_epochs"]), r["estimator"]) for r in rows] == [(k, n) for k in (0, 1) for n in names]
+    assert all(float(r["variance_ratio"]) > 0 for r in rows)
+    data = json.loads((out / "variance.json").read_text())
+    assert data["train_epochs"] == [0, 1] and data["batches"] == 4 and len(data["rows"]) == len(rows)
+    assert (out / "variance.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for name in names:  # one TensorBoard run per estimator
+        assert any(f.startswith("events.out.tfevents") for f in os.listdir(out / name)), name
+    lines = result.stdout.splitlines()
+    header = next(line for line in lines if line.startswith("estimator"))
+    assert "var/full" in header and "shift" in header and "moved" in header
+    assert sum(line.startswith("full ") for line in lines) == 2  # one table per K
+    assert "fewer than 30 batches" in result.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--estimators", "rtg+bogus"), "unknown estimator 'rtg+bogus'"),
+    (("--estimators", "reward-to-go"), "unknown estimator 'reward-to-go'"),
+    (("--estimators", ","), "--estimators is empty"),
+    (("--train-epochs", "10,0"), "invalid --train-epochs 10,0"),
+    (("--batches", "1"), "invalid --batches 1"),
+    (("--epochs", "3"), "use --train-epochs"),
+    (("--baseline", "optimal", "--normalize-advantages"), "invalid normalize_advantages=True"),
+    (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'"),
+])
+def test_lab_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
+    out = tmp_path / "lab"
+    result = run_module("experiments.variance", *SHORT, *args, "--out", str(out))
+    assert result.returncode == 2, (result.returncode, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert not out.exists()
+
+
+def test_lab_refuses_to_overwrite_results(tmp_path):
+    out = tmp_path / "lab"
+    out.mkdir()
+    (out / "variance.csv").write_text("keep me")
+    result = run_module("experiments.variance", *SHORT, "--out", str(out))
+    assert result.returncode == 2 and "already holds variance.csv" in result.stderr
+    assert (out / "variance.csv").read_text() == "keep me" and os.listdir(out) == ["variance.csv"]
+
+
+def test_estimator_flags_reach_config_json(tmp_path):
+    result = run_module("experiments.train", "--epochs", "2", "--batch-size", "200", "--num-envs", "4",
+                        "--baseline", "value", "--normalize-advantages", "--value-hidden", "16,16", "--value-lr",
+                        "0.003", "--value-iters", "7", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 0, result.stderr
+    config = Config.from_json((tmp_path / "essay-cartpole" / "r" / CONFIG_FILE).read_text())
+    assert (config.baseline, config.normalize_advantages, config.value_hidden_sizes, config.value_lr,
+            config.value_iters) == ("value", True, (16, 16), 0.003, 7)
+    result = run_module("experiments.train", "--config", "cartpole-full-optimal", "--epochs", "1", "--batch-size",
+                        "200", "--num-envs", "4", "--leave-one-out", "--logdir", str(tmp_path), "--run-name", "o")
+    assert result.returncode == 0, result.stderr
+    config = Config.from_json((tmp_path / "cartpole-full-optimal" / "o" / CONFIG_FILE).read_text())
+    assert (config.baseline, config.reward_to_go, config.baseline_leave_one_out) == ("optimal", False, True)
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--baseline", "median"), "argument --baseline: invalid choice: 'median'"),
+    (("--leave-one-out",), "invalid baseline_leave_one_out=True: must be False unless baseline is mean or optimal"),
+    (("--baseline", "value", "--value-lr", "0"), "invalid value_lr=0.0: must be > 0"),
+    (("--baseline", "value", "--value-iters", "0"), "invalid value_iters=0: must be >= 1"),
+    (("--value-hidden", ""), "invalid value_hidden_sizes=(): must be at least one layer"),
+])
+def test_train_estimator_flags_bad_input(tmp_path, args, message):
+    result = run_module("experiments.train", "--epochs", "1", *args, "--logdir", str(tmp_path / "logs"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert not (tmp_path / "logs").exists()
+
+
+def test_statistics_by_hand():
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(400, 3)) + np.array([1.0, 2.0, 0.0])
+    samples = {"full": base, "half": 0.5 * base + 0.5 * np.array([1.0, 2.0, 0.0]), "same": base.copy(),
+               "shrunk": base - 0.2 * np.array([1.0, 2.0, 0.0])}
+    var = variance_statistics(samples)
+    assert var["full"]["variance_ratio"] == 1.0 and var["same"]["variance_ratio"] == 1.0
+    assert var["half"]["variance_ratio"] == pytest.approx(0.25)  # half the deviations, a quarter the variance
+    assert var["half"]["variance_ratio_low"] <= 0.25 <= var["half"]["variance_ratio_high"]
+    bias = bias_statistics(samples, "full")
+    assert not bias["same"]["moved"] and np.isnan(bias["full"]["shift"])
+    assert not bias["half"]["moved"]  # the mean stayed at [1, 2, 0]
+    assert bias["shrunk"]["moved"] and bias["shrunk"]["shift"] == pytest.approx(-0.2, abs=0.02)
+
+
+def test_parse_estimators():
+    parsed = parse_estimators("rtg+value,full+optimal-loo,rtg")
+    assert [e.name for e in parsed] == ["full", "rtg+value", "full+optimal-loo", "rtg"]
+    assert parsed[2].baseline == "optimal" and parsed[2].leave_one_out and not parsed[2].reward_to_go
+    assert parsed[1].reward_to_go and parsed[1].baseline == "value" and not parsed[1].leave_one_out
