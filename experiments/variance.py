@@ -351,7 +351,7 @@ def tensorboard_scalars(row: dict) -> dict:
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Measure the variance and bias of policy-gradient estimators on "
                                               "the same batches from a frozen policy.")
-    add_config_arguments(p)
+    add_config_arguments(p, exclude=("epochs",))  # the lab trains for --train-epochs
     p.add_argument("--train-epochs", type=int_list, default=DEFAULT_TRAIN_EPOCHS, metavar="K[,K...]",
                    help="epochs of training before freezing the policy; several values measure at each "
                         "(training continues between them); default: 0,10")
@@ -369,8 +369,6 @@ def build_parser() -> ArgumentParser:
 
 
 def check_args(args) -> None:
-    if args.epochs is not None:
-        raise UsageError("--epochs does not apply here; use --train-epochs K[,K...]")
     if not args.train_epochs or any(k < 0 for k in args.train_epochs) or list(args.train_epochs) != sorted(
             set(args.train_epochs)):
         raise UsageError(f"invalid --train-epochs {','.join(map(str, args.train_epochs))}: "

@@ -42,7 +42,7 @@ def test_short_lab_run_writes_every_file(tmp_path):
     (("--estimators", ","), "--estimators is empty"),
     (("--train-epochs", "10,0"), "invalid --train-epochs 10,0"),
     (("--batches", "1"), "invalid --batches 1"),
-    (("--epochs", "3"), "use --train-epochs"),
+    (("--epochs", "3"), "unrecognized arguments: --epochs 3"),
     (("--baseline", "optimal", "--normalize-advantages"), "invalid normalize_advantages=True"),
     (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'"),
 ])
