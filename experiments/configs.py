@@ -35,6 +35,17 @@ PRESETS: dict[str, Config] = {
         log_std_init=-0.5),
 }
 
+# Presets that differ from essay-cartpole only in the estimator, for comparing learning curves over seeds.
+_ESSAY = PRESETS["essay-cartpole"]
+for _name, _changes in (
+        ("cartpole-rtg", {}),
+        ("cartpole-rtg-mean", {"baseline": "mean"}),
+        ("cartpole-rtg-value", {"baseline": "value"}),
+        ("cartpole-full", {"reward_to_go": False}),
+        ("cartpole-full-mean", {"reward_to_go": False, "baseline": "mean"}),
+        ("cartpole-full-optimal", {"reward_to_go": False, "baseline": "optimal"})):
+    PRESETS[_name] = _ESSAY.replace(name=_name, **_changes)
+
 
 @dataclasses.dataclass(frozen=True)
 class Target:
@@ -55,6 +66,8 @@ TARGETS: dict[str, Target] = {
     "inverted-pendulum": Target(950.0),
 }
 """The learning target of each preset."""
+TARGETS.update({name: Target(195.0) for name, preset in PRESETS.items()
+                if name not in TARGETS and preset.env_id == "CartPole-v0"})  # the estimator presets
 
 
 def epoch_reaching(rows, target: Target):
