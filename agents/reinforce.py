@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.callables import SessionCallable
-from blocs import returns
+from blocs import checks, returns
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
 from blocs.config import Config
@@ -39,6 +39,7 @@ class ReinforceAgent:
         self.env = env if env is not None else make_vector_env(config.env_id, config.num_envs)
         obs_space, act_space = self.env.single_observation_space, self.env.single_action_space
         check_spaces(obs_space, act_space, config.env_id)
+        self.checks = checks.active(config.check_numerics)  # off: the checks are never called
         self.graph = session.graph if session is not None else tf.Graph()
         with self.graph.as_default():
             tf1.set_random_seed(config.seed)
@@ -58,7 +59,7 @@ class ReinforceAgent:
                 self.action = sample_gaussian_action(self.policy.mean, self.policy.log_std, self.inputs.sample_seed)
                 self.mode = gaussian_mode_action(self.policy.mean)
             self.loss = pseudo_loss(self.policy.logp, self.inputs.q_values, self.inputs.mask,
-                                    self.policy.entropy, check_numerics=config.check_numerics)
+                                    self.policy.entropy, check_numerics=self.checks)
             self.optimizer = adam_train_op(self.loss.total, self.policy.variables, config.lr)
             self.summaries = build_summaries(
                 dict(zip(GRAPH_SCALARS, (self.loss.pseudo_loss, self.loss.entropy, self.optimizer.grad_norm))),
@@ -118,10 +119,9 @@ class ReinforceAgent:
         """
         if weights is None:
             weights = self.weights(batch)
-        if self.config.check_numerics:
-            batch.check()
-            assert weights.shape == batch.mask.shape, \
-                f"weights: expected shape {batch.mask.shape} like the mask, got {weights.shape}"
+        if self.checks:
+            checks.padded_batch(batch)
+            checks.weights(weights, batch.mask)
         feed = self.inputs.feed(batch, weights)
         fed = batch_scalars(batch, sample_seconds)
         feed.update({self.summaries.fed[tag]: np.float32(value) for tag, value in fed.items()})

@@ -5,6 +5,8 @@ import dataclasses
 
 import numpy as np
 
+from blocs import checks
+
 
 @dataclasses.dataclass(frozen=True)
 class PaddedBatch:
@@ -43,20 +45,8 @@ class PaddedBatch:
         return int(self.lengths.sum())
 
     def check(self) -> None:
-        """Shape/dtype/padding contract, with messages that say what was expected and what came."""
-        n, t = self.mask.shape
-        act_dtype = np.int32 if self.act.ndim == 2 else np.float32
-        assert self.act.ndim in (2, 3), f"PaddedBatch.act: expected [N, T] or [N, T, act_dim], got {self.act.shape}"
-        for name, arr, shape, dtype in (
-                ("obs", self.obs, (n, t), np.float32), ("act", self.act, (n, t), act_dtype),
-                ("rew", self.rew, (n, t), np.float64), ("mask", self.mask, (n, t), np.float32),
-                ("lengths", self.lengths, (n,), np.int64), ("returns", self.returns, (n,), np.float64)):
-            assert arr.shape[:len(shape)] == shape, f"PaddedBatch.{name}: expected leading shape {shape}, got {arr.shape}"
-            assert arr.dtype == dtype, f"PaddedBatch.{name}: expected dtype {np.dtype(dtype)}, got {arr.dtype}"
-        expected_mask = (np.arange(t)[None, :] < self.lengths[:, None]).astype(np.float32)
-        assert np.array_equal(self.mask, expected_mask), "PaddedBatch.mask does not match lengths"
-        assert np.all(self.lengths >= 1), f"PaddedBatch: empty trajectory in lengths {self.lengths.tolist()}"
-        assert not np.any(self.rew[self.mask == 0]), "PaddedBatch.rew: padding must be zero"
+        """The batch contract (:func:`blocs.checks.padded_batch`); raises ``CheckError`` saying what came."""
+        checks.padded_batch(self)
 
 
 def pad_trajectories(trajectories, obs_dim: int, vector_steps: int = 0, idle_steps: int = 0,

@@ -81,6 +81,24 @@ def add_config_arguments(p: argparse.ArgumentParser, exclude: tuple[str, ...] = 
     for flag, kwargs in flags:
         if kwargs["dest"] not in exclude:
             p.add_argument(flag, **kwargs)
+    if "check_numerics" not in exclude:
+        add_checks_argument(p)
+
+
+def add_checks_argument(p: argparse.ArgumentParser) -> None:
+    """``--no-checks``: turn off the assertions between blocs (see :mod:`blocs.checks`)."""
+    from blocs.checks import ENV_VAR
+
+    p.add_argument("--no-checks", dest="checks", action="store_false", default=True,
+                   help=f"turn off the shape/dtype/mask/NaN assertions between blocs, for speed "
+                        f"(also {ENV_VAR}=0 in the environment)")
+
+
+def checks_from_args(args: argparse.Namespace) -> bool:
+    """Whether checks run: not turned off by ``--no-checks`` nor by the environment variable."""
+    from blocs.checks import active
+
+    return active(getattr(args, "checks", True))
 
 
 CONFIG_FLAG_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "seed", "lr", "gamma", "hidden_sizes",
@@ -93,4 +111,6 @@ def config_from_args(args: argparse.Namespace):
     from experiments.configs import get_preset
 
     overrides = {key: getattr(args, key) for key in CONFIG_FLAG_FIELDS if getattr(args, key, None) is not None}
+    if not checks_from_args(args):
+        overrides["check_numerics"] = False
     return get_preset(args.config).replace(**overrides)

@@ -1,0 +1,156 @@
+"""Known-broken versions of the project's parts: silent bugs for ``experiments.bisect --inject BUG``.
+
+Each one keeps its part's signature and passes every check of :mod:`blocs.checks` (shapes, dtypes, mask,
+finiteness): nothing crashes, nothing warns, the agent just does not learn. Only the integration test finds
+them, which is the point the essay makes. Each bug is one change to the project's code, marked ``BUG``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from agents import project_parts
+from blocs.batch import PaddedBatch, pad_trajectories
+from blocs.collector import Collector
+from blocs.policy import categorical_policy, sample_action
+from blocs.tf1 import tf1
+
+
+class Bug(NamedTuple):
+    part: str
+    """The part that holds the bug (one of agents.reference.PART_NAMES)."""
+    summary: str
+    """One line: what is wrong."""
+    make: Callable[[bool], Callable]
+    """check_numerics -> the broken implementation of the part."""
+
+
+# --- collector: s_{t+1} recorded with a_t (the essay's second silent error) -------------------------------
+
+class NextObsCollector(Collector):
+    """``blocs.collector.Collector`` with the observation stored after the step instead of before it."""
+
+    def collect(self, act_fn, batch_size: int) -> PaddedBatch:
+        obs, _ = self.env.reset(seed=self._seed)
+        self._seed = None
+        n = self.num_envs
+        envs = np.arange(n)
+        recording = np.ones(n, bool)
+        t = np.zeros(n, np.int64)
+        pending_reset = np.zeros(n, bool)
+        completed, completed_steps = [], 0
+        while recording.any() or completed_steps < batch_size:
+            if int(t.max()) >= self._act.shape[1]:
+                self._grow()
+            actions = act_fn(obs)
+            idx = envs[recording]
+            ti = t[idx]
+            self._act[idx, ti] = actions[idx]
+            obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
+            self._obs[idx, ti] = obs[idx]  # BUG: s_{t+1}, the observation after a_t, stored with a_t
+            self._rew[idx, ti] = rew[idx]
+            t[idx] += 1
+            restart = envs[pending_reset]
+            done = terminated | truncated
+            for e in envs[recording & done]:
+                length = int(t[e])
+                completed.append((self._obs[e, :length].copy(), self._act[e, :length].copy(),
+                                  self._rew[e, :length].copy(), bool(terminated[e]), bool(truncated[e])))
+                completed_steps += length
+            recording &= ~done
+            pending_reset = done
+            if len(restart) and completed_steps + int(t[recording].sum()) < batch_size:
+                recording[restart] = True
+                t[restart] = 0
+        return pad_trajectories(completed, self.obs_dim, act_shape=self._act.shape[2:], act_dtype=self._act.dtype)
+
+
+class NextObsProjectCollector(project_parts.Collector):
+    collector_class = NextObsCollector
+
+
+# --- batching: trajectories misaligned (the essay's first silent error) -----------------------------------
+
+def ragged_batching(trajectories, obs_dim: int) -> PaddedBatch:
+    """``pad_trajectories``, then observations and actions moved to the end of their rows (padded at the
+    front, as some sequence-padding helpers do by default) while rewards and mask stay at the start."""
+    batch = pad_trajectories(trajectories, obs_dim)
+    obs, act = np.zeros_like(batch.obs), np.zeros_like(batch.act)
+    t_max = batch.mask.shape[1]
+    for i, length in enumerate(batch.lengths):
+        obs[i, t_max - length:] = batch.obs[i, :length]  # BUG: right-aligned; rew and mask are left-aligned
+        act[i, t_max - length:] = batch.act[i, :length]
+    return dataclasses.replace(batch, obs=obs, act=act)
+
+
+# --- batching: padding counted as data ----------------------------------------------------------------------
+
+def mask_ignored_batching(trajectories, obs_dim: int) -> PaddedBatch:
+    """Padding filled with copies of each trajectory's last step, and the mask ignored: every step is real."""
+    batch = pad_trajectories(trajectories, obs_dim)
+    n, t_max = batch.mask.shape
+    obs, act, rew = batch.obs.copy(), batch.act.copy(), batch.rew.copy()
+    for i, length in enumerate(batch.lengths):
+        obs[i, length:], act[i, length:], rew[i, length:] = obs[i, length - 1], act[i, length - 1], rew[i, length - 1]
+    lengths = np.full(n, t_max, np.int64)
+    mask = np.ones((n, t_max), np.float32)  # BUG: the padded steps count as real ones
+    return dataclasses.replace(batch, obs=obs, act=act, rew=rew, mask=mask, lengths=lengths,
+                               returns=rew.sum(axis=1))
+
+
+# --- returns: an index off by one ------------------------------------------------------------------------
+
+def rtg_off_by_one(rew: np.ndarray, mask: np.ndarray, gamma: float = 1.0) -> np.ndarray:
+    """The recursion Q_t = r_t + gamma Q_{t+1} with Q_t read where Q_{t+1} is meant: the future never enters.
+
+    Each step is weighted by its own reward only; on CartPole that is 1 everywhere, which says nothing about
+    which actions were good. (Two other off-by-ones are harmless there: excluding r_t or adding r_{t-1}
+    shifts every weight by the constant 1, an unbiased baseline; and weighting each trajectory by the
+    reward-to-go of its neighbour in the batch still learns on some seeds, because the batch lists
+    trajectories in the order they end, so neighbours have similar lengths.)
+    """
+    rew = np.asarray(rew, np.float64) * mask
+    out = np.zeros_like(rew)
+    for t in range(rew.shape[1] - 1, -1, -1):
+        out[:, t] = rew[:, t] + gamma * out[:, t]  # BUG: out[:, t] where out[:, t + 1] is meant
+    return out * mask
+
+
+# --- loss: the sign -----------------------------------------------------------------------------------------
+
+def make_loss_sign(check_numerics: bool = True):
+    project_loss = project_parts.make_loss(check_numerics)
+
+    def loss(logp, q_values, mask):
+        return -project_loss(logp, q_values, mask)  # BUG: minimising J instead of -J
+
+    return loss
+
+
+# --- policy: sampling from parameters that are never updated ----------------------------------------------
+
+def stale_policy(obs, act, num_actions: int, hidden_sizes) -> project_parts.Policy:
+    """Actions sampled from a second copy of the network whose variables the optimizer never sees."""
+    pi = categorical_policy(obs, act, num_actions, hidden_sizes, project_parts.ACTIVATION)
+    with tf1.variable_scope("acting"):
+        frozen = categorical_policy(obs, act, num_actions, hidden_sizes, project_parts.ACTIVATION)
+    action = sample_action(frozen.logits, project_parts.sampling_seed())  # BUG: frozen.logits, not pi.logits
+    return project_parts.Policy(logp=pi.logp, action=action, variables=pi.variables, logits=pi.logits)
+
+
+BUGS: dict[str, Bug] = {
+    "next-obs": Bug("collector", "stores s_{t+1}, the observation after a_t, with a_t (the essay's second error)",
+                    lambda check: NextObsProjectCollector),
+    "ragged-batch": Bug("batching", "observations and actions padded at the front, rewards and mask at the "
+                        "back: steps misaligned (the essay's first error)", lambda check: ragged_batching),
+    "rtg-off-by-one": Bug("returns", "the reward-to-go recursion reads Q_t for Q_{t+1}: each step weighted by "
+                          "its own reward only", lambda check: rtg_off_by_one),
+    "loss-sign": Bug("loss", "the pseudo-loss has the wrong sign: the update descends the return",
+                     make_loss_sign),
+    "mask-ignored": Bug("batching", "padding holds copies of the last step and the mask is all ones: "
+                        "padding counted as data", lambda check: mask_ignored_batching),
+    "stale-policy": Bug("policy", "actions sampled from a copy of the initial parameters that is never "
+                        "updated", lambda check: stale_policy),
+}

@@ -1,0 +1,434 @@
+"""The essay's debugging procedure as a command: ``python -m experiments.bisect``.
+
+1. Turn a working reference into an integration test (:mod:`agents.reference`; step 0 runs it alone).
+2. Substitute your parts into it one at a time, re-running the test after each, until it fails: the last
+   part inserted is the suspect. ``--one-at-a-time`` tries each part alone in the reference instead.
+
+The parts inserted are the project's (:mod:`agents.project_parts`), a user's (``--part NAME=module:factory``)
+or a known-broken one (``--inject BUG``). Every check runs the criterion on every seed, seeds in parallel
+processes. Exit code 0: all parts pass; 1: a suspect is named; 2: bad usage, or a part that does not honour
+its signature; 3: the reference itself fails (the environment, the budget or the goal is wrong).
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as futures
+import dataclasses
+import importlib
+import math
+import multiprocessing
+import os
+import sys
+import time
+from typing import Callable, NamedTuple, Sequence
+
+from blocs.errors import UsageError
+from experiments.cli import ArgumentParser, add_checks_argument, checks_from_args, int_list, run_main
+
+PROG = "python -m experiments.bisect"
+
+# The names are repeated from agents.reference so that --help and bad flags answer without importing TF.
+PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
+
+EXIT_PASS, EXIT_SUSPECT, EXIT_USAGE, EXIT_REFERENCE_FAILS = 0, 1, 2, 3
+
+
+class Source(NamedTuple):
+    """Where the implementation of a part comes from; plain strings, so it travels to worker processes."""
+
+    kind: str
+    """``reference``, ``project``, ``user`` or ``bug``."""
+    spec: str = ""
+    """``module:factory`` for a user part, the bug's name for an injected one."""
+
+    def label(self) -> str:
+        return {"reference": "reference", "project": "project", "user": f"user {self.spec}",
+                "bug": f"project with bug {self.spec}"}[self.kind]
+
+
+REFERENCE = Source("reference")
+
+
+@dataclasses.dataclass(frozen=True)
+class Check:
+    """One run of the criterion: which parts replace the reference's, over every seed."""
+
+    label: str
+    """What this check inserted, e.g. ``+ collector``."""
+    inserted: tuple
+    """Names of the parts inserted at this check (for the verdict)."""
+    assignment: tuple
+    """``(part, Source)`` pairs for the parts that are not the reference's."""
+
+
+@dataclasses.dataclass
+class CheckResult:
+    check: Check
+    results: list
+    """One ``agents.reference.Result`` per seed (or a dict with an ``error`` for a broken part)."""
+    seconds: float
+
+    @property
+    def passed(self) -> bool:
+        return all(getattr(r, "passed", False) for r in self.results)
+
+
+# --- the plan ---------------------------------------------------------------------------------------------
+
+def plan_checks(order: Sequence[str], candidates: dict, one_at_a_time: bool) -> list[Check]:
+    """Step 0 is the reference alone; then the parts of ``order``, cumulatively or each one alone."""
+    checks = [Check("reference alone", (), ())]
+    inserted: list = []
+    for name in order:
+        if one_at_a_time:
+            checks.append(Check(f"{name} alone", (name,), ((name, candidates[name]),)))
+        else:
+            inserted.append((name, candidates[name]))
+            checks.append(Check(f"+ {name}", (name,), tuple(inserted)))
+    return checks
+
+
+def candidate_sources(parts: dict[str, str], inject: str | None) -> dict[str, Source]:
+    """Part -> the implementation under test: the project's, unless ``--part`` or ``--inject`` says otherwise."""
+    candidates = {name: Source("project") for name in PART_NAMES}
+    if inject is not None:
+        from agents.injected_bugs import BUGS
+        candidates[BUGS[inject].part] = Source("bug", inject)
+    for name, spec in parts.items():
+        candidates[name] = Source("user", spec)
+    return candidates
+
+
+# --- resolving sources to implementations (in the worker processes) ---------------------------------------
+
+def load_factory(spec: str) -> Callable:
+    """``package.module:factory`` -> the callable; UsageError naming what is wrong."""
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise UsageError(f"expected module:factory such as mypkg.parts:my_collector, got {spec!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # the user's module failing at import is a usage problem, reported on one line
+        raise UsageError(f"cannot import module {module_name!r} ({type(exc).__name__}: {exc}); check that it is "
+                         f"importable from the current directory") from None
+    target = module
+    for piece in attr.split("."):
+        if not hasattr(target, piece):
+            raise UsageError(f"module {module_name!r} has no attribute {attr!r}")
+        target = getattr(target, piece)
+    if not callable(target):
+        raise UsageError(f"{spec!r} is a {type(target).__name__}, not a callable factory")
+    return target
+
+
+def resolve(name: str, source: Source, check_numerics: bool) -> Callable:
+    if source.kind == "project":
+        from agents import project_parts
+        return project_parts.parts(check_numerics)[name]
+    if source.kind == "bug":
+        from agents.injected_bugs import BUGS
+        return BUGS[source.spec].make(check_numerics)
+    if source.kind == "user":
+        return load_factory(source.spec)
+    raise ValueError(f"unknown source {source}")
+
+
+def run_one(assignment: tuple, settings, seed: int) -> dict:
+    """Worker: build the parts of ``assignment`` into the reference and run the criterion on one seed."""
+    from agents import reference
+
+    start = time.time()
+    try:
+        parts = reference.Parts(**{name: resolve(name, source, settings.checks) for name, source in assignment})
+        result = reference.train(parts, settings, seed)
+    except reference.PartError as exc:
+        sources = dict(assignment)
+        where = f" ({sources[exc.part].label()})" if exc.part in sources else ""
+        return {"seed": seed, "error": f"{exc}{where}", "part": exc.part, "start": start, "end": time.time()}
+    except UsageError as exc:
+        return {"seed": seed, "error": str(exc), "part": None, "start": start, "end": time.time()}
+    return {"seed": seed, "result": result, "start": start, "end": time.time()}
+
+
+def _warm_up() -> None:
+    import blocs.tf1  # noqa: F401  (pay TensorFlow's import once per worker, before the first check)
+
+
+def make_pool(workers: int) -> futures.ProcessPoolExecutor:
+    """Worker processes (spawned: TensorFlow does not survive a fork), each importing TF once."""
+    return futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_warm_up)
+
+
+# --- running the plan -------------------------------------------------------------------------------------
+
+class BrokenPart(Exception):
+    """A part broke its signature: the bisect stops, the message names the part."""
+
+
+def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.Executor,
+               stop_at_first_failure: bool, printer: "Printer", cache: dict | None = None) -> list[CheckResult]:
+    """Run every check of ``plan`` on every seed. All tasks are queued at once so no worker waits between
+    checks; a check that fails ends a cumulative plan (what is still queued is cancelled).
+
+    Runs are deterministic (one TF thread, seeded graph and env), so ``cache`` may carry results between
+    calls: a check already run with the same parts, seed and settings is not run again.
+    """
+    cache = {} if cache is None else cache
+    queued = []
+    for check in plan:
+        tasks = {}
+        for seed in seeds:
+            key = (tuple(sorted(check.assignment)), seed, settings)
+            tasks[seed] = cache[key] if key in cache else pool.submit(run_one, check.assignment, settings, seed)
+        queued.append(tasks)
+    done: list[CheckResult] = []
+    try:
+        for index, (check, tasks) in enumerate(zip(plan, queued)):
+            printer.start(index, len(plan), check, seeds)
+            outcomes = {}
+            pending = {task: seed for seed, task in tasks.items() if isinstance(task, futures.Future)}
+            for seed, task in tasks.items():
+                if not isinstance(task, futures.Future):
+                    outcomes[seed] = task
+                    printer.seed_done(seed, task)
+            for task in futures.as_completed(pending):
+                seed = pending[task]
+                outcomes[seed] = task.result()
+                printer.seed_done(seed, outcomes[seed])
+            errors = [o for o in outcomes.values() if "error" in o]
+            result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds],
+                                 max(o["end"] for o in outcomes.values()) - min(o["start"] for o in outcomes.values()))
+            if not errors:
+                for seed in seeds:
+                    cache[(tuple(sorted(check.assignment)), seed, settings)] = outcomes[seed]
+            printer.end(index, len(plan), result)
+            done.append(result)
+            if errors:
+                raise BrokenPart(errors[0]["error"])
+            if not result.passed and (index == 0 or stop_at_first_failure):
+                break
+    finally:
+        for tasks in queued:
+            for task in tasks.values():
+                if isinstance(task, futures.Future):
+                    task.cancel()
+    return done
+
+
+# --- output -----------------------------------------------------------------------------------------------
+
+def seed_cell(outcome) -> str:
+    if isinstance(outcome, dict):  # the worker's raw outcome
+        outcome = outcome.get("result", outcome)
+    if isinstance(outcome, dict):
+        return "error"
+    if outcome.passed:
+        return f"pass@{outcome.epoch}"
+    best = outcome.best_average
+    return f"fail {best:.1f}" if math.isfinite(best) else "fail"
+
+
+class Printer:
+    """One progress line per check (rewritten in place on a terminal while its seeds run), then a table."""
+
+    def __init__(self, stream=None):
+        self.stream = stream if stream is not None else sys.stdout
+        self.live = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self._cells: dict = {}
+        self._head = ""
+
+    def start(self, index: int, total: int, check: Check, seeds: Sequence[int]) -> None:
+        self._head = f"[{index}/{total - 1}] {check.label:<22}"
+        self._cells = {seed: "..." for seed in seeds}
+        self._write_live()
+
+    def seed_done(self, seed: int, outcome) -> None:
+        self._cells[seed] = seed_cell(outcome)
+        self._write_live()
+
+    def _line(self) -> str:
+        return self._head + "  ".join(f"seed {s} {c:<10}" for s, c in self._cells.items())
+
+    def _write_live(self) -> None:
+        if self.live:
+            self.stream.write("\r\033[K" + self._line())
+            self.stream.flush()
+
+    def end(self, index: int, total: int, result: CheckResult) -> None:
+        verdict = "PASS" if result.passed else "FAIL"
+        line = f"{self._line()}{result.seconds:6.1f} s  {verdict}"
+        self.stream.write(("\r\033[K" if self.live else "") + line + "\n")
+        self.stream.flush()
+
+
+def table(results: list[CheckResult], seeds: Sequence[int]) -> str:
+    head = ["check", "part inserted", "implementation"] + [f"seed {s}" for s in seeds] + ["seconds", "result"]
+    rows = []
+    for index, r in enumerate(results):
+        sources = dict(r.check.assignment)
+        impl = ", ".join(sources[name].label() for name in r.check.inserted) or "reference"
+        rows.append([str(index), r.check.label, impl] + [seed_cell(o) for o in r.results]
+                    + [f"{r.seconds:.1f}", "pass" if r.passed else "FAIL"])
+    widths = [max(len(x) for x in col) for col in zip(head, *rows)]
+    fmt = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()  # noqa: E731
+    return "\n".join([fmt(head), "-" * len(fmt(head))] + [fmt(row) for row in rows])
+
+
+def verdict(results: list[CheckResult], plan: list[Check], settings, one_at_a_time: bool) -> tuple[int, str]:
+    """(exit code, the sentence that ends the report)."""
+    reference = results[0]
+    if not reference.passed:
+        failing = [o for o in reference.results if not o.passed]
+        best = ", ".join(f"seed {o.seed}: best {o.best_average:.1f}" for o in failing)
+        return EXIT_REFERENCE_FAILS, (
+            f"verdict: the reference alone fails the criterion (a {settings.window}-epoch average of "
+            f"{settings.goal:g} within {settings.epochs} epochs; {best}). The environment, the budget or the goal "
+            f"is wrong, not the parts: nothing else was run.")
+    failed = [r for r in results[1:] if not r.passed]
+    if not failed:
+        return EXIT_PASS, "verdict: all parts pass."
+    if one_at_a_time:
+        names = [r.check.inserted[0] for r in failed]
+        passing = [r.check.inserted[0] for r in results[1:] if r.passed]
+        tail = f"; {', '.join(passing)} pass alone" if passing else ""
+        return EXIT_SUSPECT, (f"verdict: suspect{'s' if len(names) > 1 else ''}: {', '.join(names)} "
+                              f"(fail{'s' if len(names) == 1 else ''} alone in the reference){tail}.")
+    last = failed[0]
+    suspect = last.check.inserted[0]
+    before = [r.check.inserted[0] for r in results[1:] if r.passed]
+    untried = [c.inserted[0] for c in plan[len(results):]]
+    text = f"verdict: suspect: {suspect} (the check fails once it is inserted"
+    text += f", after {', '.join(before)} passed)" if before else ")"
+    if untried:
+        text += f". Not tried: {', '.join(untried)}"
+    return EXIT_SUSPECT, text + "."
+
+
+def bug_list() -> str:
+    from agents.injected_bugs import BUGS
+    width = max(len(name) for name in BUGS)
+    return "\n".join(f"{name:<{width}}  {bug.part:<10}  {bug.summary}" for name, bug in BUGS.items())
+
+
+# --- command line -----------------------------------------------------------------------------------------
+
+def part_assignment(text: str) -> tuple[str, str]:
+    name, sep, spec = text.partition("=")
+    if not sep or ":" not in spec:
+        raise argparse.ArgumentTypeError(f"expected NAME=module:factory such as collector=mypkg.parts:Collector, "
+                                         f"got {text!r}")
+    if name not in PART_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown part {name!r}; parts: {', '.join(PART_NAMES)}")
+    return name, spec
+
+
+def name_list(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in PART_NAMES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown part(s) {', '.join(unknown)}; parts: {', '.join(PART_NAMES)}")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"a part is listed twice in {text!r}")
+    if not names:
+        raise argparse.ArgumentTypeError("expected at least one part")
+    return names
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description=(
+        "The essay's debugging procedure: run a plain reference REINFORCE as an integration test, then insert "
+        "parts into it (cumulatively, or one at a time) until the test fails; the last part inserted is the "
+        "suspect."))
+    p.add_argument("--env", dest="env_id", default="CartPole-v0", metavar="ID",
+                   help="gymnasium id, or package.module:EnvName-v0 (default: CartPole-v0)")
+    p.add_argument("--seeds", type=int_list, default=(0, 1, 2), metavar="0,1,2",
+                   help="seeds; every one must pass (default: 0,1,2)")
+    p.add_argument("--epochs", type=int, default=50, metavar="N", help="epoch budget of the criterion (default: 50)")
+    p.add_argument("--goal", type=float, default=195.0, metavar="R",
+                   help="the 5-epoch moving average of the batch mean return must reach this (default: 195)")
+    p.add_argument("--order", type=name_list, default=PART_NAMES, metavar="PARTS",
+                   help=f"parts to insert, in order (default: {','.join(PART_NAMES)})")
+    p.add_argument("--one-at-a-time", action="store_true",
+                   help="try each part alone in the reference instead of inserting them cumulatively")
+    p.add_argument("--part", type=part_assignment, action="append", default=[], metavar="NAME=module:factory",
+                   help="use your own implementation of a part (repeatable); see agents/reference.py for the "
+                        "signatures")
+    p.add_argument("--inject", metavar="BUG", help="insert a known-broken project part; --inject list lists them")
+    p.add_argument("--batch-size", type=int, default=5000, metavar="STEPS", help="env steps per batch (default: 5000)")
+    p.add_argument("--num-envs", type=int, default=25, metavar="N", help="sub-environments (default: 25)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="parallel processes (default: the number of seeds, at most the number of CPUs)")
+    add_checks_argument(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.inject == "list":
+        print(bug_list())
+        return EXIT_PASS
+    from agents.injected_bugs import BUGS  # numpy only, no TensorFlow
+
+    if args.inject is not None and args.inject not in BUGS:
+        raise UsageError(f"unknown bug {args.inject!r}; choose one of {', '.join(BUGS)} (or list)")
+    seeds = tuple(args.seeds)
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds: expected distinct seeds >= 0, got {','.join(map(str, seeds)) or 'none'}")
+    from agents.reference import Settings
+
+    window = Settings.window
+    for flag, value, ok, allowed in (("--epochs", args.epochs, args.epochs >= window, f">= {window}"),
+                                     ("--goal", args.goal, math.isfinite(args.goal), "finite"),
+                                     ("--batch-size", args.batch_size, args.batch_size >= 1, ">= 1"),
+                                     ("--num-envs", args.num_envs, args.num_envs >= 1, ">= 1"),
+                                     ("--workers", args.workers, args.workers is None or args.workers >= 1, ">= 1")):
+        if not ok:
+            raise UsageError(f"invalid {flag} {value}: must be {allowed}")
+    user_parts = dict(args.part)
+    if len(user_parts) != len(args.part):
+        raise UsageError("--part: a part is given twice")
+    if args.inject is not None and BUGS[args.inject].part in user_parts:
+        raise UsageError(f"--inject {args.inject} breaks the {BUGS[args.inject].part} part, which --part replaces")
+    from blocs.envs import make_vector_env
+
+    make_vector_env(args.env_id, 1).close()  # an unknown id or an unsupported space is a usage error, now
+    for spec in user_parts.values():
+        load_factory(spec)  # fails now, on one line, rather than in every worker
+    settings = Settings(env_id=args.env_id, epochs=args.epochs, goal=args.goal, batch_size=args.batch_size,
+                        num_envs=args.num_envs, checks=checks_from_args(args))
+    candidates = candidate_sources(user_parts, args.inject)
+    plan = plan_checks(args.order, candidates, args.one_at_a_time)
+    workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
+    mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
+    print(f"bisect on {settings.env_id}: {mode}; pass = {settings.window}-epoch average >= {settings.goal:g} within "
+          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
+    code, _ = bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time)
+    return code
+
+
+def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, one_at_a_time: bool = False,
+           pool: futures.Executor | None = None, stream=None, cache: dict | None = None) -> tuple[int, list]:
+    """Run the plan, print the progress lines, the table and the verdict; (exit code, results)."""
+    stream = stream if stream is not None else sys.stdout
+    own_pool = pool is None
+    pool = make_pool(workers) if own_pool else pool
+    start = time.perf_counter()
+    try:
+        results = run_checks(plan, settings, seeds, pool, stop_at_first_failure=not one_at_a_time,
+                             printer=Printer(stream), cache=cache)
+    except BrokenPart as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        if own_pool:
+            pool.shutdown(wait=True, cancel_futures=True)
+    code, sentence = verdict(results, plan, settings, one_at_a_time)
+    print("", file=stream)
+    print(table(results, seeds), file=stream)
+    print(f"\n{sentence}", file=stream)
+    print(f"{len(results)} check(s) in {time.perf_counter() - start:.0f} s", file=stream)
+    return code, results
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main, prog=PROG))
