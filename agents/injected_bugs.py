@@ -15,7 +15,7 @@ from agents import project_parts
 from blocs.batch import PaddedBatch, pad_trajectories
 from blocs.collector import Collector
 from blocs.policy import categorical_policy, sample_action
-from blocs.tf1 import tf1
+from blocs.tf1 import tf, tf1
 
 
 class Bug(NamedTuple):
@@ -121,10 +121,16 @@ def rtg_off_by_one(rew: np.ndarray, mask: np.ndarray, gamma: float = 1.0) -> np.
 # --- loss: the sign -----------------------------------------------------------------------------------------
 
 def make_loss_sign(check_numerics: bool = True):
-    project_loss = project_parts.make_loss(check_numerics)
+    """``blocs.loss.pseudo_loss`` without its leading minus: the update climbs the loss, so it descends J."""
 
     def loss(logp, q_values, mask):
-        return -project_loss(logp, q_values, mask)  # BUG: minimising J instead of -J
+        with tf1.name_scope("loss"):
+            steps = tf.maximum(tf.reduce_sum(mask), 1.0, name="real_steps")
+            value = tf.divide(tf.reduce_sum(mask * logp * tf.stop_gradient(q_values)), steps,  # BUG: no minus
+                              name="pseudo_loss")
+            if check_numerics:
+                value = tf.debugging.check_numerics(value, "loss/pseudo_loss is NaN or Inf")
+            return value
 
     return loss
 

@@ -67,6 +67,7 @@ class CheckResult:
     results: list
     """One ``agents.reference.Result`` per seed (or a dict with an ``error`` for a broken part)."""
     seconds: float
+    """The slowest seed's run (checks overlap in the worker pool, so wall-clock per check is not defined)."""
 
     @property
     def passed(self) -> bool:
@@ -198,7 +199,7 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
                 printer.seed_done(seed, outcomes[seed])
             errors = [o for o in outcomes.values() if "error" in o]
             result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds],
-                                 max(o["end"] for o in outcomes.values()) - min(o["start"] for o in outcomes.values()))
+                                 max(o["end"] - o["start"] for o in outcomes.values()))
             if not errors:
                 for seed in seeds:
                     cache[(tuple(sorted(check.assignment)), seed, settings)] = outcomes[seed]
