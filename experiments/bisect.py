@@ -118,7 +118,8 @@ def load_factory(spec: str) -> Callable:
             raise UsageError(f"module {module_name!r} has no attribute {attr!r}")
         target = getattr(target, piece)
     if not callable(target):
-        raise UsageError(f"{spec!r} is a {type(target).__name__}, not a callable factory")
+        raise UsageError(f"{spec!r} is not callable (it is a {type(target).__name__} value); name a function or a "
+                         f"class")
     return target
 
 
@@ -139,15 +140,20 @@ def run_one(assignment: tuple, settings, seed: int) -> dict:
     from agents import reference
 
     start = time.time()
+    hint = "" if settings.checks else " (checks are off: without --no-checks the part at fault is named)"
     try:
         parts = reference.Parts(**{name: resolve(name, source, settings.checks) for name, source in assignment})
         result = reference.train(parts, settings, seed)
     except reference.PartError as exc:
         sources = dict(assignment)
         where = f" ({sources[exc.part].label()})" if exc.part in sources else ""
-        return {"seed": seed, "error": f"{exc}{where}", "part": exc.part, "start": start, "end": time.time()}
+        return {"seed": seed, "error": f"{exc}{where}{hint}", "start": start, "end": time.time()}
     except UsageError as exc:
-        return {"seed": seed, "error": str(exc), "part": None, "start": start, "end": time.time()}
+        return {"seed": seed, "error": str(exc), "start": start, "end": time.time()}
+    except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return {"seed": seed, "error": f"a run failed with {type(exc).__name__}: {text}{hint}", "start": start,
+                "end": time.time()}
     return {"seed": seed, "result": result, "start": start, "end": time.time()}
 
 
@@ -364,7 +370,8 @@ def build_parser() -> ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, pool: futures.Executor | None = None, cache: dict | None = None) -> int:
+    """The command; ``pool`` (worker processes) and ``cache`` (see :func:`run_checks`) may be shared by callers."""
     args = build_parser().parse_args(argv)
     if args.inject == "list":
         print(bug_list())
@@ -404,7 +411,8 @@ def main(argv: list[str] | None = None) -> int:
     mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
     print(f"bisect on {settings.env_id}: {mode}; pass = {settings.window}-epoch average >= {settings.goal:g} within "
           f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
-    code, _ = bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time)
+    code, _ = bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=pool,
+                     cache=cache)
     return code
 
 

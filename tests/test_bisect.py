@@ -1,0 +1,239 @@
+"""``experiments.bisect``: the plan and verdict logic, a user's own parts, bad input, and (slow) the essay's
+procedure on the project's parts and on every injected bug, in both modes."""
+import io
+import os
+import sys
+import textwrap
+
+import pytest
+
+from agents import reference
+from agents.injected_bugs import BUGS
+from experiments import bisect
+from experiments.cli import run_main
+from tests.helpers import run_module
+
+SEEDS = (0, 1)
+"""Seeds of the slow tests: fixed, and every one must pass (or fail) for the check to pass (or fail)."""
+
+
+# --- plan and verdict, without training ------------------------------------------------------------------
+
+def result(passed, seed=0, epoch=20, best=196.0):
+    return reference.Result(seed, passed, epoch if passed else None, best, [], 1.0)
+
+
+def test_plans_of_both_modes():
+    candidates = bisect.candidate_sources({"loss": "mine:loss"}, "next-obs")
+    assert candidates["collector"] == bisect.Source("bug", "next-obs")
+    assert candidates["loss"] == bisect.Source("user", "mine:loss")
+    assert candidates["policy"] == bisect.Source("project")
+    cumulative = bisect.plan_checks(("policy", "loss", "collector"), candidates, one_at_a_time=False)
+    assert [c.label for c in cumulative] == ["reference alone", "+ policy", "+ loss", "+ collector"]
+    assert [dict(c.assignment) for c in cumulative][-1] == {
+        "policy": bisect.Source("project"), "loss": bisect.Source("user", "mine:loss"),
+        "collector": bisect.Source("bug", "next-obs")}
+    alone = bisect.plan_checks(("policy", "loss"), candidates, one_at_a_time=True)
+    assert [dict(c.assignment) for c in alone] == [{}, {"policy": bisect.Source("project")},
+                                                  {"loss": bisect.Source("user", "mine:loss")}]
+
+
+def checked(plan, outcomes):
+    return [bisect.CheckResult(check, [result(p, seed=s) for s, p in enumerate(row)], 1.0)
+            for check, row in zip(plan, outcomes)]
+
+
+def test_verdicts():
+    settings = reference.Settings()
+    candidates = bisect.candidate_sources({}, None)
+    plan = bisect.plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=False)
+    code, text = bisect.verdict(checked(plan, [[True, True]] * 4), plan, settings, False)
+    assert (code, text) == (0, "verdict: all parts pass.")
+    code, text = bisect.verdict(checked(plan, [[True, True], [True, True], [True, False]]), plan, settings, False)
+    assert code == 1
+    assert text == ("verdict: suspect: loss (the check fails once it is inserted, after policy passed). "
+                    "Not tried: returns.")
+    code, text = bisect.verdict(checked(plan, [[True, False]]), plan, settings, False)
+    assert code == 3 and "the reference alone fails the criterion" in text and "seed 1: best 196.0" in text
+    alone = bisect.plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=True)
+    code, text = bisect.verdict(checked(alone, [[True] * 2, [False, True], [True] * 2, [False] * 2]), alone,
+                                settings, True)
+    assert code == 1
+    assert text == "verdict: suspects: policy, returns (fail alone in the reference); loss pass alone."
+
+
+def test_inject_list_names_every_bug_and_its_part():
+    out = run_module("experiments.bisect", "--inject", "list")
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == len(BUGS)
+    for line, (name, bug) in zip(lines, BUGS.items()):
+        assert line.split()[:2] == [name, bug.part]
+
+
+USER_MODULE = textwrap.dedent('''
+    """A user's own collector: the reference's, leaving a mark for every batch it collects."""
+    from agents.reference import Collector
+
+    class CountingCollector(Collector):
+        def collect(self, act, batch_size):
+            with open("collected.txt", "a") as f:
+                f.write("batch\\n")
+            return super().collect(act, batch_size)
+''')
+
+QUICK = ("--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200", "--num-envs", "4")
+"""A trivial criterion (any return passes once 5 epochs are averaged): quick, and enough to run the parts."""
+
+
+@pytest.fixture
+def user_folder(tmp_path):
+    (tmp_path / "myparts.py").write_text(USER_MODULE)
+    return tmp_path
+
+
+def test_a_users_part_from_the_working_directory_is_used(user_folder):
+    out = run_module("experiments.bisect", *QUICK, "--order", "collector",
+                     "--part", "collector=myparts:CountingCollector", cwd=user_folder)
+    assert out.returncode == 0, out.stderr
+    # 5 epochs in the check that inserts it, none in the reference's check: the mark proves it ran
+    assert (user_folder / "collected.txt").read_text().splitlines() == ["batch"] * 5
+    assert "user myparts:CountingCollector" in out.stdout
+    assert "verdict: all parts pass." in out.stdout
+
+
+@pytest.fixture(scope="module")
+def pool():
+    executor = bisect.make_pool(2)
+    yield executor
+    executor.shutdown(wait=True, cancel_futures=True)
+
+
+@pytest.fixture(scope="module")
+def cache():
+    """Runs are deterministic, so the checks the tests share (the reference, honest prefixes) run once."""
+    return {}
+
+
+def run_command(capsys, *args, pool=None, cache=None):
+    """The command in this process (the worker pool is shared): (exit code, stdout, stderr lines)."""
+    try:
+        code = run_main(lambda argv: bisect.main(argv, pool=pool, cache=cache), list(args), prog=bisect.PROG)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err.strip().splitlines()
+
+
+@pytest.mark.parametrize("part, message", [
+    ("collector=tests.user_parts:WrongShapeCollector",
+     "part 'collector': collect()[0].obs: expected shape [L, 4], got shape ["),
+    ("collector=tests.user_parts:NoCollect",
+     "part 'collector': collector: expected a method collect(), got NoCollect without a callable collect"),
+    ("loss=tests.user_parts:vector_loss", "part 'loss': loss: expected a tensor of rank 0 [], got rank 2"),
+    ("policy=tests.user_parts:policy_without_action",
+     "part 'policy': policy: expected an object with attribute(s) logp, action, variables, got dict without"),
+])
+def test_a_part_that_breaks_its_signature_gets_a_clear_error(capsys, pool, cache, part, message):
+    code, out, err = run_command(capsys, *QUICK, "--part", part, "--order", part.split("=")[0], pool=pool,
+                                 cache=cache)
+    assert code == 2, (out, err)
+    assert len(err) == 1 and message in err[0], err
+    assert err[0].endswith(f"(user {part.split('=')[1]})")
+
+
+def test_an_honest_user_part_passes(capsys, pool, cache):
+    code, out, err = run_command(capsys, *QUICK, "--part", "returns=tests.user_parts:float64_returns",
+                                 "--order", "returns", pool=pool, cache=cache)
+    assert code == 0, err
+    assert "user tests.user_parts:float64_returns" in out and "verdict: all parts pass." in out
+
+
+def test_without_checks_a_broken_part_goes_unnamed(capsys, pool, cache):
+    code, out, err = run_command(capsys, *QUICK, "--order", "collector", "--no-checks",
+                                 "--part", "collector=tests.user_parts:WrongShapeCollector", pool=pool, cache=cache)
+    assert code == 2, (out, err)
+    assert len(err) == 1
+    assert "collect()[0].obs" not in err[0]  # the check that names the collector did not run in the worker
+    assert "checks are off: without --no-checks the part at fault is named" in err[0]
+
+
+def test_a_reference_that_cannot_pass_stops_the_bisect_with_exit_3(capsys, pool, cache):
+    code, out, err = run_command(capsys, "--seeds", "0", "--epochs", "5", "--goal", "1000", "--batch-size", "200",
+                                 "--num-envs", "4", pool=pool, cache=cache)
+    assert code == 3, err
+    assert "verdict: the reference alone fails the criterion" in out
+    assert "not the parts: nothing else was run" in out
+    assert "+ placeholders" not in out
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--order", "policy,nope"), "unknown part(s) nope"),
+    (("--order", "policy,policy"), "a part is listed twice"),
+    (("--part", "collector"), "expected NAME=module:factory"),
+    (("--part", "critic=mod:fn"), "unknown part 'critic'"),
+    (("--part", "collector=no_such_module_xyz:C"), "cannot import module 'no_such_module_xyz'"),
+    (("--part", "collector=tests.envs:NoSuchThing"), "module 'tests.envs' has no attribute 'NoSuchThing'"),
+    (("--part", "collector=tests.envs:MAX_LENGTH"), "is not callable (it is a int value)"),
+    (("--inject", "typo"), "unknown bug 'typo'; choose one of next-obs"),
+    (("--inject", "next-obs", "--part", "collector=tests.envs:CounterEnv"), "--inject next-obs breaks the collector"),
+    (("--epochs", "3"), "invalid --epochs 3: must be >= 5"),
+    (("--seeds", "0,0"), "expected distinct seeds"),
+    (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'"),
+    (("--env", "Pendulum-v1"), "action space Box"),
+    (("--workers", "0"), "invalid --workers 0"),
+])
+def test_bad_input_is_one_line_and_exit_2(capsys, args, message):
+    code, out, err = run_command(capsys, *args)
+    assert code == 2, err
+    assert len(err) == 1 and "Traceback" not in err[0]
+    assert message in err[0]
+
+
+def test_bad_input_through_the_real_command_line():
+    out = run_module("experiments.bisect", "--order", "policy,nope")
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [
+        "python -m experiments.bisect: error: argument --order: unknown part(s) nope; parts: placeholders, policy, "
+        "loss, optimizer, collector, returns, batching (see --help)"]
+
+
+# --- the essay's procedure, for real (slow) ---------------------------------------------------------------
+
+def run_bisect(pool, cache, order, one_at_a_time, inject=None):
+    plan = bisect.plan_checks(order, bisect.candidate_sources({}, inject), one_at_a_time)
+    stream = io.StringIO()
+    code, results = bisect.bisect(plan, reference.Settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
+                                  stream=stream, cache=cache)
+    return code, results, stream.getvalue()
+
+
+@pytest.mark.slow
+def test_the_default_bisect_on_the_projects_parts_passes(pool, cache):
+    code, results, text = run_bisect(pool, cache, bisect.PART_NAMES, one_at_a_time=False)
+    assert [r.passed for r in results] == [True] * 8, text
+    assert code == 0 and "verdict: all parts pass." in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bug", sorted(BUGS))
+def test_cumulative_bisect_names_the_part_holding_the_bug(pool, cache, bug):
+    part = BUGS[bug].part
+    code, results, text = run_bisect(pool, cache, bisect.PART_NAMES, one_at_a_time=False, inject=bug)
+    assert code == 1, text
+    # the honest parts before it pass, and the check fails exactly when the broken part goes in
+    assert [r.passed for r in results] == [True] * (bisect.PART_NAMES.index(part) + 1) + [False], text
+    assert results[-1].check.inserted == (part,)
+    assert f"verdict: suspect: {part} " in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bug", sorted(BUGS))
+def test_one_at_a_time_names_only_the_part_holding_the_bug(pool, cache, bug):
+    part = BUGS[bug].part
+    order = (part,) + tuple(p for p in ("placeholders", "optimizer") if p != part)
+    code, results, text = run_bisect(pool, cache, order, one_at_a_time=True, inject=bug)
+    assert code == 1, text
+    failing = [r.check.inserted[0] for r in results[1:] if not r.passed]
+    assert results[0].passed and failing == [part], text
+    assert f"verdict: suspect: {part} (fails alone in the reference)" in text
