@@ -174,24 +174,33 @@ class BrokenPart(Exception):
 
 
 def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.Executor,
-               stop_at_first_failure: bool, printer: "Printer", cache: dict | None = None) -> list[CheckResult]:
-    """Run every check of ``plan`` on every seed. All tasks are queued at once so no worker waits between
-    checks; a check that fails ends a cumulative plan (what is still queued is cancelled).
+               stop_at_first_failure: bool, printer: "Printer", cache: dict | None = None,
+               workers: int = 2) -> list[CheckResult]:
+    """Run every check of ``plan`` on every seed; a failing check ends a cumulative plan.
 
-    Runs are deterministic (one TF thread, seeded graph and env), so ``cache`` may carry results between
-    calls: a check already run with the same parts, seed and settings is not run again.
+    Checks that do not depend on each other (each part alone) are all queued at once. Cumulative checks are
+    queued one ahead only when the seeds leave a worker idle (3 seeds on 2 workers), so little work is
+    thrown away when a check fails. Runs are deterministic (one TF thread, seeded graph and env), so
+    ``cache`` may carry results between calls: a run with the same parts, seed and settings is not repeated.
     """
     cache = {} if cache is None else cache
-    queued = []
-    for check in plan:
-        tasks = {}
-        for seed in seeds:
-            key = (tuple(sorted(check.assignment)), seed, settings)
-            tasks[seed] = cache[key] if key in cache else pool.submit(run_one, check.assignment, settings, seed)
-        queued.append(tasks)
+    ahead = len(plan) if not stop_at_first_failure else (1 if len(seeds) % workers else 0)
+    queued: list[dict] = []
+
+    def key(check, seed):
+        return tuple(sorted(check.assignment)), seed, settings
+
+    def queue_until(index):
+        while len(queued) <= min(index, len(plan) - 1):
+            check = plan[len(queued)]
+            queued.append({seed: cache.get(key(check, seed)) or pool.submit(run_one, check.assignment, settings, seed)
+                           for seed in seeds})
+
     done: list[CheckResult] = []
     try:
-        for index, (check, tasks) in enumerate(zip(plan, queued)):
+        for index, check in enumerate(plan):
+            queue_until(index + ahead)
+            tasks = queued[index]
             printer.start(index, len(plan), check, seeds)
             outcomes = {}
             pending = {task: seed for seed, task in tasks.items() if isinstance(task, futures.Future)}
@@ -208,7 +217,7 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
                                  max(o["end"] - o["start"] for o in outcomes.values()))
             if not errors:
                 for seed in seeds:
-                    cache[(tuple(sorted(check.assignment)), seed, settings)] = outcomes[seed]
+                    cache[key(check, seed)] = outcomes[seed]
             printer.end(index, len(plan), result)
             done.append(result)
             if errors:
@@ -425,7 +434,7 @@ def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, 
     start = time.perf_counter()
     try:
         results = run_checks(plan, settings, seeds, pool, stop_at_first_failure=not one_at_a_time,
-                             printer=Printer(stream), cache=cache)
+                             printer=Printer(stream), cache=cache, workers=workers)
     except BrokenPart as exc:
         raise UsageError(str(exc)) from None
     finally:
