@@ -106,7 +106,7 @@ def rtg_off_by_one(rew: np.ndarray, mask: np.ndarray, gamma: float = 1.0) -> np.
     """The recursion Q_t = r_t + gamma Q_{t+1} with Q_t read where Q_{t+1} is meant: the future never enters.
 
     Each step is weighted by its own reward only; on CartPole that is 1 everywhere, which says nothing about
-    which actions were good. Two other off-by-ones are not silent errors there, measured with the reference
+    which actions were good. Two other off-by-ones do not stop learning there, measured with the reference
     on seeds 0-2: weighting a_t by Q_{t+1} (r_t left out) subtracts the constant 1 from every weight, a
     harmless baseline, and passes at epochs 28, 23, 24 (the reference: 30, 24, 27); weighting trajectory i
     by the reward-to-go of trajectory i-1 still passes on seeds 1 and 2, because the batch lists

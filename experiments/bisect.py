@@ -1,6 +1,6 @@
 """The essay's debugging procedure as a command: ``python -m experiments.bisect``.
 
-1. Turn a working reference into an integration test (:mod:`agents.reference`; step 0 runs it alone).
+1. Turn a working reference into an integration test (:mod:`agents.reference`; check 0 runs it alone).
 2. Substitute your parts into it one at a time, re-running the test after each, until it fails: the last
    part inserted is the suspect. ``--one-at-a-time`` tries each part alone in the reference instead.
 
@@ -30,7 +30,7 @@ PROG = "python -m experiments.bisect"
 # The names are repeated from agents.reference so that --help and bad flags answer without importing TF.
 PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
 
-EXIT_PASS, EXIT_SUSPECT, EXIT_USAGE, EXIT_REFERENCE_FAILS = 0, 1, 2, 3
+EXIT_PASS, EXIT_SUSPECT, EXIT_REFERENCE_FAILS = 0, 1, 3  # bad usage: 2, from experiments.cli.run_main
 
 
 class Source(NamedTuple):
@@ -44,9 +44,6 @@ class Source(NamedTuple):
     def label(self) -> str:
         return {"reference": "reference", "project": "project", "user": f"user {self.spec}",
                 "bug": f"project with bug {self.spec}"}[self.kind]
-
-
-REFERENCE = Source("reference")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +74,7 @@ class CheckResult:
 # --- the plan ---------------------------------------------------------------------------------------------
 
 def plan_checks(order: Sequence[str], candidates: dict, one_at_a_time: bool) -> list[Check]:
-    """Step 0 is the reference alone; then the parts of ``order``, cumulatively or each one alone."""
+    """Check 0 is the reference alone; then the parts of ``order``, cumulatively or each one alone."""
     checks = [Check("reference alone", (), ())]
     inserted: list = []
     for name in order:

@@ -1,8 +1,7 @@
 """``experiments.bisect``: the plan and verdict logic, a user's own parts, bad input, and (slow) the essay's
 procedure on the project's parts and on every injected bug, in both modes."""
+import dataclasses
 import io
-import os
-import sys
 import textwrap
 
 import pytest
@@ -21,6 +20,11 @@ SEEDS = (0, 1)
 
 def result(passed, seed=0, epoch=20, best=196.0):
     return reference.Result(seed, passed, epoch if passed else None, best, [], 1.0)
+
+
+def test_the_command_knows_the_references_parts():
+    assert bisect.PART_NAMES == reference.PART_NAMES
+    assert set(reference.PART_NAMES) == {f.name for f in dataclasses.fields(reference.Parts)}
 
 
 def test_plans_of_both_modes():
