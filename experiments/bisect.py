@@ -406,7 +406,14 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
         raise UsageError(f"--inject {args.inject} breaks the {BUGS[args.inject].part} part, which --part replaces")
     from blocs.envs import make_vector_env
 
-    make_vector_env(args.env_id, 1).close()  # an unknown id or an unsupported space is a usage error, now
+    import gymnasium as gym
+
+    env = make_vector_env(args.env_id, 1)  # an unknown id or an unsupported space is a usage error, now
+    action_space = env.single_action_space
+    env.close()
+    if not isinstance(action_space, gym.spaces.Discrete):
+        raise UsageError(f"{args.env_id}: action space {action_space} is not supported by the bisect; its reference "
+                         f"is the essay's categorical policy, for Discrete action spaces")
     for spec in user_parts.values():
         load_factory(spec)  # fails now, on one line, rather than in every worker
     settings = Settings(env_id=args.env_id, epochs=args.epochs, goal=args.goal, batch_size=args.batch_size,

@@ -184,7 +184,7 @@ def test_a_reference_that_cannot_pass_stops_the_bisect_with_exit_3(capsys, pool,
     (("--epochs", "3"), "invalid --epochs 3: must be >= 5"),
     (("--seeds", "0,0"), "expected distinct seeds"),
     (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'"),
-    (("--env", "Pendulum-v1"), "action space Box"),
+    (("--env", "Pendulum-v1"), "is not supported by the bisect; its reference is the essay's categorical"),
     (("--workers", "0"), "invalid --workers 0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, args, message):
