@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.callables import SessionCallable
-from blocs import baselines, returns
+from blocs import baselines, checks, returns
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
 from blocs.config import Config
@@ -45,6 +45,7 @@ class ReinforceAgent:
         self.env = env if env is not None else make_vector_env(config.env_id, config.num_envs)
         obs_space, act_space = self.env.single_observation_space, self.env.single_action_space
         check_spaces(obs_space, act_space, config.env_id)
+        self.checks = checks.active(config.check_numerics)  # off: the checks are never called
         if config.baseline == "optimal" and not is_discrete(act_space):
             raise UsageError(f"baseline=optimal needs per-trajectory gradients, built for the categorical policy "
                              f"only; {config.env_id} has action space {act_space}: use baseline mean or value")
@@ -67,7 +68,7 @@ class ReinforceAgent:
                 self.action = sample_gaussian_action(self.policy.mean, self.policy.log_std, self.inputs.sample_seed)
                 self.mode = gaussian_mode_action(self.policy.mean)
             self.loss = pseudo_loss(self.policy.logp, self.inputs.q_values, self.inputs.mask,
-                                    self.policy.entropy, check_numerics=config.check_numerics)
+                                    self.policy.entropy, check_numerics=self.checks)
             # The optimal baseline acts on the gradient, so its scope comes before the optimizer's.
             self.optimal = self._build_optimal_baseline() if config.baseline == "optimal" else None
             self.optimizer = adam_train_op(self.loss.total, self.policy.variables, config.lr,
@@ -195,10 +196,9 @@ class ReinforceAgent:
         """
         if weights is None:
             weights = self.weights(batch)
-        if self.config.check_numerics:
-            batch.check()
-            assert weights.shape == batch.mask.shape, \
-                f"weights: expected shape {batch.mask.shape} like the mask, got {weights.shape}"
+        if self.checks:
+            checks.padded_batch(batch)
+            checks.weights(weights, batch.mask)
         feed = self.inputs.feed(batch, weights)
         fed = batch_scalars(batch, sample_seconds)
         if self.config.baseline == "mean":  # the b subtracted, recomputed from the batch (weights may be scaled)
