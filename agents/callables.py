@@ -6,6 +6,19 @@ from typing import Mapping, Sequence
 from blocs.tf1 import config_pb2, tf1
 
 
+def session_config(intra_op_threads: int) -> tf1.ConfigProto:
+    """Session options for tiny graphs called thousands of times per second.
+
+    ``inter_op_parallelism_threads=-1`` runs every op in the calling thread. With a thread pool, each call
+    hands its ops to a pool thread, and waking a sleeping thread costs about 100 us on an idle 2-core VM
+    (measured here: the acting call takes about 150 us that way, about 20 us in the caller's thread; the gap
+    closes when the other core is busy, which makes pool timings noisy too). Running in one thread also keeps
+    the op order fixed, so the numbers are the same run after run. ``intra_op_threads`` sizes the Eigen pool
+    of large ops such as matmul.
+    """
+    return tf1.ConfigProto(intra_op_parallelism_threads=intra_op_threads, inter_op_parallelism_threads=-1)
+
+
 class SessionCallable:
     """A fixed (feeds -> fetches, targets) step through the C++ ``Session::MakeCallable`` API.
 

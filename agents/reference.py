@@ -326,8 +326,9 @@ def train(parts: Parts, settings: Settings, seed: int,
         if not isinstance(step, (tf.Operation, tf.Tensor)):
             raise PartError("optimizer", f"expected a graph op that takes a gradient step, got {type(step).__name__}")
         init = tf1.global_variables_initializer()
+    # One thread for large ops; every op in the calling thread (-1), which keeps a call short.
     session = tf1.Session(graph=graph, config=tf1.ConfigProto(intra_op_parallelism_threads=1,
-                                                               inter_op_parallelism_threads=1))
+                                                               inter_op_parallelism_threads=-1))
     session.run(init)
     sample = session.make_callable(pi.action, [ph.obs])
 

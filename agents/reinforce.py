@@ -7,7 +7,7 @@ from typing import Callable, Iterable
 import gymnasium as gym
 import numpy as np
 
-from agents.callables import SessionCallable
+from agents.callables import SessionCallable, session_config
 from blocs import baselines, checks, returns
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
@@ -81,8 +81,8 @@ class ReinforceAgent:
                 **self._baseline_summaries())
             self.saver = tf1.train.Saver(max_to_keep=2, name="saver")
             init = tf1.global_variables_initializer()
-        self.session = session if session is not None else tf1.Session(graph=self.graph, config=tf1.ConfigProto(
-            intra_op_parallelism_threads=config.tf_threads, inter_op_parallelism_threads=config.tf_threads))
+        self.session = session if session is not None else tf1.Session(
+            graph=self.graph, config=session_config(config.tf_threads))
         self.session.run(init)
         self._sample = SessionCallable(self.session, [self.inputs.obs, self.inputs.sample_seed],
                                        {"action": self.action})

@@ -59,7 +59,7 @@ class Config:
     check_numerics: bool = True
     """Graph-side NaN/Inf checks on the loss and Python-side shape/dtype assertions; off for speed."""
     tf_threads: int = 1
-    """Intra- and inter-op threads of the TF session; 1 gives bit-exact CPU determinism; >= 1."""
+    """Threads of the TF session's large ops (ops themselves run in the caller's thread); 1 gives bit-exact CPU determinism; >= 1."""
 
     def __post_init__(self) -> None:
         for name in ("hidden_sizes", "value_hidden_sizes"):

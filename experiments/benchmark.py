@@ -168,6 +168,7 @@ def bench_single_step(config, epochs: int) -> dict:
     Same network, loss and optimizer blocs and the same hyperparameters as the agent; only the sampling
     design differs: obs [None, obs_dim] fed one at a time, lists appended per step, reward-to-go per episode.
     """
+    from agents.callables import session_config
     from blocs.envs import make_env
     from blocs.networks import mlp
     from blocs.optimizer import adam_train_op
@@ -189,8 +190,7 @@ def bench_single_step(config, epochs: int) -> dict:
         loss = -tf.reduce_mean(logp * w_ph)
         train_op = adam_train_op(loss, variables, config.lr).train_op
         init = tf1.global_variables_initializer()
-    sess = tf1.Session(graph=graph, config=tf1.ConfigProto(
-        intra_op_parallelism_threads=config.tf_threads, inter_op_parallelism_threads=config.tf_threads))
+    sess = tf1.Session(graph=graph, config=session_config(config.tf_threads))  # as the agent's
     sess.run(init)
     obs, _ = env.reset(seed=config.seed)
     total_steps = 0
