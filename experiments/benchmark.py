@@ -162,9 +162,11 @@ def bench_train(config, epochs: int, logdir: str) -> dict:
 
 
 # --- (d): the one-sess.run-per-single-env-step design ---------------------------------------------------
-def bench_single_step(config, epochs: int) -> dict:
+def bench_single_step(config, epochs: int, default_session: bool = False) -> dict:
     """The usual TF1 loop: one env, one ``sess.run`` per env step, Python lists, then one update.
 
+    ``default_session`` uses TF's default session options (inter-op thread pool), as such loops usually do;
+    otherwise the agent's (ops in the caller's thread).
     Same network, loss and optimizer blocs and the same hyperparameters as the agent; only the sampling
     design differs: obs [None, obs_dim] fed one at a time, lists appended per step, reward-to-go per episode.
     """
@@ -190,7 +192,7 @@ def bench_single_step(config, epochs: int) -> dict:
         loss = -tf.reduce_mean(logp * w_ph)
         train_op = adam_train_op(loss, variables, config.lr).train_op
         init = tf1.global_variables_initializer()
-    sess = tf1.Session(graph=graph, config=session_config(config.tf_threads))  # as the agent's
+    sess = tf1.Session(graph=graph, config=None if default_session else session_config(config.tf_threads))
     sess.run(init)
     obs, _ = env.reset(seed=config.seed)
     total_steps = 0
@@ -252,9 +254,11 @@ def print_report(result: dict, out=sys.stdout) -> None:
     best = result["best"]
     p()
     p(f"(d) one sess.run per single env step: {d['steps_per_second']:,.0f} env steps/s "
-      f"({d['epochs']} epochs, {d['seconds']:.1f} s)")
+      f"({d['epochs']} epochs, {d['seconds']:.1f} s) with the agent's session options; "
+      f"{result['single_step_default_session']['steps_per_second']:,.0f} with TF's default options")
     p(f"best sub-env count for (c): {best['num_envs']}: {best['train_steps_per_second']:,.0f} env steps/s = "
-      f"{best['ratio_train_single_step']:.1f}x (d), {best['ratio_train_acting']:.0%} of (a'), "
+      f"{best['ratio_train_single_step']:.1f}x (d) ({best['ratio_train_single_step_default_session']:.1f}x with "
+      f"default options), {best['ratio_train_acting']:.0%} of (a'), "
       f"{best['ratio_train_random']:.0%} of (a)")
     parts = best["breakdown_seconds"]
     total = sum(parts.values())
@@ -318,10 +322,13 @@ def main(argv=None) -> int:
             result["per_num_envs"].append(entry)
         print("measuring the one-step-at-a-time design ...", file=sys.stderr, flush=True)
         result["single_step"] = bench_single_step(base, single_epochs)
+        result["single_step_default_session"] = bench_single_step(base, single_epochs, default_session=True)
         best = max(result["per_num_envs"], key=lambda e: e["train"]["steps_per_second"])
         result["best"] = {
             "num_envs": best["num_envs"], "train_steps_per_second": best["train"]["steps_per_second"],
             "ratio_train_single_step": best["train"]["steps_per_second"] / result["single_step"]["steps_per_second"],
+            "ratio_train_single_step_default_session":
+                best["train"]["steps_per_second"] / result["single_step_default_session"]["steps_per_second"],
             "ratio_train_acting": best["ratio_train_acting"], "ratio_train_random": best["ratio_train_random"],
             "breakdown_seconds": best["train"]["breakdown_seconds"]}
         result["scaling"] = []

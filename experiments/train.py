@@ -23,8 +23,9 @@ def build_parser() -> ArgumentParser:
 
 
 def tensorboard_command(logdir: str) -> str:
+    """The command that serves ``logdir``: this environment's ``tensorboard`` script, or its module."""
     exe = os.path.join(os.path.dirname(sys.executable), "tensorboard")
-    exe = display_path(exe) if os.path.exists(exe) else "tensorboard"
+    exe = display_path(exe) if os.path.exists(exe) else f"{display_path(sys.executable)} -m tensorboard.main"
     return f"{exe} --logdir {logdir} --host 127.0.0.1"
 
 

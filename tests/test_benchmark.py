@@ -19,6 +19,7 @@ def test_tiny_benchmark_writes_every_field(tmp_path):
         assert set(entry["train"]["breakdown_seconds"]) == {"sampling", "weights", "update", "logging", "other"}
         assert entry["ratio_train_acting"] > 0 and entry["ratio_train_random"] > 0
     assert data["single_step"]["env_steps"] >= 300
+    assert data["single_step_default_session"]["env_steps"] >= 300
     assert data["best"]["num_envs"] in (1, 4) and data["best"]["ratio_train_single_step"] > 0
     assert [s["batch_size"] for s in data["scaling"]] == [300, 600]
     assert data["scaling"][0]["relative_cost_per_step"] == 1.0
