@@ -20,6 +20,7 @@ setup(
         "tensorboard>=2.16",
         "tqdm>=4.60",
         "matplotlib>=3.7",
+        "imageio>=2.9",  # GIF recordings of a trained agent (experiments.play --record)
     ],
     extras_require={
         # Sweeps on a Ray cluster (python -m experiments.sweep --backend ray).
@@ -33,6 +34,10 @@ setup(
             "pytest>=7",
             "ray[tune]>=2.9",
             "gymnasium[box2d,mujoco]>=1.0,<2",
+        ],
+        # MP4 recordings (experiments.play --record OUT.mp4) are encoded by moviepy.
+        "video": [
+            "moviepy>=1.0",
         ],
     },
 )

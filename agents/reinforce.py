@@ -1,6 +1,7 @@
 """REINFORCE with a TF1 graph: the essay's Algorithm 1 (full return) and Algorithm 2 (reward-to-go)."""
 from __future__ import annotations
 
+import contextlib
 import time
 from typing import Callable, Iterable
 
@@ -12,7 +13,7 @@ from blocs import baselines, checks, returns
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
 from blocs.config import Config
-from blocs.errors import UsageError
+from blocs.errors import CheckpointError, NumericsError, UsageError, numerics_tensor
 from blocs.envs import check_spaces, is_discrete, make_vector_env
 from blocs.loss import pseudo_loss
 from blocs.optimizer import adam_train_op
@@ -30,6 +31,18 @@ EpochCallback = Callable[[dict, list], None]
 
 BASELINE_STATS = ("baseline_value", "explained_variance", "value_loss")
 """Keys a baseline adds to the update's stats and the progress row (not to progress.csv's columns)."""
+
+EPOCH_STREAM_SHIFT = 32
+"""The action sampler's counter for epoch e starts at ``e << 32``: each epoch has its own random stream."""
+
+
+def epoch_env_seed(run_seed: int, epoch: int) -> int:
+    """The reset seed of epoch ``epoch``'s batch: a pure function of (run seed, epoch)."""
+    return int(np.random.SeedSequence([run_seed, epoch]).generate_state(1)[0])
+
+
+class _StopRequested(Exception):
+    """Raised inside collection when the caller asked to stop; the unfinished epoch is dropped."""
 
 
 class ReinforceAgent:
@@ -59,7 +72,8 @@ class ReinforceAgent:
             self.discrete = is_discrete(act_space)
             if self.discrete:
                 self.policy = categorical_policy(policy_obs, self.inputs.act, int(act_space.n),
-                                                 config.hidden_sizes, config.activation)
+                                                 config.hidden_sizes, config.activation,
+                                                 check_numerics=self.checks)
                 self.action = sample_action(self.policy.logits, self.inputs.sample_seed)
                 self.mode = mode_action(self.policy.logits)
             else:
@@ -72,7 +86,7 @@ class ReinforceAgent:
             # The optimal baseline acts on the gradient, so its scope comes before the optimizer's.
             self.optimal = self._build_optimal_baseline() if config.baseline == "optimal" else None
             self.optimizer = adam_train_op(self.loss.total, self.policy.variables, config.lr,
-                                           gradients=self.optimal_gradients)
+                                           gradients=self.optimal_gradients, check_numerics=self.checks)
             self.value = value_function(self.inputs.obs, self.inputs.mask, config.value_hidden_sizes,
                                         config.activation, config.value_lr) if config.baseline == "value" else None
             self.summaries = build_summaries(
@@ -80,6 +94,7 @@ class ReinforceAgent:
                 self.policy.variables, self.inputs.act, self.inputs.q_values, self.inputs.mask,
                 **self._baseline_summaries())
             self.saver = tf1.train.Saver(max_to_keep=2, name="saver")
+            self.saved_variables = tf1.global_variables()
             init = tf1.global_variables_initializer()
         self.session = session if session is not None else tf1.Session(
             graph=self.graph, config=session_config(config.tf_threads))
@@ -106,6 +121,7 @@ class ReinforceAgent:
             targets=[self.optimizer.train_op]) for histograms in (False, True)}
         self._normalize = (SessionCallable(self.session, [self.inputs.obs, self.inputs.mask], {},
                                            targets=[self.normalizer.update]) if self.normalizer else None)
+        self._sample_seed = config.seed
         self._sample_calls = 0
         self.collector = Collector(self.env, seed=config.seed)
         self.baseline = baselines.make_baseline(config.baseline, trajectory_level=not config.reward_to_go,
@@ -160,10 +176,15 @@ class ReinforceAgent:
     # --- acting -------------------------------------------------------------------------------------------
     def act(self, obs_batch: np.ndarray) -> np.ndarray:
         """One action per row of ``obs_batch`` [n, obs_dim], sampled in the graph with one ``sess.run``."""
-        seed = np.array([self.config.seed, self._sample_calls], np.int64)
+        seed = np.array([self._sample_seed, self._sample_calls], np.int64)
         self._sample_calls += 1
         # The C++ callable wants the placeholder's dtype; some envs (MuJoCo) return float64 observations.
         return self._sample(np.asarray(obs_batch, np.float32)[:, None, :], seed)[0][:, 0]
+
+    def set_sampling_stream(self, seed: int, position: int = 0) -> None:
+        """Make the next ``act`` calls draw from stream ``seed`` at counter ``position`` (stateless sampling)."""
+        self._sample_seed = seed
+        self._sample_calls = position
 
     def act_deterministic(self, obs_batch: np.ndarray) -> np.ndarray:
         """The most probable action per row."""
@@ -221,28 +242,60 @@ class ReinforceAgent:
         stats.update({key: float(out[key]) for key in BASELINE_STATS if key in out})
         return stats
 
-    def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = ()) -> list[dict]:
+    def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = (), *,
+              checkpoints=None, should_stop: Callable[[], bool] | None = None) -> list[dict]:
         """Run epochs up to ``epochs`` in total (default: the config's): collect, weigh, one update, report.
 
-        Returns the progress rows of the epochs run (the ``progress.csv`` columns).
+        Each epoch's randomness is a function of (seed, epoch) alone: the env reset seed and the action
+        sampler's stream are derived from them, so training stopped after epoch k and resumed from its
+        checkpoint gives the same numbers as training straight through.
+
+        ``checkpoints`` (an ``agents.checkpoints.Checkpoints``) is offered each batch for ``best`` before the
+        update and saves ``last`` after the epoch. ``should_stop`` is polled at every vector step and between
+        epochs; when it answers True, training returns after the last completed epoch (an epoch being
+        collected is dropped; its randomness is derived again when it is run later).
+        A NaN or Inf in the logits, the loss or a gradient (or, with the checks on, in the batch or the
+        weights) raises :class:`NumericsError` before any variable changes. Returns the progress rows of the
+        epochs run (the ``progress.csv`` columns).
         """
         total = self.config.epochs if epochs is None else epochs
         callbacks = list(callbacks)
+        stop = should_stop if should_stop is not None else (lambda: False)
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            if stop():
+                raise _StopRequested
+            return self.act(obs)
+
         rows = []
-        while self.epoch < total:
+        while self.epoch < total and not stop():
+            self.set_sampling_stream(self.config.seed, self.epoch << EPOCH_STREAM_SHIFT)
             t0 = time.perf_counter()
-            batch = self.collector.collect(self.act, self.config.batch_size)
+            try:
+                with self._numerics_guard():
+                    batch = self.collector.collect(act, self.config.batch_size,
+                                                   seed=epoch_env_seed(self.config.seed, self.epoch))
+            except _StopRequested:
+                break
             t1 = time.perf_counter()
-            weights = self.weights(batch)
+            with self._numerics_guard():
+                weights = self.weights(batch)
             t2 = time.perf_counter()
+            if checkpoints is not None:
+                checkpoints.offer_best(self, float(batch.returns.mean()))
+            t2b = time.perf_counter()
             last = self.epoch == total - 1
-            stats = self.update(batch, weights, sample_seconds=t1 - t0,
-                                histograms=last or self.epoch % self.config.histogram_every == 0)
+            with self._numerics_guard():
+                stats = self.update(batch, weights, sample_seconds=t1 - t0,
+                                    histograms=last or self.epoch % self.config.histogram_every == 0)
+            if not (np.isfinite(stats["loss"]) and np.isfinite(stats["grad_norm"])):
+                raise NumericsError(self.epoch, "loss/pseudo_loss or its gradient",
+                                    " (found after the update: turn check_numerics on to stop before it)")
             t3 = time.perf_counter()
             self.env_steps += batch.env_steps
             self.train_seconds += t3 - t0
             row = progress_row(self.epoch, self.env_steps, batch, stats, self.train_seconds)
-            row.update(time_sampling=t1 - t0, time_weights=t2 - t1, time_update=t3 - t2,
+            row.update(time_sampling=t1 - t0, time_weights=t2 - t1, time_update=t3 - t2b,
                        vector_steps=batch.vector_steps, idle_steps=batch.idle_steps)
             row.update({key: stats[key] for key in BASELINE_STATS if key in stats})
             for callback in callbacks:
@@ -250,17 +303,49 @@ class ReinforceAgent:
             self.train_seconds += time.perf_counter() - t3  # logging counts as training time
             rows.append(row)
             self.epoch += 1
+            if checkpoints is not None:
+                checkpoints.after_epoch(self, total)
         return rows
+
+    @contextlib.contextmanager
+    def _numerics_guard(self):
+        """Turn a failed ``check_numerics`` in the graph, or a failed finiteness check of the batch or the
+        weights, into a NumericsError naming the epoch and the tensor."""
+        try:
+            yield
+        except tf.errors.InvalidArgumentError as exc:
+            tensor = numerics_tensor(exc.message)
+            if tensor is None:
+                raise
+            raise NumericsError(self.epoch, tensor) from None
+        except checks.CheckError as exc:
+            where, _, rest = str(exc).partition(": expected finite values, got ")
+            if not rest:
+                raise
+            raise NumericsError(self.epoch, where, f" ({rest})") from None
 
     # --- persistence --------------------------------------------------------------------------------------
     def save(self, path: str) -> str:
-        """Write the variables (policy and Adam slots) to a ``Saver`` checkpoint at ``path``."""
+        """Write the variables (policy, Adam slots and any baseline or normaliser state) to a ``Saver``
+        checkpoint at ``path``.
+
+        No ``checkpoint`` state file is written and nothing is deleted: which checkpoints to keep is
+        ``agents.checkpoints.Checkpoints``' business.
+        """
         with self.graph.as_default():
-            return self.saver.save(self.session, path, write_meta_graph=False)
+            return self.saver.save(self.session, path, write_meta_graph=False, write_state=False)
 
     def restore(self, path: str) -> None:
+        """Load a checkpoint written by :meth:`save`; CheckpointError if it is missing, corrupt or does not fit."""
+        from agents.checkpoints import check_checkpoint, first_line
+
+        check_checkpoint(path, self.saved_variables)
         with self.graph.as_default():
-            self.saver.restore(self.session, path)
+            try:
+                self.saver.restore(self.session, path)
+            except (tf.errors.OpError, ValueError) as exc:
+                raise CheckpointError(f"checkpoint {path!r} cannot be restored ({first_line(exc)}); "
+                                      f"it is corrupt or truncated") from None
 
     def close(self) -> None:
         self.session.close()

@@ -52,10 +52,18 @@ class Collector:
             new[:, :old.shape[1]] = old
             setattr(self, name, new)
 
-    def collect(self, act_fn: ActFn, batch_size: int) -> PaddedBatch:
-        """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight."""
-        obs, _ = self.env.reset(seed=self._seed)
-        self._seed = None  # seed once; later resets continue the env's own random stream
+    def collect(self, act_fn: ActFn, batch_size: int, seed: int | None = None) -> PaddedBatch:
+        """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight.
+
+        ``seed`` seeds this batch's reset, so the batch's env randomness is a function of it alone (an agent
+        that derives it from the epoch can stop and resume exactly). Without it, the constructor's seed is
+        used on the first batch and later batches continue the env's own random stream.
+        """
+        if seed is not None:
+            obs, _ = self.env.reset(seed=seed)
+        else:
+            obs, _ = self.env.reset(seed=self._seed)
+            self._seed = None  # seed once; later resets continue the env's own random stream
         n = self.num_envs
         envs = np.arange(n)
         recording = np.ones(n, bool)       # this sub-env's current obs belongs to a recorded trajectory

@@ -60,6 +60,10 @@ class Config:
     """Graph-side NaN/Inf checks on the loss and Python-side shape/dtype assertions; off for speed."""
     tf_threads: int = 1
     """Threads of the TF session's large ops (ops themselves run in the caller's thread); 1 gives bit-exact CPU determinism; >= 1."""
+    checkpoint_every: int = 1
+    """Save the ``last`` checkpoint every this many epochs (and on the last epoch or a stop); >= 1."""
+    keep_checkpoints: int = 2
+    """How many ``last`` and how many ``best`` checkpoints are kept on disk (older ones are deleted); >= 1."""
 
     def __post_init__(self) -> None:
         for name in ("hidden_sizes", "value_hidden_sizes"):
@@ -92,6 +96,8 @@ class Config:
         _require(self, "value_iters", self.value_iters >= 1, ">= 1")
         _require(self, "histogram_every", self.histogram_every >= 1, ">= 1")
         _require(self, "tf_threads", self.tf_threads >= 1, ">= 1")
+        _require(self, "checkpoint_every", self.checkpoint_every >= 1, ">= 1")
+        _require(self, "keep_checkpoints", self.keep_checkpoints >= 1, ">= 1")
 
     def replace(self, **changes: Any) -> "Config":
         """A copy with some fields changed, validated again."""

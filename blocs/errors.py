@@ -1,4 +1,8 @@
 """Errors a user can fix: command-line entry points print them on one line and exit with code 2."""
+import re
+
+NUMERICS_MARK = "NaN/Inf guard on"
+"""Prefix of every graph-side ``check_numerics`` message; the tensor's name follows it."""
 
 
 class UsageError(Exception):
@@ -7,3 +11,27 @@ class UsageError(Exception):
 
 class ConfigError(UsageError, ValueError):
     """A hyperparameter outside its allowed range; the message names the field, the value and the range."""
+
+
+class CheckpointError(UsageError):
+    """A checkpoint that is missing, unreadable, or does not fit the graph its config builds."""
+
+
+class NumericsError(RuntimeError):
+    """A NaN or Inf reached a guarded tensor (logits, loss or a gradient); the message names epoch and tensor."""
+
+    def __init__(self, epoch: int, tensor: str, detail: str = ""):
+        self.epoch = epoch
+        self.tensor = tensor
+        super().__init__(f"epoch {epoch}: NaN or Inf in {tensor}{detail}")
+
+
+def numerics_message(tensor_name: str) -> str:
+    """The ``check_numerics`` message for a guarded tensor."""
+    return f"{NUMERICS_MARK} {tensor_name}"
+
+
+def numerics_tensor(error_text: str) -> str | None:
+    """The guarded tensor named in a TF error raised by ``check_numerics``, or None for any other error."""
+    match = re.search(re.escape(NUMERICS_MARK) + r" (\S+) : Tensor had (NaN|Inf)", error_text)
+    return f"{match.group(1)} ({match.group(2)})" if match else None

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from blocs.errors import numerics_message
 from blocs.tf1 import tf, tf1
 
 
@@ -26,7 +27,7 @@ def pseudo_loss(logp: tf.Tensor, q_values: tf.Tensor, mask: tf.Tensor, entropy: 
         weights = tf.stop_gradient(q_values, name="weights")
         loss = tf.negative(tf.reduce_sum(mask * logp * weights) / steps, name="pseudo_loss")
         if check_numerics:
-            loss = tf.debugging.check_numerics(loss, "loss/pseudo_loss is NaN or Inf")
+            loss = tf.debugging.check_numerics(loss, numerics_message("loss/pseudo_loss"))
         mean_entropy = tf.divide(tf.reduce_sum(mask * entropy), steps, name="mean_entropy")
         total = tf.identity(loss, name="total")
     return LossTerms(total=total, pseudo_loss=loss, entropy=mean_entropy)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Sequence
 
+from blocs.errors import numerics_message
 from blocs.tf1 import tf, tf1
 from blocs.networks import mlp
 
@@ -26,8 +27,12 @@ class CategoricalPolicy(NamedTuple):
 
 
 def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_sizes: Sequence[int],
-                       activation: str) -> CategoricalPolicy:
-    """The policy network in variable scope ``policy``; obs [N, T, D] is flattened to [N*T, D] and back."""
+                       activation: str, check_numerics: bool = False) -> CategoricalPolicy:
+    """The policy network in variable scope ``policy``; obs [N, T, D] is flattened to [N*T, D] and back.
+
+    With ``check_numerics`` a NaN or Inf in the logits stops the ``sess.run`` that computes them (acting or
+    learning), with an error naming ``policy/logits``.
+    """
     with tf1.variable_scope("policy") as scope:
         obs_dim = int(obs.shape[-1])
         leading = tf.shape(obs)[:2]
@@ -35,6 +40,8 @@ def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_
         flat_logits = mlp(tf.reshape(obs, [-1, obs_dim]), hidden_sizes, activation, num_actions, out_scale=0.01,
                           layers=layers)
         logits = tf.reshape(flat_logits, tf.concat([leading, [num_actions]], axis=0), name="logits")
+        if check_numerics:
+            logits = tf.debugging.check_numerics(logits, numerics_message("policy/logits"), name="checked_logits")
         log_probs = tf.nn.log_softmax(logits, name="log_probs")
         logp = tf.reduce_sum(tf.one_hot(act, num_actions) * log_probs, axis=-1, name="logp")
         entropy = -tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1, name="entropy")
