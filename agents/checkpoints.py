@@ -13,6 +13,7 @@ import json
 import os
 
 from blocs.errors import CheckpointError
+from blocs.files import write_atomic
 from blocs.tf1 import tf, tf1
 
 KINDS = ("last", "best")
@@ -131,16 +132,6 @@ class Checkpoints:
                 raise CheckpointError(f"no {which!r} checkpoint in {self.directory!r}; the run saved none yet")
             return info.prefix
         return which[:-len(".index")] if which.endswith(".index") else which
-
-
-def write_atomic(path: str, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it over ``path``: never half-written."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def check_checkpoint(prefix: str, variables: list) -> None:

@@ -5,6 +5,7 @@ import csv
 import io
 import os
 import sys
+import time
 from typing import Sequence
 
 from blocs.tf1 import tf, tf1
@@ -58,27 +59,34 @@ class ConsolePrinter:
 
 
 class ProgressCsv:
-    """Appends one complete row per epoch to ``progress.csv``; each row is written and flushed in one go."""
+    """Appends one complete row per epoch to ``progress.csv``.
+
+    Each row goes to the file in a single ``write`` on a file opened for appending, so a crash or a signal
+    never leaves half a row, and a row is on disk as soon as its epoch is logged.
+    """
 
     def __init__(self, path: str, columns: Sequence[str] = PROGRESS_COLUMNS):
         self.path = path
         self.columns = tuple(columns)
         new = not os.path.exists(path) or os.path.getsize(path) == 0
-        self._file = open(path, "a", newline="", encoding="utf-8")
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         if new:
             self._write_line(self.columns)
 
     def _write_line(self, values) -> None:
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow(values)
-        self._file.write(buf.getvalue())
-        self._file.flush()
+        data = buf.getvalue().encode("utf-8")
+        written = os.write(self._fd, data)
+        assert written == len(data), f"progress.csv: wrote {written} of {len(data)} bytes of a row"
 
     def __call__(self, row: dict, summaries: Sequence[bytes] = ()) -> None:
         self._write_line([_fmt(row[c]) for c in self.columns])
 
     def close(self) -> None:
-        self._file.close()
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def _fmt(value) -> str:
@@ -88,9 +96,14 @@ def _fmt(value) -> str:
 class TensorBoardWriter:
     """The run's event file: the graph (Graphs tab), the config text table, and each epoch's summaries."""
 
-    def __init__(self, logdir: str, graph=None, config_markdown: str | None = None):
+    def __init__(self, logdir: str, graph=None, config_markdown: str | None = None, resume_step: int | None = None):
+        """``resume_step``: continue a run at this epoch in a new event file of the same folder; TensorBoard
+        drops anything an earlier file logged at or after that step (a session-log START event)."""
         with (graph if graph is not None else tf.Graph()).as_default():  # FileWriter refuses eager mode
-            self.writer = tf1.summary.FileWriter(logdir, graph=graph)
+            suffix = "" if resume_step is None else f".resumed-{resume_step}.{os.getpid()}.{time.time_ns()}"
+            self.writer = tf1.summary.FileWriter(logdir, graph=graph, filename_suffix=suffix)
+        if resume_step is not None:
+            self.writer.add_session_log(tf1.SessionLog(status=tf1.SessionLog.START), resume_step)
         if config_markdown is not None:
             from blocs.summaries import text_summary
             self.writer.add_summary(text_summary("config", config_markdown), 0)

@@ -1,12 +1,15 @@
 """Run folders: ``<logdir>/<experiment>/<run>/`` with events, ``config.json``, ``progress.csv``, ``checkpoints/``."""
 from __future__ import annotations
 
+import csv
 import dataclasses
 import datetime
+import io
 import os
 
 from blocs.config import Config
-from blocs.errors import UsageError
+from blocs.errors import ConfigError, UsageError
+from blocs.files import write_atomic
 
 CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"
@@ -41,21 +44,75 @@ def create_run_dir(logdir: str, experiment: str, run_name: str) -> str:
 def write_config(run_dir: str, config: Config) -> str:
     """Write ``config.json`` through a temporary file and a rename, so it is never half-written."""
     path = os.path.join(run_dir, CONFIG_FILE)
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(config.to_json())
-    os.replace(tmp, path)
+    write_atomic(path, config.to_json())
     return path
 
 
 def read_config(run_dir: str) -> Config:
+    """The config a run folder was written with; UsageError naming the file when it is missing or bad."""
     path = os.path.join(run_dir, CONFIG_FILE)
     if not os.path.isdir(run_dir):
-        raise UsageError(f"run folder {run_dir!r} does not exist")
+        raise UsageError(f"run folder {run_dir!r} does not exist; pass a folder such as tb_logs/<experiment>/<run>")
     if not os.path.isfile(path):
         raise UsageError(f"{run_dir!r} has no {CONFIG_FILE}; pass a run folder written by experiments.train")
-    with open(path, encoding="utf-8") as f:
-        return Config.from_json(f.read())
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"cannot read {path!r} ({exc})") from None
+    try:
+        return Config.from_json(text)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def keep_progress_rows(run_dir: str, epochs: int) -> None:
+    """Cut ``progress.csv`` back to its header and the rows of epochs ``0 .. epochs-1`` (write-then-rename).
+
+    A run resumed from a checkpoint older than its last logged row (``checkpoint_every`` > 1, or a crash
+    between the row and the checkpoint) runs those epochs again; their old rows go, so none is doubled.
+    """
+    path = os.path.join(run_dir, PROGRESS_FILE)
+    if not os.path.exists(path):
+        return
+    with open(path, encoding="utf-8", newline="") as f:
+        text = f.read()
+    lines = text.splitlines(keepends=True)
+    if not lines:
+        return
+    kept = [lines[0]]
+    for line in lines[1:]:
+        if not line.endswith("\n"):
+            break  # an incomplete last row
+        fields = next(csv.reader(io.StringIO(line)))
+        if not fields or not fields[0].isdigit() or int(fields[0]) >= epochs:
+            break
+        kept.append(line)
+    if len(kept) != len(lines):
+        write_atomic(path, "".join(kept))
+
+
+class RunLock:
+    """An exclusive lock on a run folder while it trains, so two processes never append to the same run.
+
+    The lock is an ``flock`` on the folder itself: nothing is written, and it goes away with the process.
+    """
+
+    def __init__(self, run_dir: str):
+        import fcntl
+
+        self._fd = os.open(run_dir, os.O_RDONLY)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(self._fd)
+            raise UsageError(f"run folder {run_dir!r} is being trained by another process; wait for it to end") \
+                from None
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,22 +140,35 @@ def build_agent(config: Config):
 
 
 def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = True,
-                    hparams: dict | None = None, trial_id: str | None = None) -> RunOutcome:
-    """One complete run of ``agent`` into the existing folder ``run_dir``, with every file of the contract.
+                    hparams: dict | None = None, trial_id: str | None = None, checkpoints=None,
+                    resumed: bool = False, should_stop=None) -> RunOutcome:
+    """One run of ``agent`` into the existing folder ``run_dir``, to ``agent.config.epochs``, with every file
+    of the contract.
 
-    Writes ``config.json``, then trains with the console table (on ``stream``), ``progress.csv`` and the
-    event file; Ctrl-C stops it after the epoch in progress is dropped, and the completed epochs are kept.
-    The checkpoint of the last completed epoch is saved and the agent closed in every case. ``hparams``
+    Writes ``config.json`` (unless ``resumed``: then the folder's files are continued, and the event file is
+    a new one whose steps continue), then trains with the console table (on ``stream``), ``progress.csv``,
+    the event file and the ``last``/``best`` checkpoints (``checkpoints``: an ``agents.checkpoints.Checkpoints``,
+    by default the folder's). ``should_stop`` (polled during training) stops it after the last completed
+    epoch, whose ``last`` checkpoint is then saved; Ctrl-C (KeyboardInterrupt) stops it at once, and the
+    epochs already checkpointed are kept (all of them with ``checkpoint_every`` 1). ``hparams``
     (name -> bool/int/float/str) adds TensorBoard HParams summaries: the values at the start, the final
     metrics at the end, grouped in the HParams table under ``trial_id`` (unique per run; by default one
-    derived from the values). Other exceptions propagate after the same clean-up.
+    derived from the values). Other exceptions (a NumericsError among them) propagate after the same
+    clean-up; the agent is closed in every case.
     """
+    from agents.checkpoints import Checkpoints
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
     config = agent.config
-    write_config(run_dir, config)
-    board = TensorBoardWriter(run_dir, graph=agent.graph, config_markdown=config.markdown_table())
-    loggers = [ConsolePrinter(config.epochs, stream=stream, progress_bar=progress_bar),
+    if checkpoints is None:
+        checkpoints = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), config.checkpoint_every,
+                                  config.keep_checkpoints)
+    if not resumed:
+        write_config(run_dir, config)
+    board = TensorBoardWriter(run_dir, graph=None if resumed else agent.graph,
+                              config_markdown=None if resumed else config.markdown_table(),
+                              resume_step=agent.epoch if resumed else None)
+    loggers = [ConsolePrinter(config.epochs, first_epoch=agent.epoch, stream=stream, progress_bar=progress_bar),
                ProgressCsv(os.path.join(run_dir, PROGRESS_FILE)), board]
     rows: list[dict] = []
     loggers.append(lambda row, summaries=(): rows.append(row))
@@ -108,8 +178,11 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     interrupted = False
     status = "failure"
     try:
-        agent.train(callbacks=loggers)
-        status = "success"
+        agent.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
+        if agent.epoch < config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
+            interrupted = True
+            checkpoints.save_last_if_behind(agent)
+        status = "aborted" if interrupted else "success"
     except KeyboardInterrupt:
         interrupted = True
         status = "aborted"
@@ -121,7 +194,6 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
         for logger in loggers:
             if hasattr(logger, "close"):
                 logger.close()
-        agent.save(os.path.join(run_dir, CHECKPOINT_DIR, "last"))
         agent.close()
     return RunOutcome(epochs=agent.epoch, env_steps=agent.env_steps, train_seconds=agent.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))
