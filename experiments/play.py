@@ -1,0 +1,230 @@
+"""Watch a trained agent: ``python -m experiments.play RUN_DIR [--checkpoint best|last|PATH] ...``.
+
+Rebuilds the agent from the run's ``config.json``, restores a checkpoint, plays episodes on one env, and
+prints one row per episode and a summary. ``--record OUT.gif`` (or ``OUT.mp4`` where moviepy is installed)
+writes the rendered frames, headless.
+"""
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+
+from experiments.cli import ArgumentParser, display_path, run_main
+
+PROG = "python -m experiments.play"
+
+RECORD_FORMATS = (".gif", ".mp4")
+DEFAULT_FPS = 30
+"""Frames per second of a recording when the env's metadata gives no ``render_fps``."""
+CAPTION_HEIGHT = 14
+"""Pixels of the caption strip (episode, step, return) added above each recorded frame."""
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description="Play a trained REINFORCE agent from its run folder.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by experiments.train")
+    p.add_argument("--checkpoint", default="best", metavar="best|last|PATH",
+                   help="which parameters: the best batch's, the last epoch's, or a checkpoint path prefix "
+                        "(default: best)")
+    p.add_argument("--episodes", type=int, default=3, metavar="N", help="episodes to play (default 3)")
+    p.add_argument("--deterministic", action="store_true",
+                   help="take the most probable action instead of sampling from the policy")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="episode i resets the env with seed S+i; also seeds the action sampling (default 0)")
+    p.add_argument("--render", choices=("human",), help="show the episodes in a window (needs a display)")
+    p.add_argument("--record", metavar="OUT.gif|OUT.mp4",
+                   help="write the rendered frames to a GIF, or an MP4 (needs moviepy: the 'video' extra)")
+    p.add_argument("--scale", type=float, default=0.5, metavar="X",
+                   help="size of the recorded frames relative to the env's (default 0.5)")
+    return p
+
+
+def check_record_path(path: str) -> str:
+    """The lower-case extension of a writable recording path; UsageError otherwise (nothing is written)."""
+    from blocs.errors import UsageError
+
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in RECORD_FORMATS:
+        raise UsageError(f"--record {path!r}: unknown extension {ext or '(none)'!r}; use .gif or .mp4")
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise UsageError(f"--record {path!r} is a folder; give a file name such as {os.path.join(path, 'play.gif')}")
+    if not os.path.isdir(folder):
+        raise UsageError(f"--record {path!r}: folder {folder!r} does not exist")
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise UsageError(f"--record {path!r}: not writable; choose another path")
+    if ext == ".mp4" and importlib.util.find_spec("moviepy") is None:
+        raise UsageError("--record to .mp4 needs moviepy, which is not installed; install the 'video' extra "
+                         "(pip install -e '.[video]') or record a .gif")
+    return ext
+
+
+def check_args(args) -> None:
+    from blocs.errors import UsageError
+
+    if args.episodes < 1:
+        raise UsageError(f"--episodes {args.episodes}: must be >= 1")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    if not 0 < args.scale <= 4:
+        raise UsageError(f"--scale {args.scale}: must be in (0, 4]")
+    if args.render == "human":
+        if args.record:
+            raise UsageError("--render human and --record cannot be combined; record a file and open it instead")
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise UsageError("--render human needs a display and none is set (DISPLAY); use --record OUT.gif to "
+                             "watch headless")
+
+
+def make_play_env(env_id: str, render_mode: str | None):
+    """One gymnasium env of the run's id, rendering as asked; headless-safe for ``rgb_array``."""
+    import warnings
+
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    if render_mode != "human":
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws off-screen
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    import gymnasium as gym
+
+    from blocs.envs import resolve_env_id
+    from blocs.errors import UsageError
+
+    name = resolve_env_id(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # CartPole-v0 is flagged out of date; unsupported modes are checked below
+        try:
+            env = gym.make(name, render_mode=render_mode)
+        except gym.error.DependencyNotInstalled as exc:
+            raise UsageError(f"env {name!r} needs an extra package to render: {exc}") from None
+    if render_mode is not None and render_mode not in env.metadata.get("render_modes", []):
+        env.close()
+        raise UsageError(f"env {name!r} cannot render {render_mode!r} (its render modes: "
+                         f"{', '.join(env.metadata.get('render_modes', [])) or 'none'})")
+    return env
+
+
+class FrameRecorder:
+    """Collects rendered frames, scaled, under a caption strip; writes them to a GIF or an MP4 at the end.
+
+    The caption (episode, step, return so far) changes every frame, so no two consecutive frames are equal
+    and a GIF keeps one image per frame (GIF writers merge repeated frames).
+    """
+
+    def __init__(self, path: str, fps: float, scale: float):
+        self.path = path
+        self.fps = fps
+        self.scale = scale
+        self.frames = []
+
+    def add(self, frame, caption: str) -> None:
+        import numpy as np
+        from PIL import Image, ImageDraw
+
+        image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
+        if self.scale != 1:
+            size = (max(1, round(image.width * self.scale)), max(1, round(image.height * self.scale)))
+            image = image.resize(size, Image.BILINEAR)
+        canvas = Image.new("RGB", (image.width, image.height + CAPTION_HEIGHT), (255, 255, 255))
+        canvas.paste(image, (0, CAPTION_HEIGHT))
+        ImageDraw.Draw(canvas).text((3, 1), caption, fill=(0, 0, 0))
+        self.frames.append(np.asarray(canvas))
+
+    def write(self) -> int:
+        """Write the frames (through a temporary file and a rename); returns the number written."""
+        ext = os.path.splitext(self.path)[1].lower()
+        folder, base = os.path.split(os.path.abspath(self.path))
+        tmp = os.path.join(folder, f".{base}.tmp{os.getpid()}{ext}")
+        try:
+            if ext == ".gif":
+                import imageio.v3 as iio
+                import numpy as np
+
+                iio.imwrite(tmp, np.stack(self.frames), extension=".gif", duration=round(1000 / self.fps),
+                            loop=0)
+            else:
+                try:
+                    from moviepy import ImageSequenceClip  # moviepy >= 2
+                except ImportError:
+                    from moviepy.editor import ImageSequenceClip  # moviepy 1.x
+
+                ImageSequenceClip(list(self.frames), fps=self.fps).write_videofile(tmp, logger=None)
+            os.replace(tmp, self.path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        return len(self.frames)
+
+
+def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: FrameRecorder | None) -> list:
+    """Play ``episodes`` episodes; returns (return, length) per episode. Frames: s_0 .. s_L of each episode."""
+    import numpy as np
+
+    agent.set_sampling_stream(seed, 0)
+    results = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        total, length, done = 0.0, 0, False
+        if recorder is not None:
+            recorder.add(env.render(), f"episode {i + 1}/{episodes}  step 0  return 0")
+        while not done:
+            batch = np.asarray(obs, np.float32).reshape(1, -1)
+            action = agent.act_deterministic(batch)[0] if deterministic else agent.act(batch)[0]
+            obs, reward, terminated, truncated, _ = env.step(int(action))
+            total += float(reward)
+            length += 1
+            done = terminated or truncated
+            if recorder is not None:
+                recorder.add(env.render(), f"episode {i + 1}/{episodes}  step {length}  return {total:g}")
+        results.append((total, length))
+    return results
+
+
+def format_table(results: list) -> list[str]:
+    import numpy as np
+
+    lines = [f"{'episode':>7}  {'return':>9}  {'length':>6}", "-" * 26]
+    lines += [f"{i + 1:>7d}  {ret:>9.1f}  {length:>6d}" for i, (ret, length) in enumerate(results)]
+    returns = np.array([r for r, _ in results])
+    lengths = np.array([n for _, n in results])
+    lines.append(f"{len(results)} episode(s): return {returns.mean():.1f} ± {returns.std():.1f}, "
+                 f"length {lengths.mean():.1f} ± {lengths.std():.1f}")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from experiments import runs
+
+    config = runs.read_config(args.run_dir)  # missing folder / config.json, corrupt or incomplete config
+    check_args(args)
+    if args.record:
+        check_record_path(args.record)
+
+    from agents import ReinforceAgent
+    from agents.checkpoints import Checkpoints
+    from blocs.envs import make_vector_env
+
+    prefix = Checkpoints(os.path.join(args.run_dir, runs.CHECKPOINT_DIR)).resolve(args.checkpoint)
+    env = make_play_env(config.env_id, args.render or ("rgb_array" if args.record else None))
+    try:
+        with ReinforceAgent(config, env=make_vector_env(config.env_id, 1)) as agent:
+            agent.restore(prefix)
+            print(f"playing {display_path(prefix)} on {config.env_id}, "
+                  f"{'most probable action' if args.deterministic else 'sampled actions'}")
+            recorder = None
+            if args.record:
+                recorder = FrameRecorder(args.record, env.metadata.get("render_fps") or DEFAULT_FPS, args.scale)
+            results = play(agent, env, args.episodes, args.seed, args.deterministic, recorder)
+    finally:
+        env.close()
+    for line in format_table(results):
+        print(line)
+    if recorder is not None:
+        frames = recorder.write()
+        print(f"recorded {frames} frames to {display_path(args.record)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(main, prog=PROG))
