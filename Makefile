@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: train test test-fast tensorboard reproduce clean-venv
+.PHONY: train play test test-fast tensorboard reproduce clean-venv
 
 # Re-install only when setup.py changes (or the venv is missing).
 $(STAMP): setup.py
@@ -14,6 +14,13 @@ $(STAMP): setup.py
 
 train: $(STAMP)
 	$(PY) -m experiments.train --config essay-cartpole
+
+# Play the latest run of `make train` (3 episodes, best checkpoint) and record them to play.gif in its folder.
+play: $(STAMP)
+	@run=$$(ls -td tb_logs/essay-cartpole/*/ 2>/dev/null | head -n 1); \
+	if [ -z "$$run" ]; then echo "make play: no run in tb_logs/essay-cartpole yet; run make train first" >&2; exit 2; fi; \
+	run=$${run%/}; \
+	$(PY) -m experiments.play "$$run" --episodes 3 --record "$$run/play.gif"
 
 test: $(STAMP)
 	$(PY) -m pytest

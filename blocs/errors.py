@@ -32,6 +32,14 @@ def numerics_message(tensor_name: str) -> str:
 
 
 def numerics_tensor(error_text: str) -> str | None:
-    """The guarded tensor named in a TF error raised by ``check_numerics``, or None for any other error."""
-    match = re.search(re.escape(NUMERICS_MARK) + r" (\S+) : Tensor had (NaN|Inf)", error_text)
-    return f"{match.group(1)} ({match.group(2)})" if match else None
+    """The guarded tensor named in a TF error raised by ``check_numerics``, or None for any other error.
+
+    A guarded tensor's gradient is checked too (TF's gradient of ``check_numerics``); that failure is
+    reported as ``gradient/<tensor>``.
+    """
+    match = re.search(r"(detected in gradient\. b?')?" + re.escape(NUMERICS_MARK) +
+                      r" ([^\s']+)'? : Tensor had (NaN|Inf)", error_text)
+    if not match:
+        return None
+    name = ("gradient/" if match.group(1) else "") + match.group(2)
+    return f"{name} ({match.group(3)})"

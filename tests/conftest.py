@@ -8,3 +8,16 @@ from blocs.config import Config
 def small_config():
     return Config(name="test", env_id="CartPole-v0", epochs=3, batch_size=400, num_envs=4, seed=7,
                   hidden_sizes=(8,), histogram_every=1)
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory):
+    """A run folder written by the real ``experiments.train`` CLI: 3 short epochs, done. Do not modify it:
+    copy it (``shutil.copytree``) to change anything."""
+    from tests.helpers import run_module
+
+    logdir = tmp_path_factory.mktemp("finished")
+    result = run_module("experiments.train", "--epochs", "3", "--batch-size", "300", "--num-envs", "4",
+                        "--hidden", "8", "--logdir", str(logdir), "--run-name", "done")
+    assert result.returncode == 0, result.stderr
+    return logdir / "essay-cartpole" / "done"

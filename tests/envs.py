@@ -114,3 +114,21 @@ def chain_logit_gradient(probs: np.ndarray, length: int = 3, offset: float = 2.0
 
 if "ConstantChain-v0" not in gym.registry:
     gym.register("ConstantChain-v0", entry_point=ConstantChainEnv)
+
+
+class NanRewardEnv(CounterEnv):
+    """Counter-v0 whose rewards turn NaN once the env has taken ``nan_after`` steps (over all its episodes)."""
+
+    def __init__(self, nan_after: int = 40):
+        super().__init__()
+        self.nan_after = nan_after
+        self.steps_taken = 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        self.steps_taken += 1
+        return obs, float("nan") if self.steps_taken > self.nan_after else reward, terminated, truncated, info
+
+
+if "NanReward-v0" not in gym.registry:
+    gym.register("NanReward-v0", entry_point=NanRewardEnv)

@@ -16,3 +16,22 @@ def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def snapshot(folder):
+    """{relative path: bytes} of every file under ``folder``, to prove a command changed nothing."""
+    folder = os.fspath(folder)
+    files = {}
+    for root, _, names in os.walk(folder):
+        for name in names:
+            path = os.path.join(root, name)
+            with open(path, "rb") as f:
+                files[os.path.relpath(path, folder)] = f.read()
+    return files
+
+
+def deterministic_rows(progress_csv, timing=("seconds", "time_sampling", "time_weights", "time_update")):
+    """The rows of a ``progress.csv`` without its wall-clock columns: what the same seed must reproduce."""
+    import csv
+    with open(progress_csv, newline="") as f:
+        return [{k: v for k, v in row.items() if k not in timing} for row in csv.DictReader(f)]

@@ -1,0 +1,181 @@
+"""Checkpoints, exact resume and the NaN/Inf guard, in-process."""
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tests.envs  # noqa: F401  (registers the purpose-built envs)
+from agents import ReinforceAgent
+from agents.checkpoints import Checkpoints
+from blocs.config import Config
+from blocs.errors import CheckpointError, NumericsError
+from blocs.tf1 import tf1
+from experiments import runs
+
+TIMING = ("seconds", "time_sampling", "time_weights", "time_update")
+OBS = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)
+
+
+def numbers(rows):
+    return [{k: v for k, v in row.items() if k not in TIMING} for row in rows]
+
+
+def test_config_json_rebuilds_the_same_graph(tmp_path, small_config):
+    config = small_config.replace(hidden_sizes=(8, 6), activation="relu", checkpoint_every=3)
+    runs.write_config(str(tmp_path), config)
+    again = runs.read_config(str(tmp_path))
+    assert again == config
+    with ReinforceAgent(config) as a, ReinforceAgent(again) as b:
+        assert a.graph.as_graph_def() == b.graph.as_graph_def()
+        assert [(v.op.name, v.shape.as_list()) for v in a.saved_variables] == \
+            [(v.op.name, v.shape.as_list()) for v in b.saved_variables]
+        # Same graph seed too: the same initial parameters.
+        np.testing.assert_array_equal(a.action_probabilities(OBS), b.action_probabilities(OBS))
+
+
+def test_last_every_k_best_by_return_and_a_bounded_number_kept(tmp_path, small_config):
+    config = small_config.replace(epochs=5, checkpoint_every=2, keep_checkpoints=2)
+    folder = str(tmp_path / "checkpoints")
+    checkpoints = Checkpoints(folder, config.checkpoint_every, config.keep_checkpoints)
+    with ReinforceAgent(config) as agent:
+        rows = agent.train(checkpoints=checkpoints)
+    last = checkpoints.latest("last")
+    assert (last.epochs_done, last.env_steps) == (5, rows[-1]["env_steps"])
+    # last saved after epochs 2, 4 and 5 (the final one); the oldest is deleted.
+    assert sorted(n for n in os.listdir(folder) if n.startswith("last-") and n.endswith(".index")) == \
+        ["last-4.index", "last-5.index"]
+    returns = [row["return_mean"] for row in rows]
+    best = checkpoints.latest("best")
+    assert best.return_mean == max(returns)
+    assert best.epochs_done == returns.index(max(returns))  # the parameters that sampled that batch
+    improving = [e for e in range(5) if returns[e] > max(returns[:e], default=-np.inf)]
+    kept = sorted(n for n in os.listdir(folder) if n.startswith("best-") and n.endswith(".index"))
+    assert kept == sorted(f"best-{e}.index" for e in improving[-2:])
+    assert json.loads(open(os.path.join(folder, "best.json")).read())["kept"] == \
+        [f"best-{e}" for e in improving[-2:]]
+
+
+def test_best_holds_the_parameters_that_sampled_the_best_batch(tmp_path, small_config):
+    config = small_config.replace(epochs=1)
+    checkpoints = Checkpoints(str(tmp_path))
+    with ReinforceAgent(config) as agent:
+        before = agent.action_probabilities(OBS)
+        agent.train(checkpoints=checkpoints)
+        after = agent.action_probabilities(OBS)
+    with ReinforceAgent(config.replace(seed=3)) as fresh:
+        fresh.restore(checkpoints.latest("best").prefix)
+        np.testing.assert_array_equal(fresh.action_probabilities(OBS), before)
+        fresh.restore(checkpoints.latest("last").prefix)
+        np.testing.assert_array_equal(fresh.action_probabilities(OBS), after)
+
+
+def stop_after(rows_wanted=None, act_calls=None):
+    """A should_stop that turns True after ``rows_wanted`` epochs, or after ``act_calls`` polls (mid-epoch)."""
+    state = {"polls": 0, "rows": 0}
+
+    def count_rows(row, summaries):
+        state["rows"] += 1
+
+    def should_stop():
+        state["polls"] += 1
+        if act_calls is not None:
+            return state["polls"] > act_calls
+        return state["rows"] >= rows_wanted
+
+    return should_stop, count_rows
+
+
+@pytest.mark.parametrize("where", ["between epochs", "mid-collection"])
+def test_resume_gives_the_numbers_of_an_uninterrupted_run(tmp_path, small_config, where):
+    config = small_config.replace(epochs=5, checkpoint_every=1)
+    with ReinforceAgent(config) as agent:
+        straight = agent.train()
+    folder = str(tmp_path / "checkpoints")
+    checkpoints = Checkpoints(folder)
+    with ReinforceAgent(config) as agent:
+        if where == "between epochs":
+            should_stop, count = stop_after(rows_wanted=2)
+        else:  # stops inside epoch 2's collection: that epoch is dropped
+            should_stop, count = stop_after(act_calls=2 * 200 + 30)
+        first = agent.train(callbacks=[count], checkpoints=checkpoints, should_stop=should_stop)
+        checkpoints.save_last_if_behind(agent)
+    assert 1 <= len(first) < 5
+    assert checkpoints.latest("last").epochs_done == len(first)
+    with ReinforceAgent(config.replace(seed=config.seed)) as resumed:
+        Checkpoints(folder).resume(resumed)
+        assert resumed.epoch == len(first)
+        rest = resumed.train()
+    assert numbers(first + rest) == numbers(straight)
+
+
+def test_absurd_learning_rate_stops_with_the_epoch_and_tensor(tmp_path, small_config):
+    config = small_config.replace(epochs=6, lr=1e38)
+    checkpoints = Checkpoints(str(tmp_path))
+    with ReinforceAgent(config) as agent:
+        with pytest.raises(NumericsError) as info:
+            agent.train(checkpoints=checkpoints)
+        stopped_at = agent.epoch
+    assert info.value.epoch == stopped_at >= 1
+    assert "policy/logits" in str(info.value) and f"epoch {stopped_at}" in str(info.value)
+    last = checkpoints.latest("last")
+    assert last.epochs_done == stopped_at  # the last completed epoch, untouched by the failed one
+    reader = tf1.train.load_checkpoint(last.prefix)
+    values = [reader.get_tensor(name) for name in reader.get_variable_to_shape_map()]
+    assert values and all(np.all(np.isfinite(v)) for v in values)  # finite parameters (if absurdly large)
+
+
+def nan_env(n=4):
+    return gym.make_vec("NanReward-v0", num_envs=n, vectorization_mode="sync")
+
+
+def nan_config(**changes):
+    return Config(name="nan", env_id="tests.envs:NanReward-v0", epochs=6, batch_size=20, num_envs=4,
+                  hidden_sizes=(8,), **changes)
+
+
+def test_nan_rewards_stop_before_the_update(tmp_path):
+    checkpoints = Checkpoints(str(tmp_path))
+    with ReinforceAgent(nan_config(), env=nan_env()) as agent:
+        with pytest.raises(NumericsError) as info:
+            agent.train(checkpoints=checkpoints)
+        kept = agent.action_probabilities(np.ones((3, 2), np.float32))
+    assert info.value.epoch >= 1
+    # The NaN weights reach the loss and every gradient; whichever check runs first names its tensor.
+    assert info.value.tensor.split()[0] in ("loss/pseudo_loss", "gradient/loss/pseudo_loss",
+                                             "gradient/policy/logits", "gradient/policy/dense_0/kernel",
+                                             "gradient/policy/dense_0/bias", "gradient/policy/out/kernel",
+                                             "gradient/policy/out/bias")
+    assert info.value.tensor.endswith("(NaN)")
+    last = checkpoints.latest("last")
+    assert last.epochs_done == info.value.epoch
+    with ReinforceAgent(nan_config(), env=nan_env()) as fresh:
+        fresh.restore(last.prefix)  # the failed update changed nothing: the checkpoint is the live model
+        np.testing.assert_array_equal(fresh.action_probabilities(np.ones((3, 2), np.float32)), kept)
+
+
+def test_without_graph_checks_the_python_side_still_stops(tmp_path):
+    with ReinforceAgent(nan_config(check_numerics=False), env=nan_env()) as agent:
+        with pytest.raises(NumericsError, match="check_numerics on"):
+            agent.train()
+
+
+def test_restore_refuses_a_checkpoint_of_another_shape(tmp_path, small_config):
+    with ReinforceAgent(small_config) as agent:
+        path = agent.save(str(tmp_path / "ck"))
+    with ReinforceAgent(small_config.replace(hidden_sizes=(5,))) as other:
+        with pytest.raises(CheckpointError, match=r"policy/dense_0/kernel has shape \[4, 8\] there but the "
+                                                  r"config builds \[4, 5\]"):
+            other.restore(path)
+        with pytest.raises(CheckpointError, match="no checkpoint at"):
+            other.restore(str(tmp_path / "missing"))
+
+
+def test_numerics_messages_name_the_tensor():
+    from blocs.errors import numerics_tensor
+    assert numerics_tensor("x\nNaN/Inf guard on loss/pseudo_loss : Tensor had NaN values\n") == \
+        "loss/pseudo_loss (NaN)"
+    assert numerics_tensor("detected in gradient. b'NaN/Inf guard on policy/logits' : Tensor had Inf values") == \
+        "gradient/policy/logits (Inf)"
+    assert numerics_tensor("Assign requires shapes of both tensors to match") is None
