@@ -155,5 +155,9 @@ def check_checkpoint(prefix: str, variables: list) -> None:
 
 
 def first_line(exc: BaseException) -> str:
+    """The line of a TF error that says what went wrong (not the graph-execution preamble or node list)."""
     text = getattr(exc, "message", None) or str(exc)
-    return text.strip().splitlines()[0] if text.strip() else type(exc).__name__
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    noise = ("Graph execution error", "Detected at node", "File ", "Node:", "[[", "defined at")
+    useful = [ln for ln in lines if not ln.startswith(noise) and "defined at (most recent" not in ln]
+    return (useful or lines or [type(exc).__name__])[0]

@@ -44,20 +44,31 @@ def check_record_path(path: str) -> str:
     """The lower-case extension of a writable recording path; UsageError otherwise (nothing is written)."""
     from blocs.errors import UsageError
 
+    if os.path.isdir(path):
+        raise UsageError(f"--record {path!r} is a folder; give a file name such as {os.path.join(path, 'play.gif')}")
     ext = os.path.splitext(path)[1].lower()
     if ext not in RECORD_FORMATS:
         raise UsageError(f"--record {path!r}: unknown extension {ext or '(none)'!r}; use .gif or .mp4")
     folder = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise UsageError(f"--record {path!r} is a folder; give a file name such as {os.path.join(path, 'play.gif')}")
     if not os.path.isdir(folder):
         raise UsageError(f"--record {path!r}: folder {folder!r} does not exist")
-    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+    if not writable_folder(folder) or (os.path.exists(path) and not os.access(path, os.W_OK)):
         raise UsageError(f"--record {path!r}: not writable; choose another path")
     if ext == ".mp4" and importlib.util.find_spec("moviepy") is None:
         raise UsageError("--record to .mp4 needs moviepy, which is not installed; install the 'video' extra "
                          "(pip install -e '.[video]') or record a .gif")
     return ext
+
+
+def writable_folder(folder: str) -> bool:
+    """Whether a file can be created in ``folder`` (tried for real: permission bits do not tell root's story)."""
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
 
 def check_args(args) -> None:

@@ -36,6 +36,15 @@ def read_events(run_dir):
     return graph_def, tags
 
 
+def read_events_steps(run_dir, tag):
+    """The steps at which ``tag`` was logged, over every event file of the run (a resumed run has several)."""
+    steps = []
+    for path in sorted(glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))):
+        for event in tf1.train.summary_iterator(path):
+            steps += [event.step for value in event.summary.value if value.tag == tag]
+    return steps
+
+
 def test_event_file_holds_graph_and_every_tag(tmp_path, small_config):
     rows = train_into(str(tmp_path), small_config)
     graph_def, tags = read_events(str(tmp_path))

@@ -1,0 +1,174 @@
+"""Every bad input to ``--resume`` and ``experiments.play``, through the real CLI: one line, exit 2, no
+traceback, nothing written or overwritten."""
+import glob
+import importlib.util
+import json
+import os
+import shutil
+
+import pytest
+
+from tests.helpers import run_module, snapshot
+
+
+def broken_copy(finished_run, tmp_path, damage):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    damage(run)
+    return run
+
+
+def rewrite_config(**changes):
+    def damage(run):
+        data = json.loads((run / "config.json").read_text())
+        for key, value in changes.items():
+            if value is None:
+                del data[key]
+            else:
+                data[key] = value
+        (run / "config.json").write_text(json.dumps(data))
+    return damage
+
+
+def truncate_config(run):
+    text = (run / "config.json").read_text()
+    (run / "config.json").write_text(text[:len(text) // 2])
+
+
+def overwrite(pattern, data):
+    def damage(run):
+        paths = glob.glob(str(run / pattern))
+        assert paths, pattern
+        for path in paths:
+            with open(path, "wb") as f:
+                f.write(data)
+    return damage
+
+
+def truncate(pattern):
+    def damage(run):
+        for path in glob.glob(str(run / pattern)):
+            with open(path, "rb") as f:
+                head = f.read(100)
+            with open(path, "wb") as f:
+                f.write(head)
+    return damage
+
+
+def no_checkpoints(run):
+    shutil.rmtree(run / "checkpoints")
+
+
+def no_config(run):
+    os.remove(run / "config.json")
+
+
+def nothing(run):
+    pass
+
+
+DAMAGES = {
+    "no config.json": (no_config, "has no config.json"),
+    "corrupt config": (overwrite("config.json", b"{this is not json"), "config.json: config is not valid JSON"),
+    "truncated config": (truncate_config, "config is not valid JSON"),
+    "unknown field": (rewrite_config(bogus=1), "unknown config field(s) bogus"),
+    "missing field": (rewrite_config(lr=None), "config is missing field(s) lr"),
+    "invalid value": (rewrite_config(gamma=3), "invalid gamma=3"),
+    "corrupt checkpoint index": (overwrite("checkpoints/last-*.index", b"garbage"), "cannot be read"),
+    "truncated checkpoint data": (truncate("checkpoints/last-*.data-*"), "cannot be restored"),
+    "shapes do not match": (rewrite_config(hidden_sizes=[16]),
+                            "policy/dense_0/kernel has shape [4, 8] there but the config builds [4, 16]"),
+}
+
+
+def check_refused(result, message, before, run):
+    assert result.returncode == 2, (result.returncode, result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert message in lines[0], lines[0]
+    assert "Traceback" not in result.stderr
+    if before is not None:
+        assert snapshot(run) == before
+
+
+@pytest.mark.parametrize("case", list(DAMAGES) + ["no checkpoints"])
+def test_resume_refuses_a_broken_run(finished_run, tmp_path, case):
+    damage, message = DAMAGES.get(case, (no_checkpoints, "has no checkpoint to resume from"))
+    run = broken_copy(finished_run, tmp_path, damage)
+    before = snapshot(run)
+    check_refused(run_module("experiments.train", "--resume", str(run), "--epochs", "5"), message, before, run)
+
+
+# The config cases share their code with --resume (experiments.runs.read_config); one of them is enough here.
+@pytest.mark.parametrize("case", ["no config.json", "corrupt checkpoint index", "truncated checkpoint data",
+                                  "shapes do not match"])
+def test_play_refuses_a_broken_run(finished_run, tmp_path, case):
+    damage, message = DAMAGES[case]
+    run = broken_copy(finished_run, tmp_path, damage)
+    before = snapshot(run)
+    out = tmp_path / "out.gif"
+    check_refused(run_module("experiments.play", str(run), "--checkpoint", "last", "--record", str(out)), message,
+                  before, run)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["train", "play"])
+def test_missing_run_folder(tmp_path, command):
+    missing = tmp_path / "nope"
+    args = ("experiments.train", "--resume", str(missing)) if command == "train" else ("experiments.play", str(missing))
+    check_refused(run_module(*args), f"run folder '{missing}' does not exist", None, None)
+    assert not missing.exists()
+
+
+@pytest.mark.parametrize("epochs, done", [(None, 3), ("3", 3), ("2", 3)])
+def test_resume_of_a_finished_run_without_more_epochs(finished_run, tmp_path, epochs, done):
+    run = broken_copy(finished_run, tmp_path, nothing)
+    before = snapshot(run)
+    extra = () if epochs is None else ("--epochs", epochs)
+    total = 3 if epochs is None else int(epochs)
+    check_refused(run_module("experiments.train", "--resume", str(run), *extra),
+                  f"has completed {done} of {total} epochs; pass --epochs TOTAL with TOTAL > {done}", before, run)
+
+
+def test_resume_refuses_other_flags(finished_run, tmp_path):
+    run = broken_copy(finished_run, tmp_path, nothing)
+    before = snapshot(run)
+    check_refused(run_module("experiments.train", "--resume", str(run), "--epochs", "5", "--lr", "0.1"),
+                  "only --epochs TOTAL may be given with it, not --lr", before, run)
+
+
+def blocked_folder(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    return str(blocker / "out.gif")
+
+
+@pytest.mark.parametrize("target, message", [
+    (lambda tmp: str(tmp / "out.avi"), "unknown extension '.avi'; use .gif or .mp4"),
+    (lambda tmp: str(tmp / "out"), "unknown extension '(none)'"),
+    (blocked_folder, "does not exist"),
+    (lambda tmp: "/proc/out.gif", "not writable"),
+    (lambda tmp: str(tmp), "is a folder"),
+])
+def test_play_refuses_a_bad_record_path(finished_run, tmp_path, target, message):
+    before = snapshot(finished_run)
+    out = target(tmp_path)
+    check_refused(run_module("experiments.play", str(finished_run), "--record", out), message, before, finished_run)
+    assert not os.path.isfile(out) or out.endswith("a-file")
+
+
+@pytest.mark.skipif(importlib.util.find_spec("moviepy") is not None, reason="moviepy is installed")
+def test_play_mp4_without_moviepy_names_the_extra(finished_run, tmp_path):
+    out = tmp_path / "out.mp4"
+    check_refused(run_module("experiments.play", str(finished_run), "--record", str(out)),
+                  "needs moviepy, which is not installed; install the 'video' extra", None, None)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--checkpoint", "nowhere/ck"), "no checkpoint at 'nowhere/ck'"),
+    (("--episodes", "0"), "--episodes 0: must be >= 1"),
+    (("--render", "human", "--record", "x.gif"), "cannot be combined"),
+])
+def test_play_refuses_bad_flags(finished_run, args, message):
+    check_refused(run_module("experiments.play", str(finished_run), *args), message, None, None)

@@ -1,0 +1,102 @@
+"""Stopping and resuming ``python -m experiments.train`` as a user does: real signals to a subprocess."""
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+
+from experiments.runs import CHECKPOINT_DIR, PROGRESS_FILE
+from tests.helpers import ROOT, deterministic_rows, run_module
+
+SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8", "--seed", "5")
+ROWS_BEFORE_SIGNAL = 4
+WAIT_LIMIT = 240  # seconds: a guard against a hung child, not a timing assertion
+
+
+def rows_in(path):
+    return max(len(path.read_text().splitlines()) - 1, 0) if path.exists() else 0
+
+
+def start_and_signal(logdir, signum):
+    """Start a long run, send ``signum`` once it has logged a few epochs; returns (result, run folder)."""
+    run = logdir / "essay-cartpole" / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.train", *SMALL, "--epochs", "100000",
+                             "--logdir", str(logdir), "--run-name", "r"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + WAIT_LIMIT
+        while rows_in(run / PROGRESS_FILE) < ROWS_BEFORE_SIGNAL:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the run logged no epochs"
+            time.sleep(0.05)
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=WAIT_LIMIT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), run
+
+
+def check_stopped_cleanly(result, run, code, name):
+    assert result.returncode == code, result.stderr
+    assert "Traceback" not in result.stderr
+    done = json.loads((run / CHECKPOINT_DIR / "last.json").read_text())["epochs_done"]
+    rows = deterministic_rows(run / PROGRESS_FILE)
+    # No epoch lost and none half-written: every logged epoch is in the checkpoint, and vice versa.
+    assert [int(r["epoch"]) for r in rows] == list(range(done))
+    assert done >= ROWS_BEFORE_SIGNAL
+    assert f"stopped by {name}: {done} completed epoch(s) are saved in {run}" in result.stderr
+    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("resume with: ")]
+    command = shlex.split(line[len("resume with: "):])
+    assert command[1:] == ["-m", "experiments.train", "--resume", str(run)]
+    return done, command
+
+
+def test_sigint_then_the_printed_resume_command_gives_the_uninterrupted_numbers(tmp_path):
+    result, run = start_and_signal(tmp_path / "a", signal.SIGINT)
+    done, command = check_stopped_cleanly(result, run, 130, "SIGINT")
+    total = done + 3
+    resumed = subprocess.run(command + ["--epochs", str(total)], cwd=ROOT, capture_output=True, text=True,
+                             timeout=WAIT_LIMIT)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"resumed after epoch {done - 1}, training to {total} epochs" in resumed.stdout
+    straight = run_module("experiments.train", *SMALL, "--epochs", str(total), "--logdir", str(tmp_path / "b"),
+                          "--run-name", "r")
+    assert straight.returncode == 0, straight.stderr
+    assert deterministic_rows(run / PROGRESS_FILE) == \
+        deterministic_rows(tmp_path / "b" / "essay-cartpole" / "r" / PROGRESS_FILE)
+    # The TensorBoard run continues: a second event file whose steps start where the first stopped.
+    from tests.test_agent import read_events_steps
+    steps = read_events_steps(run, "returns/average")
+    assert sorted(steps) == list(range(total))
+    assert json.loads((run / "config.json").read_text())["epochs"] == total
+
+
+def test_sigterm_stops_cleanly_with_exit_143(tmp_path):
+    result, run = start_and_signal(tmp_path, signal.SIGTERM)
+    done, command = check_stopped_cleanly(result, run, 143, "SIGTERM")
+    kept = sorted(n for n in os.listdir(run / CHECKPOINT_DIR) if n.startswith("last-") and n.endswith(".index"))
+    assert kept[-1] == f"last-{done}.index" and len(kept) <= 2
+
+
+def test_resume_from_an_older_checkpoint_drops_the_rows_after_it(tmp_path):
+    """A crash after some rows but before their checkpoint: resume runs those epochs again, rows not doubled."""
+    args = (*SMALL, "--checkpoint-every", "3", "--logdir", str(tmp_path), "--run-name", "r")
+    first = run_module("experiments.train", *args, "--epochs", "5")
+    assert first.returncode == 0, first.stderr
+    run = tmp_path / "essay-cartpole" / "r"
+    reference = deterministic_rows(run / PROGRESS_FILE)
+    # Pretend the process died after epoch 4's row: the newest 'last' is the one after epoch 2.
+    index = json.loads((run / CHECKPOINT_DIR / "last.json").read_text())
+    assert index["kept"] == ["last-3", "last-5"]
+    older = dict(index, checkpoint="last-3", epochs_done=3, kept=["last-3"],
+                 env_steps=int(reference[2]["env_steps"]))
+    (run / CHECKPOINT_DIR / "last.json").write_text(json.dumps(older))
+    with open(run / PROGRESS_FILE, "a") as f:
+        f.write("5,123,4,1.0")  # and half a row of a sixth epoch
+    resumed = run_module("experiments.train", "--resume", str(run), "--epochs", "5")
+    assert resumed.returncode == 0, resumed.stderr
+    assert deterministic_rows(run / PROGRESS_FILE) == reference
