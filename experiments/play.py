@@ -136,7 +136,9 @@ class FrameRecorder:
         if self.scale != 1:
             size = (max(1, round(image.width * self.scale)), max(1, round(image.height * self.scale)))
             image = image.resize(size, Image.BILINEAR)
-        canvas = Image.new("RGB", (image.width, image.height + CAPTION_HEIGHT), (255, 255, 255))
+        # Even sides: H.264 in yuv420p refuses odd ones.
+        width, height = image.width + image.width % 2, image.height + CAPTION_HEIGHT
+        canvas = Image.new("RGB", (width, height + height % 2), (255, 255, 255))
         canvas.paste(image, (0, CAPTION_HEIGHT))
         ImageDraw.Draw(canvas).text((3, 1), caption, fill=(0, 0, 0))
         self.frames.append(np.asarray(canvas))

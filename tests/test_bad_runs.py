@@ -172,3 +172,16 @@ def test_play_mp4_without_moviepy_names_the_extra(finished_run, tmp_path):
 ])
 def test_play_refuses_bad_flags(finished_run, args, message):
     check_refused(run_module("experiments.play", str(finished_run), *args), message, None, None)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("moviepy") is None, reason="needs the 'video' extra (moviepy)")
+def test_play_records_an_mp4_where_moviepy_is_installed(finished_run, tmp_path):
+    out = tmp_path / "out.mp4"
+    result = run_module("experiments.play", str(finished_run), "--episodes", "1", "--scale", "0.33",
+                        "--record", str(out))
+    assert result.returncode == 0, result.stderr
+    frames = int(result.stdout.split("recorded ")[1].split()[0])
+    import imageio
+    with imageio.get_reader(out) as reader:
+        meta = reader.get_meta_data()
+    assert abs(meta["duration"] * meta["fps"] - frames) <= 1

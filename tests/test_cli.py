@@ -16,7 +16,7 @@ def test_short_run_writes_the_run_folder_and_prints_how_to_look(tmp_path):
     assert sorted(os.listdir(run))[:2] == ["checkpoints", CONFIG_FILE]
     assert any(name.startswith("events.out.tfevents") for name in os.listdir(run))
     assert len((run / PROGRESS_FILE).read_text().splitlines()) == 3
-    assert (run / "checkpoints" / "last.index").exists()
+    assert (run / "checkpoints" / "last-2.index").exists() and (run / "checkpoints" / "last.json").exists()
     out = result.stdout
     assert "epoch" in out.splitlines()[1] and "ret mean" in out.splitlines()[1]
     assert f"--logdir {tmp_path / 'essay-cartpole'} --host 127.0.0.1" in out
