@@ -96,18 +96,13 @@ def make_play_env(env_id: str, render_mode: str | None):
     if render_mode != "human":
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws off-screen
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-    import gymnasium as gym
-
-    from blocs.envs import resolve_env_id
+    from blocs.envs import make_env
     from blocs.errors import UsageError
 
-    name = resolve_env_id(env_id)
+    name = env_id.split(":", 1)[-1]
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # CartPole-v0 is flagged out of date; unsupported modes are checked below
-        try:
-            env = gym.make(name, render_mode=render_mode)
-        except gym.error.DependencyNotInstalled as exc:
-            raise UsageError(f"env {name!r} needs an extra package to render: {exc}") from None
+        warnings.simplefilter("ignore")  # an unsupported render mode is checked below, in one line
+        env = make_env(env_id, render_mode=render_mode)
     if render_mode is not None and render_mode not in env.metadata.get("render_modes", []):
         env.close()
         raise UsageError(f"env {name!r} cannot render {render_mode!r} (its render modes: "
