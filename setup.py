@@ -21,6 +21,7 @@ setup(
         "tqdm>=4.60",
         "matplotlib>=3.7",
         "imageio>=2.9",  # GIF recordings of a trained agent (experiments.play --record)
+        "pillow>=9",  # frame scaling and captions of those recordings
     ],
     extras_require={
         # Sweeps on a Ray cluster (python -m experiments.sweep --backend ray).
