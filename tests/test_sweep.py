@@ -34,7 +34,9 @@ def assert_complete_run(run_dir, epochs):
     assert {CONFIG_FILE, PROGRESS_FILE, "checkpoints", "console.log"} <= set(names), names
     assert any(name.startswith("events.out.tfevents") for name in names)
     assert [row["epoch"] for row in progress(run_dir)] == [str(e) for e in range(epochs)]
-    assert os.path.exists(os.path.join(run_dir, "checkpoints", "last.index"))
+    last = json.loads(open(os.path.join(run_dir, "checkpoints", "last.json")).read())
+    assert last["epochs_done"] == epochs
+    assert os.path.exists(os.path.join(run_dir, "checkpoints", last["checkpoint"] + ".index"))
 
 
 # --- parsing -------------------------------------------------------------------------------------------------
@@ -204,7 +206,9 @@ def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     run = tmp_path / "stop" / "base" / "seed-0"
     rows = progress(run)
     assert 2 <= len(rows) < 500
-    assert os.path.exists(run / "checkpoints" / "last.index")
+    last = json.loads((run / "checkpoints" / "last.json").read_text())
+    assert 1 <= last["epochs_done"] <= len(rows)  # Ctrl-C stops at once: the epochs checkpointed are kept
+    assert (run / "checkpoints" / (last["checkpoint"] + ".index")).exists()
     assert not (tmp_path / "stop" / "base" / "seed-1").exists()  # never started
     assert "not finished (1; never started, or stopped by Ray): base/seed-1" in out
     assert "interrupted (1), completed epochs kept: base/seed-0" in out
