@@ -32,6 +32,8 @@ class CheckpointInfo:
     seconds: float
     return_mean: float | None = None
     """For ``best``: the mean return of the batch these parameters sampled."""
+    random_state: dict | None = None
+    """For ``last``: the agent's random state after those epochs (sampler counter, env generators)."""
 
 
 class Checkpoints:
@@ -64,7 +66,8 @@ class Checkpoints:
                 data = json.load(f)
             return CheckpointInfo(kind=kind, prefix=os.path.join(self.directory, data["checkpoint"]),
                                   epochs_done=int(data["epochs_done"]), env_steps=int(data["env_steps"]),
-                                  seconds=float(data["seconds"]), return_mean=data.get("return_mean"))
+                                  seconds=float(data["seconds"]), return_mean=data.get("return_mean"),
+                                  random_state=data.get("random_state"))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise CheckpointError(f"checkpoint index {path!r} is unreadable ({type(exc).__name__}: {exc}); "
                                   f"pass --checkpoint with a checkpoint path instead") from None
@@ -87,6 +90,8 @@ class Checkpoints:
                 "seconds": agent.train_seconds, "kept": kept}
         if return_mean is not None:
             info["return_mean"] = return_mean
+        if kind == "last":
+            info["random_state"] = agent.completed_state
         write_atomic(self._index_path(kind), json.dumps(info, indent=2, sort_keys=True) + "\n")
         for old in dropped:
             for path in glob.glob(os.path.join(self.directory, glob.escape(old) + ".*")):
@@ -120,7 +125,15 @@ class Checkpoints:
         info = self.latest("last")
         if info is None:
             raise CheckpointError(f"no checkpoint to resume from in {self.directory!r} (last.json is missing)")
+        if info.random_state is None:
+            raise CheckpointError(f"checkpoint index {self._index_path('last')!r} has no random state; "
+                                  f"it cannot be resumed exactly")
         agent.restore(info.prefix)
+        try:
+            agent.set_random_state(info.random_state)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"checkpoint index {self._index_path('last')!r}: its random state does not fit "
+                                  f"this env ({exc})") from None
         agent.epoch, agent.env_steps, agent.train_seconds = info.epochs_done, info.env_steps, info.seconds
         return info
 

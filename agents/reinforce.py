@@ -32,14 +32,6 @@ EpochCallback = Callable[[dict, list], None]
 BASELINE_STATS = ("baseline_value", "explained_variance", "value_loss")
 """Keys a baseline adds to the update's stats and the progress row (not to progress.csv's columns)."""
 
-EPOCH_STREAM_SHIFT = 32
-"""The action sampler's counter for epoch e starts at ``e << 32``: each epoch has its own random stream."""
-
-
-def epoch_env_seed(run_seed: int, epoch: int) -> int:
-    """The reset seed of epoch ``epoch``'s batch: a pure function of (run seed, epoch)."""
-    return int(np.random.SeedSequence([run_seed, epoch]).generate_state(1)[0])
-
 
 class _StopRequested(Exception):
     """Raised inside collection when the caller asked to stop; the unfinished epoch is dropped."""
@@ -130,6 +122,7 @@ class ReinforceAgent:
         self.epoch = 0
         self.env_steps = 0
         self.train_seconds = 0.0
+        self._completed_state = self.random_state()
 
     # --- baselines (graph side) ----------------------------------------------------------------------------
     def _build_optimal_baseline(self) -> baselines.OptimalBaseline:
@@ -180,6 +173,23 @@ class ReinforceAgent:
         self._sample_calls += 1
         # The C++ callable wants the placeholder's dtype; some envs (MuJoCo) return float64 observations.
         return self._sample(np.asarray(obs_batch, np.float32)[:, None, :], seed)[0][:, 0]
+
+    def random_state(self) -> dict:
+        """The random state the next epoch starts from (JSON-serialisable): the action sampler's counter and
+        the env's generators. With the variables of a checkpoint it is all a run needs to continue exactly."""
+        return {"sample_calls": self._sample_calls, "env": self.collector.random_state()}
+
+    @property
+    def completed_state(self) -> dict:
+        """:meth:`random_state` as it was right after the last completed epoch (a dropped epoch is not in it)."""
+        return self._completed_state
+
+    def set_random_state(self, state: dict) -> None:
+        """Continue from a saved :meth:`random_state`; the next epoch draws what it would have drawn then."""
+        self._sample_seed = self.config.seed
+        self._sample_calls = int(state["sample_calls"])
+        self.collector.set_random_state(state["env"])
+        self._completed_state = self.random_state()
 
     def set_sampling_stream(self, seed: int, position: int = 0) -> None:
         """Make the next ``act`` calls draw from stream ``seed`` at counter ``position`` (stateless sampling)."""
@@ -246,14 +256,14 @@ class ReinforceAgent:
               checkpoints=None, should_stop: Callable[[], bool] | None = None) -> list[dict]:
         """Run epochs up to ``epochs`` in total (default: the config's): collect, weigh, one update, report.
 
-        Each epoch's randomness is a function of (seed, epoch) alone: the env reset seed and the action
-        sampler's stream are derived from them, so training stopped after epoch k and resumed from its
-        checkpoint gives the same numbers as training straight through.
+        The random state after each completed epoch is kept (:attr:`completed_state`) and saved with the
+        ``last`` checkpoint, so training stopped after epoch k and resumed from that checkpoint gives the same
+        numbers as training straight through.
 
         ``checkpoints`` (an ``agents.checkpoints.Checkpoints``) is offered each batch for ``best`` before the
         update and saves ``last`` after the epoch. ``should_stop`` is polled at every vector step and between
         epochs; when it answers True, training returns after the last completed epoch (an epoch being
-        collected is dropped; its randomness is derived again when it is run later).
+        collected is dropped, and the random state goes back to where that epoch started).
         A NaN or Inf in the logits, the loss or a gradient (or, with the checks on, in the batch or the
         weights) raises :class:`NumericsError` before any variable changes. Returns the progress rows of the
         epochs run (the ``progress.csv`` columns).
@@ -269,13 +279,12 @@ class ReinforceAgent:
 
         rows = []
         while self.epoch < total and not stop():
-            self.set_sampling_stream(self.config.seed, self.epoch << EPOCH_STREAM_SHIFT)
             t0 = time.perf_counter()
             try:
                 with self._numerics_guard():
-                    batch = self.collector.collect(act, self.config.batch_size,
-                                                   seed=epoch_env_seed(self.config.seed, self.epoch))
+                    batch = self.collector.collect(act, self.config.batch_size)
             except _StopRequested:
+                self.set_random_state(self._completed_state)  # as if the dropped epoch never started
                 break
             t1 = time.perf_counter()
             with self._numerics_guard():
@@ -303,6 +312,7 @@ class ReinforceAgent:
             self.train_seconds += time.perf_counter() - t3  # logging counts as training time
             rows.append(row)
             self.epoch += 1
+            self._completed_state = self.random_state()
             if checkpoints is not None:
                 checkpoints.after_epoch(self, total)
         return rows

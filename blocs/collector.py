@@ -44,6 +44,29 @@ class Collector:
         self._rew = np.zeros((self.num_envs, cap), np.float64)
         self.total_vector_steps = 0
 
+    # --- random state, for stopping and resuming exactly ------------------------------------------------------
+    def _generators(self) -> list:
+        """The env's random generators: one per sub-env of a sync vector env, else the vector env's own."""
+        if hasattr(self.env, "envs"):
+            return [sub.np_random for sub in self.env.envs]
+        return [self.env.np_random]
+
+    def random_state(self) -> dict:
+        """Everything random the next batch depends on, JSON-serialisable: the seed still to apply on the
+        first reset (or None) and the bit-generator state of every env generator."""
+        return {"pending_seed": self._seed,
+                "generators": [_jsonable(g.bit_generator.state) for g in self._generators()]}
+
+    def set_random_state(self, state: dict) -> None:
+        """Continue from a :meth:`random_state`: the next batch draws what it would have drawn then."""
+        self._seed = state["pending_seed"]
+        generators = self._generators()
+        saved = state["generators"]
+        if len(saved) != len(generators):
+            raise ValueError(f"saved random state has {len(saved)} env generator(s), this env has {len(generators)}")
+        for generator, value in zip(generators, saved):
+            generator.bit_generator.state = _from_jsonable(value)
+
     def _grow(self) -> None:
         cap = self._act.shape[1] * 2
         for name in ("_obs", "_act", "_rew"):
@@ -52,18 +75,10 @@ class Collector:
             new[:, :old.shape[1]] = old
             setattr(self, name, new)
 
-    def collect(self, act_fn: ActFn, batch_size: int, seed: int | None = None) -> PaddedBatch:
-        """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight.
-
-        ``seed`` seeds this batch's reset, so the batch's env randomness is a function of it alone (an agent
-        that derives it from the epoch can stop and resume exactly). Without it, the constructor's seed is
-        used on the first batch and later batches continue the env's own random stream.
-        """
-        if seed is not None:
-            obs, _ = self.env.reset(seed=seed)
-        else:
-            obs, _ = self.env.reset(seed=self._seed)
-            self._seed = None  # seed once; later resets continue the env's own random stream
+    def collect(self, act_fn: ActFn, batch_size: int) -> PaddedBatch:
+        """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight."""
+        obs, _ = self.env.reset(seed=self._seed)
+        self._seed = None  # seed once; later resets continue the env's own random stream
         n = self.num_envs
         envs = np.arange(n)
         recording = np.ones(n, bool)       # this sub-env's current obs belongs to a recorded trajectory
@@ -110,3 +125,22 @@ class Collector:
         if self._bounds is None:
             return actions
         return np.clip(actions, *self._bounds)
+
+
+def _jsonable(value):
+    """A bit-generator state with its numpy arrays (MT19937 keys) as tagged lists, for JSON."""
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return {"__ndarray__": value.tolist(), "dtype": str(value.dtype)}
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _from_jsonable(value):
+    if isinstance(value, dict):
+        if "__ndarray__" in value:
+            return np.array(value["__ndarray__"], dtype=value["dtype"])
+        return {k: _from_jsonable(v) for k, v in value.items()}
+    return value

@@ -87,9 +87,16 @@ def stop_after(rows_wanted=None, act_calls=None):
     return should_stop, count_rows
 
 
-@pytest.mark.parametrize("where", ["between epochs", "mid-collection"])
-def test_resume_gives_the_numbers_of_an_uninterrupted_run(tmp_path, small_config, where):
-    config = small_config.replace(epochs=5, checkpoint_every=1)
+@pytest.mark.parametrize("where, changes", [
+    ("between epochs", {}),
+    ("mid-collection", {}),
+    # A sync vector env (one generator per sub-env) instead of CartPole's own vector env.
+    ("mid-collection", {"env_id": "tests.envs:Counter-v0"}),
+    # Variables beyond the policy's: the value net with its optimizer, the observation normaliser.
+    ("mid-collection", {"baseline": "value", "normalize_obs": True}),
+])
+def test_resume_gives_the_numbers_of_an_uninterrupted_run(tmp_path, small_config, where, changes):
+    config = small_config.replace(epochs=5, checkpoint_every=1, **changes)
     with ReinforceAgent(config) as agent:
         straight = agent.train()
     folder = str(tmp_path / "checkpoints")
@@ -142,12 +149,13 @@ def test_nan_rewards_stop_before_the_update(tmp_path):
             agent.train(checkpoints=checkpoints)
         kept = agent.action_probabilities(np.ones((3, 2), np.float32))
     assert info.value.epoch >= 1
-    # The NaN weights reach the loss and every gradient; whichever check runs first names its tensor.
-    assert info.value.tensor.split()[0] in ("loss/pseudo_loss", "gradient/loss/pseudo_loss",
+    # The batch check sees the NaN rewards first; without it, the weights reach the loss and every gradient
+    # and whichever graph check runs first names its tensor.
+    assert info.value.tensor.split()[0] in ("batch.rew", "loss/pseudo_loss", "gradient/loss/pseudo_loss",
                                              "gradient/policy/logits", "gradient/policy/dense_0/kernel",
                                              "gradient/policy/dense_0/bias", "gradient/policy/out/kernel",
                                              "gradient/policy/out/bias")
-    assert info.value.tensor.endswith("(NaN)")
+    assert "NaN" in str(info.value)
     last = checkpoints.latest("last")
     assert last.epochs_done == info.value.epoch
     with ReinforceAgent(nan_config(), env=nan_env()) as fresh:

@@ -109,3 +109,17 @@ def test_buffers_grow_past_initial_capacity():
     batch = Collector(env, seed=3).collect(parity_policy, 2000)
     check_alignment(batch)
     assert batch.lengths.max() > 256
+
+
+def test_random_state_round_trip_repeats_the_next_batch():
+    collector = Collector(make(n=3), seed=11)
+    collector.collect(parity_policy, 30)
+    state = collector.random_state()
+    import json
+    state = json.loads(json.dumps(state))  # as it is saved with a checkpoint
+    first = collector.collect(parity_policy, 30)
+    other = Collector(make(n=3), seed=99)
+    other.set_random_state(state)
+    again = other.collect(parity_policy, 30)
+    np.testing.assert_array_equal(first.lengths, again.lengths)
+    np.testing.assert_array_equal(first.obs, again.obs)

@@ -84,19 +84,21 @@ def test_sigterm_stops_cleanly_with_exit_143(tmp_path):
 
 def test_resume_from_an_older_checkpoint_drops_the_rows_after_it(tmp_path):
     """A crash after some rows but before their checkpoint: resume runs those epochs again, rows not doubled."""
-    args = (*SMALL, "--checkpoint-every", "3", "--logdir", str(tmp_path), "--run-name", "r")
-    first = run_module("experiments.train", *args, "--epochs", "5")
+    first = run_module("experiments.train", *SMALL, "--checkpoint-every", "3", "--logdir", str(tmp_path),
+                       "--run-name", "r", "--epochs", "3")
     assert first.returncode == 0, first.stderr
     run = tmp_path / "essay-cartpole" / "r"
+    index = run / CHECKPOINT_DIR / "last.json"
+    after_three = index.read_text()
+    more = run_module("experiments.train", "--resume", str(run), "--epochs", "5")
+    assert more.returncode == 0, more.stderr
     reference = deterministic_rows(run / PROGRESS_FILE)
-    # Pretend the process died after epoch 4's row: the newest 'last' is the one after epoch 2.
-    index = json.loads((run / CHECKPOINT_DIR / "last.json").read_text())
-    assert index["kept"] == ["last-3", "last-5"]
-    older = dict(index, checkpoint="last-3", epochs_done=3, kept=["last-3"],
-                 env_steps=int(reference[2]["env_steps"]))
-    (run / CHECKPOINT_DIR / "last.json").write_text(json.dumps(older))
+    assert json.loads(index.read_text())["kept"] == ["last-3", "last-5"]
+    # Pretend the process died after epoch 4's row, before its checkpoint, while writing a sixth row.
+    index.write_text(after_three)
     with open(run / PROGRESS_FILE, "a") as f:
-        f.write("5,123,4,1.0")  # and half a row of a sixth epoch
+        f.write("5,123,4,1.0")
     resumed = run_module("experiments.train", "--resume", str(run), "--epochs", "5")
     assert resumed.returncode == 0, resumed.stderr
+    assert "resumed after epoch 2" in resumed.stdout
     assert deterministic_rows(run / PROGRESS_FILE) == reference
