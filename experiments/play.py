@@ -102,11 +102,17 @@ def make_play_env(env_id: str, render_mode: str | None):
     name = env_id.split(":", 1)[-1]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # an unsupported render mode is checked below, in one line
-        env = make_env(env_id, render_mode=render_mode)
+        # Only ask for a render mode when one is wanted: plain user envs may not take the argument.
+        env = make_env(env_id, **({"render_mode": render_mode} if render_mode is not None else {}))
     if render_mode is not None and render_mode not in env.metadata.get("render_modes", []):
         env.close()
         raise UsageError(f"env {name!r} cannot render {render_mode!r} (its render modes: "
                          f"{', '.join(env.metadata.get('render_modes', [])) or 'none'})")
+    if render_mode is not None and type(env.unwrapped).__module__.startswith("gymnasium.envs.mujoco"):
+        # MuJoCo's renderer crashes the process (segmentation fault) once TensorFlow is loaded in it.
+        env.close()
+        raise UsageError(f"env {name!r}: rendering MuJoCo envs is not supported yet (MuJoCo's renderer crashes "
+                         f"in a process that has TensorFlow loaded); play without --record/--render")
     return env
 
 
@@ -178,7 +184,11 @@ def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: Fr
         while not done:
             batch = np.asarray(obs, np.float32).reshape(1, -1)
             action = agent.act_deterministic(batch)[0] if deterministic else agent.act(batch)[0]
-            obs, reward, terminated, truncated, _ = env.step(int(action))
+            if agent.discrete:
+                action = int(action)
+            else:  # the sampled action, clipped to the bounds only as the env receives it (as in training)
+                action = np.clip(action, env.action_space.low, env.action_space.high)
+            obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             length += 1
             done = terminated or truncated

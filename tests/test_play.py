@@ -62,3 +62,26 @@ def test_the_most_probable_action_is_played(finished_run, monkeypatch):
     monkeypatch.setattr(ReinforceAgent, "act", lambda self, obs: pytest.fail("sampled under --deterministic"))
     assert play.main([str(finished_run), "--episodes", "2", "--deterministic"]) == 0
     assert calls["mode"] > 0
+
+
+def test_rendering_a_mujoco_env_is_refused_in_one_line():
+    """MuJoCo's renderer segfaults next to TensorFlow; play refuses before it renders anything."""
+    import pytest
+
+    from blocs.errors import UsageError
+    from experiments.play import make_play_env
+
+    with pytest.raises(UsageError, match="rendering MuJoCo envs is not supported yet"):
+        make_play_env("InvertedPendulum-v5", "rgb_array")
+
+
+def test_play_runs_a_box_action_run(tmp_path):
+    """Continuous actions reach the env clipped; play prints its table for them too."""
+    from tests.helpers import run_module
+
+    trained = run_module("experiments.train", "--env", "tests.envs:BoxEcho-v0", "--epochs", "1",
+                         "--batch-size", "50", "--num-envs", "2", "--logdir", str(tmp_path), "--run-name", "box")
+    assert trained.returncode == 0, trained.stderr
+    played = run_module("experiments.play", str(tmp_path / "essay-cartpole" / "box"), "--episodes", "2")
+    assert played.returncode == 0, played.stderr
+    assert "2 episode(s): return" in played.stdout
