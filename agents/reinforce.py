@@ -65,12 +65,13 @@ class ReinforceAgent:
             if self.discrete:
                 self.policy = categorical_policy(policy_obs, self.inputs.act, int(act_space.n),
                                                  config.hidden_sizes, config.activation,
-                                                 check_numerics=self.checks)
+                                                 check_numerics=self.checks, mask=self.inputs.mask)
                 self.action = sample_action(self.policy.logits, self.inputs.sample_seed)
                 self.mode = mode_action(self.policy.logits)
             else:
                 self.policy = gaussian_policy(policy_obs, self.inputs.act, int(act_space.shape[0]),
-                                              config.hidden_sizes, config.activation, config.log_std_init)
+                                              config.hidden_sizes, config.activation, config.log_std_init,
+                                              mask=self.inputs.mask)
                 self.action = sample_gaussian_action(self.policy.mean, self.policy.log_std, self.inputs.sample_seed)
                 self.mode = gaussian_mode_action(self.policy.mean)
             self.loss = pseudo_loss(self.policy.logp, self.inputs.q_values, self.inputs.mask,
@@ -128,7 +129,7 @@ class ReinforceAgent:
     def _build_optimal_baseline(self) -> baselines.OptimalBaseline:
         optimal = baselines.optimal_baseline(self.policy.layers, self.policy.logp, self.inputs.mask,
                                              self.inputs.q_values, self.policy.variables,
-                                             self.config.baseline_leave_one_out)
+                                             self.config.baseline_leave_one_out, rows=self.policy.rows)
         with tf1.name_scope("baseline/"):  # re-enter the scope: the gradient of the loss, same normaliser
             steps = tf.maximum(tf.reduce_sum(self.inputs.mask), 1.0)
             loss_gradient = tf.cast(-optimal.estimate_sum, tf.float32) / steps

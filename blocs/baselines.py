@@ -120,7 +120,8 @@ class OptimalBaseline(NamedTuple):
 
 
 def optimal_baseline(layers: Sequence[DenseLayer], logp: tf.Tensor, mask: tf.Tensor, weights: tf.Tensor,
-                     variables: Sequence[tf.Variable], leave_one_out: bool = False) -> OptimalBaseline:
+                     variables: Sequence[tf.Variable], leave_one_out: bool = False,
+                     rows: tf.Tensor | None = None) -> OptimalBaseline:
     """b_k = sum_i g_ik G_ik / sum_i g_ik^2 per parameter component k, in scope ``baseline``.
 
     g_i = grad log pi(tau_i) (the score of trajectory i) and G_i = sum_t w_it grad log pi(a_t|s_t) (its
@@ -131,7 +132,7 @@ def optimal_baseline(layers: Sequence[DenseLayer], logp: tf.Tensor, mask: tf.Ten
     sums subtract nearly equal numbers.
     """
     with tf1.name_scope("baseline"):
-        per_trajectory = per_trajectory_gradients(layers, logp, mask, weights, variables)
+        per_trajectory = per_trajectory_gradients(layers, logp, mask, weights, variables, rows)
         g = tf.cast(per_trajectory.score, tf.float64, name="score")
         big_g = tf.cast(per_trajectory.weighted, tf.float64, name="weighted")
         gg_terms, cross_terms = g * g, g * big_g

@@ -33,10 +33,13 @@ class PerTrajectoryGradients(NamedTuple):
 
 
 def per_trajectory_gradients(layers: Sequence[DenseLayer], logp: tf.Tensor, mask: tf.Tensor,
-                             weights: tf.Tensor, variables: Sequence[tf.Variable]) -> PerTrajectoryGradients:
+                             weights: tf.Tensor, variables: Sequence[tf.Variable],
+                             rows: tf.Tensor | None = None) -> PerTrajectoryGradients:
     """Score and weighted gradient of every trajectory, flattened along the variables, in scope ``per_trajectory``.
 
-    ``logp``, ``mask`` and ``weights`` are [N, T]; each layer's rows are the N*T steps in row-major order.
+    ``logp``, ``mask`` and ``weights`` are [N, T]. Each layer's rows are the N*T steps in row-major order, or,
+    with ``rows`` ([M, 2] int64 (n, t) indices, as :class:`blocs.policy.CategoricalPolicy` gives them), the M
+    steps listed there; they are scattered into [N, T] (zeros elsewhere) before the per-trajectory sums.
     ``variables`` must be exactly the layers' kernels and biases (each used by one layer only).
     """
     with tf1.name_scope("per_trajectory"):
@@ -47,8 +50,8 @@ def per_trajectory_gradients(layers: Sequence[DenseLayer], logp: tf.Tensor, mask
         pieces = {}
         for i, (layer, delta) in enumerate(zip(layers, deltas)):
             in_dim, units = int(layer.inputs.shape[-1]), int(layer.preactivation.shape[-1])
-            x = tf.reshape(layer.inputs, tf.concat([shape, [in_dim]], axis=0), name=f"inputs_{i}")
-            d = tf.reshape(delta, tf.concat([shape, [units]], axis=0), name=f"delta_{i}")
+            x = _padded(layer.inputs, in_dim, shape, rows, f"inputs_{i}")
+            d = _padded(delta, units, shape, rows, f"delta_{i}")
             wd = d * weight
             pieces[layer.kernel.name] = (tf.einsum("ntd,ntu->ndu", x, d), tf.einsum("ntd,ntu->ndu", x, wd))
             pieces[layer.bias.name] = (tf.reduce_sum(d, axis=1), tf.reduce_sum(wd, axis=1))
@@ -58,6 +61,14 @@ def per_trajectory_gradients(layers: Sequence[DenseLayer], logp: tf.Tensor, mask
         score = tf.concat([tf.reshape(pieces[name][0], [n, -1]) for name in names], axis=1, name="score")
         weighted = tf.concat([tf.reshape(pieces[name][1], [n, -1]) for name in names], axis=1, name="weighted")
     return PerTrajectoryGradients(score=score, weighted=weighted, variables=list(variables))
+
+
+def _padded(values: tf.Tensor, dim: int, shape: tf.Tensor, rows: tf.Tensor | None, name: str) -> tf.Tensor:
+    """[rows, dim] layer values as [N, T, dim]: reshaped when they cover every step, else scattered."""
+    padded_shape = tf.concat([shape, [dim]], axis=0)
+    if rows is None:
+        return tf.reshape(values, padded_shape, name=name)
+    return tf.scatter_nd(rows, values, tf.cast(padded_shape, tf.int64), name=name)
 
 
 def unflatten(vector: tf.Tensor, variables: Sequence[tf.Variable]) -> list:

@@ -15,20 +15,32 @@ from blocs.networks import mlp
 
 class CategoricalPolicy(NamedTuple):
     logits: tf.Tensor
-    """[N, T, num_actions]."""
+    """[N, T, num_actions], on every fed row: what acting samples from."""
     logp: tf.Tensor
-    """[N, T]: log pi(act|obs) of the fed actions."""
+    """[N, T]: log pi(act|obs) of the fed actions (0 on padding when the policy was given the mask)."""
     entropy: tf.Tensor
-    """[N, T]: entropy of pi(.|obs)."""
+    """[N, T]: entropy of pi(.|obs) (0 on padding when the policy was given the mask)."""
     variables: list
     """The trainable variables under ``policy/``."""
     layers: tuple = ()
-    """The MLP's :class:`blocs.networks.DenseLayer` s in order (rows = the N*T flattened steps)."""
+    """The MLP's :class:`blocs.networks.DenseLayer` s in order, as ``logp`` was computed: on the ``rows``."""
+    rows: tf.Tensor | None = None
+    """[M, 2] int64 (n, t) of the real steps the learning tensors ran on, row-major; None: all N*T rows."""
+    learning_logits: tf.Tensor | None = None
+    """The logits ``logp`` is computed from: [M, num_actions] at ``rows`` (``logits`` [N, T, num_actions]
+    when the policy was built without the mask)."""
 
 
 def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_sizes: Sequence[int],
-                       activation: str, check_numerics: bool = False) -> CategoricalPolicy:
+                       activation: str, check_numerics: bool = False,
+                       mask: tf.Tensor | None = None) -> CategoricalPolicy:
     """The policy network in variable scope ``policy``; obs [N, T, D] is flattened to [N*T, D] and back.
+
+    With ``mask`` ([N, T], 1 on real steps) the log-probabilities and entropies are computed by a second
+    application of the same network, in ``policy/real_steps``, on the real steps only (gathered by the
+    mask, scattered back to [N, T] with zeros on the padding): a padded batch is mostly padding early in
+    training, and the update then costs what its real steps cost. ``logits`` stays the all-rows
+    application, which acting feeds without a mask.
 
     With ``check_numerics`` a NaN or Inf in the logits stops the ``sess.run`` that computes them (acting or
     learning), with an error naming ``policy/logits``.
@@ -42,11 +54,39 @@ def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_
         logits = tf.reshape(flat_logits, tf.concat([leading, [num_actions]], axis=0), name="logits")
         if check_numerics:
             logits = tf.debugging.check_numerics(logits, numerics_message("policy/logits"), name="checked_logits")
-        log_probs = tf.nn.log_softmax(logits, name="log_probs")
-        logp = tf.reduce_sum(tf.one_hot(act, num_actions) * log_probs, axis=-1, name="logp")
-        entropy = -tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1, name="entropy")
+        rows, learning_logits = None, logits
+        if mask is None:
+            log_probs = tf.nn.log_softmax(logits, name="log_probs")
+            logp = tf.reduce_sum(tf.one_hot(act, num_actions) * log_probs, axis=-1, name="logp")
+            entropy = -tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1, name="entropy")
+        else:
+            scope.reuse_variables()
+            with tf1.name_scope("real_steps"):
+                rows, real_obs = _real_rows(obs, mask)
+                layers = []
+                learning_logits = mlp(real_obs, hidden_sizes, activation, num_actions, out_scale=0.01,
+                                      layers=layers)
+                if check_numerics:
+                    learning_logits = tf.debugging.check_numerics(learning_logits, numerics_message("policy/logits"))
+                log_probs = tf.nn.log_softmax(learning_logits, name="log_probs")
+                real_act = tf.gather_nd(act, rows, name="real_act")
+                real_logp = tf.reduce_sum(tf.one_hot(real_act, num_actions) * log_probs, axis=-1)
+                real_entropy = -tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1)
+            logp = _to_padded(rows, real_logp, mask, "logp")
+            entropy = _to_padded(rows, real_entropy, mask, "entropy")
         variables = tf1.get_collection(tf1.GraphKeys.TRAINABLE_VARIABLES, scope=scope.name + "/")
-    return CategoricalPolicy(logits, logp, entropy, variables, tuple(layers))
+    return CategoricalPolicy(logits, logp, entropy, variables, tuple(layers), rows, learning_logits)
+
+
+def _real_rows(obs: tf.Tensor, mask: tf.Tensor) -> tuple:
+    """The (n, t) index of every real step, row-major, and the observations at them."""
+    rows = tf.where(mask > 0, name="rows")
+    return rows, tf.gather_nd(obs, rows, name="real_obs")
+
+
+def _to_padded(rows: tf.Tensor, values: tf.Tensor, mask: tf.Tensor, name: str) -> tf.Tensor:
+    """[M] values at ``rows`` as an [N, T] tensor shaped like ``mask``, zeros on the padding."""
+    return tf.scatter_nd(rows, values, tf.shape(mask, out_type=tf.int64), name=name)
 
 
 def sample_action(logits: tf.Tensor, seed: tf.Tensor) -> tf.Tensor:
@@ -75,23 +115,28 @@ class GaussianPolicy(NamedTuple):
     """A diagonal Gaussian over ``act_dim`` continuous actions: MLP mean, state-independent log-std."""
 
     mean: tf.Tensor
-    """[N, T, act_dim]."""
+    """[N, T, act_dim], on every fed row: what acting samples around."""
     log_std: tf.Tensor
     """[act_dim]: the variable ``policy/log_std``, shared by every state."""
     logp: tf.Tensor
-    """[N, T]: log pi(act|obs) of the fed actions, summed over the action dimensions."""
+    """[N, T]: log pi(act|obs) of the fed actions, summed over the action dimensions (0 on padding when the
+    policy was given the mask)."""
     entropy: tf.Tensor
     """[N, T]: entropy of pi(.|obs) (the same for every state, since the std does not depend on it)."""
     variables: list
     """The trainable variables under ``policy/``."""
+    learning_mean: tf.Tensor | None = None
+    """The mean ``logp`` is computed from: [M, act_dim] at the real steps (``mean`` when the policy was
+    built without the mask)."""
 
 
 def gaussian_policy(obs: tf.Tensor, act: tf.Tensor, act_dim: int, hidden_sizes: Sequence[int], activation: str,
-                    log_std_init: float) -> GaussianPolicy:
+                    log_std_init: float, mask: tf.Tensor | None = None) -> GaussianPolicy:
     """The Gaussian policy in variable scope ``policy``; ``act`` [N, T, act_dim] float32 is the raw sample.
 
     The log-probability is of the action as sampled, never of a clipped one: clipping to the action bounds
-    is the collector's job, when the action is handed to the env.
+    is the collector's job, when the action is handed to the env. With ``mask`` the log-probabilities come
+    from the real steps only, as in :func:`categorical_policy`.
     """
     with tf1.variable_scope("policy") as scope:
         obs_dim = int(obs.shape[-1])
@@ -100,12 +145,22 @@ def gaussian_policy(obs: tf.Tensor, act: tf.Tensor, act_dim: int, hidden_sizes: 
         mean = tf.reshape(flat_mean, tf.concat([leading, [act_dim]], axis=0), name="mean")
         log_std = tf1.get_variable("log_std", [act_dim], tf.float32,
                                    initializer=tf1.constant_initializer(log_std_init))
-        z = (act - mean) * tf.exp(-log_std)
-        logp = tf.reduce_sum(-0.5 * tf.square(z) - log_std - HALF_LOG_2PI, axis=-1, name="logp")
+        learning_mean = mean
+        if mask is None:
+            z = (act - mean) * tf.exp(-log_std)
+            logp = tf.reduce_sum(-0.5 * tf.square(z) - log_std - HALF_LOG_2PI, axis=-1, name="logp")
+        else:
+            scope.reuse_variables()
+            with tf1.name_scope("real_steps"):
+                rows, real_obs = _real_rows(obs, mask)
+                learning_mean = mlp(real_obs, hidden_sizes, activation, act_dim, out_scale=0.01)
+                z = (tf.gather_nd(act, rows, name="real_act") - learning_mean) * tf.exp(-log_std)
+                real_logp = tf.reduce_sum(-0.5 * tf.square(z) - log_std - HALF_LOG_2PI, axis=-1)
+            logp = _to_padded(rows, real_logp, mask, "logp")
         per_step = tf.reduce_sum(log_std + 0.5 + HALF_LOG_2PI)
         entropy = tf.fill(leading, per_step, name="entropy")
         variables = tf1.get_collection(tf1.GraphKeys.TRAINABLE_VARIABLES, scope=scope.name + "/")
-    return GaussianPolicy(mean, log_std, logp, entropy, variables)
+    return GaussianPolicy(mean, log_std, logp, entropy, variables, learning_mean)
 
 
 def sample_gaussian_action(mean: tf.Tensor, log_std: tf.Tensor, seed: tf.Tensor) -> tf.Tensor:

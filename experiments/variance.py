@@ -191,11 +191,12 @@ class GradientLab:
         policy, inputs = agent.policy, agent.inputs
         with agent.graph.as_default():
             self.optimal = {loo: baselines.optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
-                                                            policy.variables, leave_one_out=loo)
+                                                            policy.variables, leave_one_out=loo,
+                                                            rows=policy.rows)
                             for loo in sorted({e.leave_one_out for e in self.estimators if e.baseline == "optimal"})}
             # Sum_i G_i for the fed weights: any optimal bloc has it; build one if none was asked for.
             self.sums = next(iter(self.optimal.values()), None) or baselines.optimal_baseline(
-                policy.layers, policy.logp, inputs.mask, inputs.q_values, policy.variables)
+                policy.layers, policy.logp, inputs.mask, inputs.q_values, policy.variables, rows=policy.rows)
             self.value = agent.value
             if self.value is None and any(e.baseline == "value" for e in self.estimators):
                 before = set(tf1.global_variables())

@@ -47,11 +47,12 @@ def test_logp_and_entropy_match_the_closed_form(agent):
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(3, 4, 1)).astype(np.float32)
     act = (3 * rng.normal(size=(3, 4, 2))).astype(np.float32)
+    mask = (np.arange(4)[None, :] < np.array([4, 2, 3])[:, None]).astype(np.float32)
     logp, entropy, mean = agent.session.run([agent.policy.logp, agent.policy.entropy, agent.policy.mean],
-                                            {agent.inputs.obs: obs, agent.inputs.act: act})
+                                            {agent.inputs.obs: obs, agent.inputs.act: act, agent.inputs.mask: mask})
     std = np.exp(LOG_STD.astype(np.float64))
     density = np.exp(-0.5 * ((act - mean) / std) ** 2) / (std * math.sqrt(2 * math.pi))
-    np.testing.assert_allclose(logp, np.log(density).sum(-1), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(logp, mask * np.log(density).sum(-1), rtol=1e-5, atol=1e-5)  # 0 on padding
     expected_entropy = np.sum(0.5 * np.log(2 * math.pi * math.e * std ** 2))
     np.testing.assert_allclose(entropy, np.full((3, 4), expected_entropy), rtol=1e-6)
 
@@ -62,9 +63,10 @@ def test_gradient_of_logp_wrt_mean_is_the_score(agent):
     obs = rng.normal(size=(2, 3, 1)).astype(np.float32)
     act = rng.normal(size=(2, 3, 2)).astype(np.float32)
     with agent.graph.as_default():
-        grad = tf.gradients(tf.reduce_sum(agent.policy.logp), agent.policy.mean)[0]
-    got, mean = agent.session.run([grad, agent.policy.mean], {agent.inputs.obs: obs, agent.inputs.act: act})
-    np.testing.assert_allclose(got, (act - mean) / np.exp(LOG_STD) ** 2, rtol=1e-5, atol=1e-6)
+        grad = tf.gradients(tf.reduce_sum(agent.policy.logp), agent.policy.learning_mean)[0]
+    feed = {agent.inputs.obs: obs, agent.inputs.act: act, agent.inputs.mask: np.ones((2, 3), np.float32)}
+    got, mean = agent.session.run([grad, agent.policy.mean], feed)
+    np.testing.assert_allclose(got, ((act - mean) / np.exp(LOG_STD) ** 2).reshape(6, 2), rtol=1e-5, atol=1e-6)
 
 
 def test_samples_follow_mean_and_std(agent):

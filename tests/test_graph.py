@@ -80,18 +80,24 @@ def test_padding_does_not_change_loss_or_gradient(agent):
 
 
 def test_gradient_wrt_logits_is_the_score_function(agent):
-    """d(-w log softmax(z)_a)/dz = -w (onehot(a) - p) / steps, the log-derivative trick by hand."""
+    """d(-w log softmax(z)_a)/dz = -w (onehot(a) - p) / steps, the log-derivative trick by hand.
+
+    The loss runs the network on the real steps only; its logits are the acting logits at those steps.
+    """
     rng = np.random.default_rng(2)
     obs, act, w, mask = random_batch_arrays(rng, [3, 2], 3)
     with agent.graph.as_default():
-        dlogits = tf.gradients(agent.loss.total, agent.policy.logits)[0]
+        dlogits = tf.gradients(agent.loss.total, agent.policy.learning_logits)[0]
     inputs = agent.inputs
     feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
-    got, logits = agent.session.run([dlogits, agent.policy.logits], feed)
+    got, learning, logits = agent.session.run([dlogits, agent.policy.learning_logits, agent.policy.logits], feed)
+    real = mask > 0
+    assert got.shape == (real.sum(), 2)
+    np.testing.assert_allclose(learning, logits[real], rtol=1e-6)
     p = np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)
     onehot = np.eye(2)[act]
     expected = -(mask * w)[..., None] * (onehot - p) / mask.sum()
-    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(got, expected[real], rtol=1e-5, atol=1e-7)
 
 
 def test_weights_get_no_gradient(agent):
