@@ -36,35 +36,32 @@ class NextObsCollector(Collector):
         obs, _ = self.env.reset(seed=self._seed)
         self._seed = None
         n = self.num_envs
-        envs = np.arange(n)
         recording = np.ones(n, bool)
-        t = np.zeros(n, np.int64)
+        first = np.zeros(n, np.int64)
         pending_reset = np.zeros(n, bool)
-        completed, completed_steps = [], 0
-        while recording.any() or completed_steps < batch_size:
-            if int(t.max()) >= self._act.shape[1]:
+        ends, completed_steps, v = [], 0, 0
+        while completed_steps < batch_size or recording.any():
+            if v == self._obs.shape[0]:
                 self._grow()
             actions = act_fn(obs)
-            idx = envs[recording]
-            ti = t[idx]
-            self._act[idx, ti] = actions[idx]
+            self._act[v] = actions
             obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
-            self._obs[idx, ti] = obs[idx]  # BUG: s_{t+1}, the observation after a_t, stored with a_t
-            self._rew[idx, ti] = rew[idx]
-            t[idx] += 1
-            restart = envs[pending_reset]
+            self._obs[v] = obs  # BUG: s_{t+1}, the observation after a_t, stored with a_t
+            self._rew[v] = rew
+            v += 1
             done = terminated | truncated
-            for e in envs[recording & done]:
-                length = int(t[e])
-                completed.append((self._obs[e, :length].copy(), self._act[e, :length].copy(),
-                                  self._rew[e, :length].copy(), bool(terminated[e]), bool(truncated[e])))
-                completed_steps += length
-            recording &= ~done
+            finished = recording & done
+            if finished.any():
+                which = np.flatnonzero(finished)
+                ends.append((which, first[which], v, terminated[which], truncated[which]))
+                completed_steps += int((v - first[which]).sum())
+                recording &= ~done
+            if pending_reset.any():
+                if completed_steps + int((v - first[recording]).sum()) < batch_size:
+                    recording |= pending_reset
+                    first[pending_reset] = v
             pending_reset = done
-            if len(restart) and completed_steps + int(t[recording].sum()) < batch_size:
-                recording[restart] = True
-                t[restart] = 0
-        return pad_trajectories(completed, self.obs_dim, act_shape=self._act.shape[2:], act_dtype=self._act.dtype)
+        return self._gather(ends, vector_steps=v, idle_steps=v * n - completed_steps)
 
 
 class NextObsProjectCollector(project_parts.Collector):

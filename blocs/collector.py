@@ -1,7 +1,7 @@
 """Collect complete trajectories from a gymnasium vector env into a PaddedBatch.
 
 The hot loop does one policy call and one vector step per iteration and never loops over sub-envs in
-Python; per-sub-env Python work happens only when a trajectory ends.
+Python: it writes whole rows of time-major buffers, and the batch is gathered from them once, at the end.
 """
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ from typing import Callable
 import gymnasium as gym
 import numpy as np
 
-from blocs.batch import PaddedBatch, pad_trajectories
+from blocs.batch import PaddedBatch
 from blocs.envs import action_dtype, action_shape, observation_dim
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
 INITIAL_CAPACITY = 256
-"""Steps preallocated per sub-env before the buffers grow (doubling)."""
+"""Vector steps preallocated before the buffers grow (doubling)."""
 
 
 class Collector:
@@ -29,6 +29,10 @@ class Collector:
       in progress are below ``batch_size``; every started trajectory runs to its end and is used;
     - for a Box action space the stored action is the raw sample the log-prob is computed on; only the
       copy handed to the env is clipped to the action bounds.
+
+    The buffers are time-major, one row per vector step holding every sub-env: the hot loop writes whole
+    rows (no per-sub-env indexing), and a trajectory is a (sub-env, first vector step, length) triple until
+    the batch is gathered from the buffers in one indexing operation at the end.
     """
 
     def __init__(self, env: gym.vector.VectorEnv, seed: int | None = None):
@@ -37,11 +41,11 @@ class Collector:
         self.obs_dim = observation_dim(env.single_observation_space)
         self._seed = seed
         cap = INITIAL_CAPACITY
-        self._obs = np.zeros((self.num_envs, cap, self.obs_dim), np.float32)
+        self._obs = np.zeros((cap, self.num_envs, self.obs_dim), np.float32)
         space = env.single_action_space
-        self._act = np.zeros((self.num_envs, cap) + action_shape(space), action_dtype(space))
+        self._act = np.zeros((cap, self.num_envs) + action_shape(space), action_dtype(space))
         self._bounds = (space.low, space.high) if isinstance(space, gym.spaces.Box) else None
-        self._rew = np.zeros((self.num_envs, cap), np.float64)
+        self._rew = np.zeros((cap, self.num_envs), np.float64)
         self.total_vector_steps = 0
 
     # --- random state, for stopping and resuming exactly ------------------------------------------------------
@@ -68,11 +72,10 @@ class Collector:
             generator.bit_generator.state = _from_jsonable(value)
 
     def _grow(self) -> None:
-        cap = self._act.shape[1] * 2
         for name in ("_obs", "_act", "_rew"):
             old = getattr(self, name)
-            new = np.zeros((old.shape[0], cap) + old.shape[2:], old.dtype)
-            new[:, :old.shape[1]] = old
+            new = np.zeros((2 * old.shape[0],) + old.shape[1:], old.dtype)
+            new[:old.shape[0]] = old
             setattr(self, name, new)
 
     def collect(self, act_fn: ActFn, batch_size: int) -> PaddedBatch:
@@ -80,45 +83,66 @@ class Collector:
         obs, _ = self.env.reset(seed=self._seed)
         self._seed = None  # seed once; later resets continue the env's own random stream
         n = self.num_envs
-        envs = np.arange(n)
         recording = np.ones(n, bool)       # this sub-env's current obs belongs to a recorded trajectory
-        t = np.zeros(n, np.int64)          # steps recorded in its current trajectory
+        first = np.zeros(n, np.int64)      # the vector step its current trajectory started at
         pending_reset = np.zeros(n, bool)  # its next step is the autoreset transition
-        completed = []
+        ends = []  # per vector step that ended trajectories: (sub-envs, first steps, end step, terminated, truncated)
         completed_steps = 0
-        vector_steps = idle_steps = 0
+        v = 0                              # vector steps taken
         # Once the budget is met no trajectory starts again, so the loop ends when the last one in flight does.
         # Until then a sub-env that just ended an episode restarts after its autoreset step.
-        while recording.any() or completed_steps < batch_size:
-            if int(t.max()) >= self._act.shape[1]:
+        while completed_steps < batch_size or recording.any():
+            if v == self._obs.shape[0]:
                 self._grow()
             actions = act_fn(obs)
-            idx = envs[recording]
-            ti = t[idx]
-            self._obs[idx, ti] = obs[idx]
-            self._act[idx, ti] = actions[idx]
+            self._obs[v] = obs      # s_t, for every sub-env; rows of sub-envs not recording are never read
+            self._act[v] = actions  # a_t, the raw sample
             obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
-            vector_steps += 1
-            self._rew[idx, ti] = rew[idx]
-            t[idx] += 1
-            idle_steps += n - len(idx)
+            self._rew[v] = rew      # r_{t+1}
+            v += 1
+            done = terminated | truncated
+            finished = recording & done
+            if finished.any():
+                which = np.flatnonzero(finished)
+                ends.append((which, first[which], v, terminated[which], truncated[which]))
+                completed_steps += int((v - first[which]).sum())
+                recording &= ~done
             # Sub-envs whose previous step ended an episode just took the autoreset step: obs is a reset
             # observation now. They start a new trajectory while the batch still needs steps.
-            restart = envs[pending_reset]
-            done = terminated | truncated
-            for e in envs[recording & done]:
-                length = int(t[e])
-                completed.append((self._obs[e, :length].copy(), self._act[e, :length].copy(),
-                                  self._rew[e, :length].copy(), bool(terminated[e]), bool(truncated[e])))
-                completed_steps += length
-            recording &= ~done
+            if pending_reset.any():
+                in_progress = int((v - first[recording]).sum())
+                if completed_steps + in_progress < batch_size:
+                    recording |= pending_reset
+                    first[pending_reset] = v
             pending_reset = done
-            if len(restart) and completed_steps + int(t[recording].sum()) < batch_size:
-                recording[restart] = True
-                t[restart] = 0
-        self.total_vector_steps += vector_steps
-        return pad_trajectories(completed, self.obs_dim, vector_steps=vector_steps, idle_steps=idle_steps,
-                                act_shape=self._act.shape[2:], act_dtype=self._act.dtype)
+        self.total_vector_steps += v
+        return self._gather(ends, vector_steps=v, idle_steps=v * n - completed_steps)
+
+    def _gather(self, ends: list, vector_steps: int, idle_steps: int) -> PaddedBatch:
+        """The trajectories listed in ``ends`` as a PaddedBatch, in the order they ended (then by sub-env).
+
+        Every recorded step belongs to a trajectory that ended, so the idle steps are all the others.
+        """
+        if ends:
+            env = np.concatenate([e[0] for e in ends])
+            first = np.concatenate([e[1] for e in ends])
+            lengths = np.concatenate([np.full(len(e[0]), e[2]) for e in ends]) - first
+            terminated = np.concatenate([e[3] for e in ends]).astype(bool)
+            truncated = np.concatenate([e[4] for e in ends]).astype(bool)
+        else:
+            env = first = lengths = np.zeros(0, np.int64)
+            terminated = truncated = np.zeros(0, bool)
+        t_max = int(lengths.max()) if len(lengths) else 0
+        real = np.arange(t_max)[None, :] < lengths[:, None]
+        steps = np.where(real, first[:, None] + np.arange(t_max)[None, :], 0)
+        where = (steps, env[:, None])
+        obs = np.where(real[..., None], self._obs[where], 0).astype(np.float32, copy=False)
+        act = self._act[where]
+        act = np.where(real.reshape(real.shape + (1,) * (act.ndim - 2)), act, 0).astype(self._act.dtype, copy=False)
+        rew = np.where(real, self._rew[where], 0.0)
+        return PaddedBatch(obs=obs, act=act, rew=rew, mask=real.astype(np.float32), lengths=lengths.astype(np.int64),
+                           returns=rew.sum(axis=1), terminated=terminated, truncated=truncated,
+                           vector_steps=vector_steps, idle_steps=idle_steps)
 
     def to_env(self, actions: np.ndarray) -> np.ndarray:
         """The actions as the env gets them: Box actions clipped to the bounds (a copy), Discrete as they are."""
