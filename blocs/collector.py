@@ -133,13 +133,15 @@ class Collector:
             env = first = lengths = np.zeros(0, np.int64)
             terminated = truncated = np.zeros(0, bool)
         t_max = int(lengths.max()) if len(lengths) else 0
+        if vector_steps == self._obs.shape[0]:
+            self._grow()
+        for buffer in (self._obs, self._act, self._rew):
+            buffer[vector_steps] = 0  # a row never written this batch: where the padding is read from
         real = np.arange(t_max)[None, :] < lengths[:, None]
-        steps = np.where(real, first[:, None] + np.arange(t_max)[None, :], 0)
-        where = (steps, env[:, None])
-        obs = np.where(real[..., None], self._obs[where], 0).astype(np.float32, copy=False)
-        act = self._act[where]
-        act = np.where(real.reshape(real.shape + (1,) * (act.ndim - 2)), act, 0).astype(self._act.dtype, copy=False)
-        rew = np.where(real, self._rew[where], 0.0)
+        steps = np.where(real, first[:, None] + np.arange(t_max)[None, :], vector_steps)
+        flat = (steps * self.num_envs + env[:, None]).ravel()  # one index per (trajectory, t) into rows x sub-envs
+        obs, act, rew = (np.take(b.reshape((-1,) + b.shape[2:]), flat, axis=0).reshape(real.shape + b.shape[2:])
+                         for b in (self._obs, self._act, self._rew))
         return PaddedBatch(obs=obs, act=act, rew=rew, mask=real.astype(np.float32), lengths=lengths.astype(np.int64),
                            returns=rew.sum(axis=1), terminated=terminated, truncated=truncated,
                            vector_steps=vector_steps, idle_steps=idle_steps)
