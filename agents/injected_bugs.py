@@ -39,8 +39,8 @@ class NextObsCollector(Collector):
         recording = np.ones(n, bool)
         first = np.zeros(n, np.int64)
         pending_reset = np.zeros(n, bool)
-        ends, completed_steps, v = [], 0, 0
-        while completed_steps < batch_size or recording.any():
+        ends, recorded, in_flight, v = [], 0, n, 0
+        while in_flight or recorded < batch_size:
             if v == self._obs.shape[0]:
                 self._grow()
             actions = act_fn(obs)
@@ -49,19 +49,20 @@ class NextObsCollector(Collector):
             self._obs[v] = obs  # BUG: s_{t+1}, the observation after a_t, stored with a_t
             self._rew[v] = rew
             v += 1
+            recorded += in_flight
             done = terminated | truncated
             finished = recording & done
             if finished.any():
                 which = np.flatnonzero(finished)
                 ends.append((which, first[which], v, terminated[which], truncated[which]))
-                completed_steps += int((v - first[which]).sum())
+                in_flight -= len(which)
                 recording &= ~done
-            if pending_reset.any():
-                if completed_steps + int((v - first[recording]).sum()) < batch_size:
-                    recording |= pending_reset
-                    first[pending_reset] = v
+            if recorded < batch_size and pending_reset.any():
+                recording |= pending_reset
+                first[pending_reset] = v
+                in_flight += int(np.count_nonzero(pending_reset))
             pending_reset = done
-        return self._gather(ends, vector_steps=v, idle_steps=v * n - completed_steps)
+        return self._gather(ends, vector_steps=v, idle_steps=v * n - recorded)
 
 
 class NextObsProjectCollector(project_parts.Collector):

@@ -87,11 +87,12 @@ class Collector:
         first = np.zeros(n, np.int64)      # the vector step its current trajectory started at
         pending_reset = np.zeros(n, bool)  # its next step is the autoreset transition
         ends = []  # per vector step that ended trajectories: (sub-envs, first steps, end step, terminated, truncated)
-        completed_steps = 0
+        recorded = 0                       # steps recorded: the completed trajectories' and those in flight
+        in_flight = n                      # sub-envs recording
         v = 0                              # vector steps taken
         # Once the budget is met no trajectory starts again, so the loop ends when the last one in flight does.
         # Until then a sub-env that just ended an episode restarts after its autoreset step.
-        while completed_steps < batch_size or recording.any():
+        while in_flight or recorded < batch_size:
             if v == self._obs.shape[0]:
                 self._grow()
             actions = act_fn(obs)
@@ -100,23 +101,23 @@ class Collector:
             obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
             self._rew[v] = rew      # r_{t+1}
             v += 1
+            recorded += in_flight
             done = terminated | truncated
             finished = recording & done
             if finished.any():
                 which = np.flatnonzero(finished)
                 ends.append((which, first[which], v, terminated[which], truncated[which]))
-                completed_steps += int((v - first[which]).sum())
+                in_flight -= len(which)
                 recording &= ~done
             # Sub-envs whose previous step ended an episode just took the autoreset step: obs is a reset
             # observation now. They start a new trajectory while the batch still needs steps.
-            if pending_reset.any():
-                in_progress = int((v - first[recording]).sum())
-                if completed_steps + in_progress < batch_size:
-                    recording |= pending_reset
-                    first[pending_reset] = v
+            if recorded < batch_size and pending_reset.any():
+                recording |= pending_reset
+                first[pending_reset] = v
+                in_flight += int(np.count_nonzero(pending_reset))
             pending_reset = done
         self.total_vector_steps += v
-        return self._gather(ends, vector_steps=v, idle_steps=v * n - completed_steps)
+        return self._gather(ends, vector_steps=v, idle_steps=v * n - recorded)
 
     def _gather(self, ends: list, vector_steps: int, idle_steps: int) -> PaddedBatch:
         """The trajectories listed in ``ends`` as a PaddedBatch, in the order they ended (then by sub-env).
