@@ -89,7 +89,7 @@ def mask(where: str, value: np.ndarray, lengths: np.ndarray | None = None) -> No
     Without ``lengths`` the row sums stand in for them, so the mask must still be ones then zeros.
     """
     array(where, value, shape=(None, None))
-    if not np.isin(value, (0, 1)).all():
+    if not ((value == 0) | (value == 1)).all():
         _fail(where, "only 0 and 1", f"values {_quote(np.unique(value))}")
     row_lengths = value.sum(axis=1).astype(np.int64)
     if lengths is not None:
@@ -99,9 +99,8 @@ def mask(where: str, value: np.ndarray, lengths: np.ndarray | None = None) -> No
             i = int(np.nonzero(row_lengths != lengths)[0][0])
             _fail(where, f"lengths[{i}] = {int(lengths[i])} ones in row {i}", f"{int(row_lengths[i])}")
     expected = (np.arange(value.shape[1])[None, :] < row_lengths[:, None])
-    wrong = np.nonzero((value != 0) != expected)[0]
-    if len(wrong):
-        i = int(wrong[0])
+    if not np.array_equal(value != 0, expected):
+        i = int(np.nonzero((value != 0) != expected)[0][0])
         _fail(where, f"ones then zeros in each row (real steps first, padding after)", f"row {i} = {_quote(value[i])}")
     if value.shape[0] and row_lengths.min() < 1:
         i = int(np.argmin(row_lengths))
@@ -114,8 +113,9 @@ def zero_on_padding(where: str, value: np.ndarray, mask_value: np.ndarray) -> No
     if value.ndim > pad.ndim:
         pad = pad.reshape(pad.shape + (1,) * (value.ndim - pad.ndim))
         pad = np.broadcast_to(pad, value.shape)
-    bad = np.nonzero(pad & (value != 0))
-    if len(bad[0]):
+    bad = pad & (value != 0)
+    if bad.any():
+        bad = np.nonzero(bad)
         at = tuple(int(axis[0]) for axis in bad)
         _fail(where, "0 on padding (where mask is 0)", f"{len(bad[0])} non-zero padded value(s), the first "
               f"{value[at]:g} at index {at}")
