@@ -35,6 +35,8 @@ PROG = "python -m experiments.benchmark"
 DEFAULT_NUM_ENVS = (1, 16, 25, 32, 64)
 SCALING_BATCH_SIZES = (5000, 20000, 80000)
 SCALING_EPOCHS = 3
+SCALING_REPEATS = 3
+"""Each batch size of the scaling table is trained this many times from a fresh agent; the fastest counts."""
 
 
 def build_parser() -> ArgumentParser:
@@ -161,6 +163,18 @@ def bench_train(config, epochs: int, logdir: str) -> dict:
             "final_return_mean": rows[-1]["return_mean"]}
 
 
+def bench_scaling(config, logdir: str) -> dict:
+    """(c) for SCALING_EPOCHS epochs, SCALING_REPEATS times from a fresh agent (same seed, so the same
+    batches); the fastest repeat is reported, timing noise being one-sided."""
+    runs = [bench_train(config, SCALING_EPOCHS, f"{logdir}-{i}") for i in range(SCALING_REPEATS)]
+    run = min(runs, key=lambda r: r["seconds"])
+    taken = run["env_steps"] + run["idle_steps"]
+    return {"batch_size": config.batch_size, "num_envs": config.num_envs, "repeats": SCALING_REPEATS,
+            "seconds_per_epoch": run["seconds_per_epoch"], "env_steps": run["env_steps"],
+            "idle_steps": run["idle_steps"], "us_per_step": 1e6 * run["seconds"] / run["env_steps"],
+            "us_per_step_taken": 1e6 * run["seconds"] / taken}
+
+
 # --- (d): the one-sess.run-per-single-env-step design ---------------------------------------------------
 def bench_single_step(config, epochs: int, default_session: bool = False) -> dict:
     """The usual TF1 loop: one env, one ``sess.run`` per env step, Python lists, then one update.
@@ -260,19 +274,26 @@ def print_report(result: dict, out=sys.stdout) -> None:
       f"{best['ratio_train_single_step']:.1f}x (d) ({best['ratio_train_single_step_default_session']:.1f}x with "
       f"default options), {best['ratio_train_acting']:.0%} of (a'), "
       f"{best['ratio_train_random']:.0%} of (a)")
+    idle = best.get("idle_share")
+    if idle is not None:
+        p(f"(c)/(a') = {best['ratio_train_acting']:.2f} = (1 - idle {idle:.2f}) x {best['ratio_train_acting_steps_taken']:.2f}: "
+          f"the share of (c)'s sub-env steps that entered a batch, times (c) counting every sub-env step it took over (a')")
     parts = best["breakdown_seconds"]
     total = sum(parts.values())
     p("epoch time at that count: " + ", ".join(f"{k} {v / total:.0%}" for k, v in parts.items()) +
       f" (update + logging {(parts['update'] + parts['logging']) / total:.0%})")
     if result["scaling"]:
         p()
-        p(f"scaling of (c) with the batch size ({result['scaling'][0]['num_envs']} sub-envs, "
-          f"{SCALING_EPOCHS} epochs each)")
-        widths = [10, 9, 11, 13, 9]
-        p(_row(["batch", "s/epoch", "env steps", "us per step", "vs first"], widths))
+        p(f"scaling of (c) with the batch size ({result['scaling'][0]['num_envs']} sub-envs, {SCALING_EPOCHS} epochs "
+          f"from a fresh agent, fastest of {result['scaling'][0].get('repeats', 1)})")
+        widths = [10, 9, 11, 6, 13, 9, 15, 9]
+        p(_row(["batch", "s/epoch", "env steps", "idle %", "us per step", "vs first", "us per step taken",
+                "vs first"], widths))
         for s in result["scaling"]:
-            p(_row([s["batch_size"], f"{s['seconds_per_epoch']:.3f}", s["env_steps"],
-                    f"{s['us_per_step']:.2f}", f"{s['relative_cost_per_step']:.2f}"], widths))
+            idle = 100.0 * s["idle_steps"] / max(1, s["idle_steps"] + s["env_steps"])
+            p(_row([s["batch_size"], f"{s['seconds_per_epoch']:.3f}", s["env_steps"], f"{idle:.0f}",
+                    f"{s['us_per_step']:.2f}", f"{s['relative_cost_per_step']:.2f}",
+                    f"{s['us_per_step_taken']:.2f}", f"{s['relative_cost_per_step_taken']:.2f}"], widths))
     if result.get("full_run"):
         f = result["full_run"]
         p()
@@ -331,16 +352,17 @@ def main(argv=None) -> int:
                 best["train"]["steps_per_second"] / result["single_step_default_session"]["steps_per_second"],
             "ratio_train_acting": best["ratio_train_acting"], "ratio_train_random": best["ratio_train_random"],
             "breakdown_seconds": best["train"]["breakdown_seconds"]}
+        taken = best["train"]["env_steps"] + best["train"]["idle_steps"]
+        result["best"]["idle_share"] = best["train"]["idle_steps"] / taken
+        result["best"]["ratio_train_acting_steps_taken"] = best["ratio_train_acting"] / (1 - result["best"]["idle_share"])
         result["scaling"] = []
         for size in args.scaling:
             print(f"measuring batch size {size} ...", file=sys.stderr, flush=True)
-            run = bench_train(base.replace(num_envs=best["num_envs"], batch_size=size), SCALING_EPOCHS,
-                              os.path.join(tmp, f"scaling-{size}"))
-            result["scaling"].append({"batch_size": size, "num_envs": best["num_envs"],
-                                      "seconds_per_epoch": run["seconds_per_epoch"], "env_steps": run["env_steps"],
-                                      "us_per_step": 1e6 * run["seconds"] / run["env_steps"]})
+            result["scaling"].append(bench_scaling(base.replace(num_envs=best["num_envs"], batch_size=size),
+                                                   os.path.join(tmp, f"scaling-{size}")))
         for s in result["scaling"]:
             s["relative_cost_per_step"] = s["us_per_step"] / result["scaling"][0]["us_per_step"]
+            s["relative_cost_per_step_taken"] = s["us_per_step_taken"] / result["scaling"][0]["us_per_step_taken"]
         if full_epochs > 0:
             print(f"measuring the full {full_epochs}-epoch run ...", file=sys.stderr, flush=True)
             full = bench_train(base.replace(epochs=full_epochs), full_epochs, os.path.join(tmp, "full"))

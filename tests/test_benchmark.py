@@ -1,6 +1,8 @@
 """The benchmark in a tiny configuration: it runs and writes valid JSON with every field (no timing checks)."""
 import json
 
+import pytest
+
 from tests.helpers import run_module
 
 
@@ -23,6 +25,15 @@ def test_tiny_benchmark_writes_every_field(tmp_path):
     assert data["best"]["num_envs"] in (1, 4) and data["best"]["ratio_train_single_step"] > 0
     assert [s["batch_size"] for s in data["scaling"]] == [300, 600]
     assert data["scaling"][0]["relative_cost_per_step"] == 1.0
+    assert data["scaling"][0]["relative_cost_per_step_taken"] == 1.0
+    for s in data["scaling"]:  # every sub-env step taken is a batch step or an idle one
+        assert s["us_per_step_taken"] * (s["env_steps"] + s["idle_steps"]) == \
+            pytest.approx(s["us_per_step"] * s["env_steps"])
+    best = next(e for e in data["per_num_envs"] if e["num_envs"] == data["best"]["num_envs"])
+    taken = best["train"]["env_steps"] + best["train"]["idle_steps"]
+    assert data["best"]["idle_share"] == pytest.approx(best["train"]["idle_steps"] / taken)
+    assert data["best"]["ratio_train_acting_steps_taken"] == \
+        pytest.approx(data["best"]["ratio_train_acting"] / (1 - data["best"]["idle_share"]))
     assert data["full_run"]["epochs"] == 2
     assert data["peak_rss_mb"] > 0
     for heading in ("(a) random", "(a') acting", "(c) train", "(d) one sess.run", "scaling", "peak memory"):
