@@ -11,6 +11,14 @@ def run_module(module, *args, cwd=ROOT, timeout=300, env=None):
                           timeout=timeout, env=env)
 
 
+def assert_usage_error(result, message):
+    """A finished command refused its input the project's way: exit 2 and one stderr line holding ``message``."""
+    assert result.returncode == 2, (result.returncode, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+
 def free_port():
     import socket
     with socket.socket() as s:

@@ -4,7 +4,7 @@ import os
 import pytest
 
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
-from tests.helpers import run_module
+from tests.helpers import assert_usage_error, run_module
 
 SHORT = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 
@@ -71,11 +71,7 @@ def test_users_own_env_by_module_path(tmp_path):
 def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
     logdir = tmp_path / "logs"
     result = run_module("experiments.train", *SHORT, *args, "--logdir", str(logdir))
-    assert result.returncode == 2, (result.returncode, result.stderr)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert message in lines[0]
-    assert "Traceback" not in result.stderr
+    assert_usage_error(result, message)
     assert not logdir.exists()
 
 

@@ -14,7 +14,7 @@ from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
 from experiments.sweep import parse_grid, parse_seeds
-from tests.helpers import ROOT, run_module
+from tests.helpers import ROOT, assert_usage_error, run_module
 
 SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 TIMING_COLUMNS = {"seconds", "time_sampling", "time_weights", "time_update"}
@@ -171,9 +171,7 @@ def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
 def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
     logdir = tmp_path / "logs"
     result = run_module("experiments.sweep", *SMALL, *args, "--logdir", str(logdir))
-    assert result.returncode == 2, (result.returncode, result.stderr)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert_usage_error(result, message)
     assert not logdir.exists()
 
 

@@ -9,7 +9,7 @@ import pytest
 from blocs.config import Config
 from experiments.runs import CONFIG_FILE
 from experiments.variance import DEFAULT_ESTIMATORS, bias_statistics, parse_estimators, variance_statistics
-from tests.helpers import run_module
+from tests.helpers import assert_usage_error, run_module
 
 SHORT = ("--train-epochs", "0,1", "--batches", "4", "--batch-size", "200", "--num-envs", "4", "--value-warmup", "1")
 
@@ -49,9 +49,7 @@ def test_short_lab_run_writes_every_file(tmp_path):
 def test_lab_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
     out = tmp_path / "lab"
     result = run_module("experiments.variance", *SHORT, *args, "--out", str(out))
-    assert result.returncode == 2, (result.returncode, result.stderr)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], result.stderr
+    assert_usage_error(result, message)
     assert not out.exists()
 
 
