@@ -41,6 +41,8 @@ def resolve_env_id(env_id: str) -> str:
 
 
 def _make(maker, name: str, *args, **kwargs):
+    if is_mujoco(name):
+        import_mujoco(name)
     with warnings.catch_warnings():
         # CartPole-v0 is the essay's env; gymnasium flags it as out of date.
         warnings.simplefilter("ignore", DeprecationWarning)
@@ -100,6 +102,57 @@ def missing_extra_message(env_id: str, exc: Exception) -> str:
             return (f"env {env_id!r} needs the {extra!r} extra, which is not installed: "
                     f"pip install 'reinforce-blocs[{extra}]' (or pip install -e '.[{extra}]' in a checkout)")
     return f"env {env_id!r} needs a package that is not installed: {exc}"
+
+
+MUJOCO_GL_BACKENDS = {
+    "egl": "libEGL (Debian/Ubuntu package libegl1)",
+    "osmesa": "libOSMesa (Debian/Ubuntu package libosmesa6)",
+    "glfw": "a display and GLFW",
+    "glx": "a display and libGL",
+}
+"""MuJoCo's OpenGL backends on Linux (``MUJOCO_GL``) -> what each needs on the machine."""
+MUJOCO_GL_OFF = ("disable", "disabled", "off", "false", "0")
+MUJOCO_GL_DEFAULT = ("", "enable", "enabled", "on", "true", "1")
+"""``MUJOCO_GL`` values that choose MuJoCo's default backend, GLFW."""
+
+
+def is_mujoco(env_id: str) -> bool:
+    """Whether a registered id (or ``module:Name`` id whose module is imported) is one of gymnasium's MuJoCo envs."""
+    try:
+        entry_point = gym.spec(env_id.split(":", 1)[-1]).entry_point
+    except gym.error.Error:
+        return False
+    module = entry_point if isinstance(entry_point, str) else getattr(entry_point, "__module__", "")
+    return str(module).startswith("gymnasium.envs.mujoco")
+
+
+def import_mujoco(env_id: str) -> None:
+    """Import MuJoCo, which sets up its OpenGL backend (``MUJOCO_GL``) on import; a failure there in one line."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return  # not installed: gym.make reports the missing extra
+    except Exception as exc:  # an unknown MUJOCO_GL, or the backend's library missing
+        raise UsageError(gl_backend_message(env_id, exc)) from None
+
+
+def gl_backend_message(env_id: str, exc: Exception) -> str:
+    """One line for a MuJoCo OpenGL failure: the ``MUJOCO_GL`` in use, what it needs, and the other choices."""
+    value = os.environ.get("MUJOCO_GL", "")
+    backend = value.strip().lower()
+    detail = (str(exc).strip().splitlines() or [""])[0]
+    if backend in MUJOCO_GL_DEFAULT:
+        backend = "glfw"
+    headless = " or ".join(f"MUJOCO_GL={name} (headless, needs {MUJOCO_GL_BACKENDS[name].split(' (')[0]})"
+                           for name in ("egl", "osmesa") if name != backend)
+    if backend in MUJOCO_GL_OFF:
+        return f"env {env_id!r} cannot render: MUJOCO_GL={value} turns MuJoCo's rendering off; set {headless}"
+    if backend not in MUJOCO_GL_BACKENDS:
+        return (f"env {env_id!r}: MUJOCO_GL={value!r} is not an OpenGL backend MuJoCo knows; set {headless}, "
+                f"or unset it")
+    return (f"env {env_id!r}: MuJoCo's OpenGL backend MUJOCO_GL={value or backend} failed "
+            f"({type(exc).__name__}: {detail}); it needs {MUJOCO_GL_BACKENDS[backend]}: install it, or set "
+            f"{headless}")
 
 
 def is_discrete(action_space: gym.Space) -> bool:
