@@ -2,7 +2,8 @@
 
 Rebuilds the agent from the run's ``config.json``, restores a checkpoint, plays episodes on one env, and
 prints one row per episode and a summary. ``--record OUT.gif`` (or ``OUT.mp4`` where moviepy is installed)
-writes the rendered frames, headless.
+writes the rendered frames, headless; the env then runs in a child process without TensorFlow
+(see :mod:`experiments.play_env`).
 """
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ PROG = "python -m experiments.play"
 RECORD_FORMATS = (".gif", ".mp4")
 DEFAULT_FPS = 30
 """Frames per second of a recording when the env's metadata gives no ``render_fps``."""
+INTERRUPTED_EXIT = 130
+"""Exit code after Ctrl-C (128 + SIGINT), as the shell reports it."""
 CAPTION_HEIGHT = 14
 """Pixels of the caption strip (episode, step, return) added above each recorded frame."""
 
@@ -88,45 +91,17 @@ def check_args(args) -> None:
                              "watch headless")
 
 
-def make_play_env(env_id: str, render_mode: str | None):
-    """One gymnasium env of the run's id, rendering as asked; headless-safe for ``rgb_array``."""
-    import warnings
-
-    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-    if render_mode != "human":
-        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws off-screen
-    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-    from blocs.envs import make_env
-    from blocs.errors import UsageError
-
-    name = env_id.split(":", 1)[-1]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # an unsupported render mode is checked below, in one line
-        # Only ask for a render mode when one is wanted: plain user envs may not take the argument.
-        env = make_env(env_id, **({"render_mode": render_mode} if render_mode is not None else {}))
-    if render_mode is not None and render_mode not in env.metadata.get("render_modes", []):
-        env.close()
-        raise UsageError(f"env {name!r} cannot render {render_mode!r} (its render modes: "
-                         f"{', '.join(env.metadata.get('render_modes', [])) or 'none'})")
-    if render_mode is not None and type(env.unwrapped).__module__.startswith("gymnasium.envs.mujoco"):
-        # MuJoCo's renderer crashes the process (segmentation fault) once TensorFlow is loaded in it.
-        env.close()
-        raise UsageError(f"env {name!r}: rendering MuJoCo envs is not supported yet (MuJoCo's renderer crashes "
-                         f"in a process that has TensorFlow loaded); play without --record/--render")
-    return env
-
-
 class FrameRecorder:
-    """Collects rendered frames, scaled, under a caption strip; writes them to a GIF or an MP4 at the end.
+    """Collects rendered frames (already scaled, see :mod:`experiments.play_env`) under a caption strip; writes
+    them to a GIF or an MP4 at the end.
 
     The caption (episode, step, return so far) changes every frame, so no two consecutive frames are equal
     and a GIF keeps one image per frame (GIF writers merge repeated frames).
     """
 
-    def __init__(self, path: str, fps: float, scale: float):
+    def __init__(self, path: str, fps: float):
         self.path = path
         self.fps = fps
-        self.scale = scale
         self.frames = []
 
     def add(self, frame, caption: str) -> None:
@@ -134,9 +109,6 @@ class FrameRecorder:
         from PIL import Image, ImageDraw
 
         image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
-        if self.scale != 1:
-            size = (max(1, round(image.width * self.scale)), max(1, round(image.height * self.scale)))
-            image = image.resize(size, Image.BILINEAR)
         # Even sides: H.264 in yuv420p refuses odd ones.
         width, height = image.width + image.width % 2, image.height + CAPTION_HEIGHT
         canvas = Image.new("RGB", (width, height + height % 2), (255, 255, 255))
@@ -171,16 +143,19 @@ class FrameRecorder:
 
 
 def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: FrameRecorder | None) -> list:
-    """Play ``episodes`` episodes; returns (return, length) per episode. Frames: s_0 .. s_L of each episode."""
+    """Play ``episodes`` episodes; returns (return, length) per episode. Frames: s_0 .. s_L of each episode.
+
+    ``env`` is an :class:`experiments.play_env.InProcessEnv` or :class:`~experiments.play_env.ChildProcessEnv`.
+    """
     import numpy as np
 
     agent.set_sampling_stream(seed, 0)
     results = []
     for i in range(episodes):
-        obs, _ = env.reset(seed=seed + i)
+        obs, frame = env.reset(seed + i)
         total, length, done = 0.0, 0, False
         if recorder is not None:
-            recorder.add(env.render(), f"episode {i + 1}/{episodes}  step 0  return 0")
+            recorder.add(frame, f"episode {i + 1}/{episodes}  step 0  return 0")
         while not done:
             batch = np.asarray(obs, np.float32).reshape(1, -1)
             action = agent.act_deterministic(batch)[0] if deterministic else agent.act(batch)[0]
@@ -188,12 +163,12 @@ def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: Fr
                 action = int(action)
             else:  # the sampled action, clipped to the bounds only as the env receives it (as in training)
                 action = np.clip(action, env.action_space.low, env.action_space.high)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
+            obs, reward, terminated, truncated, frame = env.step(action)
+            total += reward
             length += 1
             done = terminated or truncated
             if recorder is not None:
-                recorder.add(env.render(), f"episode {i + 1}/{episodes}  step {length}  return {total:g}")
+                recorder.add(frame, f"episode {i + 1}/{episodes}  step {length}  return {total:g}")
         results.append((total, length))
     return results
 
@@ -213,34 +188,47 @@ def format_table(results: list) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from experiments import runs
+    from experiments.play_env import ChildProcessEnv, InProcessEnv
 
     config = runs.read_config(args.run_dir)  # missing folder / config.json, corrupt or incomplete config
     check_args(args)
     if args.record:
         check_record_path(args.record)
 
-    from agents import ReinforceAgent
-    from agents.checkpoints import Checkpoints
-    from blocs.envs import make_vector_env
-
-    prefix = Checkpoints(os.path.join(args.run_dir, runs.CHECKPOINT_DIR)).resolve(args.checkpoint)
-    env = make_play_env(config.env_id, args.render or ("rgb_array" if args.record else None))
+    # Rendering happens in a child process without TensorFlow (see experiments.play_env), started before
+    # TensorFlow loads here so that the two start-ups overlap; without rendering the env stays in-process.
+    render_mode = args.render or ("rgb_array" if args.record else None)
+    env = ChildProcessEnv(config.env_id, render_mode, args.scale) if render_mode else None
     try:
+        from agents import ReinforceAgent
+        from agents.checkpoints import Checkpoints
+        from blocs.envs import make_vector_env
+
+        prefix = Checkpoints(os.path.join(args.run_dir, runs.CHECKPOINT_DIR)).resolve(args.checkpoint)
+        if env is None:
+            env = InProcessEnv(config.env_id)
+        else:
+            env.wait_ready()
         with ReinforceAgent(config, env=make_vector_env(config.env_id, 1)) as agent:
             agent.restore(prefix)
             print(f"playing {display_path(prefix)} on {config.env_id}, "
-                  f"{'most probable action' if args.deterministic else 'sampled actions'}")
+                  f"{'most probable action' if args.deterministic else 'sampled actions'}", flush=True)
             recorder = None
             if args.record:
-                recorder = FrameRecorder(args.record, env.metadata.get("render_fps") or DEFAULT_FPS, args.scale)
+                recorder = FrameRecorder(args.record, env.metadata.get("render_fps") or DEFAULT_FPS)
             results = play(agent, env, args.episodes, args.seed, args.deterministic, recorder)
+        env.close()  # before the frames are encoded: the env (and its process) has nothing more to do
+        for line in format_table(results):
+            print(line)
+        if recorder is not None:
+            frames = recorder.write()
+            print(f"recorded {frames} frames to {display_path(args.record)}")
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted{'; nothing recorded' if args.record else ''}", file=sys.stderr)
+        return INTERRUPTED_EXIT
     finally:
-        env.close()
-    for line in format_table(results):
-        print(line)
-    if recorder is not None:
-        frames = recorder.write()
-        print(f"recorded {frames} frames to {display_path(args.record)}")
+        if env is not None:
+            env.close()  # closing twice is harmless; this one also runs on errors and Ctrl-C
     return 0
 
 

@@ -132,3 +132,50 @@ class NanRewardEnv(CounterEnv):
 
 if "NanReward-v0" not in gym.registry:
     gym.register("NanReward-v0", entry_point=NanRewardEnv)
+
+
+class TensorFlowProbeEnv(gym.Env):
+    """``TensorFlowProbe-v0``: tells whether TensorFlow is loaded in the process the env runs in. Each step
+    pays -1 if it is and +1 if not, so a played episode's return shows where the env lived; episodes last
+    ``LENGTH`` steps, and ``rgb_array`` frames are a small gray square whose shade is the step counter.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    LENGTH = 3
+
+    def __init__(self, render_mode=None):
+        self.render_mode = render_mode
+        self.observation_space = gym.spaces.Box(0.0, float(self.LENGTH), shape=(1,), dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([self.t], np.float32), {}
+
+    def step(self, action):
+        import sys
+
+        self.t += 1
+        reward = -1.0 if "tensorflow" in sys.modules else 1.0
+        return np.array([self.t], np.float32), reward, self.t >= self.LENGTH, False, {}
+
+    def render(self):
+        return np.full((16, 16, 3), 40 * self.t, np.uint8)
+
+
+class KilledOnRenderEnv(TensorFlowProbeEnv):
+    """``KilledOnRender-v0``: its renderer kills the process it runs in (SIGKILL), as a crashing renderer
+    would. Only ever render it in a child process."""
+
+    def render(self):
+        import os
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+if "TensorFlowProbe-v0" not in gym.registry:
+    gym.register("TensorFlowProbe-v0", entry_point=TensorFlowProbeEnv)
+    gym.register("KilledOnRender-v0", entry_point=KilledOnRenderEnv)

@@ -64,24 +64,196 @@ def test_the_most_probable_action_is_played(finished_run, monkeypatch):
     assert calls["mode"] > 0
 
 
-def test_rendering_a_mujoco_env_is_refused_in_one_line():
-    """MuJoCo's renderer segfaults next to TensorFlow; play refuses before it renders anything."""
-    import pytest
+@pytest.fixture(scope="module")
+def pendulum_run(tmp_path_factory):
+    """A tiny InvertedPendulum-v5 (MuJoCo) run: one epoch of about 100 steps, so its episodes are short."""
+    logdir = tmp_path_factory.mktemp("pendulum")
+    result = run_module("experiments.train", "--config", "inverted-pendulum", "--epochs", "1", "--batch-size",
+                        "100", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir), "--run-name", "ip")
+    assert result.returncode == 0, result.stderr
+    return logdir / "inverted-pendulum" / "ip"
 
+
+def test_a_mujoco_env_is_recorded_and_plays_as_without_rendering(pendulum_run, tmp_path):
+    """MuJoCo renders (EGL, headless) in play's env process, away from TensorFlow: no crash, the pendulum
+    moves in the frames, and the episodes are those of the in-process env with the same seed."""
+    import imageio.v3 as iio
+
+    from experiments.play import CAPTION_HEIGHT
+
+    out = tmp_path / "pendulum.gif"
+    recorded = run_module("experiments.play", str(pendulum_run), "--episodes", "1", "--seed", "3",
+                          "--record", str(out))
+    assert recorded.returncode == 0, recorded.stderr
+    assert "Traceback" not in recorded.stderr
+    rows = table(recorded.stdout)
+    assert len(rows) == 1
+    _, ret, length = rows[0]
+    # InvertedPendulum-v5 pays 1 per step except the terminating one; a one-epoch policy soon drops it.
+    assert 0 < length < 1000 and ret == length - 1
+    assert f"1 episode(s): return {ret:.1f} ± 0.0, length {length:.1f} ± 0.0" in recorded.stdout
+    frames = iio.imread(out)
+    assert frames.shape[0] == length + 1
+    assert f"recorded {length + 1} frames" in recorded.stdout
+    scene = frames[:, CAPTION_HEIGHT:]  # below the caption strip, which changes every frame anyway
+    assert scene.std() > 0 and np.abs(scene[0].astype(int) - scene[-1].astype(int)).max() > 0
+    assert not [p.name for p in tmp_path.iterdir() if p.name != out.name]  # no temporary file left
+
+    unrendered = run_module("experiments.play", str(pendulum_run), "--episodes", "1", "--seed", "3")
+    assert unrendered.returncode == 0, unrendered.stderr
+    assert table(unrendered.stdout) == rows
+
+
+@pytest.fixture(scope="module")
+def probe_run(tmp_path_factory):
+    """A run on tests.envs:TensorFlowProbe-v0, whose rewards tell whether TensorFlow is loaded next to it."""
+    logdir = tmp_path_factory.mktemp("probe")
+    result = run_module("experiments.train", "--env", "tests.envs:TensorFlowProbe-v0", "--epochs", "1",
+                        "--batch-size", "12", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir),
+                        "--run-name", "probe")
+    assert result.returncode == 0, result.stderr
+    return logdir / "essay-cartpole" / "probe"
+
+
+def test_the_rendering_env_process_never_loads_tensorflow(probe_run, tmp_path):
+    """The probe pays +1 per step without TensorFlow in its process and -1 with it: recorded, the episodes
+    are played in the env process (+3), unrendered next to the agent (-3)."""
+    from tests.envs import TensorFlowProbeEnv
+
+    recorded = run_module("experiments.play", str(probe_run), "--episodes", "2", "--record",
+                          str(tmp_path / "probe.gif"))
+    assert recorded.returncode == 0, recorded.stderr
+    length = TensorFlowProbeEnv.LENGTH
+    assert table(recorded.stdout) == [(1, float(length), length), (2, float(length), length)]
+    unrendered = run_module("experiments.play", str(probe_run), "--episodes", "2")
+    assert unrendered.returncode == 0, unrendered.stderr
+    assert table(unrendered.stdout) == [(1, -float(length), length), (2, -float(length), length)]
+
+
+def test_the_env_process_is_spawned_not_forked():
+    """Even from a process that has TensorFlow loaded, the env process starts without it."""
+    from blocs.tf1 import tf  # noqa: F401  (loaded here, on purpose)
+    from experiments.play_env import ChildProcessEnv
+
+    env = ChildProcessEnv("tests.envs:TensorFlowProbe-v0", "rgb_array")
+    try:
+        obs, frame = env.reset(0)
+        assert frame.shape == (16, 16, 3) and frame.max() == 0
+        obs, reward, terminated, truncated, frame = env.step(1)
+        assert reward == 1.0 and obs.tolist() == [1.0] and frame.max() == 40
+        assert env.metadata["render_fps"] == 10 and env.action_space.n == 2
+    finally:
+        env.close()
+    assert not env._process.is_alive()
+
+
+def test_a_crash_of_the_env_process_is_one_usage_error():
+    """A renderer that kills its process (as a segmentation fault would) gives a one-line error here."""
     from blocs.errors import UsageError
-    from experiments.play import make_play_env
+    from experiments.play_env import ChildProcessEnv
 
-    with pytest.raises(UsageError, match="rendering MuJoCo envs is not supported yet"):
-        make_play_env("InvertedPendulum-v5", "rgb_array")
+    env = ChildProcessEnv("tests.envs:KilledOnRender-v0", "rgb_array")
+    try:
+        with pytest.raises(UsageError, match=r"rendering process ended while resetting the env \(killed by "
+                                             r"SIGKILL\)") as caught:
+            env.reset(0)
+        assert "\n" not in str(caught.value)
+    finally:
+        env.close()
+    assert not env._process.is_alive()
 
 
-def test_play_runs_a_box_action_run(tmp_path):
-    """Continuous actions reach the env clipped; play prints its table for them too."""
-    from tests.helpers import run_module
-
+@pytest.fixture(scope="module")
+def box_run(tmp_path_factory):
+    """A run on tests.envs:BoxEcho-v0 (2-D Box actions, no render modes)."""
+    logdir = tmp_path_factory.mktemp("box")
     trained = run_module("experiments.train", "--env", "tests.envs:BoxEcho-v0", "--epochs", "1",
-                         "--batch-size", "50", "--num-envs", "2", "--logdir", str(tmp_path), "--run-name", "box")
+                         "--batch-size", "50", "--num-envs", "2", "--logdir", str(logdir), "--run-name", "box")
     assert trained.returncode == 0, trained.stderr
-    played = run_module("experiments.play", str(tmp_path / "essay-cartpole" / "box"), "--episodes", "2")
+    return logdir / "essay-cartpole" / "box"
+
+
+@pytest.mark.parametrize("case", ["no-rgb-array", "unknown-backend", "backend-fails-at-render"])
+def test_a_failure_in_the_env_process_is_one_line(case, request, tmp_path):
+    """The env process cannot make its env, or its renderer fails: one line, exit 2, no traceback from
+    either process, and nothing written."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    if case == "no-rgb-array":
+        run, expected = request.getfixturevalue("box_run"), "env 'BoxEcho-v0' cannot render 'rgb_array' " \
+                                                             "(its render modes: none)"
+    elif case == "unknown-backend":
+        run, expected = request.getfixturevalue("pendulum_run"), "MUJOCO_GL='nonexistent' is not an OpenGL " \
+                                                                 "backend MuJoCo knows; set MUJOCO_GL=egl"
+        env["MUJOCO_GL"] = "nonexistent"
+    else:  # MuJoCo imports with a placeholder context here, and fails when it makes its EGL context
+        run, expected = request.getfixturevalue("pendulum_run"), "MuJoCo's OpenGL backend MUJOCO_GL=egl " \
+                                                                 "failed (ImportError: Cannot use EGL"
+        env.update(MUJOCO_GL="egl", PYOPENGL_PLATFORM="osmesa")
+    out = tmp_path / "never.gif"
+    result = run_module("experiments.play", str(run), "--episodes", "1", "--record", str(out), env=env)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert lines[0].startswith("python -m experiments.play: error: ") and expected in lines[0]
+    assert not list(tmp_path.iterdir())
+
+
+def test_ctrl_c_ends_play_and_its_env_process(finished_run, tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while recording: one line, exit
+    130, no file, and no process of the command is left."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    import uuid
+
+    from tests.helpers import ROOT
+
+    mark = uuid.uuid4().hex
+    env = dict(os.environ, PLAY_TEST_MARK=mark, PYTHONUNBUFFERED="1")
+    out = tmp_path / "never.gif"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.play", str(finished_run), "--episodes", "100000",
+                             "--record", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        assert proc.stdout.readline().startswith("playing ")  # the env process is up and stepping
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert stderr.strip().splitlines() == ["python -m experiments.play: interrupted; nothing recorded"]
+    assert not list(tmp_path.iterdir())
+    deadline = time.time() + 10
+    while marked_processes(mark) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not marked_processes(mark)
+
+
+def marked_processes(mark: str) -> list[int]:
+    """Pids of the processes whose environment holds PLAY_TEST_MARK=mark."""
+    import os
+
+    pids = []
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/environ", "rb") as f:
+                    if f"PLAY_TEST_MARK={mark}".encode() in f.read().split(b"\0"):
+                        pids.append(int(name))
+            except OSError:
+                pass
+    return pids
+
+
+def test_play_runs_a_box_action_run(box_run):
+    """Continuous actions reach the env clipped; play prints its table for them too."""
+    played = run_module("experiments.play", str(box_run), "--episodes", "2")
     assert played.returncode == 0, played.stderr
     assert "2 episode(s): return" in played.stdout
