@@ -35,8 +35,8 @@ PROG = "python -m experiments.benchmark"
 DEFAULT_NUM_ENVS = (1, 16, 25, 32, 64)
 SCALING_BATCH_SIZES = (5000, 20000, 80000)
 SCALING_EPOCHS = 3
-SCALING_REPEATS = 3
-"""Each batch size of the scaling table is trained this many times from a fresh agent; the fastest counts."""
+DEFAULT_REPEATS = 3
+"""Each measurement runs this many times (a fresh env or agent each time, same seed); the fastest counts."""
 
 
 def build_parser() -> ArgumentParser:
@@ -51,6 +51,9 @@ def build_parser() -> ArgumentParser:
                    help="epochs of the preset's full training run (default: the preset's own; 0 skips it)")
     p.add_argument("--scaling", type=int_list, default=SCALING_BATCH_SIZES, metavar="5000,20000",
                    help="batch sizes of the scaling table (default: 5000,20000,80000; empty skips it)")
+    p.add_argument("--repeats", type=int, default=DEFAULT_REPEATS, metavar="N",
+                   help="run each measurement N times and keep the fastest (default: %d); the full run is "
+                        "measured once" % DEFAULT_REPEATS)
     p.add_argument("--json", metavar="OUT.json", help="also write every number to this file")
     return p
 
@@ -163,13 +166,21 @@ def bench_train(config, epochs: int, logdir: str) -> dict:
             "final_return_mean": rows[-1]["return_mean"]}
 
 
-def bench_scaling(config, logdir: str) -> dict:
-    """(c) for SCALING_EPOCHS epochs, SCALING_REPEATS times from a fresh agent (same seed, so the same
-    batches); the fastest repeat is reported, timing noise being one-sided."""
-    runs = [bench_train(config, SCALING_EPOCHS, f"{logdir}-{i}") for i in range(SCALING_REPEATS)]
-    run = min(runs, key=lambda r: r["seconds"])
+def fastest(measure, repeats: int) -> dict:
+    """``measure()`` run ``repeats`` times; the run with the fewest seconds, with ``repeats`` added.
+
+    Every repeat starts from a fresh env or agent with the same seed, so they do the same work; timing noise
+    on a shared machine only ever adds time, so the fastest run is the best estimate of the cost.
+    """
+    runs = [measure() for _ in range(repeats)]
+    return {**min(runs, key=lambda r: r["seconds"]), "repeats": repeats}
+
+
+def bench_scaling(config, folder: str, repeats: int) -> dict:
+    """(c) for SCALING_EPOCHS epochs from a fresh agent, the fastest of ``repeats``."""
+    run = fastest(lambda: bench_train(config, SCALING_EPOCHS, tempfile.mkdtemp(dir=folder)), repeats)
     taken = run["env_steps"] + run["idle_steps"]
-    return {"batch_size": config.batch_size, "num_envs": config.num_envs, "repeats": SCALING_REPEATS,
+    return {"batch_size": config.batch_size, "num_envs": config.num_envs, "repeats": repeats,
             "seconds_per_epoch": run["seconds_per_epoch"], "env_steps": run["env_steps"],
             "idle_steps": run["idle_steps"], "us_per_step": 1e6 * run["seconds"] / run["env_steps"],
             "us_per_step_taken": 1e6 * run["seconds"] / taken}
@@ -250,7 +261,7 @@ def print_report(result: dict, out=sys.stdout) -> None:
       f"gymnasium {m['gymnasium']}")
     c = result["config"]
     p(f"config: {c['env_id']}, batch {c['batch_size']} steps, {result['epochs']} epochs, hidden {c['hidden_sizes']}, "
-      f"lr {c['lr']}")
+      f"lr {c['lr']}; every measurement the fastest of {result.get('repeats', 1)} run(s)")
     p()
     head = ["sub-envs", "(a) random", "(a') acting", "(b) collect", "(c) train", "idle %", "c/a", "c/a'",
             "s/epoch"]
@@ -285,7 +296,7 @@ def print_report(result: dict, out=sys.stdout) -> None:
     if result["scaling"]:
         p()
         p(f"scaling of (c) with the batch size ({result['scaling'][0]['num_envs']} sub-envs, {SCALING_EPOCHS} epochs "
-          f"from a fresh agent, fastest of {result['scaling'][0].get('repeats', 1)})")
+          f"from a fresh agent)")
         widths = [10, 9, 11, 6, 13, 9, 15, 9]
         p(_row(["batch", "s/epoch", "env steps", "idle %", "us per step", "vs first", "us per step taken",
                 "vs first"], widths))
@@ -311,6 +322,9 @@ def main(argv=None) -> int:
     for n in args.num_envs_list:
         base.replace(num_envs=n)  # validates each count as a config would
     epochs = base.epochs
+    repeats = args.repeats
+    if repeats < 1:
+        raise UsageError(f"invalid --repeats {repeats}: must be >= 1")
     single_epochs = args.single_step_epochs if args.single_step_epochs is not None else epochs
     from experiments.configs import get_preset
     full_epochs = args.full_run_epochs if args.full_run_epochs is not None else get_preset(args.config).epochs
@@ -327,23 +341,24 @@ def main(argv=None) -> int:
 
     result = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
                           "tensorflow": tf.__version__, "gymnasium": gymnasium.__version__},
-              "config": base.to_dict(), "epochs": epochs, "per_num_envs": []}
+              "config": base.to_dict(), "epochs": epochs, "repeats": repeats, "per_num_envs": []}
     ceiling_steps = base.batch_size * epochs
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.num_envs_list:
             config = base.replace(num_envs=n)
             print(f"measuring {n} sub-envs ...", file=sys.stderr, flush=True)
             entry = {"num_envs": n,
-                     "random": bench_random(base.env_id, n, ceiling_steps, base.seed),
-                     "acting": bench_acting(config, ceiling_steps),
-                     "collect": bench_collect(config, epochs),
-                     "train": bench_train(config, epochs, os.path.join(tmp, f"train-{n}"))}
+                     "random": fastest(lambda: bench_random(base.env_id, n, ceiling_steps, base.seed), repeats),
+                     "acting": fastest(lambda: bench_acting(config, ceiling_steps), repeats),
+                     "collect": fastest(lambda: bench_collect(config, epochs), repeats),
+                     "train": fastest(lambda: bench_train(config, epochs, tempfile.mkdtemp(dir=tmp)), repeats)}
             entry["ratio_train_random"] = entry["train"]["steps_per_second"] / entry["random"]["steps_per_second"]
             entry["ratio_train_acting"] = entry["train"]["steps_per_second"] / entry["acting"]["steps_per_second"]
             result["per_num_envs"].append(entry)
         print("measuring the one-step-at-a-time design ...", file=sys.stderr, flush=True)
-        result["single_step"] = bench_single_step(base, single_epochs)
-        result["single_step_default_session"] = bench_single_step(base, single_epochs, default_session=True)
+        result["single_step"] = fastest(lambda: bench_single_step(base, single_epochs), repeats)
+        result["single_step_default_session"] = fastest(
+            lambda: bench_single_step(base, single_epochs, default_session=True), repeats)
         best = max(result["per_num_envs"], key=lambda e: e["train"]["steps_per_second"])
         result["best"] = {
             "num_envs": best["num_envs"], "train_steps_per_second": best["train"]["steps_per_second"],
@@ -358,8 +373,8 @@ def main(argv=None) -> int:
         result["scaling"] = []
         for size in args.scaling:
             print(f"measuring batch size {size} ...", file=sys.stderr, flush=True)
-            result["scaling"].append(bench_scaling(base.replace(num_envs=best["num_envs"], batch_size=size),
-                                                   os.path.join(tmp, f"scaling-{size}")))
+            result["scaling"].append(bench_scaling(base.replace(num_envs=best["num_envs"], batch_size=size), tmp,
+                                                   repeats))
         for s in result["scaling"]:
             s["relative_cost_per_step"] = s["us_per_step"] / result["scaling"][0]["us_per_step"]
             s["relative_cost_per_step_taken"] = s["us_per_step_taken"] / result["scaling"][0]["us_per_step_taken"]

@@ -10,13 +10,14 @@ def test_tiny_benchmark_writes_every_field(tmp_path):
     out = tmp_path / "bench.json"
     result = run_module("experiments.benchmark", "--epochs", "1", "--batch-size", "300", "--num-envs", "1,4",
                         "--single-step-epochs", "1", "--scaling", "300,600", "--full-run-epochs", "2",
-                        "--json", str(out))
+                        "--repeats", "2", "--json", str(out))
     assert result.returncode == 0, result.stderr
     data = json.loads(out.read_text())
     assert [e["num_envs"] for e in data["per_num_envs"]] == [1, 4]
+    assert data["repeats"] == 2 and data["single_step"]["repeats"] == 2
     for entry in data["per_num_envs"]:
         for part in ("random", "acting", "collect", "train"):
-            assert entry[part]["steps_per_second"] > 0, part
+            assert entry[part]["steps_per_second"] > 0 and entry[part]["repeats"] == 2, part
         assert entry["train"]["env_steps"] >= 300
         assert set(entry["train"]["breakdown_seconds"]) == {"sampling", "weights", "update", "logging", "other"}
         assert entry["ratio_train_acting"] > 0 and entry["ratio_train_random"] > 0
@@ -42,7 +43,7 @@ def test_tiny_benchmark_writes_every_field(tmp_path):
 
 def test_bad_benchmark_input_is_one_line(tmp_path):
     for args, message in ((("--num-envs", "0"), "--num-envs"), (("--json", str(tmp_path / "no" / "x.json")),
-                                                              "not writable")):
+                                                              "not writable"), (("--repeats", "0"), "--repeats 0")):
         result = run_module("experiments.benchmark", *args)
         assert result.returncode == 2
         assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
