@@ -93,6 +93,11 @@ def _fmt(value) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
+FLUSH_SECONDS = 1.0
+"""The event file is flushed after an epoch when this long has passed since the last flush, and at close: a
+flush costs about as much as the rest of an epoch's logging, and TensorBoard polls far less often."""
+
+
 class TensorBoardWriter:
     """The run's event file: the graph (Graphs tab), the config text table, and each epoch's summaries."""
 
@@ -108,11 +113,17 @@ class TensorBoardWriter:
             from blocs.summaries import text_summary
             self.writer.add_summary(text_summary("config", config_markdown), 0)
         self.writer.flush()
+        self._flushed = time.monotonic()
 
     def __call__(self, row: dict, summaries: Sequence[bytes] = ()) -> None:
         for summary in summaries:
             self.writer.add_summary(summary, row["epoch"])
+        if time.monotonic() - self._flushed >= FLUSH_SECONDS:
+            self.flush()
+
+    def flush(self) -> None:
         self.writer.flush()
+        self._flushed = time.monotonic()
 
     def close(self) -> None:
         self.writer.close()
