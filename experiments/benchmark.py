@@ -11,7 +11,7 @@ and once:
 
 - (d)  the one-``sess.run``-per-single-env-step design (one env, Python lists), written out below with the
   same graph pieces and hyperparameters, as the usual TF1 REINFORCE loop does it;
-- the scaling of (c) with the batch size, and the preset's full training run.
+- the scaling of (c) with the batch size at each sub-env count, and the preset's full training run.
 
 Throughput counts env steps that entered a batch only; sub-env steps that did not (autoreset steps, and
 sub-envs idling while the others finish their trajectories) are reported as overhead.
@@ -295,14 +295,14 @@ def print_report(result: dict, out=sys.stdout) -> None:
       f" (update + logging {(parts['update'] + parts['logging']) / total:.0%})")
     if result["scaling"]:
         p()
-        p(f"scaling of (c) with the batch size ({result['scaling'][0]['num_envs']} sub-envs, {SCALING_EPOCHS} epochs "
-          f"from a fresh agent)")
-        widths = [10, 9, 11, 6, 13, 9, 15, 9]
-        p(_row(["batch", "s/epoch", "env steps", "idle %", "us per step", "vs first", "us per step taken",
+        p(f"scaling of (c) with the batch size ({SCALING_EPOCHS} epochs from a fresh agent; 'vs first': cost per "
+          f"step over the first batch size's at the same sub-env count)")
+        widths = [8, 8, 9, 11, 6, 13, 9, 15, 9]
+        p(_row(["sub-envs", "batch", "s/epoch", "env steps", "idle %", "us per step", "vs first", "us per step taken",
                 "vs first"], widths))
         for s in result["scaling"]:
             idle = 100.0 * s["idle_steps"] / max(1, s["idle_steps"] + s["env_steps"])
-            p(_row([s["batch_size"], f"{s['seconds_per_epoch']:.3f}", s["env_steps"], f"{idle:.0f}",
+            p(_row([s["num_envs"], s["batch_size"], f"{s['seconds_per_epoch']:.3f}", s["env_steps"], f"{idle:.0f}",
                     f"{s['us_per_step']:.2f}", f"{s['relative_cost_per_step']:.2f}",
                     f"{s['us_per_step_taken']:.2f}", f"{s['relative_cost_per_step_taken']:.2f}"], widths))
     if result.get("full_run"):
@@ -371,13 +371,15 @@ def main(argv=None) -> int:
         result["best"]["idle_share"] = best["train"]["idle_steps"] / taken
         result["best"]["ratio_train_acting_steps_taken"] = best["ratio_train_acting"] / (1 - result["best"]["idle_share"])
         result["scaling"] = []
-        for size in args.scaling:
-            print(f"measuring batch size {size} ...", file=sys.stderr, flush=True)
-            result["scaling"].append(bench_scaling(base.replace(num_envs=best["num_envs"], batch_size=size), tmp,
-                                                   repeats))
-        for s in result["scaling"]:
-            s["relative_cost_per_step"] = s["us_per_step"] / result["scaling"][0]["us_per_step"]
-            s["relative_cost_per_step_taken"] = s["us_per_step_taken"] / result["scaling"][0]["us_per_step_taken"]
+        for n in args.num_envs_list:
+            rows = []
+            for size in args.scaling:
+                print(f"measuring batch size {size} with {n} sub-envs ...", file=sys.stderr, flush=True)
+                rows.append(bench_scaling(base.replace(num_envs=n, batch_size=size), tmp, repeats))
+            for s in rows:
+                s["relative_cost_per_step"] = s["us_per_step"] / rows[0]["us_per_step"]
+                s["relative_cost_per_step_taken"] = s["us_per_step_taken"] / rows[0]["us_per_step_taken"]
+            result["scaling"] += rows
         if full_epochs > 0:
             print(f"measuring the full {full_epochs}-epoch run ...", file=sys.stderr, flush=True)
             full = bench_train(base.replace(epochs=full_epochs), full_epochs, os.path.join(tmp, "full"))

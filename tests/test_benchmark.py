@@ -24,9 +24,9 @@ def test_tiny_benchmark_writes_every_field(tmp_path):
     assert data["single_step"]["env_steps"] >= 300
     assert data["single_step_default_session"]["env_steps"] >= 300
     assert data["best"]["num_envs"] in (1, 4) and data["best"]["ratio_train_single_step"] > 0
-    assert [s["batch_size"] for s in data["scaling"]] == [300, 600]
-    assert data["scaling"][0]["relative_cost_per_step"] == 1.0
-    assert data["scaling"][0]["relative_cost_per_step_taken"] == 1.0
+    assert [(s["num_envs"], s["batch_size"]) for s in data["scaling"]] == [(1, 300), (1, 600), (4, 300), (4, 600)]
+    for first in (data["scaling"][0], data["scaling"][2]):
+        assert first["relative_cost_per_step"] == 1.0 and first["relative_cost_per_step_taken"] == 1.0
     for s in data["scaling"]:  # every sub-env step taken is a batch step or an idle one
         assert s["us_per_step_taken"] * (s["env_steps"] + s["idle_steps"]) == \
             pytest.approx(s["us_per_step"] * s["env_steps"])
