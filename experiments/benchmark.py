@@ -36,7 +36,8 @@ DEFAULT_NUM_ENVS = (1, 16, 25, 32, 64)
 SCALING_BATCH_SIZES = (5000, 20000, 80000)
 SCALING_EPOCHS = 3
 DEFAULT_REPEATS = 3
-"""Each measurement runs this many times (a fresh env or agent each time, same seed); the fastest counts."""
+"""Every measurement runs this many times, in rounds over all of them (a fresh env or agent each time, same
+seed); the fastest run of each counts."""
 
 
 def build_parser() -> ArgumentParser:
@@ -52,8 +53,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--scaling", type=int_list, default=SCALING_BATCH_SIZES, metavar="5000,20000",
                    help="batch sizes of the scaling table (default: 5000,20000,80000; empty skips it)")
     p.add_argument("--repeats", type=int, default=DEFAULT_REPEATS, metavar="N",
-                   help="run each measurement N times and keep the fastest (default: %d); the full run is "
-                        "measured once" % DEFAULT_REPEATS)
+                   help="run every measurement N times, in N rounds over all of them, and keep the fastest "
+                        "(default: %d); the full run is measured once" % DEFAULT_REPEATS)
     p.add_argument("--json", metavar="OUT.json", help="also write every number to this file")
     return p
 
@@ -166,21 +167,28 @@ def bench_train(config, epochs: int, logdir: str) -> dict:
             "final_return_mean": rows[-1]["return_mean"]}
 
 
-def fastest(measure, repeats: int) -> dict:
-    """``measure()`` run ``repeats`` times; the run with the fewest seconds, with ``repeats`` added.
+def fastest_interleaved(tasks: dict, repeats: int) -> dict:
+    """Run every measurement of ``tasks`` (key -> function returning a dict with ``seconds``) ``repeats``
+    times, in rounds that each run all of them; keep the fastest run of each, with ``repeats`` added.
 
-    Every repeat starts from a fresh env or agent with the same seed, so they do the same work; timing noise
-    on a shared machine only ever adds time, so the fastest run is the best estimate of the cost.
+    Each run starts from a fresh env or agent with the same seed, so the runs of one measurement do the same
+    work. Timing noise on a shared machine only ever adds time, and it comes in spells of seconds: taking the
+    fastest run, from rounds spread over the whole benchmark, keeps one slow spell from deciding a number.
     """
-    runs = [measure() for _ in range(repeats)]
-    return {**min(runs, key=lambda r: r["seconds"]), "repeats": repeats}
+    best = {}
+    for round_ in range(repeats):
+        for i, (key, measure) in enumerate(tasks.items()):
+            print(f"round {round_ + 1}/{repeats}: measurement {i + 1}/{len(tasks)} {key}", file=sys.stderr, flush=True)
+            run = measure()
+            if key not in best or run["seconds"] < best[key]["seconds"]:
+                best[key] = run
+    return {key: {**run, "repeats": repeats} for key, run in best.items()}
 
 
-def bench_scaling(config, folder: str, repeats: int) -> dict:
-    """(c) for SCALING_EPOCHS epochs from a fresh agent, the fastest of ``repeats``."""
-    run = fastest(lambda: bench_train(config, SCALING_EPOCHS, tempfile.mkdtemp(dir=folder)), repeats)
+def scaling_row(run: dict, num_envs: int, batch_size: int) -> dict:
+    """One row of the scaling table from a (c) run of SCALING_EPOCHS epochs."""
     taken = run["env_steps"] + run["idle_steps"]
-    return {"batch_size": config.batch_size, "num_envs": config.num_envs, "repeats": repeats,
+    return {"batch_size": batch_size, "num_envs": num_envs, "repeats": run["repeats"],
             "seconds_per_epoch": run["seconds_per_epoch"], "env_steps": run["env_steps"],
             "idle_steps": run["idle_steps"], "us_per_step": 1e6 * run["seconds"] / run["env_steps"],
             "us_per_step_taken": 1e6 * run["seconds"] / taken}
@@ -344,21 +352,29 @@ def main(argv=None) -> int:
               "config": base.to_dict(), "epochs": epochs, "repeats": repeats, "per_num_envs": []}
     ceiling_steps = base.batch_size * epochs
     with tempfile.TemporaryDirectory() as tmp:
+        # Every measurement, keyed by where it goes in the result; each one starts from a fresh env or agent.
+        tasks = {}
         for n in args.num_envs_list:
             config = base.replace(num_envs=n)
-            print(f"measuring {n} sub-envs ...", file=sys.stderr, flush=True)
-            entry = {"num_envs": n,
-                     "random": fastest(lambda: bench_random(base.env_id, n, ceiling_steps, base.seed), repeats),
-                     "acting": fastest(lambda: bench_acting(config, ceiling_steps), repeats),
-                     "collect": fastest(lambda: bench_collect(config, epochs), repeats),
-                     "train": fastest(lambda: bench_train(config, epochs, tempfile.mkdtemp(dir=tmp)), repeats)}
+            tasks[(n, "random")] = lambda n=n: bench_random(base.env_id, n, ceiling_steps, base.seed)
+            tasks[(n, "acting")] = lambda config=config: bench_acting(config, ceiling_steps)
+            tasks[(n, "collect")] = lambda config=config: bench_collect(config, epochs)
+            tasks[(n, "train")] = lambda config=config: bench_train(config, epochs, tempfile.mkdtemp(dir=tmp))
+        tasks["single_step"] = lambda: bench_single_step(base, single_epochs)
+        tasks["single_step_default_session"] = lambda: bench_single_step(base, single_epochs, default_session=True)
+        for n in args.num_envs_list:
+            for size in args.scaling:
+                config = base.replace(num_envs=n, batch_size=size)
+                tasks[(n, "scaling", size)] = lambda config=config: bench_train(config, SCALING_EPOCHS,
+                                                                                tempfile.mkdtemp(dir=tmp))
+        measured = fastest_interleaved(tasks, repeats)
+        for n in args.num_envs_list:
+            entry = {"num_envs": n, **{part: measured[(n, part)] for part in ("random", "acting", "collect", "train")}}
             entry["ratio_train_random"] = entry["train"]["steps_per_second"] / entry["random"]["steps_per_second"]
             entry["ratio_train_acting"] = entry["train"]["steps_per_second"] / entry["acting"]["steps_per_second"]
             result["per_num_envs"].append(entry)
-        print("measuring the one-step-at-a-time design ...", file=sys.stderr, flush=True)
-        result["single_step"] = fastest(lambda: bench_single_step(base, single_epochs), repeats)
-        result["single_step_default_session"] = fastest(
-            lambda: bench_single_step(base, single_epochs, default_session=True), repeats)
+        result["single_step"] = measured["single_step"]
+        result["single_step_default_session"] = measured["single_step_default_session"]
         best = max(result["per_num_envs"], key=lambda e: e["train"]["steps_per_second"])
         result["best"] = {
             "num_envs": best["num_envs"], "train_steps_per_second": best["train"]["steps_per_second"],
@@ -372,10 +388,7 @@ def main(argv=None) -> int:
         result["best"]["ratio_train_acting_steps_taken"] = best["ratio_train_acting"] / (1 - result["best"]["idle_share"])
         result["scaling"] = []
         for n in args.num_envs_list:
-            rows = []
-            for size in args.scaling:
-                print(f"measuring batch size {size} with {n} sub-envs ...", file=sys.stderr, flush=True)
-                rows.append(bench_scaling(base.replace(num_envs=n, batch_size=size), tmp, repeats))
+            rows = [scaling_row(measured[(n, "scaling", size)], n, size) for size in args.scaling]
             for s in rows:
                 s["relative_cost_per_step"] = s["us_per_step"] / rows[0]["us_per_step"]
                 s["relative_cost_per_step_taken"] = s["us_per_step_taken"] / rows[0]["us_per_step_taken"]
