@@ -54,38 +54,35 @@ def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_
         logits = tf.reshape(flat_logits, tf.concat([leading, [num_actions]], axis=0), name="logits")
         if check_numerics:
             logits = tf.debugging.check_numerics(logits, numerics_message("policy/logits"), name="checked_logits")
-        rows, learning_logits = None, logits
-        if mask is None:
-            log_probs = tf.nn.log_softmax(logits, name="log_probs")
-            logp = tf.reduce_sum(tf.one_hot(act, num_actions) * log_probs, axis=-1, name="logp")
-            entropy = -tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1, name="entropy")
-        else:
+        rows, learning_logits, learning_act = None, logits, act
+        if mask is not None:
             scope.reuse_variables()
             with tf1.name_scope("real_steps"):
-                rows, real_obs = _real_rows(obs, mask)
+                rows, real_obs, learning_act = _real_steps(obs, act, mask)
                 layers = []
                 learning_logits = mlp(real_obs, hidden_sizes, activation, num_actions, out_scale=0.01,
                                       layers=layers)
                 if check_numerics:
                     learning_logits = tf.debugging.check_numerics(learning_logits, numerics_message("policy/logits"))
-                log_probs = tf.nn.log_softmax(learning_logits, name="log_probs")
-                real_act = tf.gather_nd(act, rows, name="real_act")
-                real_logp = tf.reduce_sum(tf.one_hot(real_act, num_actions) * log_probs, axis=-1)
-                real_entropy = -tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1)
-            logp = _to_padded(rows, real_logp, mask, "logp")
-            entropy = _to_padded(rows, real_entropy, mask, "entropy")
+        log_probs = tf.nn.log_softmax(learning_logits, name="log_probs")
+        logp = _at_steps(tf.reduce_sum(tf.one_hot(learning_act, num_actions) * log_probs, axis=-1), rows, mask,
+                         "logp")
+        entropy = _at_steps(-tf.reduce_sum(tf.exp(log_probs) * log_probs, axis=-1), rows, mask, "entropy")
         variables = tf1.get_collection(tf1.GraphKeys.TRAINABLE_VARIABLES, scope=scope.name + "/")
     return CategoricalPolicy(logits, logp, entropy, variables, tuple(layers), rows, learning_logits)
 
 
-def _real_rows(obs: tf.Tensor, mask: tf.Tensor) -> tuple:
-    """The (n, t) index of every real step, row-major, and the observations at them."""
+def _real_steps(obs: tf.Tensor, act: tf.Tensor, mask: tf.Tensor) -> tuple:
+    """The (n, t) index of every real step, row-major, and the observations and actions at them."""
     rows = tf.where(mask > 0, name="rows")
-    return rows, tf.gather_nd(obs, rows, name="real_obs")
+    return rows, tf.gather_nd(obs, rows, name="real_obs"), tf.gather_nd(act, rows, name="real_act")
 
 
-def _to_padded(rows: tf.Tensor, values: tf.Tensor, mask: tf.Tensor, name: str) -> tf.Tensor:
-    """[M] values at ``rows`` as an [N, T] tensor shaped like ``mask``, zeros on the padding."""
+def _at_steps(values: tf.Tensor, rows: tf.Tensor | None, mask: tf.Tensor, name: str) -> tf.Tensor:
+    """Per-step values as [N, T]: already so when ``rows`` is None, else the [M] values at ``rows``
+    scattered into a tensor shaped like ``mask``, zeros on the padding."""
+    if rows is None:
+        return tf.identity(values, name=name)
     return tf.scatter_nd(rows, values, tf.shape(mask, out_type=tf.int64), name=name)
 
 
@@ -145,18 +142,14 @@ def gaussian_policy(obs: tf.Tensor, act: tf.Tensor, act_dim: int, hidden_sizes: 
         mean = tf.reshape(flat_mean, tf.concat([leading, [act_dim]], axis=0), name="mean")
         log_std = tf1.get_variable("log_std", [act_dim], tf.float32,
                                    initializer=tf1.constant_initializer(log_std_init))
-        learning_mean = mean
-        if mask is None:
-            z = (act - mean) * tf.exp(-log_std)
-            logp = tf.reduce_sum(-0.5 * tf.square(z) - log_std - HALF_LOG_2PI, axis=-1, name="logp")
-        else:
+        rows, learning_mean, learning_act = None, mean, act
+        if mask is not None:
             scope.reuse_variables()
             with tf1.name_scope("real_steps"):
-                rows, real_obs = _real_rows(obs, mask)
+                rows, real_obs, learning_act = _real_steps(obs, act, mask)
                 learning_mean = mlp(real_obs, hidden_sizes, activation, act_dim, out_scale=0.01)
-                z = (tf.gather_nd(act, rows, name="real_act") - learning_mean) * tf.exp(-log_std)
-                real_logp = tf.reduce_sum(-0.5 * tf.square(z) - log_std - HALF_LOG_2PI, axis=-1)
-            logp = _to_padded(rows, real_logp, mask, "logp")
+        z = (learning_act - learning_mean) * tf.exp(-log_std)
+        logp = _at_steps(tf.reduce_sum(-0.5 * tf.square(z) - log_std - HALF_LOG_2PI, axis=-1), rows, mask, "logp")
         per_step = tf.reduce_sum(log_std + 0.5 + HALF_LOG_2PI)
         entropy = tf.fill(leading, per_step, name="entropy")
         variables = tf1.get_collection(tf1.GraphKeys.TRAINABLE_VARIABLES, scope=scope.name + "/")
