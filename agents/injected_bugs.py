@@ -32,37 +32,8 @@ class Bug(NamedTuple):
 class NextObsCollector(Collector):
     """``blocs.collector.Collector`` with the observation stored after the step instead of before it."""
 
-    def collect(self, act_fn, batch_size: int) -> PaddedBatch:
-        obs, _ = self.env.reset(seed=self._seed)
-        self._seed = None
-        n = self.num_envs
-        recording = np.ones(n, bool)
-        first = np.zeros(n, np.int64)
-        pending_reset = np.zeros(n, bool)
-        ends, recorded, in_flight, v = [], 0, n, 0
-        while in_flight or recorded < batch_size:
-            if v == self._obs.shape[0]:
-                self._grow()
-            actions = act_fn(obs)
-            self._act[v] = actions
-            obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
-            self._obs[v] = obs  # BUG: s_{t+1}, the observation after a_t, stored with a_t
-            self._rew[v] = rew
-            v += 1
-            recorded += in_flight
-            done = terminated | truncated
-            finished = recording & done
-            if finished.any():
-                which = np.flatnonzero(finished)
-                ends.append((which, first[which], v, terminated[which], truncated[which]))
-                in_flight -= len(which)
-                recording &= ~done
-            if recorded < batch_size and pending_reset.any():
-                recording |= pending_reset
-                first[pending_reset] = v
-                in_flight += int(np.count_nonzero(pending_reset))
-            pending_reset = done
-        return self._gather(ends, vector_steps=v, idle_steps=v * n - recorded)
+    def _after_step(self, v: int, next_obs: np.ndarray) -> None:
+        self._obs[v] = next_obs  # BUG: s_{t+1}, the observation after a_t, stored with a_t
 
 
 class NextObsProjectCollector(project_parts.Collector):

@@ -100,6 +100,7 @@ class Collector:
             self._act[v] = actions  # a_t, the raw sample
             obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
             self._rew[v] = rew      # r_{t+1}
+            self._after_step(v, obs)
             v += 1
             recorded += in_flight
             done = terminated | truncated
@@ -118,6 +119,10 @@ class Collector:
             pending_reset = done
         self.total_vector_steps += v
         return self._gather(ends, vector_steps=v, idle_steps=v * n - recorded)
+
+    def _after_step(self, v: int, next_obs: np.ndarray) -> None:
+        """Called with s_{t+1} once vector step ``v`` is recorded. The collector keeps nothing of it (s_{t+1}
+        is the next step's s_t); ``agents.injected_bugs`` overrides this to store it with a_t instead."""
 
     def _gather(self, ends: list, vector_steps: int, idle_steps: int) -> PaddedBatch:
         """The trajectories listed in ``ends`` as a PaddedBatch, in the order they ended (then by sub-env).
