@@ -112,8 +112,7 @@ class TensorBoardWriter:
         if config_markdown is not None:
             from blocs.summaries import text_summary
             self.writer.add_summary(text_summary("config", config_markdown), 0)
-        self.writer.flush()
-        self._flushed = time.monotonic()
+        self.flush()
 
     def __call__(self, row: dict, summaries: Sequence[bytes] = ()) -> None:
         for summary in summaries:
