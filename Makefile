@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: train play test test-fast tensorboard reproduce clean-venv
+.PHONY: train play test test-fast tensorboard reproduce docs docs-serve clean-venv
 
 # Re-install only when setup.py changes (or the venv is missing).
 $(STAMP): setup.py
@@ -35,6 +35,13 @@ reproduce: $(STAMP)
 
 tensorboard: $(STAMP)
 	$(PY) -m tensorboard.main --logdir tb_logs --host 127.0.0.1
+
+# The documentation site from docs/ and mkdocs.yml: a strict build (a broken link or anchor fails it) into site/.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir site
+
+docs-serve: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs serve --strict --dev-addr 127.0.0.1:8000
 
 clean-venv:
 	rm -rf $(VENV)

@@ -5,6 +5,13 @@ from setuptools import setup
 
 HERE = Path(__file__).resolve().parent
 
+DOCS = [
+    "mkdocs>=1.6,<2",
+    "mkdocs-material>=9.5",
+    "mkdocstrings[python]>=0.26",
+    "pymdown-extensions>=10",
+]
+
 setup(
     name="reinforce-blocs",
     version="0.1.0",
@@ -31,10 +38,13 @@ setup(
         # Environments beyond classic control, named after gymnasium's own extras.
         "box2d": ["gymnasium[box2d]>=1.0,<2"],
         "mujoco": ["gymnasium[mujoco]>=1.0,<2"],
+        # The documentation site (make docs): MkDocs with Material, math and the API reference from docstrings.
+        "docs": DOCS,
         "dev": [
             "pytest>=7",
             "ray[tune]>=2.9",
             "gymnasium[box2d,mujoco]>=1.0,<2",
+            *DOCS,
         ],
         # MP4 recordings (experiments.play --record OUT.mp4) are encoded by moviepy.
         "video": [

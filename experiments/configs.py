@@ -19,7 +19,7 @@ PRESETS: dict[str, Config] = {
         name="essay-cartpole-full-return", env_id="CartPole-v0", epochs=50, batch_size=5000, num_envs=25,
         seed=0, lr=1e-2, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=False),
     # The environments people try next, each with the learning target of TARGETS below. Hyperparameters
-    # chosen by measurement (README, "Presets with learning targets").
+    # chosen by measurement (docs/presets.md, "Presets with learning targets").
     "cartpole-v1": Config(
         name="cartpole-v1", env_id="CartPole-v1", epochs=100, batch_size=5000, num_envs=16, seed=0,
         lr=1e-2, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=True),
