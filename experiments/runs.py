@@ -139,6 +139,13 @@ def build_agent(config: Config):
     return ReinforceAgent(config, env=env)
 
 
+def train_rows(agent, epochs: int | None = None) -> list[dict]:
+    """Train ``agent`` in-process without any files (to ``epochs``, default the config's) and close it;
+    returns the progress rows."""
+    with agent:
+        return agent.train(epochs)
+
+
 def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = True,
                     hparams: dict | None = None, trial_id: str | None = None, checkpoints=None,
                     resumed: bool = False, should_stop=None) -> RunOutcome:
