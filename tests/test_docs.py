@@ -62,3 +62,13 @@ def test_readme_is_the_front_door():
     assert local, "README links to no page"
     for target in local:
         assert os.path.exists(os.path.join(ROOT, target)), f"README links to {target}, which does not exist"
+
+
+def test_screenshots_without_chromium_is_one_line(tmp_path):
+    """The screenshot tool is for developers with a Chromium; without one it says so and writes nothing."""
+    from tests.helpers import assert_usage_error, run_module
+
+    env = {**os.environ, "PATH": str(tmp_path)}
+    result = run_module("experiments.screenshots", "--out", str(tmp_path / "images"), env=env)
+    assert_usage_error(result, "no Chromium found on the PATH")
+    assert not (tmp_path / "images").exists()
