@@ -169,6 +169,24 @@ def group(runs: list[Run]) -> dict[str, list[Run]]:
     return variants
 
 
+def check_distinct_seeds(variants: dict[str, list[Run]], root: str) -> None:
+    """Refuse a variant whose runs repeat a seed: the same seed gives the same numbers, so counting it twice
+    would shrink the band without any evidence (two ``make train`` runs are not two seeds)."""
+    for variant, runs in variants.items():
+        by_seed: dict[int, list[Run]] = {}
+        for run in runs:
+            if run.seed is not None:
+                by_seed.setdefault(run.seed, []).append(run)
+        repeated = {seed: group for seed, group in by_seed.items() if len(group) > 1}
+        if repeated:
+            seed, same = min(repeated.items())
+            where = f"variant {variant!r}" if len(variants) > 1 else display_path(root)
+            names = ", ".join(display_path(r.path) for r in same)
+            raise UsageError(f"{where}: {len(same)} runs have seed {seed} ({names}); the same seed repeats the same "
+                             f"numbers, so it would count as {len(same)} seeds: keep one run per seed under DIR "
+                             f"(python -m experiments.sweep --seeds 0-4 makes such a folder)")
+
+
 def common_grid(runs: list[Run], x: str) -> np.ndarray:
     if x == "epoch":
         return np.arange(int(min(r.columns[x][0] for r in runs)), int(max(r.columns[x][-1] for r in runs)) + 1,
@@ -273,7 +291,7 @@ def default_goal(runs: list[Run], metric: str) -> float | None:
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog=PROG, description="Plot learning curves over seeds with a 95%% confidence band and "
+    p = ArgumentParser(prog=PROG, description="Plot learning curves over seeds with a 95% confidence band and "
                                               "write a summary table (markdown and CSV).")
     p.add_argument("dir", metavar="DIR", help="sweep or experiment folder: every progress.csv below it is read")
     p.add_argument("--metric", default="return_mean", metavar="COLUMN",
@@ -305,6 +323,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"choose one of {', '.join(numeric)}")
     goal = args.goal if args.goal is not None else default_goal(runs, args.metric)
     variants = group(runs)
+    check_distinct_seeds(variants, args.dir)
     rows = summarize(variants, args.metric, goal, args.window)
     stem = out[:-4]
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)

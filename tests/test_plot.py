@@ -145,3 +145,24 @@ def test_a_folder_without_runs_is_a_usage_error(tmp_path):
     assert result.returncode == 2 and "no run with a non-empty progress.csv" in result.stderr
     result = run_module("experiments.plot", str(tmp_path / "missing"))
     assert result.returncode == 2 and "is not a folder" in result.stderr
+
+
+def test_repeated_seeds_are_refused_not_counted(tmp_path):
+    """Two runs of one seed are one seed's numbers twice: counting them would draw a band of zero width."""
+    root = tmp_path / "essay-cartpole"
+    write_run(root / "20261212-070000-seed0", [20.0, 40.0], 100, 0)
+    write_run(root / "20261212-080000-seed0", [20.0, 40.0], 100, 0)
+    write_run(root / "20261212-090000-seed1", [25.0, 45.0], 100, 1)
+    before = sorted(p.name for p in root.iterdir())
+    result = run_module("experiments.plot", str(root))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "2 runs have seed 0" in lines[0] and "20261212-080000-seed0" in lines[0], lines
+    assert sorted(p.name for p in root.iterdir()) == before  # nothing written
+
+
+def test_help_prints_percent_signs_once():
+    from experiments.plot import build_parser
+
+    text = build_parser().format_help()
+    assert "95% confidence band" in text and "%%" not in text
