@@ -143,8 +143,13 @@ class Config:
         return [(f.name, json.dumps(data[f.name]), FIELD_DOCS.get(f.name, "")) for f in dataclasses.fields(self)]
 
     def markdown_table(self) -> str:
+        """The rows of :meth:`describe` as a markdown table; a ``|`` in a cell (``pi(a_t|s_t)``) is escaped so
+        that it does not end the cell."""
+        def cell(text: str) -> str:
+            return text.replace("|", "\\|")
+
         lines = ["| field | value | meaning |", "|---|---|---|"]
-        lines += [f"| {name} | `{value}` | {doc} |" for name, value, doc in self.describe()]
+        lines += [f"| {name} | `{cell(value)}` | {cell(doc)} |" for name, value, doc in self.describe()]
         return "\n".join(lines)
 
 

@@ -56,6 +56,24 @@ def test_every_field_is_documented_and_in_the_markdown_table():
     assert len(Config().describe()) == len(field_names())
 
 
+def test_the_markdown_table_renders_one_row_of_three_cells_per_field():
+    """As TensorBoard's Text dashboard renders it: a ``|`` inside a description (pi(a_t|s_t)) stays in its cell."""
+    import html
+    import re
+
+    from tensorboard import plugin_util
+
+    rendered = plugin_util.markdown_to_safe_html(Config().markdown_table())
+    rows = re.findall(r"<tr>(.*?)</tr>", rendered, flags=re.S)[1:]
+    assert len(rows) == len(field_names())
+    docs = dict((name, doc) for name, _, doc in Config().describe())
+    assert any("|" in doc for doc in docs.values()), "no description holds a '|' any more: test another way"
+    for row in rows:
+        cells = [html.unescape(re.sub(r"<[^>]+>", "", c)) for c in re.findall(r"<td>(.*?)</td>", row, flags=re.S)]
+        assert len(cells) == 3, row
+        assert cells[2] == docs[cells[0]].replace("`", "")
+
+
 def test_replace_validates_and_refuses_unknown_fields():
     with pytest.raises(ConfigError, match="gamma"):
         Config().replace(gamma=2.0)
