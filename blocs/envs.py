@@ -96,11 +96,13 @@ EXTRAS = {"gymnasium.envs.box2d": "box2d", "gymnasium.envs.mujoco": "mujoco"}
 
 def missing_extra_message(env_id: str, exc: Exception) -> str:
     """What to install when ``gym.make`` reports a missing dependency: the extra and the pip command."""
+    from blocs.commands import pip_install
+
     entry_point = str(gym.spec(env_id).entry_point)
     for prefix, extra in EXTRAS.items():
         if entry_point.startswith(prefix):
             return (f"env {env_id!r} needs the {extra!r} extra, which is not installed: "
-                    f"pip install 'reinforce-blocs[{extra}]' (or pip install -e '.[{extra}]' in a checkout)")
+                    f"{pip_install(f'reinforce-blocs[{extra}]')} (or {pip_install('-e', f'.[{extra}]')} in a checkout)")
     return f"env {env_id!r} needs a package that is not installed: {exc}"
 
 

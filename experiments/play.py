@@ -58,8 +58,10 @@ def check_record_path(path: str) -> str:
     if not writable_folder(folder) or (os.path.exists(path) and not os.access(path, os.W_OK)):
         raise UsageError(f"--record {path!r}: not writable; choose another path")
     if ext == ".mp4" and importlib.util.find_spec("moviepy") is None:
+        from blocs.commands import pip_install
+
         raise UsageError("--record to .mp4 needs moviepy, which is not installed; install the 'video' extra "
-                         "(pip install -e '.[video]') or record a .gif")
+                         f"({pip_install('-e', '.[video]')}) or record a .gif")
     return ext
 
 

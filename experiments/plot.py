@@ -29,6 +29,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from blocs.commands import python_module
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, display_path, run_main
 
@@ -184,7 +185,7 @@ def check_distinct_seeds(variants: dict[str, list[Run]], root: str) -> None:
             names = ", ".join(display_path(r.path) for r in same)
             raise UsageError(f"{where}: {len(same)} runs have seed {seed} ({names}); the same seed repeats the same "
                              f"numbers, so it would count as {len(same)} seeds: keep one run per seed under DIR "
-                             f"(python -m experiments.sweep --seeds 0-4 makes such a folder)")
+                             f"({python_module('experiments.sweep', '--seeds', '0-4')} makes such a folder)")
 
 
 def common_grid(runs: list[Run], x: str) -> np.ndarray:

@@ -181,7 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import matplotlib  # noqa: F401
     except ImportError:
-        raise UsageError("the learning curves need matplotlib: pip install matplotlib") from None
+        from blocs.commands import pip_install
+
+        raise UsageError(f"the learning curves need matplotlib: {pip_install('matplotlib')}") from None
     jobs = [(preset, seed) for preset in presets for seed in args.seeds]
     print(f"{len(jobs)} runs ({len(presets)} presets x {len(args.seeds)} seeds), {args.jobs} at a time, "
           f"logs in {args.logdir}", flush=True)

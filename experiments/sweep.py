@@ -20,6 +20,7 @@ import sys
 import time
 import traceback
 
+from blocs.commands import pip_install
 from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
@@ -344,7 +345,7 @@ def run_ray(specs: list[RunSpec], workers: int | None, address: str | None, prog
         import ray
         from ray import tune
     except ImportError:
-        raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'") from None
+        raise UsageError(f"--backend ray needs Ray Tune: {pip_install('-e', '.[ray]')}") from None
 
     class Report(tune.Callback):
         def on_trial_start(self, iteration, trials, trial, **info):
@@ -429,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.ray_address and args.backend != "ray":
         raise UsageError("--ray-address needs --backend ray")
     if args.backend == "ray" and not _has_ray_tune():
-        raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'")
+        raise UsageError(f"--backend ray needs Ray Tune: {pip_install('-e', '.[ray]')}")
     name = args.name or f"{args.config}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     root = os.path.abspath(os.path.join(args.logdir, name))
     specs = expand(base, grid, seeds, root, name)  # every config validated before anything is written
@@ -476,8 +477,11 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
     if len(failed) < len(results):
-        print(f"look at it: python -m experiments.plot {shown}")
-        print(f"            tensorboard --logdir {shown} --host 127.0.0.1")
+        from blocs.commands import python_module
+        from experiments.train import tensorboard_command
+
+        print(f"look at it: {python_module('experiments.plot', shown)}")
+        print(f"            {tensorboard_command(shown)}")
     if not complete or interrupted or missing:
         return 130
     return 1 if failed else 0
