@@ -41,6 +41,26 @@ def build_parser() -> ArgumentParser:
     return p
 
 
+def experiment_name(config, preset: str) -> str:
+    """The experiment folder of a run: the preset's name, or ``<preset>@<env>`` when ``--env`` replaced the
+    preset's env, so such runs are not filed (and played, and plotted) as the preset's own."""
+    import re
+
+    from experiments.configs import get_preset
+
+    if config.env_id == get_preset(preset).env_id:
+        return config.name
+    return f"{config.name}@{re.sub(r'[^A-Za-z0-9._-]+', '-', config.env_id)}"
+
+
+def run_hparams(config) -> dict:
+    """The run's HParams values (every config field but the preset name), so that TensorBoard's HParams
+    dashboard compares any runs, not only those of a sweep."""
+    from experiments.hparams import config_hparams
+
+    return {key: value for key, value in config_hparams(config).items() if key != "name"}
+
+
 def tensorboard_command(logdir: str) -> str:
     """The command that serves ``logdir``: this environment's ``tensorboard`` script, or its module."""
     exe = os.path.join(os.path.dirname(sys.executable), "tensorboard")
@@ -114,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     from experiments import runs
 
     agent = runs.build_agent(config)  # env id and spaces checked before TF loads
-    run_dir = runs.create_run_dir(args.logdir, config.name, args.run_name or runs.default_run_name(config))
+    run_dir = runs.create_run_dir(args.logdir, experiment_name(config, args.config),
+                                  args.run_name or runs.default_run_name(config))
     print(f"run folder: {display_path(run_dir)}")
     return train_run(agent, run_dir)
 
@@ -172,7 +193,10 @@ def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> i
     try:
         with stop:
             outcome = runs.train_in_folder(agent, run_dir, checkpoints=checkpoints, resumed=resumed,
-                                           should_stop=stop)
+                                           should_stop=stop, hparams=run_hparams(config),
+                                           trial_id=os.path.relpath(os.path.abspath(run_dir),
+                                                                    os.path.dirname(os.path.dirname(
+                                                                        os.path.abspath(run_dir)))))
     except NumericsError as exc:
         last = checkpoints.latest("last")
         kept = (f"the last good checkpoint is {display_path(last.prefix)} (after {last.epochs_done} epochs)"

@@ -47,7 +47,7 @@ def test_users_own_env_by_module_path(tmp_path):
     result = run_module("experiments.train", *SHORT, "--env", "tests.envs:Counter-v0", "--logdir", str(tmp_path),
                         "--run-name", "counter")
     assert result.returncode == 0, result.stderr
-    assert (tmp_path / "essay-cartpole" / "counter" / PROGRESS_FILE).exists()
+    assert (tmp_path / "essay-cartpole@tests.envs-Counter-v0" / "counter" / PROGRESS_FILE).exists()
 
 
 @pytest.mark.parametrize("args, message", [

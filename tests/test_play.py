@@ -112,7 +112,7 @@ def probe_run(tmp_path_factory):
                         "--batch-size", "12", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir),
                         "--run-name", "probe")
     assert result.returncode == 0, result.stderr
-    return logdir / "essay-cartpole" / "probe"
+    return logdir / "essay-cartpole@tests.envs-TensorFlowProbe-v0" / "probe"
 
 
 def test_the_rendering_env_process_never_loads_tensorflow(probe_run, tmp_path):
@@ -170,7 +170,7 @@ def box_run(tmp_path_factory):
     trained = run_module("experiments.train", "--env", "tests.envs:BoxEcho-v0", "--epochs", "1",
                          "--batch-size", "50", "--num-envs", "2", "--logdir", str(logdir), "--run-name", "box")
     assert trained.returncode == 0, trained.stderr
-    return logdir / "essay-cartpole" / "box"
+    return logdir / "essay-cartpole@tests.envs-BoxEcho-v0" / "box"
 
 
 @pytest.mark.parametrize("case", ["no-rgb-array", "unknown-backend", "backend-fails-at-render"])

@@ -11,6 +11,7 @@ import urllib.request
 import pytest
 
 from blocs.summaries import SCALAR_TAGS
+from experiments.hparams import FINAL_TAGS
 from tests.helpers import free_port, run_module
 
 STARTUP_TIMEOUT = 120
@@ -56,7 +57,8 @@ def served_run(tmp_path):
 
 def test_tensorboard_serves_tags_and_graph(served_run):
     base, run, tags = served_run
-    assert set(tags[run]) == set(SCALAR_TAGS)
+    # Every epoch's scalars, and the final metrics written once for the HParams dashboard.
+    assert set(tags[run]) == set(SCALAR_TAGS) | set(FINAL_TAGS)
     series = json.loads(get(base + "/data/plugin/scalars/scalars?" +
                             urllib.parse.urlencode({"run": run, "tag": "returns/average"})))
     assert [point[1] for point in series] == [0, 1]
