@@ -392,6 +392,17 @@ def output_dir(args, config) -> str:
     return args.out
 
 
+def print_k(k: int, picked: Sequence[dict], uses_value: bool) -> None:
+    """The table of one K, with the frozen policy's return, the batch size in trajectories and the value fit."""
+    first = picked[0]
+    print(f"\nK = {k}: frozen policy's batch mean return {first['return_mean']:.1f}, "
+          f"{first['trajectories_mean']:.1f} trajectories per batch (1/N = {1 / first['trajectories_mean']:.2%})"
+          + (f", value net explained variance {first['value_explained_variance']:.3f}" if uses_value else ""))
+    print(f"bias checked against {first['bias_reference']} (the exactly unbiased estimator of lowest "
+          f"variance); * = baseline estimated from the same batch")
+    print(format_table(picked), flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_args(args)
@@ -438,10 +449,12 @@ def main(argv: list[str] | None = None) -> int:
                     bar.update(1)
             _, measured_rows = lab_rows({name: np.stack(v) for name, v in samples.items()}, estimators,
                                         seed=config.seed)
-            for row in measured_rows:
-                rows.append({"train_epochs": k, "return_mean": float(np.mean(returns_seen)),
-                             "trajectories_mean": float(np.mean(trajectories)), **row,
-                             "value_explained_variance": float(np.mean(explained)) if explained else float("nan")})
+            picked = [{"train_epochs": k, "return_mean": float(np.mean(returns_seen)),
+                       "trajectories_mean": float(np.mean(trajectories)), **row,
+                       "value_explained_variance": float(np.mean(explained)) if explained else float("nan")}
+                      for row in measured_rows]
+            rows += picked
+            print_k(k, picked, lab.uses_value)  # as soon as it is measured, before training to the next K
     finally:
         agent.close()
 
@@ -463,15 +476,6 @@ def main(argv: list[str] | None = None) -> int:
                 writer({"epoch": row["train_epochs"]}, [python_scalars(tensorboard_scalars(row))])
         writer.close()
 
-    for k in args.train_epochs:
-        picked = [r for r in rows if r["train_epochs"] == k]
-        first = picked[0]
-        print(f"\nK = {k}: frozen policy's batch mean return {first['return_mean']:.1f}, "
-              f"{first['trajectories_mean']:.1f} trajectories per batch (1/N = {1 / first['trajectories_mean']:.2%})"
-              + (f", value net explained variance {first['value_explained_variance']:.3f}" if lab.uses_value else ""))
-        print(f"bias checked against {picked[0]['bias_reference']} (the exactly unbiased estimator of lowest "
-              f"variance); * = baseline estimated from the same batch")
-        print(format_table(picked))
     if args.batches < MIN_BATCHES_FOR_NORMAL:
         print(f"note: with fewer than {MIN_BATCHES_FOR_NORMAL} batches the z-scores' normal approximation is rough")
     print(f"\nwrote {', '.join(['variance.csv', 'variance.json', 'variance.png'])} and TensorBoard runs to "

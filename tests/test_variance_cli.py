@@ -33,6 +33,10 @@ def test_short_lab_run_writes_every_file(tmp_path):
     header = next(line for line in lines if line.startswith("estimator"))
     assert "var/full" in header and "shift" in header and "moved" in header
     assert sum(line.startswith("full ") for line in lines) == 2  # one table per K
+    # Each K's table is printed as soon as it is measured, before training to the next K.
+    position = {prefix: next(i for i, line in enumerate(lines) if line.startswith(prefix))
+                for prefix in ("K = 0:", "trained to epoch 1", "K = 1:")}
+    assert position["K = 0:"] < position["trained to epoch 1"] < position["K = 1:"]
     assert "fewer than 30 batches" in result.stdout
 
 
