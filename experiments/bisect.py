@@ -64,7 +64,9 @@ class CheckResult:
     results: list
     """One ``agents.reference.Result`` per seed (or a dict with an ``error`` for a broken part)."""
     seconds: float
-    """The slowest seed's run (checks overlap in the worker pool, so wall-clock per check is not defined)."""
+    """Wall-clock from the end of the previous check (for check 0: from the start) to the end of this one:
+    how long the bisect waited for it. Runs queued ahead overlap earlier checks, so this is not a run's
+    duration, but the column adds up to the time of the whole bisect."""
 
     @property
     def passed(self) -> bool:
@@ -194,6 +196,7 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
                            for seed in seeds})
 
     done: list[CheckResult] = []
+    since = time.perf_counter()
     try:
         for index, check in enumerate(plan):
             queue_until(index + ahead)
@@ -210,8 +213,9 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
                 outcomes[seed] = task.result()
                 printer.seed_done(seed, outcomes[seed])
             errors = [o for o in outcomes.values() if "error" in o]
-            result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds],
-                                 max(o["end"] - o["start"] for o in outcomes.values()))
+            now = time.perf_counter()
+            result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds], now - since)
+            since = now
             if not errors:
                 for seed in seeds:
                     cache[key(check, seed)] = outcomes[seed]
