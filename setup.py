@@ -19,6 +19,11 @@ setup(
     long_description=(HERE / "README.md").read_text(encoding="utf-8"),
     long_description_content_type="text/markdown",
     packages=["blocs", "agents", "experiments"],
+    # reinforce-<tool> on the environment's PATH: the same as python -m experiments.<tool>.
+    entry_points={"console_scripts": [
+        f"reinforce-{tool}=experiments.console:{tool}"
+        for tool in ("train", "play", "sweep", "plot", "variance", "bisect", "benchmark", "reproduce")
+    ]},
     python_requires=">=3.10",
     install_requires=[
         "tensorflow>=2.16,<2.22",
