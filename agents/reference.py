@@ -133,8 +133,25 @@ def optimizer(loss_value: tf.Tensor, variables: list, lr: float) -> tf.Operation
 class Collector:
     """Runs pi_theta on a vector env until ``batch_size`` steps are collected in complete trajectories.
 
-    gymnasium's vector envs reset a sub-env on the step *after* it ends an episode (that step ignores the
-    action and pays 0): such a step is never recorded.
+    What a collector part is given and how it is called:
+
+    - ``env`` is a gymnasium vector env (``gym.make_vec``, ``num_envs`` sub-envs stepped together) in
+      gymnasium's default *next-step* autoreset mode: when a sub-env ends an episode (``terminated`` or
+      ``truncated``), the following ``env.step`` only resets it, ignoring its action, paying 0 and returning
+      the new episode's first observation. The harness wraps it to count every episode's return, which is
+      what the pass criterion is judged on.
+    - The factory is called once per seed as ``factory(env, seed)``; ``seed`` belongs in the first
+      ``env.reset(seed=...)`` only, so that later batches continue the env's random stream.
+    - ``collect(act, batch_size)`` is called once per epoch, with the current policy: ``act(obs)`` takes the
+      observations of all sub-envs, ``[num_envs, D]``, and returns one sampled action per sub-env,
+      ``[num_envs]`` int32 (one TensorFlow call; call it as often as needed).
+    - It returns complete trajectories only, each from a reset observation to its end, all sampled by the
+      policy of this call: a trajectory must not carry over into the next call (it would mix two policies).
+      This one resets the env at every call, which drops the episodes in flight. Each trajectory is any
+      sequence ``(obs [L, D], act [L], rew [L], terminated, truncated)``; the harness makes it a
+      :class:`Trajectory`.
+
+    The autoreset step is never recorded: its action was not taken and its reward is not earned.
     """
 
     def __init__(self, env: gym.vector.VectorEnv, seed: int | None = None):
@@ -322,7 +339,11 @@ def train(parts: Parts, settings: Settings, seed: int,
         objective = _call("loss", parts.loss, pi.logp, ph.q_values, ph.mask)
         with _blame("loss"):
             checks.tensor("loss", objective, shape=(), dtype=tf.float32)
-        step = _call("optimizer", parts.optimizer, objective, list(pi.variables), settings.lr)
+        try:
+            step = _call("optimizer", parts.optimizer, objective, list(pi.variables), settings.lr)
+        except PartError:
+            _blame_missing_gradient(objective, pi)  # a loss or policy without a gradient path, not the optimizer
+            raise
         if not isinstance(step, (tf.Operation, tf.Tensor)):
             raise PartError("optimizer", f"expected a graph op that takes a gradient step, got {type(step).__name__}")
         init = tf1.global_variables_initializer()
@@ -343,7 +364,7 @@ def train(parts: Parts, settings: Settings, seed: int,
     try:
         for epoch in range(settings.epochs):
             # 2. Sample {tau_i} by running pi_theta.
-            trajectories = _call("collector", collector.collect, act, settings.batch_size)
+            trajectories = as_trajectories(_call("collector", collector.collect, act, settings.batch_size))
             if settings.checks:
                 with _blame("collector"):
                     checks.trajectories(trajectories, obs_dim, where="collect()")
@@ -374,6 +395,33 @@ def train(parts: Parts, settings: Settings, seed: int,
 
 
 # --- honouring the signatures -----------------------------------------------------------------------------
+
+def as_trajectories(items) -> list:
+    """A collector's output as a list; each 5-item sequence (tuple, list, ...) as a :class:`Trajectory`.
+    Anything else is left for the checks to name."""
+    out = []
+    for item in items:
+        if isinstance(item, (list, tuple)) and len(item) == 5:
+            item = Trajectory(*item)
+        out.append(item)
+    return out
+
+
+def _blame_missing_gradient(objective, pi) -> None:
+    """When no gradient reaches the policy variables, say which part cut the path (called only after the
+    optimizer part failed, so a working graph gets no extra ops)."""
+    variables = list(pi.variables)
+    try:
+        from_logp = tf.gradients(pi.logp, variables)
+        from_loss = tf.gradients(objective, variables)
+    except (LookupError, TypeError, ValueError):  # not differentiable at all: the optimizer's message stands
+        return
+    if all(g is None for g in from_logp):
+        raise PartError("policy", "no gradient flows from policy.logp to policy.variables (is log pi computed "
+                                  "from the variables, without tf.stop_gradient?)")
+    if all(g is None for g in from_loss):
+        raise PartError("loss", "no gradient reaches the policy variables: the loss must depend on logp "
+                                "(stop_gradient belongs on the weights q_values, not on logp)")
 
 def _call(part: str, fn: Callable, *args):
     """Call a part; an exception raised inside it names the part (a broken signature, not a TF trace)."""

@@ -14,6 +14,7 @@ removes the calls altogether. Two switches turn them off:
 """
 from __future__ import annotations
 
+import collections.abc
 import os
 from typing import Iterable, Sequence
 
@@ -168,14 +169,17 @@ def weights(value, mask_value: np.ndarray, where: str = "weights") -> None:
 
 
 def trajectories(items: Iterable, obs_dim: int, where: str = "trajectories") -> None:
-    """A list of ``(obs[L, obs_dim], act[L], rew[L], terminated, truncated)`` with L >= 1, lengths that agree."""
+    """A list of ``(obs[L, obs_dim], act[L], rew[L], terminated, truncated)`` with L >= 1, lengths that agree.
+
+    Each trajectory may be any sequence of those five items (a tuple, a named tuple, a list)."""
     items = list(items) if not isinstance(items, list) else items
     if not items:
         _fail(where, "at least one trajectory", "an empty list")
     for i, item in enumerate(items):
-        if not isinstance(item, tuple) or len(item) != 5:
-            _fail(f"{where}[{i}]", "a tuple (obs, act, rew, terminated, truncated)",
-                  f"{type(item).__name__}" + (f" of length {len(item)}" if isinstance(item, tuple) else ""))
+        sequence = isinstance(item, collections.abc.Sequence) and not isinstance(item, (str, bytes))
+        if not sequence or len(item) != 5:
+            _fail(f"{where}[{i}]", "a sequence of 5 items (obs, act, rew, terminated, truncated)",
+                  f"{type(item).__name__}" + (f" of length {len(item)}" if sequence else ""))
         obs, act, rew = (np.asarray(x) for x in item[:3])
         if obs.ndim != 2 or obs.shape[1] != obs_dim:
             _fail(f"{where}[{i}].obs", f"shape [L, {obs_dim}]", f"shape {list(obs.shape)}")

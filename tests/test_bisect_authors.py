@@ -4,6 +4,8 @@ import concurrent.futures as futures
 import io
 import time
 
+import pytest
+
 from agents import reference
 from experiments import bisect
 
@@ -26,3 +28,37 @@ def test_the_seconds_column_adds_up_to_the_bisect(monkeypatch):
     assert len(seconds) == 3 and all(s >= 0 for s in seconds)
     assert abs(sum(seconds) - elapsed) < 0.05
     assert 0.85 < elapsed < 3.0  # 9 runs of 0.3 s on 2 threads: about 1.5 s, never one run's 0.3 s per check
+
+
+QUICK = ("--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200", "--num-envs", "4")
+"""A trivial criterion (any return passes once 5 epochs are averaged): quick, and enough to run the parts."""
+
+
+def run_in_process(capsys, *args):
+    """The command in this process, its seeds on a thread (no worker process to start): (code, out, err lines)."""
+    from experiments.cli import run_main
+
+    with futures.ThreadPoolExecutor(1) as pool:
+        code = run_main(lambda argv: bisect.main(argv, pool=pool), list(args), prog=bisect.PROG)
+    out, err = capsys.readouterr()
+    return code, out, err.strip().splitlines()
+
+
+@pytest.mark.parametrize("part, message", [
+    ("loss=tests.author_parts:loss_without_gradient", "part 'loss': no gradient reaches the policy variables"),
+    ("policy=tests.author_parts:policy_without_gradient",
+     "part 'policy': no gradient flows from policy.logp to policy.variables"),
+    ("optimizer=tests.author_parts:optimizer_without_variables", "part 'optimizer': raised ValueError"),
+])
+def test_a_missing_gradient_is_blamed_on_the_part_that_cut_it(capsys, part, message):
+    code, out, err = run_in_process(capsys, *QUICK, "--part", part, "--order", part.split("=")[0])
+    assert code == 2, (out, err)
+    assert len(err) == 1 and message in err[0], err
+    assert err[0].endswith(f"(user {part.split('=')[1]})")
+
+
+def test_a_collector_may_return_lists_from_a_generator(capsys):
+    code, out, err = run_in_process(capsys, *QUICK, "--part", "collector=tests.author_parts:ListCollector",
+                                    "--order", "collector,batching")
+    assert code == 0, err
+    assert "verdict: all parts pass." in out
