@@ -372,6 +372,9 @@ def build_parser() -> ArgumentParser:
                    help="use your own implementation of a part (repeatable); see agents/reference.py for the "
                         "signatures")
     p.add_argument("--inject", metavar="BUG", help="insert a known-broken project part; --inject list lists them")
+    p.add_argument("--exercise", type=part_assignment, metavar="PART=module:function",
+                   help="check your solution of an exercise (docs/exercises/<part>.py): its contract, then the part "
+                        "alone in the reference on every seed")
     p.add_argument("--batch-size", type=int, default=5000, metavar="STEPS", help="env steps per batch (default: 5000)")
     p.add_argument("--num-envs", type=int, default=25, metavar="N", help="sub-environments (default: 25)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
@@ -418,13 +421,22 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     if not isinstance(action_space, gym.spaces.Discrete):
         raise UsageError(f"{args.env_id}: action space {action_space} is not supported by the bisect; its reference "
                          f"is the essay's categorical policy, for Discrete action spaces")
+    if args.exercise is not None and (user_parts or args.inject is not None or args.one_at_a_time
+                                      or args.order != PART_NAMES):
+        raise UsageError("--exercise checks one part alone: it cannot be combined with --part, --inject, --order "
+                         "or --one-at-a-time")
     for spec in user_parts.values():
         load_factory(spec)  # fails now, on one line, rather than in every worker
     settings = Settings(env_id=args.env_id, epochs=args.epochs, goal=args.goal, batch_size=args.batch_size,
                         num_envs=args.num_envs, checks=checks_from_args(args))
+    workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
+    if args.exercise is not None:
+        from experiments import exercises
+
+        part, spec = args.exercise
+        return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=pool)
     candidates = candidate_sources(user_parts, args.inject)
     plan = plan_checks(args.order, candidates, args.one_at_a_time)
-    workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
     mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
     print(f"bisect on {settings.env_id}: {mode}; pass = {settings.window}-epoch average >= {settings.goal:g} within "
           f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
