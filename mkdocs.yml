@@ -73,6 +73,7 @@ nav:
       - Performance: performance.md
   - Debugging:
       - Debugging by elimination: debugging.md
+      - Exercises: exercises.md
   - The code:
       - How it is built: how-it-is-built.md
       - API reference: api.md

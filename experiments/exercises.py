@@ -21,6 +21,8 @@ from typing import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
+from experiments import bisect
+
 ORDER = ("returns", "batching", "loss", "placeholders", "optimizer", "policy", "collector")
 """The exercises, easiest first (the order of the docs page)."""
 
@@ -360,10 +362,16 @@ def check_contract(part: str, fn: Callable) -> Report:
     return report
 
 
+class _Printer(bisect.Printer):
+    """The bisect's progress line of a check, without the bisect's check numbers."""
+
+    def start(self, index: int, total: int, check, seeds) -> None:
+        super().start(index, total, check, seeds)
+        self._head = f"learning: {check.label:<20}"
+
+
 def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool=None) -> int:
     """The exercise command: contract checks, then the learning check; prints the report, returns the code."""
-    from experiments import bisect
-
     fn = bisect.load_factory(spec)
     print(f"exercise {part} ({spec})", file=stream)
     try:
@@ -377,19 +385,19 @@ def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stre
         print(f"contract: ok    {name}", file=stream)
     print(f"learning: your {part} alone in the reference; pass = {settings.window}-epoch average >= "
           f"{settings.goal:g} within {settings.epochs} epochs on seeds {','.join(map(str, seeds))}", file=stream)
-    check = bisect.Check(f"+ {part} (yours)", (part,), ((part, bisect.Source("user", spec)),))
+    check = bisect.Check(f"your {part}", (part,), ((part, bisect.Source("user", spec)),))
     reference_check = bisect.Check("reference alone", (), ())
     own_pool = pool is None
     pool = bisect.make_pool(workers) if own_pool else pool
     try:
         (result,) = bisect.run_checks([check], settings, seeds, pool, stop_at_first_failure=True,
-                                      printer=bisect.Printer(stream), workers=workers)
+                                      printer=_Printer(stream), workers=workers)
         if result.passed:
             print(f"\nverdict: PASS. Your {part} honours its contract and the reference learns with it on every "
                   f"seed.", file=stream)
             return EXIT_PASS
         (alone,) = bisect.run_checks([reference_check], settings, seeds, pool, stop_at_first_failure=True,
-                                     printer=bisect.Printer(stream), workers=workers)
+                                     printer=_Printer(stream), workers=workers)
     except bisect.BrokenPart as exc:
         print(f"learning: FAIL: {exc}", file=stream)
         return EXIT_FAIL
