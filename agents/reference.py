@@ -41,6 +41,8 @@ import gymnasium as gym
 import numpy as np
 
 from blocs import checks
+from blocs.config import Config
+from blocs.criterion import Criterion
 from blocs.tf1 import tf, tf1
 
 PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
@@ -221,30 +223,46 @@ class Parts:
     batching: Callable = batching
 
 
+ALGORITHM = {"reward_to_go": True, "activation": "tanh", "normalize_obs": False, "baseline": "none",
+             "normalize_advantages": False}
+"""The Config values that are the reference's algorithm: it has no part for any other."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Settings:
-    """The integration test. The defaults are the essay's: CartPole-v0, 200 within 50 epochs of 5000 steps."""
+    """The integration test: what the reference takes from a :class:`blocs.config.Config`, and the pass
+    criterion. ``experiments.bisect`` builds it from a preset and the preset's learning target."""
 
-    env_id: str = "CartPole-v0"
+    env_id: str
     """gymnasium id, or ``package.module:EnvName-v0`` to import a module first."""
-    epochs: int = 50
+    epochs: int
     """Epoch budget of the criterion."""
-    goal: float = 195.0
-    """The moving average of the batch mean return must reach this."""
-    window: int = 5
-    """Epochs in the moving average."""
-    batch_size: int = 5000
+    criterion: Criterion
+    """The moving average of the batch mean return over ``criterion.window`` epochs must reach its goal."""
+    batch_size: int
     """Minimum env steps per batch (complete trajectories)."""
-    num_envs: int = 25
+    num_envs: int
     """Sub-environments of the vector env."""
-    hidden_sizes: tuple = (64,)
+    hidden_sizes: tuple
     """Hidden layers of the policy MLP."""
-    lr: float = 1e-2
+    lr: float
     """Adam learning rate."""
-    gamma: float = 1.0
+    gamma: float
     """Discount of the reward-to-go (1: undiscounted, as in the essay)."""
     checks: bool = True
     """Check every part's outputs each epoch (shapes, dtypes, mask, finiteness) with blocs.checks."""
+
+    @classmethod
+    def from_config(cls, config: Config, criterion: Criterion) -> "Settings":
+        """The reference's settings from ``config`` (``check_numerics`` gives ``checks``)."""
+        return cls(**{name: getattr(config, name) for name in config_fields()}, criterion=criterion,
+                   checks=config.check_numerics)
+
+
+def config_fields() -> tuple[str, ...]:
+    """The Config fields the reference takes (the Settings fields that are Config fields)."""
+    names = {f.name for f in dataclasses.fields(Config)}
+    return tuple(f.name for f in dataclasses.fields(Settings) if f.name in names)
 
 
 @dataclasses.dataclass
@@ -361,10 +379,11 @@ def train(parts: Parts, settings: Settings, seed: int,
             history.append(float(np.mean(episodes)) if episodes else float("nan"))
             if on_epoch is not None:
                 on_epoch(epoch, history[-1])
-            if len(history) >= settings.window:
-                average = float(np.mean(history[-settings.window:]))
+            window = settings.criterion.window
+            if len(history) >= window:
+                average = float(np.mean(history[-window:]))
                 best = max(best, average) if np.isfinite(average) else best
-                if average >= settings.goal:
+                if average >= settings.criterion.goal:
                     return Result(seed, True, epoch, average, history, time.perf_counter() - start)
     finally:
         session.close()

@@ -10,6 +10,8 @@ from blocs.errors import ConfigError
 
 ACTIVATIONS = ("tanh", "relu", "elu", "sigmoid", "identity")
 BASELINES = ("none", "mean", "optimal", "value")
+SEED_LIMIT = 2 ** 63
+"""Seeds are below this: the graph and the action sampling take them as int64."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,7 +29,7 @@ class Config:
     num_envs: int = 25
     """Number of sub-environments of the vector env that collects a batch; >= 1."""
     seed: int = 0
-    """Seed of the graph, the env resets and the action sampling; >= 0."""
+    """Seed of the graph, the env resets and the action sampling; >= 0 and < 2**63 (an int64)."""
     lr: float = 1e-2
     """Adam learning rate; > 0."""
     gamma: float = 1.0
@@ -57,7 +59,7 @@ class Config:
     histogram_every: int = 10
     """Write the histogram summaries every this many epochs (and on the last); >= 1."""
     check_numerics: bool = True
-    """Graph-side NaN/Inf checks on the loss and Python-side shape/dtype assertions; off for speed."""
+    """Graph-side NaN/Inf checks on the loss and Python-side shape/dtype assertions; off for speed (REINFORCE_BLOCS_CHECKS=0 in the environment also turns them off)."""
     tf_threads: int = 1
     """Threads of the TF session's large ops (ops themselves run in the caller's thread); 1 gives bit-exact CPU determinism; >= 1."""
     checkpoint_every: int = 1
@@ -76,7 +78,7 @@ class Config:
         _require(self, "epochs", self.epochs >= 1, ">= 1")
         _require(self, "batch_size", self.batch_size >= 1, ">= 1")
         _require(self, "num_envs", self.num_envs >= 1, ">= 1")
-        _require(self, "seed", self.seed >= 0, ">= 0")
+        _require(self, "seed", 0 <= self.seed < SEED_LIMIT, ">= 0 and < 2**63 (an int64)")
         _require(self, "lr", math.isfinite(self.lr) and self.lr > 0, "> 0 and finite")
         _require(self, "gamma", 0 < self.gamma <= 1, "in (0, 1]")
         _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
@@ -144,7 +146,9 @@ class Config:
 
     def markdown_table(self) -> str:
         lines = ["| field | value | meaning |", "|---|---|---|"]
-        lines += [f"| {name} | `{value}` | {doc} |" for name, value, doc in self.describe()]
+        for name, value, doc in self.describe():
+            cell = doc.replace("|", "\\|")  # a '|' in a field's doc must not end the cell
+            lines.append(f"| {name} | `{value}` | {cell} |")
         return "\n".join(lines)
 
 

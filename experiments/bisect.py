@@ -23,12 +23,16 @@ import time
 from typing import Callable, NamedTuple, Sequence
 
 from blocs.errors import UsageError
-from experiments.cli import ArgumentParser, add_checks_argument, checks_from_args, int_list, run_main
+from blocs.config import SEED_LIMIT
+from blocs.criterion import WINDOW
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_main
 
 PROG = "python -m experiments.bisect"
 
 # The names are repeated from agents.reference so that --help and bad flags answer without importing TF.
 PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
+REFERENCE_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "hidden_sizes", "lr", "gamma")
+"""The Config fields the reference takes (``agents.reference.config_fields()``), plus ``check_numerics``."""
 
 EXIT_PASS, EXIT_SUSPECT, EXIT_REFERENCE_FAILS = 0, 1, 3  # bad usage: 2, from experiments.cli.run_main
 
@@ -295,8 +299,8 @@ def verdict(results: list[CheckResult], plan: list[Check], settings, one_at_a_ti
         failing = [o for o in reference.results if not o.passed]
         best = ", ".join(f"seed {o.seed}: best {o.best_average:.1f}" for o in failing)
         return EXIT_REFERENCE_FAILS, (
-            f"verdict: the reference alone fails the criterion (a {settings.window}-epoch average of "
-            f"{settings.goal:g} within {settings.epochs} epochs; {best}). The environment, the budget or the goal "
+            f"verdict: the reference alone fails the criterion (a {settings.criterion.window}-epoch average of "
+            f"{settings.criterion.goal:g} within {settings.epochs} epochs; {best}). The environment, the budget or the goal "
             f"is wrong, not the parts: nothing else was run.")
     failed = [r for r in results[1:] if not r.passed]
     if not failed:
@@ -353,13 +357,13 @@ def build_parser() -> ArgumentParser:
         "The essay's debugging procedure: run a plain reference REINFORCE as an integration test, then insert "
         "parts into it (cumulatively, or one at a time) until the test fails; the last part inserted is the "
         "suspect."))
-    p.add_argument("--env", dest="env_id", default="CartPole-v0", metavar="ID",
-                   help="gymnasium id, or package.module:EnvName-v0 (default: CartPole-v0)")
     p.add_argument("--seeds", type=int_list, default=(0, 1, 2), metavar="0,1,2",
                    help="seeds; every one must pass (default: 0,1,2)")
-    p.add_argument("--epochs", type=int, default=50, metavar="N", help="epoch budget of the criterion (default: 50)")
-    p.add_argument("--goal", type=float, default=195.0, metavar="R",
-                   help="the 5-epoch moving average of the batch mean return must reach this (default: 195)")
+    p.add_argument("--goal", type=float, metavar="R",
+                   help="the moving average of the batch mean return must reach this (default: the preset's "
+                        "learning target, 195 for essay-cartpole)")
+    p.add_argument("--window", type=int, metavar="N",
+                   help=f"epochs in the moving average (default: the preset's target's, {WINDOW})")
     p.add_argument("--order", type=name_list, default=PART_NAMES, metavar="PARTS",
                    help=f"parts to insert, in order (default: {','.join(PART_NAMES)})")
     p.add_argument("--one-at-a-time", action="store_true",
@@ -368,12 +372,39 @@ def build_parser() -> ArgumentParser:
                    help="use your own implementation of a part (repeatable); see agents/reference.py for the "
                         "signatures")
     p.add_argument("--inject", metavar="BUG", help="insert a known-broken project part; --inject list lists them")
-    p.add_argument("--batch-size", type=int, default=5000, metavar="STEPS", help="env steps per batch (default: 5000)")
-    p.add_argument("--num-envs", type=int, default=25, metavar="N", help="sub-environments (default: 25)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="parallel processes (default: the number of seeds, at most the number of CPUs)")
-    add_checks_argument(p)
+    add_config_arguments(p, only=REFERENCE_FIELDS + ("check_numerics",))
     return p
+
+
+def settings_from_args(args):
+    """The reference's settings: the ``--config`` preset with the flags given, and its target's criterion
+    (``--goal``, ``--window`` override it); UsageError if the preset is not the reference's algorithm."""
+    from agents.reference import ALGORITHM, Settings
+    from blocs.criterion import Criterion
+    from experiments.configs import TARGETS
+
+    config = config_from_args(args)
+    other = [f"{name}={getattr(config, name)!r}" for name, value in ALGORITHM.items() if getattr(config, name) != value]
+    if other:
+        raise UsageError(f"preset {args.config!r} has {', '.join(other)}, which the reference (plain REINFORCE with "
+                         f"reward-to-go, a tanh MLP, no baseline) has no part for; choose another --config")
+    target = TARGETS[args.config].criterion
+    goal = target.goal if args.goal is None else args.goal
+    window = target.window if args.window is None else args.window
+    if not math.isfinite(goal):
+        raise UsageError(f"invalid --goal {goal}: must be finite")
+    if window < 1:
+        raise UsageError(f"invalid --window {window}: must be >= 1")
+    if config.epochs < window:
+        raise UsageError(f"invalid --epochs {config.epochs}: must be >= {window} (the criterion's window)")
+    return Settings.from_config(config, Criterion(goal, window))
+
+
+def default_settings():
+    """The settings of ``python -m experiments.bisect`` without flags (the essay-cartpole preset)."""
+    return settings_from_args(build_parser().parse_args([]))
 
 
 def main(argv: list[str] | None = None, pool: futures.Executor | None = None, cache: dict | None = None) -> int:
@@ -387,18 +418,12 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     if args.inject is not None and args.inject not in BUGS:
         raise UsageError(f"unknown bug {args.inject!r}; choose one of {', '.join(BUGS)} (or list)")
     seeds = tuple(args.seeds)
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise UsageError(f"--seeds: expected distinct seeds >= 0, got {','.join(map(str, seeds)) or 'none'}")
-    from agents.reference import Settings
-
-    window = Settings.window
-    for flag, value, ok, allowed in (("--epochs", args.epochs, args.epochs >= window, f">= {window}"),
-                                     ("--goal", args.goal, math.isfinite(args.goal), "finite"),
-                                     ("--batch-size", args.batch_size, args.batch_size >= 1, ">= 1"),
-                                     ("--num-envs", args.num_envs, args.num_envs >= 1, ">= 1"),
-                                     ("--workers", args.workers, args.workers is None or args.workers >= 1, ">= 1")):
-        if not ok:
-            raise UsageError(f"invalid {flag} {value}: must be {allowed}")
+    if not seeds or min(seeds) < 0 or max(seeds) >= SEED_LIMIT or len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds: expected distinct seeds >= 0 and < 2**63, "
+                         f"got {','.join(map(str, seeds)) or 'none'}")
+    settings = settings_from_args(args)
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"invalid --workers {args.workers}: must be >= 1")
     user_parts = dict(args.part)
     if len(user_parts) != len(args.part):
         raise UsageError("--part: a part is given twice")
@@ -408,21 +433,19 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
 
     import gymnasium as gym
 
-    env = make_vector_env(args.env_id, 1)  # an unknown id or an unsupported space is a usage error, now
+    env = make_vector_env(settings.env_id, 1)  # an unknown id or an unsupported space is a usage error, now
     action_space = env.single_action_space
     env.close()
     if not isinstance(action_space, gym.spaces.Discrete):
-        raise UsageError(f"{args.env_id}: action space {action_space} is not supported by the bisect; its reference "
+        raise UsageError(f"{settings.env_id}: action space {action_space} is not supported by the bisect; its reference "
                          f"is the essay's categorical policy, for Discrete action spaces")
     for spec in user_parts.values():
         load_factory(spec)  # fails now, on one line, rather than in every worker
-    settings = Settings(env_id=args.env_id, epochs=args.epochs, goal=args.goal, batch_size=args.batch_size,
-                        num_envs=args.num_envs, checks=checks_from_args(args))
     candidates = candidate_sources(user_parts, args.inject)
     plan = plan_checks(args.order, candidates, args.one_at_a_time)
     workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
     mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
-    print(f"bisect on {settings.env_id}: {mode}; pass = {settings.window}-epoch average >= {settings.goal:g} within "
+    print(f"bisect on {settings.env_id}: {mode}; pass = {settings.criterion.describe()} within "
           f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
     code, _ = bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=pool,
                      cache=cache)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from typing import Callable
@@ -32,12 +33,13 @@ def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = N
 
 
 def int_list(text: str) -> tuple[int, ...]:
-    """``"32,32"`` -> ``(32, 32)`` for argparse."""
+    """``"32,32"`` -> ``(32, 32)`` for argparse; ``""`` -> ``()``; an empty element (``"64,"``) is refused."""
+    if not text.strip():
+        return ()
     try:
-        values = tuple(int(part) for part in text.split(",") if part.strip())
+        return tuple(int(part) for part in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers such as 32,32, got {text!r}") from None
-    return values
 
 
 def display_path(path: str) -> str:
@@ -52,89 +54,155 @@ def folder_name(text: str) -> str:
     return text
 
 
-def add_config_arguments(p: argparse.ArgumentParser, exclude: tuple[str, ...] = ()) -> None:
-    """The flags every experiment command shares: a preset, then overrides of its fields.
+# --- the config flags, generated from the Config fields and their docstrings ---------------------------------
 
-    ``exclude`` names config fields (argparse dests) a command sets in its own way.
+ALIASES = {
+    "env_id": ("--env",),
+    "hidden_sizes": ("--hidden",),
+    "value_hidden_sizes": ("--value-hidden",),
+}
+"""Documented flag spellings of valued fields, shown first, beside the generated ``--field-name``."""
+
+BOOL_ALIASES = {
+    "reward_to_go": ((), ("--full-return",)),
+    "baseline_leave_one_out": (("--leave-one-out",), ()),
+    "check_numerics": ((), ("--no-checks",)),
+}
+"""Documented spellings of boolean fields: (flags that set it True, flags that set it False)."""
+
+METAVARS = {"env_id": "ID", "seed": "S", "batch_size": "STEPS", "hidden_sizes": "32,32", "value_hidden_sizes": "64"}
+_TYPE_METAVARS = {"int": "N", "float": "X", "str": "NAME", "tuple[int, ...]": "N,N"}
+
+CONFIG_FIELDS = "config_fields"
+"""Namespace attribute listing the Config fields a parser has flags for (set by :func:`add_config_arguments`)."""
+
+
+def _bool_text(text: str) -> bool:
+    lowered = text.strip().lower()
+    if lowered not in ("true", "false", "1", "0", "yes", "no"):
+        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+    return lowered in ("true", "1", "yes")
+
+
+def _int_text(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+
+
+def _float_text(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid float value: {text!r}") from None
+
+
+VALUE_PARSERS = {"str": str, "int": _int_text, "float": _float_text, "bool": _bool_text,
+                 "tuple[int, ...]": int_list}
+"""Config field type -> the parser of its text: the flags' and the sweep grid's (ArgumentTypeError if bad)."""
+
+
+def config_field(name: str) -> dataclasses.Field:
+    from blocs.config import Config
+
+    return {f.name: f for f in dataclasses.fields(Config)}[name]
+
+
+def parse_field_value(name: str, text: str):
+    """The value of config field ``name`` written as ``text``, exactly as its flag reads it."""
+    return VALUE_PARSERS[config_field(name).type](text)
+
+
+def flag_spellings(name: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(flags that give field ``name`` a value or set it True, flags that set it False)."""
+    generated = "--" + name.replace("_", "-")
+    if config_field(name).type == "bool":
+        on, off = BOOL_ALIASES.get(name, ((), ()))
+        return (generated, *on), ("--no-" + generated[2:], *off)
+    return (*ALIASES.get(name, ()), generated), ()
+
+
+def help_text(name: str) -> str:
+    """The field's docstring, as argparse help (``%`` escaped, reST literals unquoted)."""
+    from blocs.config import FIELD_DOCS
+
+    return FIELD_DOCS[name].replace("``", "").replace("%", "%%")
+
+
+class _BoolFlag(argparse.Action):
+    """``--x`` / ``--no-x`` (and documented aliases) for a boolean field; None when neither is given."""
+
+    def __init__(self, option_strings, dest, true_flags=(), **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=None, **kwargs)
+        self.true_flags = tuple(true_flags)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, option_string in self.true_flags)
+
+
+def add_config_arguments(p: argparse.ArgumentParser, exclude: tuple[str, ...] = (),
+                         only: tuple[str, ...] | None = None, preset: bool = True) -> list[str]:
+    """``--config NAME`` (a preset), then one flag per Config field, generated from the field's type and
+    docstring; a flag given overrides the preset's value. Returns the fields that got a flag.
+
+    ``exclude`` names fields a command sets in its own way; ``only`` restricts the flags to some fields (for
+    a command that can honour only those). Every flag's value goes through :data:`VALUE_PARSERS`.
     """
+    from blocs.config import field_names
     from experiments.configs import PRESETS
 
-    p.add_argument("--config", default="essay-cartpole", metavar="NAME",
-                   help=f"preset to start from: {', '.join(sorted(PRESETS))} (default: essay-cartpole)")
-    flags = (
-        ("--env", dict(dest="env_id", metavar="ID",
-                       help="gymnasium env id, or package.module:EnvName-v0 to import your module first")),
-        ("--epochs", dict(dest="epochs", type=int, metavar="N",
-                          help="number of epochs (one batch, one update each)")),
-        ("--batch-size", dict(dest="batch_size", type=int, metavar="STEPS",
-                              help="minimum env steps per batch; complete trajectories only, so batches may "
-                                   "overshoot")),
-        ("--num-envs", dict(dest="num_envs", type=int, metavar="N", help="sub-environments of the vector env")),
-        ("--seed", dict(dest="seed", type=int, metavar="S", help="seed of graph, env and sampling")),
-        ("--lr", dict(dest="lr", type=float, metavar="X", help="Adam learning rate")),
-        ("--gamma", dict(dest="gamma", type=float, metavar="X", help="discount factor in (0, 1]")),
-        ("--hidden", dict(dest="hidden_sizes", type=int_list, metavar="32,32",
-                          help="hidden layer sizes of the policy MLP, comma-separated")),
-        ("--full-return", dict(dest="reward_to_go", action="store_false", default=None,
-                               help="weight every step by the full trajectory return instead of the reward-to-go")),
-        *estimator_flags(),
-    )
-    for flag, kwargs in flags:
-        if kwargs["dest"] not in exclude:
-            p.add_argument(flag, **kwargs)
-    if "check_numerics" not in exclude:
-        add_checks_argument(p)
+    if preset:
+        p.add_argument("--config", default="essay-cartpole", metavar="NAME",
+                       help=f"preset to start from: {', '.join(sorted(PRESETS))} (default: essay-cartpole)")
+    group = p.add_argument_group("config fields", "each flag sets one field of the --config preset (not given: "
+                                                  "the preset's value)")
+    names = [n for n in field_names() if n not in exclude and (only is None or n in only)]
+    for name in names:
+        on, off = flag_spellings(name)
+        kind = config_field(name).type
+        if kind == "bool":
+            doc = help_text(name)
+            documented = BOOL_ALIASES.get(name, ((), ()))
+            spellings = (*documented[0], *documented[1], *on, *off)  # the documented ones first, as in usage
+            group.add_argument(*dict.fromkeys(spellings), dest=name, action=_BoolFlag, true_flags=on,
+                               help=f"{doc} On: {', '.join(on)}; off: {', '.join(off)}.")
+        else:
+            group.add_argument(*on, dest=name, type=VALUE_PARSERS[kind], default=None,
+                               metavar=METAVARS.get(name, _TYPE_METAVARS[kind]), help=help_text(name))
+    p.set_defaults(**{CONFIG_FIELDS: tuple(names)})
+    return names
 
 
 def add_checks_argument(p: argparse.ArgumentParser) -> None:
-    """``--no-checks``: turn off the assertions between blocs (see :mod:`blocs.checks`)."""
-    from blocs.checks import ENV_VAR
-
-    p.add_argument("--no-checks", dest="checks", action="store_false", default=True,
-                   help=f"turn off the shape/dtype/mask/NaN assertions between blocs, for speed "
-                        f"(also {ENV_VAR}=0 in the environment)")
+    """The check_numerics flags alone (``--no-checks``...), for a command without the other config flags."""
+    add_config_arguments(p, only=("check_numerics",), preset=False)
 
 
 def checks_from_args(args: argparse.Namespace) -> bool:
     """Whether checks run: not turned off by ``--no-checks`` nor by the environment variable."""
     from blocs.checks import active
 
-    return active(getattr(args, "checks", True))
+    requested = getattr(args, "check_numerics", None)
+    return active(True if requested is None else requested)
 
 
-def estimator_flags() -> tuple:
-    """Baseline, normalisation and value-fit flags, as (flag, argparse keywords) pairs."""
-    from blocs.config import BASELINES
-
-    return (
-        ("--baseline", dict(dest="baseline", choices=BASELINES, metavar="NAME",
-                            help="subtracted from the weights: none (default), mean (batch average), optimal "
-                                 "(per parameter component, in the graph) or value (a learned V(s_t))")),
-        ("--leave-one-out", dict(dest="baseline_leave_one_out", action="store_true", default=None,
-                                 help="mean/optimal: each trajectory's baseline from the other trajectories only "
-                                      "(unbiased)")),
-        ("--normalize-advantages", dict(dest="normalize_advantages", action="store_true", default=None,
-                                        help="rescale the weights to zero mean and unit std over the batch's real "
-                                             "steps")),
-        ("--value-hidden", dict(dest="value_hidden_sizes", type=int_list, metavar="64",
-                                help="hidden layer sizes of the value MLP (baseline value), comma-separated")),
-        ("--value-lr", dict(dest="value_lr", type=float, metavar="X", help="Adam learning rate of the value fit")),
-        ("--value-iters", dict(dest="value_iters", type=int, metavar="N",
-                               help="full-batch Adam steps of the value fit per epoch")),
-    )
-
-
-CONFIG_FLAG_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "seed", "lr", "gamma", "hidden_sizes",
-                      "reward_to_go", "baseline", "baseline_leave_one_out", "normalize_advantages",
-                      "value_hidden_sizes", "value_lr", "value_iters")
-"""Config fields set by :func:`add_config_arguments` (argparse dest = field name)."""
+def config_overrides(args: argparse.Namespace) -> dict:
+    """The config fields given on the command line: field -> value."""
+    return {name: getattr(args, name) for name in getattr(args, CONFIG_FIELDS, ())
+            if getattr(args, name, None) is not None}
 
 
 def config_from_args(args: argparse.Namespace):
     """The preset named by ``--config`` with every given flag applied; validated (ConfigError otherwise)."""
     from experiments.configs import get_preset
 
-    overrides = {key: getattr(args, key) for key in CONFIG_FLAG_FIELDS if getattr(args, key, None) is not None}
+    return config_from_run(get_preset(args.config), args)
+
+
+def config_from_run(config, args: argparse.Namespace):
+    """``config`` (a preset, or a run's saved config) with the flags given; validated (ConfigError otherwise)."""
+    overrides = config_overrides(args)
     if not checks_from_args(args):
         overrides["check_numerics"] = False
-    return get_preset(args.config).replace(**overrides)
+    return config.replace(**overrides)

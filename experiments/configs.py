@@ -6,6 +6,7 @@ import dataclasses
 import numpy as np
 
 from blocs.config import Config
+from blocs.criterion import WINDOW, Criterion
 from blocs.errors import UsageError
 
 PRESETS: dict[str, Config] = {
@@ -54,7 +55,11 @@ class Target:
 
     threshold: float
     max_env_steps: int | None = None
-    window: int = 5
+    window: int = WINDOW
+
+    @property
+    def criterion(self) -> Criterion:
+        return Criterion(self.threshold, self.window)
 
 
 TARGETS: dict[str, Target] = {
@@ -72,29 +77,20 @@ TARGETS.update({name: Target(195.0) for name, preset in PRESETS.items()
 
 def epoch_reaching(rows, target: Target):
     """First epoch (of ``progress.csv``-style rows) at which ``target`` is met, or None."""
-    epoch = first_epoch_reaching([row["return_mean"] for row in rows], target.threshold, target.window)
+    epoch = target.criterion.first_epoch([row["return_mean"] for row in rows])
     if epoch is None or (target.max_env_steps is not None and rows[epoch]["env_steps"] > target.max_env_steps):
         return None
     return epoch
 
 
-def first_epoch_reaching(returns, threshold: float, window: int = 5):
+def first_epoch_reaching(returns, threshold: float, window: int = WINDOW):
     """Last epoch of the first ``window`` epochs whose mean reaches ``threshold``, or None."""
-    returns = np.asarray(returns, dtype=np.float64)
-    if len(returns) < window:
-        return None
-    averages = np.convolve(returns, np.ones(window) / window, mode="valid")
-    hits = np.nonzero(averages >= threshold)[0]
-    return int(hits[0]) + window - 1 if len(hits) else None
+    return Criterion(threshold, window).first_epoch(returns)
 
 
-def moving_average(returns, window: int = 5) -> np.ndarray:
+def moving_average(returns, window: int = WINDOW) -> np.ndarray:
     """Trailing mean over up to ``window`` epochs (shorter at the start)."""
-    returns = np.asarray(returns, dtype=np.float64)
-    sums = np.cumsum(returns)
-    out = sums.copy()
-    out[window:] = sums[window:] - sums[:-window]
-    return out / np.minimum(np.arange(1, len(returns) + 1), window)
+    return Criterion(None, window).moving_average(returns)
 
 
 def get_preset(name: str) -> Config:

@@ -10,9 +10,10 @@ import dataclasses
 from typing import Sequence
 
 from blocs.config import Config
+from blocs.criterion import Criterion
 
-MOVING_AVERAGE_EPOCHS = 5
-"""Window of the final moving average, the same as the README's learning criterion."""
+FINAL_AVERAGE = Criterion()
+"""The final moving average is the learning criterion's (its window of epochs)."""
 
 FINAL_TAGS = ("final/return_moving_average", "final/return_average", "final/env_steps", "final/epochs")
 """Scalar tags written once at the end of a run, for the HParams table."""
@@ -47,8 +48,8 @@ def final_values(rows: Sequence[dict]) -> dict:
     """The ``FINAL_TAGS`` values of a run from its progress rows (empty if no epoch completed)."""
     if not rows:
         return {}
-    window = [row["return_mean"] for row in rows[-MOVING_AVERAGE_EPOCHS:]]
-    return {"final/return_moving_average": sum(window) / len(window),
+    returns = [row["return_mean"] for row in rows]
+    return {"final/return_moving_average": FINAL_AVERAGE.final_average(returns),
             "final/return_average": rows[-1]["return_mean"],
             "final/env_steps": rows[-1]["env_steps"], "final/epochs": len(rows)}
 

@@ -11,9 +11,12 @@ import importlib.util
 import os
 import sys
 
-from experiments.cli import ArgumentParser, display_path, run_main
+from blocs.config import SEED_LIMIT
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_run, display_path, run_main
 
 PROG = "python -m experiments.play"
+PLAY_FIELDS = ("check_numerics", "tf_threads")
+"""The config fields play may change: the others shape the graph or the training, fixed by the checkpoint."""
 
 RECORD_FORMATS = (".gif", ".mp4")
 DEFAULT_FPS = 30
@@ -40,6 +43,7 @@ def build_parser() -> ArgumentParser:
                    help="write the rendered frames to a GIF, or an MP4 (needs moviepy: the 'video' extra)")
     p.add_argument("--scale", type=float, default=0.5, metavar="X",
                    help="size of the recorded frames relative to the env's (default 0.5)")
+    add_config_arguments(p, only=PLAY_FIELDS, preset=False)
     return p
 
 
@@ -79,8 +83,8 @@ def check_args(args) -> None:
 
     if args.episodes < 1:
         raise UsageError(f"--episodes {args.episodes}: must be >= 1")
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    if args.seed < 0 or args.seed + args.episodes > SEED_LIMIT:
+        raise UsageError(f"--seed {args.seed}: must be >= 0, and S+i of every episode i below 2**63 (an int64)")
     if not 0 < args.scale <= 4:
         raise UsageError(f"--scale {args.scale}: must be in (0, 4]")
     if args.render == "human":
@@ -190,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     from experiments import runs
     from experiments.play_env import ChildProcessEnv, InProcessEnv
 
-    config = runs.read_config(args.run_dir)  # missing folder / config.json, corrupt or incomplete config
+    config = config_from_run(runs.read_config(args.run_dir), args)  # a missing or bad config.json: UsageError
     check_args(args)
     if args.record:
         check_record_path(args.record)

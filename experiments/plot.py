@@ -29,6 +29,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from blocs.criterion import WINDOW, Criterion
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, display_path, run_main
 
@@ -38,7 +39,6 @@ CONFIG_FILE = "config.json"
 GRID_POINTS = 200
 MIN_SEED_FRACTION = 0.5
 """A variant's curve is drawn where at least this fraction of its seeds have data."""
-WINDOW = 5
 CONFIDENCE = 0.95
 FIGURE_INCHES = (8.0, 5.0)
 DPI = 100
@@ -96,12 +96,7 @@ def mean_and_ci(values: np.ndarray, confidence: float = CONFIDENCE):
 
 def first_epoch_reaching(values: Sequence[float], goal: float, window: int = WINDOW) -> int | None:
     """Index of the last epoch of the first full ``window`` whose average reaches ``goal``, or None."""
-    values = np.asarray(values, dtype=float)
-    if len(values) < window:
-        return None
-    averages = np.convolve(values, np.ones(window) / window, mode="valid")
-    hits = np.nonzero(averages >= goal)[0]
-    return int(hits[0]) + window - 1 if len(hits) else None
+    return Criterion(goal, window).first_epoch(values)
 
 
 def interpolate(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:

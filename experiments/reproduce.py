@@ -84,10 +84,10 @@ def read_progress(run_dir: str) -> list[dict]:
 
 
 def summarize(preset: str, runs: list[dict]) -> dict:
-    from experiments.configs import PRESETS, TARGETS, epoch_reaching, moving_average
+    from experiments.configs import PRESETS, TARGETS, epoch_reaching
 
     target = TARGETS[preset]
-    finals = [moving_average([r["return_mean"] for r in run["rows"]], target.window)[-1] for run in runs]
+    finals = [target.criterion.moving_average([r["return_mean"] for r in run["rows"]])[-1] for run in runs]
     reached = [epoch_reaching(run["rows"], target) for run in runs]
     return {
         "preset": preset, "env_id": PRESETS[preset].env_id, "target": target,
@@ -148,7 +148,7 @@ def plot_curves(preset: str, runs: list[dict], path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from experiments.configs import PRESETS, TARGETS, moving_average
+    from experiments.configs import PRESETS, TARGETS
 
     target = TARGETS[preset]
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
@@ -156,7 +156,7 @@ def plot_curves(preset: str, runs: list[dict], path: str) -> None:
         steps = np.array([r["env_steps"] for r in run["rows"]])
         returns = np.array([r["return_mean"] for r in run["rows"]])
         line, = ax.plot(steps, returns, alpha=0.3, linewidth=0.8)
-        ax.plot(steps, moving_average(returns, target.window), color=line.get_color(), linewidth=1.6,
+        ax.plot(steps, target.criterion.moving_average(returns), color=line.get_color(), linewidth=1.6,
                 label=f"seed {run['seed']} ({target.window}-epoch average)")
     ax.axhline(target.threshold, color="black", linestyle="--", linewidth=1, label=f"target {target.threshold:g}")
     ax.set_xlabel("env steps")

@@ -20,7 +20,8 @@ import sys
 import time
 import traceback
 
-from blocs.config import Config
+from blocs.config import SEED_LIMIT, Config
+from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
     run_main
@@ -31,9 +32,10 @@ CONSOLE_FILE = "console.log"
 """Each run's console table and any error, in its run folder (runs of a sweep do not print to the terminal)."""
 NO_GRID_VARIANT = "base"
 """Variant folder name of a sweep without ``--grid``."""
-FLAG_ALIASES = {"env": "env_id", "hidden": "hidden_sizes"}
-"""``--grid`` accepts the config field names and these flag spellings."""
 NOT_IN_GRID = ("name", "seed")
+"""Set by ``--name`` and ``--seeds`` instead."""
+LIST_VALUES = ";"
+"""Separates the values of a list field in ``--grid`` (its elements are separated by commas, as on its flag)."""
 
 
 # --- what to run ---------------------------------------------------------------------------------------------
@@ -46,63 +48,83 @@ def parse_seeds(text: str) -> tuple[int, ...]:
                 continue
             first, _, last = part.partition("-")
             low, high = int(first), int(last) if last else int(first)
-            if low < 0 or high < low:
+            if low < 0 or high < low or high >= SEED_LIMIT:
                 raise ValueError
             seeds += [s for s in range(low, high + 1) if s not in seeds]
     except ValueError:
-        raise UsageError(f"--seeds {text!r}: expected seeds >= 0 such as 0-9 or 0,3,5-7") from None
+        raise UsageError(f"--seeds {text!r}: expected seeds >= 0 and < 2**63 such as 0-9 or 0,3,5-7") from None
     if not seeds:
         raise UsageError("--seeds is empty; give seeds such as 0-9")
     return tuple(seeds)
 
 
-def _parse_value(field: dataclasses.Field, text: str):
-    kind = field.type
-    if kind == "bool":
-        lowered = text.lower()
-        if lowered not in ("true", "false", "1", "0", "yes", "no"):
-            raise ValueError("expected true or false")
-        return lowered in ("true", "1", "yes")
-    if kind == "int":
-        return int(text)
-    if kind == "float":
-        return float(text)
-    if kind == "tuple[int, ...]":
-        return tuple(int(part) for part in text.split("x"))
-    return text
+def grid_keys() -> dict[str, str]:
+    """Every spelling ``--grid`` accepts -> the config field: the field's name and its flags' spellings (those
+    that take a value or set the field True)."""
+    from blocs.config import field_names
+    from experiments.cli import flag_spellings
+
+    keys = {}
+    for name in field_names():
+        keys[name] = name
+        for flag in flag_spellings(name)[0]:
+            keys[flag[2:]] = name
+    return keys
+
+
+def grid_texts(name: str, values: str) -> list[tuple[str, str]]:
+    """(folder text, flag text) of each value of a ``--grid`` item: values are separated by commas, or, for a
+    list field, by ``;`` (a value ``64,64`` is the list, as ``--hidden 64,64``). The older spelling of layer
+    sizes, ``64x64`` with commas between values (``32,64x64``), still reads as it did."""
+    if _is_list(name):
+        if LIST_VALUES not in values and "x" in values:  # the older spelling
+            return [(text, text.replace("x", ",")) for text in (v.strip() for v in values.split(",")) if text]
+        return [(text, text) for text in (v.strip() for v in values.split(LIST_VALUES)) if text]
+    return [(text, text) for text in (v.strip() for v in values.split(",")) if text]
+
+
+def _is_list(name: str) -> bool:
+    from experiments.cli import config_field
+
+    return config_field(name).type.startswith("tuple")
 
 
 def parse_grid(items: list[str]) -> list[tuple[str, list[tuple[str, object]]]]:
     """``["lr=0.01,0.02"]`` -> ``[("lr", [("0.01", 0.01), ("0.02", 0.02)])]``: field, then (text, value) pairs.
 
-    Layer sizes are written ``64x64`` (commas separate the values).
+    Each value is read by the parser of the field's flag (:func:`experiments.cli.parse_field_value`); the
+    values of a list field are separated by ``;`` (``hidden_sizes=32;64,64``).
     """
-    fields = {f.name: f for f in dataclasses.fields(Config)}
+    import argparse
+
+    from experiments.cli import parse_field_value
+
+    keys = grid_keys()
     grid: list[tuple[str, list[tuple[str, object]]]] = []
     for item in items:
         key, sep, values = item.partition("=")
         key = key.strip().lstrip("-")
-        name = FLAG_ALIASES.get(key, key.replace("-", "_"))
+        name = keys.get(key, keys.get(key.replace("-", "_"), key))
         if not sep or not key:
             raise UsageError(f"--grid {item!r}: expected key=value1,value2 such as lr=0.01,0.02")
         if name in NOT_IN_GRID:
             raise UsageError(f"--grid {item!r}: {name} cannot be swept"
                              + ("; give the seeds with --seeds" if name == "seed" else ""))
-        if name not in fields:
-            known = ", ".join(sorted(set(fields) - set(NOT_IN_GRID)))
+        if name not in keys.values():
+            known = ", ".join(sorted(set(keys.values()) - set(NOT_IN_GRID)))
             raise UsageError(f"--grid {item!r}: unknown config field {key!r}; known: {known}")
         if name in (g[0] for g in grid):
             raise UsageError(f"--grid {item!r}: {name} is given twice; list all its values in one --grid")
         parsed = []
-        for text in (v.strip() for v in values.split(",")):
-            if not text:
-                continue
+        for text, flag_text in grid_texts(name, values):
             if "/" in text or "\\" in text:
                 raise UsageError(f"--grid {item!r}: values become folder names and cannot contain '/'")
             try:
-                parsed.append((text, _parse_value(fields[name], text)))
-            except ValueError as exc:
-                raise UsageError(f"--grid {item!r}: bad value {text!r} for {name} ({exc})") from None
+                parsed.append((text, parse_field_value(name, flag_text)))
+            except argparse.ArgumentTypeError as exc:
+                hint = f"; separate the values of a list by ';', its elements by ',' ({name}='32;64,64')" \
+                    if _is_list(name) else ""
+                raise UsageError(f"--grid {item!r}: bad value {text!r} for {name} ({exc}){hint}") from None
         if not parsed:
             raise UsageError(f"--grid {item!r}: no values; give them as {key}=value1,value2")
         grid.append((name, parsed))
@@ -280,7 +302,7 @@ def describe(result: dict) -> str:
     text = f"{result['status']:<4} {result['key']}: {result['epochs']} epochs, {result['env_steps']} env steps"
     if result.get("return_moving_average") is not None:
         text += (f", last return {result['return_last']:.1f}, "
-                 f"last-5 average {result['return_moving_average']:.1f}")
+                 f"last-{WINDOW} average {result['return_moving_average']:.1f}")
     return text
 
 
@@ -402,11 +424,12 @@ def _ray_trial(config: dict, specs: list[RunSpec]) -> dict:
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Run a preset over many seeds and a grid of settings, locally "
                                               "or on Ray; each run gets its own run folder.")
-    add_config_arguments(p, exclude=("seed",))
+    add_config_arguments(p, exclude=NOT_IN_GRID)
     p.add_argument("--seeds", default="0-4", metavar="0-9", help="seeds to run, e.g. 0-9 or 0,3,5-7 (default 0-4)")
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
                    help="a config field and its values (repeat for more fields; every combination runs); "
-                        "layer sizes as 64x64, booleans as true,false")
+                        "values as their flags read them; a list field's values separated by ';' "
+                        "(hidden_sizes='32;64,64'), booleans as true,false")
     p.add_argument("--name", type=folder_name, metavar="SWEEP",
                    help="sweep folder under --logdir (default: preset name, date and time); never reused")
     p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")

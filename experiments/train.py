@@ -21,17 +21,9 @@ NUMERICS_EXIT = 3
 STOP_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 """Exit codes after a stop by signal: 128 + the signal number, as a shell reports it."""
 
-TRAIN_FLAG_FIELDS = ("checkpoint_every", "keep_checkpoints")
-"""Config fields set by flags of this command only (argparse dest = field name)."""
-
-
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Train REINFORCE (basic policy gradient) as a TF1 graph.")
     add_config_arguments(p)
-    p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, metavar="K",
-                   help="save the 'last' checkpoint every K epochs (default 1; always after the last one and at a stop)")
-    p.add_argument("--keep-checkpoints", dest="keep_checkpoints", type=int, metavar="N",
-                   help="how many 'last' and how many 'best' checkpoints to keep (default 2)")
     p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--run-name", type=folder_name, metavar="NAME",
                    help="run folder name (default: date-time and seed); never overwritten, a suffix is added")
@@ -95,8 +87,8 @@ def check_resume_flags(parser: ArgumentParser, args) -> None:
     for action in parser._actions:
         if action.dest in ("help", "resume", "epochs") or not action.option_strings:
             continue
-        if getattr(args, action.dest) != action.default:
-            given.append(action.option_strings[0])
+        if getattr(args, action.dest) != action.default:  # a boolean field's flags: all its spellings
+            given.append("/".join(action.option_strings) if action.nargs == 0 else action.option_strings[0])
     if given:
         raise UsageError(f"--resume continues a run with its own config.json; only --epochs TOTAL may be given "
                          f"with it, not {', '.join(given)}")
@@ -108,8 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.resume is not None:
         check_resume_flags(parser, args)
         return resume(args)
-    overrides = {key: getattr(args, key) for key in TRAIN_FLAG_FIELDS if getattr(args, key) is not None}
-    config = config_from_args(args).replace(**overrides)  # validates every field before anything is built
+    config = config_from_args(args)  # validates every field before anything is built
 
     from experiments import runs
 

@@ -352,7 +352,7 @@ def tensorboard_scalars(row: dict) -> dict:
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Measure the variance and bias of policy-gradient estimators on "
                                               "the same batches from a frozen policy.")
-    add_config_arguments(p, exclude=("epochs",))  # the lab trains for --train-epochs
+    add_config_arguments(p, exclude=("epochs", "name"))  # the lab trains for --train-epochs; its name is fixed
     p.add_argument("--train-epochs", type=int_list, default=DEFAULT_TRAIN_EPOCHS, metavar="K[,K...]",
                    help="epochs of training before freezing the policy; several values measure at each "
                         "(training continues between them); default: 0,10")

@@ -24,6 +24,7 @@ def result(passed, seed=0, epoch=20, best=196.0):
 
 def test_the_command_knows_the_references_parts():
     assert bisect.PART_NAMES == reference.PART_NAMES
+    assert bisect.REFERENCE_FIELDS == reference.config_fields()
     assert set(reference.PART_NAMES) == {f.name for f in dataclasses.fields(reference.Parts)}
 
 
@@ -48,7 +49,7 @@ def checked(plan, outcomes):
 
 
 def test_verdicts():
-    settings = reference.Settings()
+    settings = bisect.default_settings()
     candidates = bisect.candidate_sources({}, None)
     plan = bisect.plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=False)
     code, text = bisect.verdict(checked(plan, [[True, True]] * 4), plan, settings, False)
@@ -207,7 +208,7 @@ def test_bad_input_through_the_real_command_line():
 def run_bisect(pool, cache, order, one_at_a_time, inject=None):
     plan = bisect.plan_checks(order, bisect.candidate_sources({}, inject), one_at_a_time)
     stream = io.StringIO()
-    code, results = bisect.bisect(plan, reference.Settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
+    code, results = bisect.bisect(plan, bisect.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
                                   stream=stream, cache=cache)
     return code, results, stream.getvalue()
 

@@ -6,6 +6,8 @@ import pytest
 import tests.envs  # noqa: F401  (registers Counter-v0)
 from agents import injected_bugs, project_parts, reference
 from blocs import checks
+from blocs.config import Config
+from blocs.criterion import Criterion
 from blocs.tf1 import tf, tf1
 from tests.envs import reward_of
 
@@ -186,7 +188,7 @@ def test_every_bug_names_a_part_of_the_reference():
 
 
 def test_a_short_reference_run_reports_the_returns_counted_on_the_env():
-    settings = reference.Settings(epochs=5, goal=1e9, batch_size=200, num_envs=4)
+    settings = reference.Settings.from_config(Config(epochs=5, batch_size=200, num_envs=4), Criterion(1e9))
     result = reference.train(reference.Parts(), settings, seed=0)
     assert not result.passed and result.epoch is None and len(result.returns) == 5
     assert all(8 <= r <= 200 for r in result.returns)

@@ -78,7 +78,7 @@ def test_estimator_flags_reach_config_json(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (("--baseline", "median"), "argument --baseline: invalid choice: 'median'"),
+    (("--baseline", "median"), "invalid baseline='median': must be one of none, mean"),
     (("--leave-one-out",), "invalid baseline_leave_one_out=True: must be False unless baseline is mean or optimal"),
     (("--baseline", "value", "--value-lr", "0"), "invalid value_lr=0.0: must be > 0"),
     (("--baseline", "value", "--value-iters", "0"), "invalid value_iters=0: must be >= 1"),
