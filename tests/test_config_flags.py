@@ -165,3 +165,14 @@ def test_the_reference_takes_its_fields_from_config():
     assert set(reference.config_fields()) <= set(field_names())
     assert [f.name for f in dataclasses.fields(reference.Settings)
             if f.name not in reference.config_fields()] == ["criterion", "checks"]
+
+
+def test_the_training_page_documents_every_fields_flag():
+    import os
+
+    from tests.helpers import ROOT
+    with open(os.path.join(ROOT, "docs", "training.md"), encoding="utf-8") as f:
+        page = f.read()
+    for name in field_names():
+        spellings = [flag for group in cli.flag_spellings(name) for flag in group]
+        assert f"`{name}`" in page and any(f"`{flag}" in page or f"({flag}" in page for flag in spellings), name
