@@ -383,8 +383,8 @@ def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stre
         return EXIT_FAIL
     for name in report.passed:
         print(f"contract: ok    {name}", file=stream)
-    print(f"learning: your {part} alone in the reference; pass = {settings.window}-epoch average >= "
-          f"{settings.goal:g} within {settings.epochs} epochs on seeds {','.join(map(str, seeds))}", file=stream)
+    print(f"learning: your {part} alone in the reference; pass = {settings.criterion.describe()} within "
+          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}", file=stream)
     check = bisect.Check(f"your {part}", (part,), ((part, bisect.Source("user", spec)),))
     reference_check = bisect.Check("reference alone", (), ())
     own_pool = pool is None
