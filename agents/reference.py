@@ -23,8 +23,9 @@ batching        ``(trajectories, obs_dim) -> obj`` with numpy ``obs`` [N, T, D] 
                 int, ``rew`` [N, T] float and ``mask`` [N, T] float32 (1 on real steps, 0 on padding)
 ==============  ===================================================================================
 
-The pass criterion is the essay's integration test made robust: the 5-epoch moving average of the batch
-mean return reaches the goal (195 on CartPole-v0) within the epoch budget. The returns it is measured on
+The pass criterion is the essay's integration test made robust (:class:`blocs.criterion.Criterion`): the
+moving average of the batch mean return over a window of epochs (5 in the presets' targets) reaches the goal
+(195 on CartPole-v0) within the epoch budget. The returns it is measured on
 are counted by the harness on the environment itself (:class:`EpisodeReturns`), not by any part, so a broken
 collector or batching cannot fool it. Training stops as soon as the criterion holds.
 """

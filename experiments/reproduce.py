@@ -18,6 +18,8 @@ import time
 
 import numpy as np
 
+from blocs.config import SEED_LIMIT
+from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, display_path, int_list, run_main
 
@@ -121,8 +123,9 @@ def results_markdown(summaries: list[dict], machine: str, command: str, jobs: in
         "# Reproduction results", "",
         f"Written by `{command}` on {datetime.date.today().isoformat()}.", "",
         f"Machine: {machine}. Runs at a time: {jobs}.", "",
-        "Final MA is the moving average of the batch mean return over the last 5 epochs, as mean ± std over "
-        "the seeds. Reached lists, per seed, the first epoch whose 5-epoch moving average meets the target "
+        f"Final MA is the moving average of the batch mean return over the last {WINDOW} epochs, as mean ± std "
+        f"over the seeds. Reached lists, per seed, the first epoch whose {WINDOW}-epoch moving average meets the "
+        "target "
         "(– if never). Train s is the training wall-clock of one run (sampling, update, logging); wall s adds "
         "the process start, the TensorFlow import and the graph build. Both are means over the seeds.", "",
         "| preset | env | target | seeds | env steps | final MA (mean ± std) | reached (epoch per seed) "
@@ -172,8 +175,8 @@ def plot_curves(preset: str, runs: list[dict], path: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     presets = parse_presets(args.presets)
-    if not args.seeds or any(seed < 0 for seed in args.seeds):
-        raise UsageError(f"--seeds must be non-negative integers, got {args.seeds}")
+    if not args.seeds or any(not 0 <= seed < SEED_LIMIT for seed in args.seeds):
+        raise UsageError(f"--seeds must be integers >= 0 and < 2**63 (an int64), got {args.seeds}")
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
     if args.jobs < 1:
