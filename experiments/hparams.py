@@ -14,8 +14,10 @@ from blocs.config import Config
 MOVING_AVERAGE_EPOCHS = 5
 """Window of the final moving average, the same as the README's learning criterion."""
 
-FINAL_TAGS = ("final/return_moving_average", "final/return_average", "final/env_steps", "final/epochs")
-"""Scalar tags written once at the end of a run, for the HParams table."""
+FINAL_TAGS = ("final/return_moving_average", "final/return_average", "final/env_steps", "final/epochs",
+              "final/interrupted")
+"""Scalar tags written once at the end of a run, for the HParams table (``final/interrupted``: 1 when the
+run was stopped before its last epoch, 0 when it completed)."""
 
 
 def config_hparams(config: Config) -> dict:
@@ -34,12 +36,16 @@ def session_start(hparams: dict, trial_id: str | None = None) -> bytes:
 
 
 def session_end(status: str) -> bytes:
-    """``status``: success, failure or aborted (the proto has no aborted status: it is left unknown)."""
+    """``status``: success, failure or aborted.
+
+    The proto has no status for a stopped run: an aborted one is written as running (it is not over: it
+    can be continued with ``--resume``, whose end replaces it), and ``final/interrupted`` is 1.
+    """
     from tensorboard.plugins.hparams import api_pb2
     from tensorboard.plugins.hparams import summary as summary_v1
 
     code = {"success": api_pb2.STATUS_SUCCESS, "failure": api_pb2.STATUS_FAILURE,
-            "aborted": api_pb2.STATUS_UNKNOWN}[status]
+            "aborted": api_pb2.STATUS_RUNNING}[status]
     return summary_v1.session_end_pb(code).SerializeToString()
 
 
@@ -53,10 +59,12 @@ def final_values(rows: Sequence[dict]) -> dict:
             "final/env_steps": rows[-1]["env_steps"], "final/epochs": len(rows)}
 
 
-def final_metrics(rows: Sequence[dict]) -> list[bytes]:
-    """Serialized scalar Summaries of :func:`final_values`."""
+def final_metrics(rows: Sequence[dict], interrupted: bool = False) -> list[bytes]:
+    """Serialized scalar Summaries of :func:`final_values`, and ``final/interrupted``."""
     from tensorboard.compat.proto import summary_pb2
 
-    values = [summary_pb2.Summary.Value(tag=tag, simple_value=float(value))
-              for tag, value in final_values(rows).items()]
+    finals = final_values(rows)
+    if finals:
+        finals["final/interrupted"] = 1.0 if interrupted else 0.0
+    values = [summary_pb2.Summary.Value(tag=tag, simple_value=float(value)) for tag, value in finals.items()]
     return [summary_pb2.Summary(value=values).SerializeToString()] if values else []

@@ -92,6 +92,13 @@ def keep_progress_rows(run_dir: str, epochs: int) -> None:
         write_atomic(path, "".join(kept))
 
 
+def progress_numbers(run_dir: str) -> list[dict]:
+    """The ``return_mean`` and ``env_steps`` of every row of a run folder's ``progress.csv``, as numbers."""
+    with open(os.path.join(run_dir, PROGRESS_FILE), newline="", encoding="utf-8") as f:
+        return [{"return_mean": float(row["return_mean"]), "env_steps": int(float(row["env_steps"])),
+                 "epoch": int(row["epoch"])} for row in csv.DictReader(f)]
+
+
 class RunLock:
     """An exclusive lock on a run folder while it trains, so two processes never append to the same run.
 
@@ -148,7 +155,8 @@ def train_rows(agent, epochs: int | None = None) -> list[dict]:
 
 def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = True,
                     hparams: dict | None = None, trial_id: str | None = None, checkpoints=None,
-                    resumed: bool = False, should_stop=None) -> RunOutcome:
+                    resumed: bool = False, should_stop=None, command: str | None = None,
+                    provenance_extra: dict | None = None) -> RunOutcome:
     """One run of ``agent`` into the existing folder ``run_dir``, to ``agent.config.epochs``, with every file
     of the contract.
 
@@ -162,11 +170,17 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     metrics at the end, grouped in the HParams table under ``trial_id`` (unique per run; by default one
     derived from the values). Other exceptions (a NumericsError among them) propagate after the same
     clean-up; the agent is closed in every case.
+
+    Every call appends one session to the folder's ``run.json`` (:mod:`experiments.provenance`): ``command``
+    (default: this process's command line), where and from what code it ran, and how it ended;
+    ``provenance_extra`` adds keys to that session.
     """
     from agents.checkpoints import Checkpoints
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
+    from experiments import provenance
 
     config = agent.config
+    session = provenance.Session(run_dir, command, **(provenance_extra or {}))
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), config.checkpoint_every,
                                   config.keep_checkpoints)
@@ -179,11 +193,15 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
                ProgressCsv(os.path.join(run_dir, PROGRESS_FILE)), board]
     rows: list[dict] = []
     loggers.append(lambda row, summaries=(): rows.append(row))
+    earlier: list[dict] = []
     if hparams is not None:
         from experiments import hparams as hp
         board.writer.add_summary(hp.session_start(hparams, trial_id=trial_id))
+        if resumed:  # the final metrics are over the whole run, not only this session's epochs
+            earlier = progress_numbers(run_dir)[:agent.epoch]
     interrupted = False
     status = "failure"
+    reason = None
     try:
         agent.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
         if agent.epoch < config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
@@ -193,10 +211,15 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     except KeyboardInterrupt:
         interrupted = True
         status = "aborted"
+    except BaseException as exc:
+        reason = provenance.one_line(exc)
+        raise
     finally:
+        session.end({"success": "finished", "aborted": "stopped"}.get(status, "failed"), reason)
         if hparams is not None:
-            for summary in hp.final_metrics(rows):
-                board.writer.add_summary(summary, rows[-1]["epoch"] if rows else 0)
+            every = earlier + rows
+            for summary in hp.final_metrics(every, interrupted=interrupted):
+                board.writer.add_summary(summary, every[-1]["epoch"] if every else 0)
             board.writer.add_summary(hp.session_end(status))
         for logger in loggers:
             if hasattr(logger, "close"):

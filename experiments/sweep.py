@@ -114,11 +114,13 @@ class RunSpec:
     """One run of a sweep; plain data, so it crosses process (and machine) boundaries."""
 
     root: str
-    """Absolute path of the sweep folder."""
+    """Absolute path of the sweep folder (on the machine that runs the sweep)."""
     variant: str
     seed: int
     config: dict
     hparams: dict
+    command: str = ""
+    """The sweep's command line, recorded in the run's ``run.json``."""
 
     @property
     def key(self) -> str:
@@ -129,7 +131,7 @@ class RunSpec:
         return os.path.join(self.root, self.variant, f"seed-{self.seed}")
 
 
-def expand(base: Config, grid, seeds, root: str, name: str) -> list[RunSpec]:
+def expand(base: Config, grid, seeds, root: str, name: str, command: str = "") -> list[RunSpec]:
     """Preset x grid x seeds, every config validated (ConfigError names the first bad one)."""
     from experiments.hparams import config_hparams
 
@@ -142,8 +144,32 @@ def expand(base: Config, grid, seeds, root: str, name: str) -> list[RunSpec]:
             config = base.replace(name=name, seed=seed, **changes)
             hparams = {k: v for k, v in config_hparams(config).items() if k != "name"}
             specs.append(RunSpec(root=root, variant=variant, seed=seed, config=config.to_dict(),
-                                 hparams={"variant": variant, **hparams}))
+                                 hparams={"variant": variant, **hparams}, command=command))
     return specs
+
+
+# --- where a sweep stands ------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class RunState:
+    """A run folder of the sweep folder as ``--resume`` finds it."""
+
+    kind: str
+    """``finished`` (kept), ``partial`` (continues from its last checkpoint) or ``missing`` (starts)."""
+    epochs_done: int = 0
+    env_steps: int = 0
+
+
+def run_state(spec: RunSpec) -> RunState:
+    """Finished, partial or missing; a folder without any checkpoint counts as missing (nothing to keep)."""
+    from agents.checkpoints import Checkpoints
+
+    checkpoints = os.path.join(spec.run_dir, "checkpoints")
+    if not os.path.isdir(spec.run_dir) or not os.path.exists(os.path.join(checkpoints, "last.json")):
+        return RunState("missing")
+    last = Checkpoints(checkpoints).latest("last")
+    epochs = spec.config["epochs"]
+    kind = "finished" if last.epochs_done >= epochs else "partial"
+    return RunState(kind, last.epochs_done, last.env_steps)
 
 
 # --- one run, in its own process -----------------------------------------------------------------------------
@@ -153,30 +179,65 @@ def _interrupt_once(signum, frame):
     raise KeyboardInterrupt
 
 
-def execute(spec: RunSpec) -> dict:
-    """Train one run into its folder; never raises: the result says done, interrupted or failed (and why)."""
+def _reporting_checkpoints(run_dir: str, config: Config, on_saved):
+    """The run folder's checkpoints, calling ``on_saved(epochs_done)`` after each ``last`` checkpoint is on disk."""
+    from agents.checkpoints import Checkpoints
+
+    class Reporting(Checkpoints):
+        def save_last(self, agent):
+            info = super().save_last(agent)
+            on_saved(info.epochs_done)
+            return info
+
+    return Reporting(os.path.join(run_dir, "checkpoints"), config.checkpoint_every, config.keep_checkpoints)
+
+
+def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_saved=None) -> dict:
+    """Train one run into ``run_dir`` (default: its folder in the sweep folder), or continue it there from
+    its last checkpoint (``resume``); never raises: the result says done, interrupted or failed (and why).
+
+    ``on_saved(epochs_done)`` is called after every ``last`` checkpoint (a Ray trial reports it to Tune).
+    """
+    from experiments import provenance
+
     started = time.monotonic()
+    run_dir = run_dir or spec.run_dir
     result = {"key": spec.key, "status": "failed", "error": None, "epochs": 0, "env_steps": 0,
-              "train_seconds": 0.0, "return_moving_average": None, "return_last": None}
-    if not os.path.isdir(spec.root):
-        result["error"] = (f"the sweep folder {spec.root} is not visible on {socket.gethostname()}; "
-                           f"put --logdir on a filesystem that every node mounts")
+              "train_seconds": 0.0, "return_moving_average": None, "return_last": None,
+              "host": socket.gethostname(), "ray_node_id": provenance.ray_node_id()}
+    if not resume:
+        os.makedirs(os.path.dirname(run_dir), exist_ok=True)
+        try:
+            os.mkdir(run_dir)
+        except FileExistsError:
+            result["error"] = f"run folder {run_dir} exists already; it is not overwritten"
+            return result
+    elif not os.path.isdir(run_dir):
+        result["error"] = f"run folder {run_dir} to continue is missing"
         return result
-    os.makedirs(os.path.dirname(spec.run_dir), exist_ok=True)
-    try:
-        os.mkdir(spec.run_dir)
-    except FileExistsError:
-        result["error"] = f"run folder {spec.run_dir} exists already; it is not overwritten"
-        return result
-    with open(os.path.join(spec.run_dir, CONSOLE_FILE), "w", encoding="utf-8") as log:
+    with open(os.path.join(run_dir, CONSOLE_FILE), "a" if resume else "w", encoding="utf-8") as log:
         saved = _redirect_output(log)
+        lock = None
         try:
             from experiments import hparams, runs
 
-            agent = runs.build_agent(Config.from_dict(spec.config))
-            outcome = runs.train_in_folder(agent, spec.run_dir, stream=sys.stdout, progress_bar=False,
-                                           hparams=spec.hparams, trial_id=spec.key)
-            final = hparams.final_values(outcome.rows)
+            config = Config.from_dict(spec.config)
+            agent = runs.build_agent(config)
+            checkpoints = _reporting_checkpoints(run_dir, config, on_saved or (lambda epochs: None))
+            if resume:
+                try:
+                    lock = runs.RunLock(run_dir)
+                    info = checkpoints.resume(agent)
+                    runs.keep_progress_rows(run_dir, info.epochs_done)
+                except BaseException:
+                    agent.close()
+                    raise
+                print(f"continued after epoch {info.epochs_done - 1}", flush=True)
+            outcome = runs.train_in_folder(agent, run_dir, stream=sys.stdout, progress_bar=False,
+                                           hparams=spec.hparams, trial_id=spec.key, checkpoints=checkpoints,
+                                           resumed=resume, command=spec.command or None,
+                                           provenance_extra={"sweep_run": spec.key})
+            final = hparams.final_values(runs.progress_numbers(run_dir) if resume else outcome.rows)
             result.update(status="interrupted" if outcome.interrupted else "done", epochs=outcome.epochs,
                           env_steps=outcome.env_steps, train_seconds=outcome.train_seconds,
                           return_moving_average=final.get("final/return_moving_average"),
@@ -186,7 +247,12 @@ def execute(spec: RunSpec) -> dict:
         except Exception as exc:  # one failed run must not stop the others: report it instead
             traceback.print_exc(file=sys.stdout)
             result["error"] = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
+            if not provenance.read(run_dir):  # it failed before training began: say so in run.json too
+                provenance.Session(run_dir, spec.command or None, sweep_run=spec.key).end(
+                    "failed", provenance.one_line(exc))
         finally:
+            if lock is not None:
+                lock.release()
             sys.stdout.flush()
             _restore_output(saved)
     result["wall_seconds"] = time.monotonic() - started
@@ -212,9 +278,9 @@ def _restore_output(saved) -> None:
     os.close(err)
 
 
-def _child_main(spec: RunSpec, connection) -> None:
+def _child_main(spec: RunSpec, resume: bool, connection) -> None:
     signal.signal(signal.SIGINT, _interrupt_once)
-    connection.send(execute(spec))
+    connection.send(execute(spec, resume=resume))
     connection.close()
 
 
@@ -255,6 +321,11 @@ class Progress:
         self.running.add(key)
         self._refresh()
 
+    def kept(self, result: dict) -> None:
+        """A run finished by an earlier session of the sweep (``--resume``): counted, not printed."""
+        self.results[result["key"]] = result
+        self._bar.update(1)
+
     def finished(self, result: dict) -> None:
         if result["key"] in self.results:
             return
@@ -281,25 +352,31 @@ def describe(result: dict) -> str:
     if result.get("return_moving_average") is not None:
         text += (f", last return {result['return_last']:.1f}, "
                  f"last-5 average {result['return_moving_average']:.1f}")
+    if result.get("host"):
+        from experiments.provenance import where
+        text += f", on {where(result)}"
     return text
 
 
 # --- backends ------------------------------------------------------------------------------------------------
-def run_local(specs: list[RunSpec], workers: int, progress: Progress) -> bool:
+Job = tuple  # (RunSpec, resume: bool)
+
+
+def run_local(jobs: list[Job], workers: int, progress: Progress) -> bool:
     """A pool of spawned processes, one per run, at most ``workers`` at once. Returns False if interrupted."""
     import multiprocessing
     from multiprocessing.connection import wait
 
     context = multiprocessing.get_context("spawn")
-    pending = list(reversed(specs))
+    pending = list(reversed(jobs))
     running: dict[int, tuple] = {}  # process sentinel -> (process, spec, connection)
     interrupts = 0
     while pending or running:
         try:
             while pending and len(running) < workers and not interrupts:
-                spec = pending.pop()
+                spec, resume = pending.pop()
                 receiver, sender = context.Pipe(duplex=False)
-                process = context.Process(target=_child_main, args=(spec, sender), name=f"run {spec.key}")
+                process = context.Process(target=_child_main, args=(spec, resume, sender), name=f"run {spec.key}")
                 process.start()
                 sender.close()
                 running[process.sentinel] = (process, spec, receiver)
@@ -330,58 +407,152 @@ def run_local(specs: list[RunSpec], workers: int, progress: Progress) -> bool:
     return not interrupts
 
 
-def run_ray(specs: list[RunSpec], workers: int | None, address: str | None, progress: Progress) -> bool:
-    """Ray Tune: one trial per run (its own worker process, no actor reuse). Returns False if interrupted."""
-    import tempfile
+def pack_folder(path: str) -> bytes:
+    """A run folder as gzipped tar bytes, to hand it to a Ray trial on any node."""
+    import io
+    import tarfile
 
-    if not address:
-        # With this set, Ray takes the loopback address as the node's IP, so a Ray started here for the sweep
-        # binds its servers to 127.0.0.1 only (it must be set before Ray is imported).
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")  # the run folders are the results
-    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # the legacy reporter honours verbose=0
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w:gz") as tar:
+        tar.add(path, arcname=".")
+    return buffer.getvalue()
+
+
+def unpack_folder(data: bytes, path: str) -> None:
+    import io
+    import tarfile
+
+    os.makedirs(path)
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+        tar.extractall(path, filter="data")
+
+
+def collect(checkpoint, run_dir: str) -> None:
+    """Copy a trial's reported run folder from Ray Tune's storage into the sweep folder, replacing the copy
+    there only once the new one is complete (a crash leaves the old one, or the new one, never a mix)."""
+    import shutil
+
+    parent, name = os.path.split(run_dir)
+    os.makedirs(parent, exist_ok=True)
+    incoming, old = os.path.join(parent, f".{name}.incoming"), os.path.join(parent, f".{name}.old")
+    shutil.rmtree(incoming, ignore_errors=True)
+    checkpoint.to_directory(incoming)
+    shutil.rmtree(old, ignore_errors=True)
+    if os.path.exists(run_dir):
+        os.rename(run_dir, old)
+    os.rename(incoming, run_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+LOST_NODE_WORDS = ("node", "died", "ActorDiedError", "NodeDiedError", "unexpectedly")
+
+
+def describe_trial_error(message: str | None) -> str:
+    """A failed Ray trial in one line: lost with its node, or the first line of Ray's error."""
+    text = (message or "").strip()
+    first = text.splitlines()[0] if text else "see the Ray logs"
+    if "NodeDied" in text or ("node" in text.lower() and ("died" in text.lower() or "dead" in text.lower())) \
+            or "ActorDiedError" in text or "actor died unexpectedly" in text.lower():
+        return "lost with its Ray node (the node or the trial's worker died); --resume continues it from its " \
+               "last collected checkpoint"
+    return f"Ray trial failed: {first}"
+
+
+def connect_ray(workers: int | None, address: str | None):
+    """Connect to the cluster at ``address``, or start a local Ray on 127.0.0.1; UsageError if it fails."""
+    import logging
+
     try:
         import ray
-        from ray import tune
     except ImportError:
         raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'") from None
+    if ray.is_initialized():
+        return False
+    if address:
+        if address != "auto" and "://" not in address:
+            host, _, port = address.rpartition(":")
+            if not host or not port.isdigit():
+                raise UsageError(f"--ray-address {address!r}: expected HOST:PORT of the cluster's head (such as "
+                                 f"10.0.0.5:6379) or auto")
+            try:
+                socket.create_connection((host, int(port)), timeout=5).close()
+            except OSError as exc:
+                raise UsageError(f"--ray-address {address}: no Ray cluster answers there "
+                                 f"({exc.strerror or exc}); start one with 'ray start --head' or fix the address") \
+                    from None
+        try:
+            ray.init(address=address, log_to_driver=False, logging_level=logging.ERROR)
+        except Exception as exc:  # Ray's ConnectionError and its relatives
+            line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise UsageError(f"--ray-address {address}: cannot connect ({line}); start a cluster with "
+                             f"'ray start --head' or fix the address") from None
+    else:
+        # Every server of this Ray on the loopback interface only (with the environment variable set in
+        # main() before Ray was imported, Ray takes 127.0.0.1 as this node's address), and no dashboard.
+        ray.init(num_cpus=workers or os.cpu_count(), num_gpus=0, include_dashboard=False, log_to_driver=False,
+                 _node_ip_address="127.0.0.1", logging_level=logging.ERROR)
+    return True
+
+
+def run_ray(jobs: list[Job], workers: int | None, storage: str | None, progress: Progress) -> bool:
+    """Ray Tune: one trial per run (its own worker process, no actor reuse), on the Ray connected by
+    :func:`connect_ray`. Each trial trains in its own trial directory on its node and reports the run folder
+    to Tune's ``storage`` after every checkpoint; the sweep copies it from there into its sweep folder.
+    Returns False if interrupted."""
+    import shutil
+    import tempfile
+
+    import ray
+    from ray import tune
+
+    specs = [spec for spec, _ in jobs]
+    blobs = {i: pack_folder(spec.run_dir) for i, (spec, resume) in enumerate(jobs) if resume}
+    problems: dict[str, str] = {}
 
     class Report(tune.Callback):
         def on_trial_start(self, iteration, trials, trial, **info):
             progress.started(specs[trial.config["index"]].key)
 
+        def on_checkpoint(self, iteration, trials, trial, checkpoint, **info):
+            spec = specs[trial.config["index"]]
+            try:
+                collect(checkpoint, spec.run_dir)
+            except Exception as exc:  # not visible from here: a storage that is not shared
+                problems[spec.key] = (f"cannot copy the run folder from the storage {storage_shown} "
+                                      f"({type(exc).__name__}: {exc}); on a cluster, pass --storage on a filesystem "
+                                      f"every node mounts, or an object store URI")
+
         def on_trial_result(self, iteration, trials, trial, result, **info):
             if "run_result" in result:
-                progress.finished(result["run_result"])
+                run_result = dict(result["run_result"])
+                if run_result["key"] in problems:
+                    run_result.update(status="failed", error=problems[run_result["key"]])
+                progress.finished(run_result)
 
         def on_trial_error(self, iteration, trials, trial, **info):
             spec = specs[trial.config["index"]]
-            progress.finished({"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0,
-                               "error": f"Ray trial failed: {trial.error_message or 'see the Ray logs'}"})
+            progress.finished({"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0, "lost": True,
+                               "error": describe_trial_error(trial.error_message)})
 
-    started_here = not ray.is_initialized()
-    if started_here:
-        if address:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=workers or os.cpu_count(), num_gpus=0, include_dashboard=False, log_to_driver=False)
-    storage = tempfile.mkdtemp(prefix="sweep-ray-")
+    made_storage = storage is None
+    storage = storage or tempfile.mkdtemp(prefix="sweep-ray-")
+    storage_shown = storage
     try:
         concurrent = workers or int(ray.cluster_resources().get("CPU", 1))
-        trainable = tune.with_resources(tune.with_parameters(_ray_trial, specs=specs), {"cpu": 1})
+        trainable = tune.with_resources(tune.with_parameters(_ray_trial, jobs=jobs, blobs=blobs), {"cpu": 1})
         tuner = tune.Tuner(
-            trainable, param_space={"index": tune.grid_search(list(range(len(specs))))},
+            trainable, param_space={"index": tune.grid_search(list(range(len(jobs))))},
             tune_config=tune.TuneConfig(max_concurrent_trials=concurrent, reuse_actors=False),
-            run_config=tune.RunConfig(name=os.path.basename(specs[0].root), storage_path=storage, verbose=0,
-                                      callbacks=[Report()], failure_config=tune.FailureConfig(max_failures=0)))
+            run_config=tune.RunConfig(
+                name=f"{os.path.basename(specs[0].root)}-{os.getpid()}-{int(time.time())}", storage_path=storage,
+                verbose=0, callbacks=[Report()], failure_config=tune.FailureConfig(max_failures=0),
+                checkpoint_config=tune.CheckpointConfig(num_to_keep=1)))
         tuner.fit()
     except KeyboardInterrupt:
         pass
     finally:
-        if started_here:
-            ray.shutdown()
-        import shutil
-        shutil.rmtree(storage, ignore_errors=True)
+        if made_storage:
+            shutil.rmtree(storage, ignore_errors=True)
     return len(progress.results) == len(specs)
 
 
@@ -394,11 +565,36 @@ def _has_ray_tune() -> bool:
         return False
 
 
-def _ray_trial(config: dict, specs: list[RunSpec]) -> dict:
-    return {"run_result": execute(specs[config["index"]])}
+def _ray_trial(config: dict, jobs: list[Job], blobs: dict) -> None:
+    """One Ray Tune trial: the run trains in ``run/`` of the trial's working directory on whichever node it
+    got (Tune gives each trial its own, and changes into it); only what it reports reaches the storage."""
+    from ray import tune
+
+    index = config["index"]
+    spec, resume = jobs[index]
+    run_dir = os.path.join(os.getcwd(), "run")
+    if os.path.exists(run_dir):  # a trial started again on the same node: start from what was handed over
+        import shutil
+        shutil.rmtree(run_dir)
+    if resume:
+        unpack_folder(blobs[index], run_dir)
+
+    def report(epochs_done: int) -> None:
+        tune.report({"epochs_done": epochs_done}, checkpoint=tune.Checkpoint.from_directory(run_dir))
+
+    result = execute(spec, run_dir=run_dir, resume=resume, on_saved=report)
+    # The last report carries the whole folder, closed (events flushed, console complete, run.json ended).
+    if os.path.isdir(run_dir):
+        tune.report({"run_result": result}, checkpoint=tune.Checkpoint.from_directory(run_dir))
+    else:
+        tune.report({"run_result": result})
 
 
 # --- the command ---------------------------------------------------------------------------------------------
+RESUME_FLAGS = ("backend", "workers", "ray_address", "storage")
+"""The flags ``--resume`` takes (where and how to run); everything else comes from the sweep's sweep.json."""
+
+
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Run a preset over many seeds and a grid of settings, locally "
                                               "or on Ray; each run gets its own run folder.")
@@ -410,53 +606,173 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--name", type=folder_name, metavar="SWEEP",
                    help="sweep folder under --logdir (default: preset name, date and time); never reused")
     p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
+    p.add_argument("--backend", choices=("local", "ray"), default=None,
                    help="local: a pool of processes on this machine (default); ray: Ray Tune trials")
     p.add_argument("--workers", type=int, metavar="N",
                    help="runs at once (default: the core count; with ray, the cluster's CPUs)")
     p.add_argument("--ray-address", metavar="ADDR", default=os.environ.get("RAY_ADDRESS"),
-                   help="Ray cluster to connect to (default: $RAY_ADDRESS; if unset, a local Ray is started)")
+                   help="Ray cluster to connect to: HOST:PORT of its head, or auto (default: $RAY_ADDRESS; if "
+                        "unset, a local Ray is started on 127.0.0.1)")
+    p.add_argument("--storage", metavar="PATH_OR_URI",
+                   help="with ray: where trials put their run folders for the sweep to collect; a path every "
+                        "node mounts or a URI such as s3://bucket/path (default: a temporary folder here)")
+    p.add_argument("--resume", metavar="SWEEP_DIR",
+                   help="continue an interrupted sweep: finished runs are kept, stopped ones continue from "
+                        "their last checkpoint, missing ones start; only --backend, --workers, --ray-address "
+                        "and --storage may be given with it")
     return p
 
 
+def resume_command(shown: str) -> str:
+    import shlex
+
+    return f"python -m experiments.sweep --resume {shlex.quote(shown)}"
+
+
+def check_storage(storage: str | None) -> str | None:
+    """A local path made absolute, or a URI that pyarrow's filesystems take; UsageError otherwise."""
+    if storage is None:
+        return None
+    if "://" not in storage:
+        return os.path.abspath(storage)
+    try:
+        import pyarrow.fs
+        pyarrow.fs.FileSystem.from_uri(storage)
+    except ImportError:
+        raise UsageError("--storage with a URI needs pyarrow (it comes with ray[tune])") from None
+    except Exception as exc:  # pyarrow's errors for an unknown scheme, a bad bucket...
+        line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"--storage {storage!r}: {line}; give a path or a URI such as s3://bucket/path") from None
+    return storage
+
+
+def read_sweep(root: str) -> dict:
+    path = os.path.join(root, SWEEP_FILE)
+    if not os.path.isfile(path):
+        raise UsageError(f"{display_path(root)!r} has no {SWEEP_FILE}; pass a sweep folder such as tb_logs/<sweep>")
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+        data["base_config"], data["seeds"], data["grid"]  # noqa: B018 - the keys resume needs
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"cannot read {path!r} ({type(exc).__name__}: {exc})") from None
+    return data
+
+
+def check_resume_flags(parser: ArgumentParser, args) -> None:
+    given = [action.option_strings[0] for action in parser._actions
+             if action.option_strings and action.dest not in ("help", "resume", *RESUME_FLAGS)
+             and getattr(args, action.dest) != action.default]
+    if given:
+        raise UsageError(f"--resume continues a sweep with its own sweep.json; only --backend, --workers, "
+                         f"--ray-address and --storage may be given with it, not {', '.join(given)}")
+
+
+def plan(specs: list[RunSpec]) -> tuple[list[Job], dict[str, RunState]]:
+    """What ``--resume`` does with each run: the jobs to run (continue or start) and the finished ones."""
+    import shutil
+
+    jobs, kept = [], {}
+    for spec in specs:
+        state = run_state(spec)
+        if state.kind == "finished":
+            kept[spec.key] = state
+        else:
+            if state.kind == "missing" and os.path.isdir(spec.run_dir):
+                shutil.rmtree(spec.run_dir)  # no completed epoch was saved: nothing to keep, start again
+            jobs.append((spec, state.kind == "partial"))
+    return jobs, kept
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    base = config_from_args(args)
-    seeds = parse_seeds(args.seeds)
-    grid = parse_grid(args.grid)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"invalid --workers {args.workers}: must be >= 1")
-    if args.ray_address and args.backend != "ray":
-        raise UsageError("--ray-address needs --backend ray")
-    if args.backend == "ray" and not _has_ray_tune():
+    if args.resume is not None:
+        check_resume_flags(parser, args)
+        root = os.path.abspath(args.resume.rstrip("/") or args.resume)
+        recorded = read_sweep(root)
+        backend = args.backend or recorded.get("backend", "local")
+        name = os.path.basename(root)
+        grid = parse_grid([f"{key}={','.join(values)}" for key, values in recorded["grid"].items()])
+        seeds = tuple(recorded["seeds"])
+        base = Config.from_dict(recorded["base_config"])
+        command = recorded.get("command", "")
+    else:
+        backend = args.backend or "local"
+        base = config_from_args(args)
+        seeds = parse_seeds(args.seeds)
+        grid = parse_grid(args.grid)
+        name = args.name or f"{args.config}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+        root = os.path.abspath(os.path.join(args.logdir, name))
+        from experiments.provenance import command_line
+        command = command_line() if argv is None else " ".join(["python -m experiments.sweep", *argv])
+    if (args.ray_address or args.storage) and backend != "ray":
+        raise UsageError(f"{'--ray-address' if args.ray_address else '--storage'} needs --backend ray")
+    if backend == "ray" and not args.ray_address:
+        # A Ray started here binds its servers to 127.0.0.1 only: with this set before Ray is first imported,
+        # Ray takes the loopback address as the node's address (it is read once, at import).
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    if backend == "ray" and not _has_ray_tune():
         raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'")
-    name = args.name or f"{args.config}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    root = os.path.abspath(os.path.join(args.logdir, name))
-    specs = expand(base, grid, seeds, root, name)  # every config validated before anything is written
-    if os.path.exists(root):
+    storage = check_storage(args.storage)
+    specs = expand(base, grid, seeds, root, name, command)  # every config validated before anything is written
+    if args.resume is None and os.path.exists(root):
         raise UsageError(f"sweep folder {display_path(root)} exists already; choose another --name")
+    workers = args.workers or (os.cpu_count() or 1) if backend == "local" else args.workers
+    if backend == "ray":
+        os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")  # the run folders are the results
+        os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # the legacy reporter honours verbose=0
+        started_ray = connect_ray(workers, args.ray_address)  # a bad address stops here, before any write
+    else:
+        started_ray = False
     try:
-        os.makedirs(root)
-    except OSError as exc:
-        raise UsageError(f"cannot create sweep folder {root!r}: {exc.strerror}; pass a writable --logdir") from None
-    workers = args.workers or (os.cpu_count() or 1) if args.backend == "local" else args.workers
-    with open(os.path.join(root, SWEEP_FILE), "w", encoding="utf-8") as f:
-        json.dump({"preset": args.config, "base_config": base.replace(name=name).to_dict(), "seeds": list(seeds),
-                   "grid": {key: [text for text, _ in values] for key, values in grid},
-                   "variants": sorted({s.variant for s in specs}, key=[s.variant for s in specs].index),
-                   "backend": args.backend, "workers": workers}, f, indent=2)
-        f.write("\n")
+        return sweep(args, backend, specs, root, seeds, grid, workers, storage, command)
+    finally:
+        if started_ray:
+            import ray
+            ray.shutdown()
+
+
+def sweep(args, backend, specs, root, seeds, grid, workers, storage, command) -> int:
     shown = display_path(root)
-    where = f"{workers} worker process(es)" if args.backend == "local" else \
+    if args.resume is None:
+        try:
+            os.makedirs(root)
+        except OSError as exc:
+            raise UsageError(f"cannot create sweep folder {root!r}: {exc.strerror}; pass a writable --logdir") \
+                from None
+        base = Config.from_dict(specs[0].config)
+        with open(os.path.join(root, SWEEP_FILE), "w", encoding="utf-8") as f:
+            json.dump({"preset": args.config, "base_config": config_from_args(args).replace(name=base.name).to_dict(),
+                       "seeds": list(seeds), "grid": {key: [text for text, _ in values] for key, values in grid},
+                       "variants": sorted({s.variant for s in specs}, key=[s.variant for s in specs].index),
+                       "backend": backend, "workers": workers, "command": command}, f, indent=2)
+            f.write("\n")
+        jobs, kept = [(spec, False) for spec in specs], {}
+    else:
+        jobs, kept = plan(specs)
+    where = f"{workers} worker process(es)" if backend == "local" else \
         f"Ray ({args.ray_address or 'local, started for this sweep'})"
-    print(f"sweep folder: {shown}: {len(specs)} runs ({len(specs) // len(seeds)} variant(s) x {len(seeds)} "
-          f"seed(s)) on {where}; each run's console is in its {CONSOLE_FILE}", flush=True)
+    if args.resume is None:
+        print(f"sweep folder: {shown}: {len(specs)} runs ({len(specs) // len(seeds)} variant(s) x {len(seeds)} "
+              f"seed(s)) on {where}; each run's console is in its {CONSOLE_FILE}", flush=True)
+    else:
+        continuing = sum(resume for _, resume in jobs)
+        print(f"sweep folder: {shown} resumed: {len(kept)} finished run(s) kept, {continuing} continue from their "
+              f"last checkpoint, {len(jobs) - continuing} start; on {where}", flush=True)
     progress = Progress(len(specs))
+    for key, state in kept.items():
+        progress.kept({"key": key, "status": "done", "epochs": state.epochs_done, "env_steps": state.env_steps,
+                       "error": None})
     try:
-        if args.backend == "local":
-            complete = run_local(specs, workers, progress)
+        if not jobs:
+            complete = True
+        elif backend == "local":
+            complete = run_local(jobs, workers, progress)
         else:
-            complete = run_ray(specs, workers, args.ray_address, progress)
+            complete = run_ray(jobs, workers, storage, progress)
     finally:
         progress.close()
     return report(specs, progress, complete, shown)
@@ -466,20 +782,26 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
     results = progress.results
     failed = [results[s.key] for s in specs if s.key in results and results[s.key]["status"] == "failed"]
     interrupted = [s.key for s in specs if s.key in results and results[s.key]["status"] == "interrupted"]
-    missing = [s.key for s in specs if s.key not in results]
+    stopped = [s.key for s in specs if s.key not in results and s.key in progress.running]
+    missing = [s.key for s in specs if s.key not in results and s.key not in progress.running]
     print(f"sweep finished: {progress.status().split(';')[0]}; {_clock(time.monotonic() - progress.start)} "
           f"elapsed")
-    if interrupted:
-        print(f"interrupted ({len(interrupted)}), completed epochs kept: {', '.join(interrupted)}")
+    if interrupted or stopped:
+        print(f"interrupted ({len(interrupted) + len(stopped)}), completed epochs kept: "
+              f"{', '.join(interrupted + stopped)}")
     if missing:
-        print(f"not finished ({len(missing)}; never started, or stopped by Ray): {', '.join(missing)}")
+        print(f"not started ({len(missing)}): {', '.join(missing)}")
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
     if len(failed) < len(results):
         print(f"look at it: python -m experiments.plot {shown}")
         print(f"            tensorboard --logdir {shown} --host 127.0.0.1")
-    if not complete or interrupted or missing:
+    if not complete or interrupted or stopped or missing:
+        print(f"stopped: {len(results) - len(failed)} of {len(specs)} runs finished; resume with: "
+              f"{resume_command(shown)}", file=sys.stderr)
         return 130
+    if any(result.get("lost") for result in failed):
+        print(f"runs lost with their node continue with: {resume_command(shown)}", file=sys.stderr)
     return 1 if failed else 0
 
 

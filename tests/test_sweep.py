@@ -208,7 +208,7 @@ def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     assert 1 <= last["epochs_done"] <= len(rows)  # Ctrl-C stops at once: the epochs checkpointed are kept
     assert (run / "checkpoints" / (last["checkpoint"] + ".index")).exists()
     assert not (tmp_path / "stop" / "base" / "seed-1").exists()  # never started
-    assert "not finished (1; never started, or stopped by Ray): base/seed-1" in out
+    assert "not started (1): base/seed-1" in out
     assert "interrupted (1), completed epochs kept: base/seed-0" in out
 
 
