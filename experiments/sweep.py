@@ -629,6 +629,19 @@ def resume_command(shown: str) -> str:
     return f"python -m experiments.sweep --resume {shlex.quote(shown)}"
 
 
+def _is_loopback(address: str) -> bool:
+    """``127.0.0.1:6379``, ``localhost:6379``, ``[::1]:6379``: a cluster reachable from this machine only."""
+    import ipaddress
+
+    host = address.rpartition(":")[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def check_storage(storage: str | None) -> str | None:
     """A local path made absolute, or a URI that pyarrow's filesystems take; UsageError otherwise."""
     if storage is None:
@@ -710,10 +723,13 @@ def main(argv: list[str] | None = None) -> int:
         command = command_line() if argv is None else " ".join(["python -m experiments.sweep", *argv])
     if (args.ray_address or args.storage) and backend != "ray":
         raise UsageError(f"{'--ray-address' if args.ray_address else '--storage'} needs --backend ray")
-    if backend == "ray" and not args.ray_address:
+    if backend == "ray" and (not args.ray_address or _is_loopback(args.ray_address)):
         # A Ray started here binds its servers to 127.0.0.1 only: with this set before Ray is first imported,
-        # Ray takes the loopback address as the node's address (it is read once, at import).
+        # Ray takes the loopback address as the node's address (it is read once, at import). A cluster at a
+        # loopback address needs it too, or Ray would reach for it at this machine's external address.
         os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    if backend == "ray":
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report leaves the machine
     if backend == "ray" and not _has_ray_tune():
         raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'")
     storage = check_storage(args.storage)
