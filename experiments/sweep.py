@@ -20,6 +20,7 @@ import sys
 import time
 import traceback
 
+from blocs.commands import pip_install
 from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
@@ -465,7 +466,7 @@ def connect_ray(workers: int | None, address: str | None):
     try:
         import ray
     except ImportError:
-        raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'") from None
+        raise UsageError(f"--backend ray needs Ray Tune: {pip_install('-e', '.[ray]')}") from None
     if ray.is_initialized():
         return False
     if address:
@@ -624,9 +625,9 @@ def build_parser() -> ArgumentParser:
 
 
 def resume_command(shown: str) -> str:
-    import shlex
+    from blocs.commands import python_module
 
-    return f"python -m experiments.sweep --resume {shlex.quote(shown)}"
+    return python_module("experiments.sweep", "--resume", shown)
 
 
 def _is_loopback(address: str) -> bool:
@@ -731,7 +732,7 @@ def main(argv: list[str] | None = None) -> int:
     if backend == "ray":
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage report leaves the machine
     if backend == "ray" and not _has_ray_tune():
-        raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'")
+        raise UsageError(f"--backend ray needs Ray Tune: {pip_install('-e', '.[ray]')}")
     storage = check_storage(args.storage)
     specs = expand(base, grid, seeds, root, name, command)  # every config validated before anything is written
     if args.resume is None and os.path.exists(root):
@@ -810,8 +811,11 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
     if len(failed) < len(results):
-        print(f"look at it: python -m experiments.plot {shown}")
-        print(f"            tensorboard --logdir {shown} --host 127.0.0.1")
+        from blocs.commands import python_module
+        from experiments.train import tensorboard_command
+
+        print(f"look at it: {python_module('experiments.plot', shown)}")
+        print(f"            {tensorboard_command(shown)}")
     if not complete or interrupted or stopped or missing:
         print(f"stopped: {len(results) - len(failed)} of {len(specs)} runs finished; resume with: "
               f"{resume_command(shown)}", file=sys.stderr)
