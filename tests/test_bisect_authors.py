@@ -21,7 +21,7 @@ def test_the_seconds_column_adds_up_to_the_bisect(monkeypatch):
     plan = bisect.plan_checks(("policy", "loss"), bisect.candidate_sources({}, None), one_at_a_time=False)
     start = time.perf_counter()
     with futures.ThreadPoolExecutor(2) as pool:
-        results = bisect.run_checks(plan, reference.Settings(), (0, 1, 2), pool, stop_at_first_failure=True,
+        results = bisect.run_checks(plan, bisect.default_settings(), (0, 1, 2), pool, stop_at_first_failure=True,
                                     printer=bisect.Printer(io.StringIO()), workers=2)
     elapsed = time.perf_counter() - start
     seconds = [r.seconds for r in results]
