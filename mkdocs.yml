@@ -38,9 +38,10 @@ markdown_extensions:
   - pymdownx.inlinehilite
   - pymdownx.superfences
 
+# MathJax renders the math that arithmatex marks up (loaded by the reader's browser, not at build time).
 extra_javascript:
   - javascripts/mathjax.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+  - https://cdnjs.cloudflare.com/ajax/libs/mathjax/3.2.2/es5/tex-mml-chtml.js
 
 plugins:
   - search
