@@ -476,18 +476,21 @@ def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, 
     pool = make_pool(workers) if own_pool else pool
     start = time.perf_counter()
     try:
-        results = run_checks(plan, settings, seeds, pool, stop_at_first_failure=not one_at_a_time,
-                             printer=Printer(stream), cache=cache, workers=workers)
-    except BrokenPart as exc:
-        raise UsageError(str(exc)) from None
+        try:
+            results = run_checks(plan, settings, seeds, pool, stop_at_first_failure=not one_at_a_time,
+                                 printer=Printer(stream), cache=cache, workers=workers)
+        except BrokenPart as exc:
+            raise UsageError(str(exc)) from None
+        # The report comes before the pool's shutdown, which waits for any run already started for a check
+        # that a failure made moot; the time is that of the checks, the sum of the seconds column.
+        code, sentence = verdict(results, plan, settings, one_at_a_time)
+        print("", file=stream)
+        print(table(results, seeds), file=stream)
+        print(f"\n{sentence}", file=stream)
+        print(f"{len(results)} check(s) in {time.perf_counter() - start:.0f} s", file=stream, flush=True)
     finally:
         if own_pool:
             pool.shutdown(wait=True, cancel_futures=True)
-    code, sentence = verdict(results, plan, settings, one_at_a_time)
-    print("", file=stream)
-    print(table(results, seeds), file=stream)
-    print(f"\n{sentence}", file=stream)
-    print(f"{len(results)} check(s) in {time.perf_counter() - start:.0f} s", file=stream)
     return code, results
 
 
