@@ -1,4 +1,5 @@
-"""Session-owning agents that wire the blocs together."""
+"""The agent (runs one REINFORCE graph in a Session) and the trainer (the epoch loop around it)."""
 from agents.reinforce import ReinforceAgent
+from agents.trainer import Trainer
 
-__all__ = ["ReinforceAgent"]
+__all__ = ["ReinforceAgent", "Trainer"]

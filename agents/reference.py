@@ -421,7 +421,7 @@ def _check_batch(batch, num_trajectories: int, obs_dim: int) -> None:
         checks.mask("batch.mask", batch.mask)
         n, t = batch.mask.shape
         if n != num_trajectories:
-            raise checks.CheckError(f"batch: expected one row per trajectory ({num_trajectories}), got {n} rows")
+            raise checks.CheckError("batch", f"one row per trajectory ({num_trajectories})", f"{n} rows")
         checks.array("batch.mask", batch.mask, shape=(n, t), dtype=np.float32)
         checks.array("batch.obs", batch.obs, shape=(n, t, obs_dim), dtype=np.float32)
         checks.array("batch.act", batch.act, shape=(n, t), kind="i")

@@ -30,6 +30,14 @@ _SHOWN = 8
 class CheckError(AssertionError):
     """A contract between blocs is broken; the message says where, what was expected and what came."""
 
+    def __init__(self, where: str, expected: str, got: str):
+        super().__init__(f"{where}: expected {expected}, got {got}")
+        self.where, self.expected, self.got = where, expected, got
+
+
+FINITE = "finite values"
+"""What :func:`finite` expects: a CheckError with this ``expected`` is a NaN or Inf, not a broken contract."""
+
 
 def enabled_by_env() -> bool:
     """False when ``REINFORCE_BLOCS_CHECKS`` says off; true when it is unset or says anything else."""
@@ -42,7 +50,7 @@ def active(requested: bool = True) -> bool:
 
 
 def _fail(where: str, expected: str, got: str) -> None:
-    raise CheckError(f"{where}: expected {expected}, got {got}")
+    raise CheckError(where, expected, got)
 
 
 def _shape_text(shape: Sequence) -> str:
@@ -80,7 +88,7 @@ def finite(where: str, value) -> None:
     bad = ~np.isfinite(value)
     if bad.any():
         first = tuple(int(i) for i in np.argwhere(bad)[0])
-        _fail(where, "finite values", f"{int(bad.sum())} NaN/Inf value(s), the first at index {first}")
+        _fail(where, FINITE, f"{int(bad.sum())} NaN/Inf value(s), the first at index {first}")
 
 
 def mask(where: str, value: np.ndarray, lengths: np.ndarray | None = None) -> None:

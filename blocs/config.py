@@ -6,10 +6,12 @@ import json
 import math
 from typing import Any, Mapping
 
+from blocs.baselines.registry import REGISTRY, is_reference
 from blocs.errors import ConfigError
 
 ACTIVATIONS = ("tanh", "relu", "elu", "sigmoid", "identity")
-BASELINES = ("none", "mean", "optimal", "value")
+BASELINES = tuple(REGISTRY)
+"""The built-in baselines; ``package.module:factory`` names a user's (see :mod:`blocs.baselines`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,7 +45,7 @@ class Config:
     normalize_obs: bool = False
     """Feed the policy observations normalised by a running mean/std (kept in the checkpoint)."""
     baseline: str = "none"
-    """Subtracted from the weights: none, mean (batch average), optimal (per parameter) or value (learned V)."""
+    """Subtracted from the weights: none, mean (batch average), optimal (per parameter), value (learned V), or package.module:factory for your own."""
     baseline_leave_one_out: bool = False
     """mean/optimal only: trajectory i's baseline is computed from the other trajectories (removes the O(1/N) bias)."""
     normalize_advantages: bool = False
@@ -64,6 +66,8 @@ class Config:
     """Save the ``last`` checkpoint every this many epochs (and on the last epoch or a stop); >= 1."""
     keep_checkpoints: int = 2
     """How many ``last`` and how many ``best`` checkpoints are kept on disk (older ones are deleted); >= 1."""
+    fast_paths: bool = True
+    """Run the update on the real steps only and use the faster gradient of narrowing layers (blocs.fast_paths); the same numbers up to float rounding."""
 
     def __post_init__(self) -> None:
         for name in ("hidden_sizes", "value_hidden_sizes"):
@@ -83,12 +87,15 @@ class Config:
                  "at least one layer, each >= 1")
         _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
         _require(self, "log_std_init", math.isfinite(self.log_std_init), "finite")
-        _require(self, "baseline", self.baseline in BASELINES, "one of " + ", ".join(BASELINES))
-        _require(self, "baseline_leave_one_out",
-                 not self.baseline_leave_one_out or self.baseline in ("mean", "optimal"),
-                 "False unless baseline is mean or optimal")
-        _require(self, "normalize_advantages", not (self.normalize_advantages and self.baseline == "optimal"),
-                 "False with baseline=optimal, which acts per parameter component, not on the per-step weights")
+        _require(self, "baseline", self.baseline in REGISTRY or is_reference(self.baseline),
+                 "one of " + ", ".join(BASELINES) + ", or package.module:factory")
+        entry = REGISTRY.get(self.baseline)  # a user's baseline is checked when it is loaded
+        with_loo = [name for name, e in REGISTRY.items() if e.leave_one_out]
+        _require(self, "baseline_leave_one_out", not (self.baseline_leave_one_out and entry and not entry.leave_one_out),
+                 "False unless baseline is " + " or ".join(with_loo))
+        _require(self, "normalize_advantages", not (self.normalize_advantages and entry and entry.acts_on_gradient),
+                 f"False with baseline={self.baseline}, which acts per parameter component, not on the per-step "
+                 f"weights")
         _require(self, "value_hidden_sizes",
                  len(self.value_hidden_sizes) >= 1 and all(h >= 1 for h in self.value_hidden_sizes),
                  "at least one layer, each >= 1")
@@ -125,6 +132,7 @@ class Config:
         missing = sorted(names - set(data))
         if unknown:
             raise ConfigError(f"unknown config field(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+        missing = [name for name in missing if name not in ADDED_FIELDS]
         if missing:
             raise ConfigError(f"config is missing field(s) {', '.join(missing)}")
         return cls(**dict(data))
@@ -146,6 +154,11 @@ class Config:
         lines = ["| field | value | meaning |", "|---|---|---|"]
         lines += [f"| {name} | `{value}` | {doc} |" for name, value, doc in self.describe()]
         return "\n".join(lines)
+
+
+ADDED_FIELDS = ("fast_paths",)
+"""Fields added after config.json files were first written: a file without them gets the default, which is
+how those runs ran."""
 
 
 def field_names() -> list[str]:

@@ -66,9 +66,10 @@ class ProgressCsv:
     """
 
     def __init__(self, path: str, columns: Sequence[str] = PROGRESS_COLUMNS):
+        """``columns`` for a new file; a file that has a header (a resumed run) keeps its own columns."""
         self.path = path
-        self.columns = tuple(columns)
         new = not os.path.exists(path) or os.path.getsize(path) == 0
+        self.columns = tuple(columns) if new else _header(path) or tuple(columns)
         self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         if new:
             self._write_line(self.columns)
@@ -87,6 +88,11 @@ class ProgressCsv:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+
+
+def _header(path: str) -> tuple:
+    with open(path, encoding="utf-8", newline="") as f:
+        return tuple(next(csv.reader([f.readline()]), ()))
 
 
 def _fmt(value) -> str:

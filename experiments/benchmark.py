@@ -88,10 +88,10 @@ def bench_random(env_id: str, num_envs: int, env_steps: int, seed: int) -> dict:
 
 
 def bench_acting(config, env_steps: int) -> dict:
-    from agents import ReinforceAgent
+    from agents import Trainer
 
-    with ReinforceAgent(config) as agent:
-        env = agent.env
+    with Trainer(config) as trainer:
+        env, agent = trainer.env, trainer.agent
         n = config.num_envs
         vector_steps = max(1, env_steps // n)
         obs, _ = env.reset(seed=config.seed)
@@ -111,14 +111,15 @@ def bench_acting(config, env_steps: int) -> dict:
 
 # --- (b) and (c): the project's collector and training loop -----------------------------------------------
 def bench_collect(config, epochs: int) -> dict:
-    from agents import ReinforceAgent
+    from agents import Trainer
 
-    with ReinforceAgent(config) as agent:
-        agent.act(np.zeros((config.num_envs, agent.collector.obs_dim), np.float32))
+    with Trainer(config) as trainer:
+        agent = trainer.agent
+        agent.act(np.zeros((config.num_envs, trainer.collector.obs_dim), np.float32))
         steps = idle = vector = 0
         start = time.perf_counter()
         for _ in range(epochs):
-            batch = agent.collector.collect(agent.act, config.batch_size)
+            batch = trainer.collector.collect(agent.act, config.batch_size)
             steps += batch.env_steps
             idle += batch.idle_steps
             vector += batch.vector_steps
@@ -143,17 +144,17 @@ class _Timed:
 
 
 def bench_train(config, epochs: int, logdir: str) -> dict:
-    """``ReinforceAgent.train`` with the real loggers (console to nowhere, progress.csv, event file)."""
-    from agents import ReinforceAgent
+    """``Trainer.train`` with the real loggers (console to nowhere, progress.csv, event file)."""
+    from agents import Trainer
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
-    with ReinforceAgent(config) as agent, open(os.devnull, "w") as null:
+    with Trainer(config) as trainer, open(os.devnull, "w") as null:
         os.makedirs(logdir, exist_ok=True)
         loggers = [_Timed(ConsolePrinter(epochs, stream=null, progress_bar=False)),
                    _Timed(ProgressCsv(os.path.join(logdir, "progress.csv"))),
-                   _Timed(TensorBoardWriter(logdir, agent.graph, config.markdown_table()))]
+                   _Timed(TensorBoardWriter(logdir, trainer.agent.graph, config.markdown_table()))]
         start = time.perf_counter()
-        rows = agent.train(epochs=epochs, callbacks=loggers)
+        rows = trainer.train(epochs=epochs, callbacks=loggers)
         seconds = time.perf_counter() - start
         for logger in loggers:
             logger.close()
@@ -203,7 +204,7 @@ def bench_single_step(config, epochs: int, default_session: bool = False) -> dic
     Same network, loss and optimizer blocs and the same hyperparameters as the agent; only the sampling
     design differs: obs [None, obs_dim] fed one at a time, lists appended per step, reward-to-go per episode.
     """
-    from agents.callables import session_config
+    from blocs.callables import session_config
     from blocs.envs import make_env
     from blocs.networks import mlp
     from blocs.optimizer import adam_train_op

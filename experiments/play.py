@@ -209,7 +209,9 @@ def main(argv: list[str] | None = None) -> int:
             env = InProcessEnv(config.env_id)
         else:
             env.wait_ready()
-        with ReinforceAgent(config, env=make_vector_env(config.env_id, 1)) as agent:
+        spaces = make_vector_env(config.env_id, 1)  # the agent is built from the single-env spaces
+        spaces.close()
+        with ReinforceAgent(config, spaces.single_observation_space, spaces.single_action_space) as agent:
             agent.restore(prefix)
             print(f"playing {display_path(prefix)} on {config.env_id}, "
                   f"{'most probable action' if args.deterministic else 'sampled actions'}", flush=True)

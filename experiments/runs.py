@@ -130,27 +130,35 @@ class RunOutcome:
 
 
 def build_agent(config: Config):
-    """The vector env (id and spaces checked before TensorFlow loads), then the agent with its graph."""
+    """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent."""
     from blocs.envs import make_vector_env
 
     env = make_vector_env(config.env_id, config.num_envs)
-    from agents import ReinforceAgent
+    from agents.trainer import Trainer
 
-    return ReinforceAgent(config, env=env)
+    return Trainer(config, env=env)
 
 
-def train_rows(agent, epochs: int | None = None) -> list[dict]:
-    """Train ``agent`` in-process without any files (to ``epochs``, default the config's) and close it;
+def train_rows(trainer, epochs: int | None = None) -> list[dict]:
+    """Train ``trainer`` in-process without any files (to ``epochs``, default the config's) and close it;
     returns the progress rows."""
-    with agent:
-        return agent.train(epochs)
+    with trainer:
+        return trainer.train(epochs)
 
 
-def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = True,
+def progress_columns(trainer) -> tuple:
+    """``progress.csv``'s columns: the fixed ones, then the keys of the baseline's metrics, if any."""
+    from blocs.logger import PROGRESS_COLUMNS
+
+    metrics = list(trainer.agent.net.metrics) + list(trainer.agent.baseline.fed_metrics)
+    return PROGRESS_COLUMNS + tuple(m.key for m in metrics if m.in_row and m.key not in PROGRESS_COLUMNS)
+
+
+def train_in_folder(trainer, run_dir: str, *, stream=None, progress_bar: bool = True,
                     hparams: dict | None = None, trial_id: str | None = None, checkpoints=None,
                     resumed: bool = False, should_stop=None) -> RunOutcome:
-    """One run of ``agent`` into the existing folder ``run_dir``, to ``agent.config.epochs``, with every file
-    of the contract.
+    """One run of ``trainer`` (an ``agents.trainer.Trainer``) into the existing folder ``run_dir``, to
+    ``trainer.config.epochs``, with every file of the contract.
 
     Writes ``config.json`` (unless ``resumed``: then the folder's files are continued, and the event file is
     a new one whose steps continue), then trains with the console table (on ``stream``), ``progress.csv``,
@@ -161,22 +169,22 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     (name -> bool/int/float/str) adds TensorBoard HParams summaries: the values at the start, the final
     metrics at the end, grouped in the HParams table under ``trial_id`` (unique per run; by default one
     derived from the values). Other exceptions (a NumericsError among them) propagate after the same
-    clean-up; the agent is closed in every case.
+    clean-up; the trainer is closed in every case.
     """
     from agents.checkpoints import Checkpoints
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
-    config = agent.config
+    config = trainer.config
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), config.checkpoint_every,
                                   config.keep_checkpoints)
     if not resumed:
         write_config(run_dir, config)
-    board = TensorBoardWriter(run_dir, graph=None if resumed else agent.graph,
+    board = TensorBoardWriter(run_dir, graph=None if resumed else trainer.agent.graph,
                               config_markdown=None if resumed else config.markdown_table(),
-                              resume_step=agent.epoch if resumed else None)
-    loggers = [ConsolePrinter(config.epochs, first_epoch=agent.epoch, stream=stream, progress_bar=progress_bar),
-               ProgressCsv(os.path.join(run_dir, PROGRESS_FILE)), board]
+                              resume_step=trainer.epoch if resumed else None)
+    loggers = [ConsolePrinter(config.epochs, first_epoch=trainer.epoch, stream=stream, progress_bar=progress_bar),
+               ProgressCsv(os.path.join(run_dir, PROGRESS_FILE), progress_columns(trainer)), board]
     rows: list[dict] = []
     loggers.append(lambda row, summaries=(): rows.append(row))
     if hparams is not None:
@@ -185,10 +193,10 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     interrupted = False
     status = "failure"
     try:
-        agent.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
-        if agent.epoch < config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
+        trainer.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
+        if trainer.epoch < config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
             interrupted = True
-            checkpoints.save_last_if_behind(agent)
+            checkpoints.save_last_if_behind(trainer)
         status = "aborted" if interrupted else "success"
     except KeyboardInterrupt:
         interrupted = True
@@ -201,6 +209,6 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
         for logger in loggers:
             if hasattr(logger, "close"):
                 logger.close()
-        agent.close()
-    return RunOutcome(epochs=agent.epoch, env_steps=agent.env_steps, train_seconds=agent.train_seconds,
+        trainer.close()
+    return RunOutcome(epochs=trainer.epoch, env_steps=trainer.env_steps, train_seconds=trainer.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))

@@ -176,32 +176,32 @@ def lab_rows(samples: dict, estimators: Sequence[Estimator], seed: int = 0) -> t
 class GradientLab:
     """Adds the estimators' gradient ops to a trained agent's graph and evaluates them on batches.
 
-    The optimal baselines are the agent's own bloc (:func:`blocs.baselines.optimal_baseline`); the value
-    baseline is the agent's value net if it was trained with one, else a fresh one in scope ``value``.
+    The optimal baselines are the agent's own bloc (:func:`blocs.baselines.optimal.optimal_baseline`); the
+    value baseline is the agent's value net if it was trained with one, else a fresh one in scope ``value``.
     """
 
     def __init__(self, agent, estimators: Sequence[Estimator]):
-        from blocs import baselines
+        from blocs.baselines.optimal import optimal_baseline
+        from blocs.baselines.value import ValueBaseline, value_function
         from blocs.tf1 import tf1
-        from blocs.value import value_function
 
         self.agent = agent
         self.estimators = list(estimators)
         config = agent.config
-        policy, inputs = agent.policy, agent.inputs
+        policy, rows, inputs = agent.net.policy.policy, agent.net.policy.rows, agent.net.inputs
+        observations = agent.net.policy.observations
         with agent.graph.as_default():
-            self.optimal = {loo: baselines.optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
-                                                            policy.variables, leave_one_out=loo,
-                                                            rows=policy.rows)
+            self.optimal = {loo: optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
+                                                  policy.variables, leave_one_out=loo, rows=rows)
                             for loo in sorted({e.leave_one_out for e in self.estimators if e.baseline == "optimal"})}
             # Sum_i G_i for the fed weights: any optimal bloc has it; build one if none was asked for.
-            self.sums = next(iter(self.optimal.values()), None) or baselines.optimal_baseline(
-                policy.layers, policy.logp, inputs.mask, inputs.q_values, policy.variables, rows=policy.rows)
-            self.value = agent.value
+            self.sums = next(iter(self.optimal.values()), None) or optimal_baseline(
+                policy.layers, policy.logp, inputs.mask, inputs.q_values, policy.variables, rows=rows)
+            self.value = agent.baseline.net if isinstance(agent.baseline, ValueBaseline) else None
             if self.value is None and any(e.baseline == "value" for e in self.estimators):
                 before = set(tf1.global_variables())
                 self.value = value_function(inputs.obs, inputs.mask, config.value_hidden_sizes, config.activation,
-                                            config.value_lr)
+                                            config.value_lr, features=observations)
                 agent.session.run(tf1.variables_initializer([v for v in tf1.global_variables() if v not in before]))
 
     @property
@@ -209,11 +209,11 @@ class GradientLab:
         return any(e.baseline == "value" for e in self.estimators)
 
     def _weights(self, estimator: Estimator, batch, raw: dict, values):
-        from blocs import baselines
+        from blocs.baselines.mean import mean_baseline
 
         w = raw[estimator.reward_to_go]
         if estimator.baseline == "mean":
-            w = baselines.mean_baseline(w, batch, not estimator.reward_to_go, estimator.leave_one_out)
+            w = mean_baseline(w, batch, not estimator.reward_to_go, estimator.leave_one_out)
         elif estimator.baseline == "value":
             w = w - values * batch.mask
         return w.astype(np.float32)
@@ -237,7 +237,7 @@ class GradientLab:
             for e in members:
                 if e.baseline == "optimal":
                     fetches[e.name] = self.optimal[e.leave_one_out].estimate_sum
-            feed = agent.inputs.feed(batch, w)
+            feed = agent.net.inputs.feed(batch, w)
             result = agent.session.run(fetches, feed)
             for e in members:
                 out[e.name] = result[e.name if e.baseline == "optimal" else "plain"] / batch.num_trajectories
@@ -402,21 +402,22 @@ def main(argv: list[str] | None = None) -> int:
 
     from tqdm import tqdm
 
-    from agents import ReinforceAgent
+    from agents import Trainer
     from blocs.envs import make_vector_env
     from blocs.logger import TensorBoardWriter
     from blocs.summaries import python_scalars
 
     env = make_vector_env(config.env_id, config.num_envs)
-    agent = ReinforceAgent(config, env=env)
+    trainer = Trainer(config, env=env)
+    agent = trainer.agent
     out_dir = output_dir(args, config)
     print(f"output folder: {display_path(out_dir)}")
     lab = GradientLab(agent, estimators)
     rows = []
     try:
         for k in args.train_epochs:
-            if k > agent.epoch:
-                trained = agent.train(epochs=k)
+            if k > trainer.epoch:
+                trained = trainer.train(epochs=k)
                 print(f"trained to epoch {k}: batch mean return {trained[-1]['return_mean']:.1f}")
             samples = {e.name: [] for e in estimators}
             returns_seen, trajectories, explained = [], [], []
@@ -424,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             with tqdm(total=total, desc=f"K={k} sampling", unit="batch", file=sys.stderr, leave=False,
                       disable=None) as bar:
                 for i in range(total):
-                    batch = agent.collector.collect(agent.act, config.batch_size)
+                    batch = trainer.collector.collect(agent.act, config.batch_size)
                     measured = i >= total - args.batches
                     if measured:
                         for name, grad in lab.gradients(batch).items():
@@ -443,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
                              "trajectories_mean": float(np.mean(trajectories)), **row,
                              "value_explained_variance": float(np.mean(explained)) if explained else float("nan")})
     finally:
-        agent.close()
+        trainer.close()
 
     write_csv(os.path.join(out_dir, "variance.csv"), rows)
     with open(os.path.join(out_dir, "variance.json"), "w", encoding="utf-8") as f:

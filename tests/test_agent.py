@@ -5,19 +5,20 @@ import os
 import numpy as np
 import pytest
 
-from agents import ReinforceAgent
+from agents import Trainer
 from blocs.logger import PROGRESS_COLUMNS, ProgressCsv, TensorBoardWriter
-from blocs.summaries import SCALAR_TAGS
+from blocs.metrics import SCALAR_TAGS
 from blocs.tf1 import tf1
 
 TIMING = {"seconds", "time_sampling", "time_weights", "time_update"}
 
 
 def train_into(run_dir, config):
-    with ReinforceAgent(config) as agent:
+    with Trainer(config) as trainer:
+        agent = trainer.agent
         writers = [ProgressCsv(os.path.join(run_dir, "progress.csv")),
                    TensorBoardWriter(run_dir, agent.graph, config.markdown_table())]
-        rows = agent.train(callbacks=writers)
+        rows = trainer.train(callbacks=writers)
         for w in writers:
             w.close()
     return rows
@@ -102,11 +103,13 @@ def test_same_seed_same_numbers_different_seed_differs(tmp_path, small_config):
 
 def test_save_restore_gives_identical_probabilities(tmp_path, small_config):
     obs = np.random.default_rng(0).normal(size=(32, 4)).astype(np.float32)
-    with ReinforceAgent(small_config) as agent:
-        agent.train(epochs=2)
+    with Trainer(small_config) as trainer:
+        agent = trainer.agent
+        trainer.train(epochs=2)
         before = agent.action_probabilities(obs)
         path = agent.save(str(tmp_path / "ckpt" / "last"))
-    with ReinforceAgent(small_config.replace(seed=99)) as fresh:
+    with Trainer(small_config.replace(seed=99)) as fresh_trainer:
+        fresh = fresh_trainer.agent
         assert not np.allclose(fresh.action_probabilities(obs), before)
         fresh.restore(path)
         np.testing.assert_array_equal(fresh.action_probabilities(obs), before)
@@ -115,7 +118,7 @@ def test_save_restore_gives_identical_probabilities(tmp_path, small_config):
 def test_a_given_session_is_used(small_config):
     graph = tf1.Graph()
     session = tf1.Session(graph=graph)
-    agent = ReinforceAgent(small_config, session=session)
-    assert agent.session is session and agent.graph is graph
-    agent.train(epochs=1)
-    agent.close()
+    trainer = Trainer(small_config, session=session)
+    assert trainer.agent.session is session and trainer.agent.graph is graph
+    trainer.train(epochs=1)
+    trainer.close()

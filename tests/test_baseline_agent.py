@@ -2,15 +2,15 @@
 import numpy as np
 import pytest
 
-from agents import ReinforceAgent
-from blocs.summaries import BASELINE_SCALARS, SCALAR_TAGS
+from agents import Trainer
+from blocs.metrics import BASELINE_METRICS, SCALAR_TAGS
 from tests.test_agent import read_events, train_into
 
 EXPECTED_TAGS = {
     "none": set(),
     "mean": {"baseline/value"},
     "optimal": {"baseline/value"},
-    "value": set(BASELINE_SCALARS),
+    "value": {m.tag for m in BASELINE_METRICS},
 }
 
 
@@ -40,8 +40,9 @@ def test_each_estimator_trains_and_reports(tmp_path, small_config, baseline, rew
 
 def test_mean_baseline_value_tag_is_the_subtracted_average(small_config):
     config = small_config.replace(baseline="mean", reward_to_go=False)
-    with ReinforceAgent(config) as agent:
-        rows = agent.train(epochs=1)
+    with Trainer(config) as trainer:
+        agent = trainer.agent
+        rows = trainer.train(epochs=1)
     # Full return, in-batch mean: b is the average return, on every step.
     assert rows[0]["baseline_value"] == pytest.approx(rows[0]["return_mean"])
 
@@ -53,8 +54,9 @@ def test_value_baseline_learns_on_cartpole(small_config):
     The return of a near-random CartPole policy is noisy given the state, which caps the explained variance.
     """
     config = small_config.replace(baseline="value", epochs=12, batch_size=1000, lr=1e-3, value_iters=25)
-    with ReinforceAgent(config) as agent:
-        rows = agent.train()
+    with Trainer(config) as trainer:
+        agent = trainer.agent
+        rows = trainer.train()
     explained = [r["explained_variance"] for r in rows]
     losses = [r["value_loss"] for r in rows]
     assert abs(explained[0]) < 0.1  # an untrained V explains nothing

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers the purpose-built envs)
-from agents import ReinforceAgent
+from agents import Trainer
 from agents.checkpoints import Checkpoints
 from blocs.config import Config
 from blocs.errors import CheckpointError, NumericsError
@@ -27,7 +27,8 @@ def test_config_json_rebuilds_the_same_graph(tmp_path, small_config):
     runs.write_config(str(tmp_path), config)
     again = runs.read_config(str(tmp_path))
     assert again == config
-    with ReinforceAgent(config) as a, ReinforceAgent(again) as b:
+    with Trainer(config) as ta, Trainer(again) as tb:
+        a, b = ta.agent, tb.agent
         assert a.graph.as_graph_def() == b.graph.as_graph_def()
         assert [(v.op.name, v.shape.as_list()) for v in a.saved_variables] == \
             [(v.op.name, v.shape.as_list()) for v in b.saved_variables]
@@ -39,8 +40,9 @@ def test_last_every_k_best_by_return_and_a_bounded_number_kept(tmp_path, small_c
     config = small_config.replace(epochs=5, checkpoint_every=2, keep_checkpoints=2)
     folder = str(tmp_path / "checkpoints")
     checkpoints = Checkpoints(folder, config.checkpoint_every, config.keep_checkpoints)
-    with ReinforceAgent(config) as agent:
-        rows = agent.train(checkpoints=checkpoints)
+    with Trainer(config) as trainer:
+        agent = trainer.agent
+        rows = trainer.train(checkpoints=checkpoints)
     last = checkpoints.latest("last")
     assert (last.epochs_done, last.env_steps) == (5, rows[-1]["env_steps"])
     # last saved after epochs 2, 4 and 5 (the final one); the oldest is deleted.
@@ -60,11 +62,13 @@ def test_last_every_k_best_by_return_and_a_bounded_number_kept(tmp_path, small_c
 def test_best_holds_the_parameters_that_sampled_the_best_batch(tmp_path, small_config):
     config = small_config.replace(epochs=1)
     checkpoints = Checkpoints(str(tmp_path))
-    with ReinforceAgent(config) as agent:
+    with Trainer(config) as trainer:
+        agent = trainer.agent
         before = agent.action_probabilities(OBS)
-        agent.train(checkpoints=checkpoints)
+        trainer.train(checkpoints=checkpoints)
         after = agent.action_probabilities(OBS)
-    with ReinforceAgent(config.replace(seed=3)) as fresh:
+    with Trainer(config.replace(seed=3)) as fresh_trainer:
+        fresh = fresh_trainer.agent
         fresh.restore(checkpoints.latest("best").prefix)
         np.testing.assert_array_equal(fresh.action_probabilities(OBS), before)
         fresh.restore(checkpoints.latest("last").prefix)
@@ -97,33 +101,37 @@ def stop_after(rows_wanted=None, act_calls=None):
 ])
 def test_resume_gives_the_numbers_of_an_uninterrupted_run(tmp_path, small_config, where, changes):
     config = small_config.replace(epochs=5, checkpoint_every=1, **changes)
-    with ReinforceAgent(config) as agent:
-        straight = agent.train()
+    with Trainer(config) as trainer:
+        agent = trainer.agent
+        straight = trainer.train()
     folder = str(tmp_path / "checkpoints")
     checkpoints = Checkpoints(folder)
-    with ReinforceAgent(config) as agent:
+    with Trainer(config) as trainer:
+        agent = trainer.agent
         if where == "between epochs":
             should_stop, count = stop_after(rows_wanted=2)
         else:  # stops inside epoch 2's collection: that epoch is dropped
             should_stop, count = stop_after(act_calls=2 * 200 + 30)
-        first = agent.train(callbacks=[count], checkpoints=checkpoints, should_stop=should_stop)
-        checkpoints.save_last_if_behind(agent)
+        first = trainer.train(callbacks=[count], checkpoints=checkpoints, should_stop=should_stop)
+        checkpoints.save_last_if_behind(trainer)
     assert 1 <= len(first) < 5
     assert checkpoints.latest("last").epochs_done == len(first)
-    with ReinforceAgent(config.replace(seed=config.seed)) as resumed:
-        Checkpoints(folder).resume(resumed)
-        assert resumed.epoch == len(first)
-        rest = resumed.train()
+    with Trainer(config.replace(seed=config.seed)) as resumed_trainer:
+        resumed = resumed_trainer.agent
+        Checkpoints(folder).resume(resumed_trainer)
+        assert resumed_trainer.epoch == len(first)
+        rest = resumed_trainer.train()
     assert numbers(first + rest) == numbers(straight)
 
 
 def test_absurd_learning_rate_stops_with_the_epoch_and_tensor(tmp_path, small_config):
     config = small_config.replace(epochs=6, lr=1e38)
     checkpoints = Checkpoints(str(tmp_path))
-    with ReinforceAgent(config) as agent:
+    with Trainer(config) as trainer:
+        agent = trainer.agent
         with pytest.raises(NumericsError) as info:
-            agent.train(checkpoints=checkpoints)
-        stopped_at = agent.epoch
+            trainer.train(checkpoints=checkpoints)
+        stopped_at = trainer.epoch
     assert info.value.epoch == stopped_at >= 1
     assert "policy/logits" in str(info.value) and f"epoch {stopped_at}" in str(info.value)
     last = checkpoints.latest("last")
@@ -144,9 +152,10 @@ def nan_config(**changes):
 
 def test_nan_rewards_stop_before_the_update(tmp_path):
     checkpoints = Checkpoints(str(tmp_path))
-    with ReinforceAgent(nan_config(), env=nan_env()) as agent:
+    with Trainer(nan_config(), env=nan_env()) as trainer:
+        agent = trainer.agent
         with pytest.raises(NumericsError) as info:
-            agent.train(checkpoints=checkpoints)
+            trainer.train(checkpoints=checkpoints)
         kept = agent.action_probabilities(np.ones((3, 2), np.float32))
     assert info.value.epoch >= 1
     # The batch check sees the NaN rewards first; without it, the weights reach the loss and every gradient
@@ -158,21 +167,25 @@ def test_nan_rewards_stop_before_the_update(tmp_path):
     assert "NaN" in str(info.value)
     last = checkpoints.latest("last")
     assert last.epochs_done == info.value.epoch
-    with ReinforceAgent(nan_config(), env=nan_env()) as fresh:
+    with Trainer(nan_config(), env=nan_env()) as fresh_trainer:
+        fresh = fresh_trainer.agent
         fresh.restore(last.prefix)  # the failed update changed nothing: the checkpoint is the live model
         np.testing.assert_array_equal(fresh.action_probabilities(np.ones((3, 2), np.float32)), kept)
 
 
 def test_without_graph_checks_the_python_side_still_stops(tmp_path):
-    with ReinforceAgent(nan_config(check_numerics=False), env=nan_env()) as agent:
+    with Trainer(nan_config(check_numerics=False), env=nan_env()) as trainer:
+        agent = trainer.agent
         with pytest.raises(NumericsError, match="check_numerics on"):
-            agent.train()
+            trainer.train()
 
 
 def test_restore_refuses_a_checkpoint_of_another_shape(tmp_path, small_config):
-    with ReinforceAgent(small_config) as agent:
+    with Trainer(small_config) as trainer:
+        agent = trainer.agent
         path = agent.save(str(tmp_path / "ck"))
-    with ReinforceAgent(small_config.replace(hidden_sizes=(5,))) as other:
+    with Trainer(small_config.replace(hidden_sizes=(5,))) as other_trainer:
+        other = other_trainer.agent
         with pytest.raises(CheckpointError, match=r"policy/dense_0/kernel has shape \[4, 8\] there but the "
                                                   r"config builds \[4, 5\]"):
             other.restore(path)

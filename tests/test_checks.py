@@ -111,7 +111,7 @@ def tripwires(monkeypatch):
     def tripwire(name):
         def fire(*args, **kwargs):
             calls.append(name)
-            raise CheckError(f"{name} was called")
+            raise CheckError(name, "not to be called", "a call")
         return fire
 
     for name in ("padded_batch", "weights", "mask", "array", "finite", "zero_on_padding"):
@@ -120,39 +120,44 @@ def tripwires(monkeypatch):
 
 
 def test_checks_off_means_the_agent_calls_none_of_them(small_config, tripwires, monkeypatch):
-    from agents import ReinforceAgent
+    from agents import Trainer
     monkeypatch.delenv(checks.ENV_VAR, raising=False)
-    with ReinforceAgent(small_config.replace(check_numerics=False, epochs=2)) as agent:
+    with Trainer(small_config.replace(check_numerics=False, epochs=2)) as trainer:
+        agent = trainer.agent
         assert not agent.checks
         assert not [op for op in agent.graph.get_operations() if op.type == "CheckNumerics"]
-        agent.train()
+        trainer.train()
     assert tripwires == []
 
 
 def test_checks_on_are_called_at_every_update(small_config, tripwires, monkeypatch):
-    from agents import ReinforceAgent
+    from agents import Trainer
     monkeypatch.delenv(checks.ENV_VAR, raising=False)
-    with ReinforceAgent(small_config) as agent:
+    with Trainer(small_config) as trainer:
+        agent = trainer.agent
         assert agent.checks
         assert [op for op in agent.graph.get_operations() if op.type == "CheckNumerics"]
-        with pytest.raises(CheckError, match="padded_batch was called"):
-            agent.train()
+        with pytest.raises(CheckError, match="padded_batch: expected not to be called"):
+            trainer.train()
     assert tripwires == ["padded_batch"]
 
 
 def test_the_environment_variable_wins_over_the_config(small_config, tripwires, monkeypatch):
-    from agents import ReinforceAgent
+    from agents import Trainer
     monkeypatch.setenv(checks.ENV_VAR, "0")
-    with ReinforceAgent(small_config.replace(epochs=1)) as agent:
+    with Trainer(small_config.replace(epochs=1)) as trainer:
+        agent = trainer.agent
         assert not agent.checks
-        agent.train()
+        assert not trainer.config.check_numerics  # what ran, as config.json will record it
+        trainer.train()
     assert tripwires == []
 
 
 def test_the_agent_stops_on_a_broken_batch_with_the_message(small_config):
-    from agents import ReinforceAgent
-    with ReinforceAgent(small_config) as agent:
-        batch = agent.collector.collect(agent.act, 50)
+    from agents import Trainer
+    with Trainer(small_config) as trainer:
+        agent = trainer.agent
+        batch = trainer.collector.collect(agent.act, 50)
         bad = dataclasses.replace(batch, act=batch.act.astype(np.int64))
         with pytest.raises(CheckError, match="batch.act: expected dtype int32, got dtype int64"):
             agent.update(bad)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers ConstantChain-v0)
-from agents import ReinforceAgent
+from agents import Trainer
 from blocs.config import Config
 from blocs.tf1 import tf, tf1
 from experiments.variance import GradientLab, lab_rows, parse_estimators
@@ -22,21 +22,22 @@ UNBIASED = ("full", "rtg", "full+mean-loo", "full+optimal-loo", "rtg+value")
 def measured():
     config = Config(name="chain", env_id="tests.envs:ConstantChain-v0", batch_size=3 * N, num_envs=N,
                     hidden_sizes=(4,), seed=3, value_iters=5)
-    with ReinforceAgent(config) as agent:
+    with Trainer(config) as trainer:
+        agent = trainer.agent
         with agent.graph.as_default():  # pi(1) ~ 0.2, so that the optimal and the mean baselines differ
-            (bias,) = [v for v in agent.policy.variables if v.op.name == "policy/out/bias"]
+            (bias,) = [v for v in agent.net.policy.policy.variables if v.op.name == "policy/out/bias"]
             agent.session.run(bias.assign([0.0, -1.4]))
             direction = tf1.placeholder(tf.float32, [2])
-            vjp = tf.gradients(tf.reduce_sum(agent.policy.logits[0, 0] * direction), agent.policy.variables)
+            vjp = tf.gradients(tf.reduce_sum(agent.net.policy.policy.logits[0, 0] * direction), agent.net.policy.policy.variables)
         one = np.ones((1, 1, 1), np.float32)
         probs = agent.action_probabilities(one[0])[0]
         true = np.concatenate([g.ravel() for g in agent.session.run(
-            vjp, {agent.inputs.obs: one, direction: chain_logit_gradient(probs)})])
+            vjp, {agent.net.inputs.obs: one, direction: chain_logit_gradient(probs)})])
         estimators = parse_estimators(ESTIMATORS)
         lab = GradientLab(agent, estimators)
         samples = {e.name: [] for e in estimators}
         for i in range(WARMUP + M):
-            batch = agent.collector.collect(agent.act, config.batch_size)
+            batch = trainer.collector.collect(agent.act, config.batch_size)
             assert batch.num_trajectories == N and set(batch.lengths) == {3}
             if i >= WARMUP:
                 for name, grad in lab.gradients(batch).items():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers BoxEcho-v0)
-from agents import ReinforceAgent
+from agents import Trainer
 from blocs.collector import Collector
 from blocs.config import Config
 from blocs.envs import check_spaces
@@ -28,19 +28,20 @@ def box_config(**changes):
 
 @pytest.fixture
 def agent():
-    with ReinforceAgent(box_config(), env=box_env()) as agent:
+    with Trainer(box_config(), env=box_env()) as trainer:
+        agent = trainer.agent
         with agent.graph.as_default():
-            agent.session.run(tf1.assign(agent.policy.log_std, LOG_STD))
+            agent.session.run(tf1.assign(agent.net.policy.policy.log_std, LOG_STD))
         yield agent
 
 
 def test_placeholders_and_variables(agent):
     act = agent.graph.get_tensor_by_name("inputs/act:0")
     assert act.dtype == tf.float32 and act.shape.as_list() == [None, None, 2]
-    names = [v.op.name for v in agent.policy.variables]
+    names = [v.op.name for v in agent.net.policy.policy.variables]
     assert names == ["policy/dense_0/kernel", "policy/dense_0/bias", "policy/out/kernel", "policy/out/bias",
                      "policy/log_std"]
-    assert agent.graph.get_tensor_by_name("sample_action/action:0") is agent.action
+    assert agent.graph.get_tensor_by_name("sample_action/action:0") is agent.net.actions.sampled
 
 
 def test_logp_and_entropy_match_the_closed_form(agent):
@@ -48,8 +49,8 @@ def test_logp_and_entropy_match_the_closed_form(agent):
     obs = rng.normal(size=(3, 4, 1)).astype(np.float32)
     act = (3 * rng.normal(size=(3, 4, 2))).astype(np.float32)
     mask = (np.arange(4)[None, :] < np.array([4, 2, 3])[:, None]).astype(np.float32)
-    logp, entropy, mean = agent.session.run([agent.policy.logp, agent.policy.entropy, agent.policy.mean],
-                                            {agent.inputs.obs: obs, agent.inputs.act: act, agent.inputs.mask: mask})
+    logp, entropy, mean = agent.session.run([agent.net.policy.policy.logp, agent.net.policy.policy.entropy, agent.net.policy.policy.mean],
+                                            {agent.net.inputs.obs: obs, agent.net.inputs.act: act, agent.net.inputs.mask: mask})
     std = np.exp(LOG_STD.astype(np.float64))
     density = np.exp(-0.5 * ((act - mean) / std) ** 2) / (std * math.sqrt(2 * math.pi))
     np.testing.assert_allclose(logp, mask * np.log(density).sum(-1), rtol=1e-5, atol=1e-5)  # 0 on padding
@@ -63,9 +64,9 @@ def test_gradient_of_logp_wrt_mean_is_the_score(agent):
     obs = rng.normal(size=(2, 3, 1)).astype(np.float32)
     act = rng.normal(size=(2, 3, 2)).astype(np.float32)
     with agent.graph.as_default():
-        grad = tf.gradients(tf.reduce_sum(agent.policy.logp), agent.policy.learning_mean)[0]
-    feed = {agent.inputs.obs: obs, agent.inputs.act: act, agent.inputs.mask: np.ones((2, 3), np.float32)}
-    got, mean = agent.session.run([grad, agent.policy.mean], feed)
+        grad = tf.gradients(tf.reduce_sum(agent.net.policy.policy.logp), agent.net.policy.policy.layers[-1].preactivation)[0]
+    feed = {agent.net.inputs.obs: obs, agent.net.inputs.act: act, agent.net.inputs.mask: np.ones((2, 3), np.float32)}
+    got, mean = agent.session.run([grad, agent.net.policy.policy.mean], feed)
     np.testing.assert_allclose(got, ((act - mean) / np.exp(LOG_STD) ** 2).reshape(6, 2), rtol=1e-5, atol=1e-6)
 
 
@@ -101,54 +102,59 @@ def test_actions_reach_the_env_clipped_and_are_stored_raw():
 
 def test_agent_trains_on_raw_samples_and_the_env_gets_clipped_ones():
     config = box_config(log_std_init=1.5)  # std 4.5: most draws fall outside the bounds
-    with ReinforceAgent(config, env=box_env()) as agent:
-        batch = agent.collector.collect(agent.act, config.batch_size)
+    with Trainer(config, env=box_env()) as trainer:
+        agent = trainer.agent
+        batch = trainer.collector.collect(agent.act, config.batch_size)
         real = batch.act[batch.mask > 0]
         assert np.abs(real[:, 0]).max() > 1.0  # the stored sample is not clipped
         np.testing.assert_array_equal(batch.rew[batch.mask > 0], np.clip(real[:, 0], -1.0, 1.0))
-        rows = agent.train()
+        rows = trainer.train()
     assert len(rows) == 2 and all(np.isfinite(r["loss"]) for r in rows)
 
 
 def test_same_seed_same_numbers_for_box_actions():
     def run():
-        with ReinforceAgent(box_config(), env=box_env()) as agent:
-            return [(r["return_mean"], r["loss"]) for r in agent.train()]
+        with Trainer(box_config(), env=box_env()) as trainer:
+            agent = trainer.agent
+            return [(r["return_mean"], r["loss"]) for r in trainer.train()]
     assert run() == run()
 
 
 def test_normalizer_tracks_the_real_steps_and_is_saved(tmp_path):
     config = box_config(normalize_obs=True, epochs=3)
-    with ReinforceAgent(config, env=box_env()) as agent:
+    with Trainer(config, env=box_env()) as trainer:
+        agent = trainer.agent
         seen = []
         for _ in range(3):
-            batch = agent.collector.collect(agent.act, config.batch_size)
+            batch = trainer.collector.collect(agent.act, config.batch_size)
             agent.update(batch)
             seen.append(batch.obs[batch.mask > 0])
         seen = np.concatenate(seen).astype(np.float64)
-        mean, var, count = agent.session.run([agent.normalizer.mean, agent.normalizer.var, agent.normalizer.count])
+        mean, var, count = agent.session.run([agent.net.normalizer.mean, agent.net.normalizer.var, agent.net.normalizer.count])
         assert count == len(seen)
         np.testing.assert_allclose(mean, seen.mean(0), rtol=1e-10)
         np.testing.assert_allclose(var, seen.var(0), rtol=1e-10)
         obs = np.array([[[0.0], [4.0], [1e6]]], np.float32)
-        normalized = agent.session.run(agent.normalizer.normalized, {agent.inputs.obs: obs})
+        normalized = agent.session.run(agent.net.normalizer.normalized, {agent.net.inputs.obs: obs})
         expected = np.clip((obs - mean) / np.sqrt(var + VAR_EPSILON), -CLIP, CLIP)
         np.testing.assert_allclose(normalized, expected, rtol=1e-5)
         probe = np.linspace(0, 5, 7, dtype=np.float32)[:, None]
         before = agent.act_deterministic(probe)
         path = agent.save(str(tmp_path / "ckpt" / "last"))
-    with ReinforceAgent(config.replace(seed=11), env=box_env()) as fresh:
+    with Trainer(config.replace(seed=11), env=box_env()) as fresh_trainer:
+        fresh = fresh_trainer.agent
         fresh.restore(path)
-        np.testing.assert_array_equal(fresh.session.run(fresh.normalizer.mean), mean)
+        np.testing.assert_array_equal(fresh.session.run(fresh.net.normalizer.mean), mean)
         np.testing.assert_array_equal(fresh.act_deterministic(probe), before)
 
 
 def test_padding_does_not_reach_the_normalizer():
-    with ReinforceAgent(box_config(normalize_obs=True), env=box_env()) as agent:
+    with Trainer(box_config(normalize_obs=True), env=box_env()) as trainer:
+        agent = trainer.agent
         obs = np.array([[[1.0], [3.0]], [[5.0], [1e9]]], np.float32)
         mask = np.array([[1, 1], [1, 0]], np.float32)
-        agent.session.run(agent.normalizer.update, {agent.inputs.obs: obs, agent.inputs.mask: mask})
-        mean, var = agent.session.run([agent.normalizer.mean, agent.normalizer.var])
+        agent.session.run(agent.net.normalizer.update, {agent.net.inputs.obs: obs, agent.net.inputs.mask: mask})
+        mean, var = agent.session.run([agent.net.normalizer.mean, agent.net.normalizer.var])
         np.testing.assert_allclose(mean, [3.0])
         np.testing.assert_allclose(var, [8.0 / 3.0])
 

@@ -2,13 +2,14 @@
 import numpy as np
 import pytest
 
-from agents import ReinforceAgent
+from agents import Trainer
 from blocs.tf1 import tf, tf1
 
 
 @pytest.fixture
 def agent(small_config):
-    with ReinforceAgent(small_config) as agent:
+    with Trainer(small_config) as trainer:
+        agent = trainer.agent
         yield agent
 
 
@@ -21,7 +22,7 @@ def test_placeholders_names_shapes_dtypes(agent):
         assert tensor.op.type == "Placeholder"
         assert tensor.dtype == dtype
         assert tensor.shape.as_list() == shape
-    assert agent.inputs.obs is g.get_tensor_by_name("inputs/obs:0")
+    assert agent.net.inputs.obs is g.get_tensor_by_name("inputs/obs:0")
 
 
 def test_scopes_exist_in_build_order(agent):
@@ -32,7 +33,7 @@ def test_scopes_exist_in_build_order(agent):
     order = ["inputs", "policy", "sample_action", "loss", "optimizer", "summaries"]
     assert all(scope in first for scope in order), sorted(first)
     assert [first[s] for s in order] == sorted(first[s] for s in order)
-    variables = [v.op.name for v in agent.policy.variables]
+    variables = [v.op.name for v in agent.net.policy.policy.variables]
     assert variables == ["policy/dense_0/kernel", "policy/dense_0/bias", "policy/out/kernel", "policy/out/bias"]
     assert not any(op.name.startswith("Placeholder") for op in agent.graph.get_operations())
 
@@ -47,11 +48,11 @@ def random_batch_arrays(rng, lengths, t_max, obs_dim=4):
 
 
 def loss_and_grads(agent, obs, act, w, mask):
-    inputs = agent.inputs
+    inputs = agent.net.inputs
     with agent.graph.as_default():
-        grads = tf.gradients(agent.loss.total, agent.policy.variables)
+        grads = tf.gradients(agent.net.loss.total, agent.net.policy.policy.variables)
     feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
-    return agent.session.run([agent.loss.total, grads, agent.policy.logits], feed)
+    return agent.session.run([agent.net.loss.total, grads, agent.net.policy.policy.logits], feed)
 
 
 def test_loss_matches_the_formula_by_hand(agent):
@@ -87,10 +88,10 @@ def test_gradient_wrt_logits_is_the_score_function(agent):
     rng = np.random.default_rng(2)
     obs, act, w, mask = random_batch_arrays(rng, [3, 2], 3)
     with agent.graph.as_default():
-        dlogits = tf.gradients(agent.loss.total, agent.policy.learning_logits)[0]
-    inputs = agent.inputs
+        dlogits = tf.gradients(agent.net.loss.total, agent.net.policy.policy.layers[-1].preactivation)[0]
+    inputs = agent.net.inputs
     feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
-    got, learning, logits = agent.session.run([dlogits, agent.policy.learning_logits, agent.policy.logits], feed)
+    got, learning, logits = agent.session.run([dlogits, agent.net.policy.policy.layers[-1].preactivation, agent.net.policy.policy.logits], feed)
     real = mask > 0
     assert got.shape == (real.sum(), 2)
     np.testing.assert_allclose(learning, logits[real], rtol=1e-6)
@@ -102,16 +103,16 @@ def test_gradient_wrt_logits_is_the_score_function(agent):
 
 def test_weights_get_no_gradient(agent):
     with agent.graph.as_default():
-        assert tf.gradients(agent.loss.total, agent.inputs.q_values)[0] is None
+        assert tf.gradients(agent.net.loss.total, agent.net.inputs.q_values)[0] is None
 
 
 def test_check_numerics_stops_a_nan_loss(agent):
     rng = np.random.default_rng(3)
     obs, act, w, mask = random_batch_arrays(rng, [2], 2)
     w[0, 0] = np.nan
-    inputs = agent.inputs
+    inputs = agent.net.inputs
     with pytest.raises(tf.errors.InvalidArgumentError, match="pseudo_loss"):
-        agent.session.run(agent.loss.total, {inputs.obs: obs, inputs.act: act, inputs.q_values: w,
+        agent.session.run(agent.net.loss.total, {inputs.obs: obs, inputs.act: act, inputs.q_values: w,
                                              inputs.mask: mask})
 
 

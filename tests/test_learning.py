@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from agents import ReinforceAgent
+from agents import Trainer
 from experiments.configs import first_epoch_reaching, get_preset
 
 GOAL = 195.0
@@ -19,8 +19,9 @@ def test_first_epoch_reaching_by_hand():
 def assert_reaches_goal(preset: str, seed: int) -> None:
     """Train ``preset`` for its epochs on ``seed``; the 5-epoch moving average must reach GOAL."""
     config = get_preset(preset).replace(seed=seed)
-    with ReinforceAgent(config) as agent:
-        rows = agent.train()
+    with Trainer(config) as trainer:
+        agent = trainer.agent
+        rows = trainer.train()
     returns = [row["return_mean"] for row in rows]
     best = np.convolve(returns, np.ones(WINDOW) / WINDOW, mode="valid").max()
     assert first_epoch_reaching(returns, GOAL, WINDOW) is not None, \

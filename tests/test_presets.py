@@ -5,7 +5,7 @@ import struct
 import numpy as np
 import pytest
 
-from agents import ReinforceAgent
+from agents import Trainer
 from experiments.configs import PRESETS, TARGETS, Target, epoch_reaching, first_epoch_reaching, get_preset, \
     moving_average
 from tests.helpers import run_module
@@ -40,9 +40,10 @@ def train_until_target(preset, seed):
     config = get_preset(preset).replace(seed=seed)
     target = TARGETS[preset]
     rows = []
-    with ReinforceAgent(config) as agent:
-        while agent.epoch < config.epochs:
-            rows += agent.train(epochs=agent.epoch + 1)
+    with Trainer(config) as trainer:
+        agent = trainer.agent
+        while trainer.epoch < config.epochs:
+            rows += trainer.train(epochs=trainer.epoch + 1)
             if epoch_reaching(rows, target) is not None:
                 break
     return epoch_reaching(rows, target), [row["return_mean"] for row in rows]
@@ -68,8 +69,9 @@ def test_expensive_presets_improve_over_the_first_epoch(preset):
     first, last = [], []
     for seed in range(3):
         config = get_preset(preset).replace(seed=seed, epochs=SMOKE_EPOCHS)
-        with ReinforceAgent(config) as agent:
-            returns = [row["return_mean"] for row in agent.train()]
+        with Trainer(config) as trainer:
+            agent = trainer.agent
+            returns = [row["return_mean"] for row in trainer.train()]
         first.append(returns[0])
         last.append(np.mean(returns[-2:]))
     assert np.mean(last) > np.mean(first), f"{preset}: first epochs {first}, last epochs {last}"

@@ -10,7 +10,7 @@ import urllib.request
 
 import pytest
 
-from blocs.summaries import SCALAR_TAGS
+from blocs.metrics import SCALAR_TAGS
 from tests.helpers import free_port, run_module
 
 STARTUP_TIMEOUT = 120
