@@ -17,7 +17,7 @@ from blocs.baselines import make_baseline, normalize_advantages
 from blocs.batch import PaddedBatch
 from blocs.callables import SessionCallable, session_config
 from blocs.config import Config
-from blocs.envs import check_spaces
+from blocs.envs import check_spaces, is_discrete
 from blocs.errors import CheckpointError
 from blocs.metrics import batch_metrics
 from blocs.tf1 import tf, tf1
@@ -48,6 +48,7 @@ class ReinforceAgent:
     def __init__(self, config: Config, observation_space: gym.Space, action_space: gym.Space,
                  session: tf1.Session | None = None):
         check_spaces(observation_space, action_space, config.env_id)
+        self.discrete = is_discrete(action_space)
         self.checks = checks.active(config.check_numerics)  # off: the checks are never called
         self.config = config if self.checks == config.check_numerics else config.replace(check_numerics=False)
         self.graph = session.graph if session is not None else tf.Graph()

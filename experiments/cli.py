@@ -107,9 +107,9 @@ def estimator_flags() -> tuple:
     from blocs.config import BASELINES
 
     return (
-        ("--baseline", dict(dest="baseline", choices=BASELINES, metavar="NAME",
-                            help="subtracted from the weights: none (default), mean (batch average), optimal "
-                                 "(per parameter component, in the graph) or value (a learned V(s_t))")),
+        ("--baseline", dict(dest="baseline", metavar="NAME",
+                            help="subtracted from the weights: " + ", ".join(BASELINES) + " or "
+                                 "package.module:factory for your own (default none)")),
         ("--leave-one-out", dict(dest="baseline_leave_one_out", action="store_true", default=None,
                                  help="mean/optimal: each trajectory's baseline from the other trajectories only "
                                       "(unbiased)")),

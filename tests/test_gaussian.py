@@ -171,3 +171,18 @@ def test_unsupported_action_spaces_are_named(space, words):
         check_spaces(obs_space, space, "MyEnv-v0")
     assert words in str(info.value) and "MyEnv-v0" in str(info.value)
     assert "Discrete and 1-D Box" in str(info.value) or "1-D" in str(info.value)
+
+
+def test_a_nan_in_the_mean_stops_acting_with_its_name(agent):
+    obs = np.full((2, int(agent.net.inputs.obs.shape[-1])), np.nan, np.float32)
+    with pytest.raises(tf.errors.InvalidArgumentError, match="policy/mean"):
+        agent.act(obs)
+
+
+def test_a_failed_agent_build_closes_the_env():
+    from blocs.errors import UsageError
+
+    env = box_env()
+    with pytest.raises(UsageError, match="baseline=optimal needs per-trajectory gradients"):
+        Trainer(box_config(baseline="optimal"), env=env)
+    assert env.closed

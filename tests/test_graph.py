@@ -33,6 +33,8 @@ def test_scopes_exist_in_build_order(agent):
     order = ["inputs", "policy", "sample_action", "loss", "optimizer", "summaries"]
     assert all(scope in first for scope in order), sorted(first)
     assert [first[s] for s in order] == sorted(first[s] for s in order)
+    assert "sample_action_1" not in first  # acting's two tensors share one scope
+    assert {"sample_action/action", "sample_action/mode"} <= set(names)
     variables = [v.op.name for v in agent.net.policy.policy.variables]
     assert variables == ["policy/dense_0/kernel", "policy/dense_0/bias", "policy/out/kernel", "policy/out/bias"]
     assert not any(op.name.startswith("Placeholder") for op in agent.graph.get_operations())
