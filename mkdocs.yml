@@ -75,5 +75,6 @@ nav:
       - Debugging by elimination: debugging.md
   - The code:
       - How it is built: how-it-is-built.md
+      - Design: design.md
       - API reference: api.md
       - Tests: tests.md
