@@ -18,7 +18,8 @@ from blocs.metrics import ENTROPY, GRAD_NORM, LOSS
 from blocs.normalizer import ObsNormalizer, observation_normalizer
 from blocs.optimizer import TrainOp, adam_train_op
 from blocs.placeholders import Inputs, make_inputs
-from blocs.policy import Actions, categorical_policy, gaussian_policy, policy_actions
+from blocs.policy import (Actions, CategoricalPolicy, GaussianPolicy, categorical_policy, gaussian_policy,
+                          policy_actions)
 from blocs.summaries import Summaries, build_summaries
 from blocs.tf1 import tf
 
@@ -30,16 +31,20 @@ class ReinforceGraph(NamedTuple):
     """Scope ``inputs``: the placeholders ``obs``, ``act``, ``q_values``, ``mask``, ``sample_seed``."""
     normalizer: ObsNormalizer | None
     """Scope ``obs_normalizer`` (``normalize_obs``), else None."""
-    policy: PolicyGraph
-    """Scope ``policy``: the head (``policy.policy``) and what a baseline may use."""
+    observations: tf.Tensor
+    """What the policy (and a value net) sees: the normalised observations, or ``inputs.obs``."""
+    policy: CategoricalPolicy | GaussianPolicy
+    """Scope ``policy``: the head, with log pi(a_t|s_t) and the entropy of the fed actions."""
+    rows: tf.Tensor | None
+    """The real-step rows the head's learning tensors ran on (:mod:`blocs.fast_paths`), None: all rows."""
     actions: Actions
-    """Scope ``sample_action``: ``action`` and ``mode``."""
+    """Scope ``sample_action``: ``sampled`` and ``mode``."""
     loss: LossTerms
     """Scope ``loss``: the masked pseudo-loss."""
     optimizer: TrainOp
     """Scope ``optimizer``: Adam's step and the gradient norm."""
     baseline: Baseline
-    """The baseline object; its graph parts (scopes ``baseline``, ``value``) are built by its hooks."""
+    """The baseline; its graph parts (scopes ``baseline``, ``value``) are built by its hooks."""
     metrics: dict
     """{Metric: tensor}: what the update fetches (loss, entropy, gradient norm, the baseline's)."""
     summaries: Summaries
@@ -51,33 +56,34 @@ def build_graph(config: Config, observation_space: gym.Space, action_space: gym.
     """The essay's Algorithm 1/2 as a graph, in the default graph (the agent enters its own ``tf.Graph``)."""
     inputs = make_inputs(observation_space, action_space)
     normalizer = observation_normalizer(inputs.obs, inputs.mask) if config.normalize_obs else None
-    policy = _policy(config, normalizer.normalized if normalizer else inputs.obs, inputs, action_space,
-                     check_numerics)
-    actions = policy_actions(policy.policy, inputs.sample_seed)
-    loss = pseudo_loss(policy.policy.logp, inputs.q_values, inputs.mask, policy.policy.entropy, check_numerics)
-    policy = policy._replace(loss=loss)
-    gradients = baseline.policy_gradients(policy)  # the optimal baseline acts on the gradient, so before Adam
-    optimizer = adam_train_op(loss.total, policy.policy.variables, config.lr, gradients, check_numerics)
+    observations = normalizer.normalized if normalizer else inputs.obs
+    policy, rows = _policy(config, observations, inputs, action_space, check_numerics)
+    actions = policy_actions(policy, inputs.sample_seed)
+    loss = pseudo_loss(policy.logp, inputs.q_values, inputs.mask, policy.entropy, check_numerics)
+    so_far = PolicyGraph(inputs, observations, policy, rows, loss)
+    gradients = baseline.policy_gradients(so_far)  # the optimal baseline acts on the gradient: before Adam
+    optimizer = adam_train_op(loss.total, policy.variables, config.lr, gradients, check_numerics)
     with fast_paths.narrowing_matmul_gradient(config.fast_paths):
-        baseline.build(policy)  # the value net, after the optimizer: its own fit op
+        baseline.build(so_far)  # the value net, after the optimizer: it has its own fit op
     metrics = {LOSS: loss.pseudo_loss, ENTROPY: loss.entropy, GRAD_NORM: optimizer.grad_norm,
                **baseline.graph_metrics()}
-    summaries = build_summaries(metrics, baseline.fed_metrics, policy.policy.variables, inputs.act,
-                                inputs.q_values, inputs.mask, baseline.histograms())
-    return ReinforceGraph(inputs, normalizer, policy, actions, loss, optimizer, baseline, metrics, summaries)
+    summaries = build_summaries(metrics, baseline.fed_metrics, policy.variables, inputs.act, inputs.q_values,
+                                inputs.mask, baseline.histograms())
+    return ReinforceGraph(inputs, normalizer, observations, policy, rows, actions, loss, optimizer, baseline,
+                          metrics, summaries)
 
 
 def _policy(config: Config, observations: tf.Tensor, inputs: Inputs, action_space: gym.Space,
-            check_numerics: bool) -> PolicyGraph:
-    """The policy head for the action space: plain, or through :mod:`blocs.fast_paths` (``config.fast_paths``)."""
+            check_numerics: bool) -> tuple:
+    """The policy head for the action space and the rows its learning tensors ran on: plain (all rows, None),
+    or through :mod:`blocs.fast_paths` (``config.fast_paths``)."""
     discrete = is_discrete(action_space)
     size = int(action_space.n) if discrete else int(action_space.shape[0])
     args = (config.hidden_sizes, config.activation) + (() if discrete else (config.log_std_init,))
     with fast_paths.narrowing_matmul_gradient(config.fast_paths):
         if not config.fast_paths:
-            head = (categorical_policy if discrete else gaussian_policy)(observations, inputs.act, size, *args,
-                                                                         check_numerics=check_numerics)
-            return PolicyGraph(inputs, observations, head, rows=None, loss=None)
-        fast = (fast_paths.categorical_policy if discrete else fast_paths.gaussian_policy)(
-            observations, inputs.act, inputs.mask, size, *args, check_numerics=check_numerics)
-        return PolicyGraph(inputs, observations, fast.policy, rows=fast.rows, loss=None)
+            head = categorical_policy if discrete else gaussian_policy
+            return head(observations, inputs.act, size, *args, check_numerics=check_numerics), None
+        head = fast_paths.categorical_policy if discrete else fast_paths.gaussian_policy
+        fast = head(observations, inputs.act, inputs.mask, size, *args, check_numerics=check_numerics)
+        return fast.policy, fast.rows

@@ -97,7 +97,7 @@ class ReinforceAgent:
 
     def action_probabilities(self, obs_batch: np.ndarray) -> np.ndarray:
         """Discrete actions only: pi(a|s) per row, [n, num_actions]."""
-        head = self.net.policy.policy
+        head = self.net.policy
         logits = self.session.run(head.logits, {self.net.inputs.obs: obs_batch[:, None, :]})[:, 0]
         z = np.exp(logits - logits.max(axis=1, keepdims=True))
         return z / z.sum(axis=1, keepdims=True)

@@ -188,8 +188,8 @@ class GradientLab:
         self.agent = agent
         self.estimators = list(estimators)
         config = agent.config
-        policy, rows, inputs = agent.net.policy.policy, agent.net.policy.rows, agent.net.inputs
-        observations = agent.net.policy.observations
+        policy, rows, inputs = agent.net.policy, agent.net.rows, agent.net.inputs
+        observations = agent.net.observations
         with agent.graph.as_default():
             self.optimal = {loo: optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
                                                   policy.variables, leave_one_out=loo, rows=rows)

@@ -69,7 +69,7 @@ def optimal_agent(small_config):
 def one_at_a_time(agent, obs, act, mask):
     """g_i for each trajectory i from tf.gradients of its own sum of log-probabilities (numpy [N, P])."""
     with agent.graph.as_default():
-        grads = tf.gradients(tf.reduce_sum(agent.net.inputs.mask * agent.net.policy.policy.logp), agent.net.policy.policy.variables)
+        grads = tf.gradients(tf.reduce_sum(agent.net.inputs.mask * agent.net.policy.logp), agent.net.policy.variables)
     rows = []
     for i in range(obs.shape[0]):
         feed = {agent.net.inputs.obs: obs[i:i + 1], agent.net.inputs.act: act[i:i + 1], agent.net.inputs.mask: mask[i:i + 1]}
@@ -95,8 +95,8 @@ def test_per_trajectory_gradients_match_one_trajectory_at_a_time(small_case):
     np.testing.assert_allclose(score, g, rtol=1e-4, atol=1e-6)
     # The weighted gradient of trajectory i: tf.gradients of sum_t w_it logp_it, one trajectory at a time.
     with agent.graph.as_default():
-        grads = tf.gradients(tf.reduce_sum(agent.net.inputs.mask * agent.net.inputs.q_values * agent.net.policy.policy.logp),
-                             agent.net.policy.policy.variables)
+        grads = tf.gradients(tf.reduce_sum(agent.net.inputs.mask * agent.net.inputs.q_values * agent.net.policy.logp),
+                             agent.net.policy.variables)
     for i in range(obs.shape[0]):
         one = {agent.net.inputs.obs: obs[i:i + 1], agent.net.inputs.act: act[i:i + 1], agent.net.inputs.mask: mask[i:i + 1],
                agent.net.inputs.q_values: w[i:i + 1]}

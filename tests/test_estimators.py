@@ -25,10 +25,10 @@ def measured():
     with Trainer(config) as trainer:
         agent = trainer.agent
         with agent.graph.as_default():  # pi(1) ~ 0.2, so that the optimal and the mean baselines differ
-            (bias,) = [v for v in agent.net.policy.policy.variables if v.op.name == "policy/out/bias"]
+            (bias,) = [v for v in agent.net.policy.variables if v.op.name == "policy/out/bias"]
             agent.session.run(bias.assign([0.0, -1.4]))
             direction = tf1.placeholder(tf.float32, [2])
-            vjp = tf.gradients(tf.reduce_sum(agent.net.policy.policy.logits[0, 0] * direction), agent.net.policy.policy.variables)
+            vjp = tf.gradients(tf.reduce_sum(agent.net.policy.logits[0, 0] * direction), agent.net.policy.variables)
         one = np.ones((1, 1, 1), np.float32)
         probs = agent.action_probabilities(one[0])[0]
         true = np.concatenate([g.ravel() for g in agent.session.run(

@@ -21,7 +21,7 @@ def agents_on_and_off(config, tmp_path):
 
 def loss_and_gradients(agent, feed):
     net = agent.net
-    variables = net.policy.policy.variables
+    variables = net.policy.variables
     with agent.graph.as_default():
         gradients = getattr(agent.baseline, "loss_gradients", None) or tf.gradients(net.loss.total, variables)
         value = getattr(agent.baseline, "net", None)
@@ -40,7 +40,7 @@ def test_fast_paths_give_the_plain_loss_and_gradients(tmp_path, changes):
     config = Config(env_id="CartPole-v0", hidden_sizes=(32,), seed=3).replace(**changes)
     fast, plain = agents_on_and_off(config, tmp_path)
     with fast, plain:
-        assert fast.net.policy.rows is not None and plain.net.policy.rows is None
+        assert fast.net.rows is not None and plain.net.rows is None
         assert "policy/real_steps/rows" in {op.name for op in fast.graph.get_operations()}
         assert not any(op.name.startswith("policy/real_steps") for op in plain.graph.get_operations())
         obs, act, w, mask = random_batch_arrays(np.random.default_rng(0), [7, 1, 4, 7], 7)

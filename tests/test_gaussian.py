@@ -31,14 +31,14 @@ def agent():
     with Trainer(box_config(), env=box_env()) as trainer:
         agent = trainer.agent
         with agent.graph.as_default():
-            agent.session.run(tf1.assign(agent.net.policy.policy.log_std, LOG_STD))
+            agent.session.run(tf1.assign(agent.net.policy.log_std, LOG_STD))
         yield agent
 
 
 def test_placeholders_and_variables(agent):
     act = agent.graph.get_tensor_by_name("inputs/act:0")
     assert act.dtype == tf.float32 and act.shape.as_list() == [None, None, 2]
-    names = [v.op.name for v in agent.net.policy.policy.variables]
+    names = [v.op.name for v in agent.net.policy.variables]
     assert names == ["policy/dense_0/kernel", "policy/dense_0/bias", "policy/out/kernel", "policy/out/bias",
                      "policy/log_std"]
     assert agent.graph.get_tensor_by_name("sample_action/action:0") is agent.net.actions.sampled
@@ -49,7 +49,7 @@ def test_logp_and_entropy_match_the_closed_form(agent):
     obs = rng.normal(size=(3, 4, 1)).astype(np.float32)
     act = (3 * rng.normal(size=(3, 4, 2))).astype(np.float32)
     mask = (np.arange(4)[None, :] < np.array([4, 2, 3])[:, None]).astype(np.float32)
-    logp, entropy, mean = agent.session.run([agent.net.policy.policy.logp, agent.net.policy.policy.entropy, agent.net.policy.policy.mean],
+    logp, entropy, mean = agent.session.run([agent.net.policy.logp, agent.net.policy.entropy, agent.net.policy.mean],
                                             {agent.net.inputs.obs: obs, agent.net.inputs.act: act, agent.net.inputs.mask: mask})
     std = np.exp(LOG_STD.astype(np.float64))
     density = np.exp(-0.5 * ((act - mean) / std) ** 2) / (std * math.sqrt(2 * math.pi))
@@ -64,9 +64,9 @@ def test_gradient_of_logp_wrt_mean_is_the_score(agent):
     obs = rng.normal(size=(2, 3, 1)).astype(np.float32)
     act = rng.normal(size=(2, 3, 2)).astype(np.float32)
     with agent.graph.as_default():
-        grad = tf.gradients(tf.reduce_sum(agent.net.policy.policy.logp), agent.net.policy.policy.layers[-1].preactivation)[0]
+        grad = tf.gradients(tf.reduce_sum(agent.net.policy.logp), agent.net.policy.layers[-1].preactivation)[0]
     feed = {agent.net.inputs.obs: obs, agent.net.inputs.act: act, agent.net.inputs.mask: np.ones((2, 3), np.float32)}
-    got, mean = agent.session.run([grad, agent.net.policy.policy.mean], feed)
+    got, mean = agent.session.run([grad, agent.net.policy.mean], feed)
     np.testing.assert_allclose(got, ((act - mean) / np.exp(LOG_STD) ** 2).reshape(6, 2), rtol=1e-5, atol=1e-6)
 
 

@@ -35,7 +35,7 @@ def test_scopes_exist_in_build_order(agent):
     assert [first[s] for s in order] == sorted(first[s] for s in order)
     assert "sample_action_1" not in first  # acting's two tensors share one scope
     assert {"sample_action/action", "sample_action/mode"} <= set(names)
-    variables = [v.op.name for v in agent.net.policy.policy.variables]
+    variables = [v.op.name for v in agent.net.policy.variables]
     assert variables == ["policy/dense_0/kernel", "policy/dense_0/bias", "policy/out/kernel", "policy/out/bias"]
     assert not any(op.name.startswith("Placeholder") for op in agent.graph.get_operations())
 
@@ -52,9 +52,9 @@ def random_batch_arrays(rng, lengths, t_max, obs_dim=4):
 def loss_and_grads(agent, obs, act, w, mask):
     inputs = agent.net.inputs
     with agent.graph.as_default():
-        grads = tf.gradients(agent.net.loss.total, agent.net.policy.policy.variables)
+        grads = tf.gradients(agent.net.loss.total, agent.net.policy.variables)
     feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
-    return agent.session.run([agent.net.loss.total, grads, agent.net.policy.policy.logits], feed)
+    return agent.session.run([agent.net.loss.total, grads, agent.net.policy.logits], feed)
 
 
 def test_loss_matches_the_formula_by_hand(agent):
@@ -90,10 +90,10 @@ def test_gradient_wrt_logits_is_the_score_function(agent):
     rng = np.random.default_rng(2)
     obs, act, w, mask = random_batch_arrays(rng, [3, 2], 3)
     with agent.graph.as_default():
-        dlogits = tf.gradients(agent.net.loss.total, agent.net.policy.policy.layers[-1].preactivation)[0]
+        dlogits = tf.gradients(agent.net.loss.total, agent.net.policy.layers[-1].preactivation)[0]
     inputs = agent.net.inputs
     feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
-    got, learning, logits = agent.session.run([dlogits, agent.net.policy.policy.layers[-1].preactivation, agent.net.policy.policy.logits], feed)
+    got, learning, logits = agent.session.run([dlogits, agent.net.policy.layers[-1].preactivation, agent.net.policy.logits], feed)
     real = mask > 0
     assert got.shape == (real.sum(), 2)
     np.testing.assert_allclose(learning, logits[real], rtol=1e-6)
