@@ -18,6 +18,8 @@ import time
 
 import numpy as np
 
+from blocs.config import SEED_LIMIT
+from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, display_path, int_list, run_main
 
@@ -84,10 +86,10 @@ def read_progress(run_dir: str) -> list[dict]:
 
 
 def summarize(preset: str, runs: list[dict]) -> dict:
-    from experiments.configs import PRESETS, TARGETS, epoch_reaching, moving_average
+    from experiments.configs import PRESETS, TARGETS, epoch_reaching
 
     target = TARGETS[preset]
-    finals = [moving_average([r["return_mean"] for r in run["rows"]], target.window)[-1] for run in runs]
+    finals = [target.criterion.moving_average([r["return_mean"] for r in run["rows"]])[-1] for run in runs]
     reached = [epoch_reaching(run["rows"], target) for run in runs]
     return {
         "preset": preset, "env_id": PRESETS[preset].env_id, "target": target,
@@ -121,8 +123,9 @@ def results_markdown(summaries: list[dict], machine: str, command: str, jobs: in
         "# Reproduction results", "",
         f"Written by `{command}` on {datetime.date.today().isoformat()}.", "",
         f"Machine: {machine}. Runs at a time: {jobs}.", "",
-        "Final MA is the moving average of the batch mean return over the last 5 epochs, as mean ± std over "
-        "the seeds. Reached lists, per seed, the first epoch whose 5-epoch moving average meets the target "
+        f"Final MA is the moving average of the batch mean return over the last {WINDOW} epochs, as mean ± std "
+        f"over the seeds. Reached lists, per seed, the first epoch whose {WINDOW}-epoch moving average meets the "
+        "target "
         "(– if never). Train s is the training wall-clock of one run (sampling, update, logging); wall s adds "
         "the process start, the TensorFlow import and the graph build. Both are means over the seeds.", "",
         "| preset | env | target | seeds | env steps | final MA (mean ± std) | reached (epoch per seed) "
@@ -148,7 +151,7 @@ def plot_curves(preset: str, runs: list[dict], path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from experiments.configs import PRESETS, TARGETS, moving_average
+    from experiments.configs import PRESETS, TARGETS
 
     target = TARGETS[preset]
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
@@ -156,7 +159,7 @@ def plot_curves(preset: str, runs: list[dict], path: str) -> None:
         steps = np.array([r["env_steps"] for r in run["rows"]])
         returns = np.array([r["return_mean"] for r in run["rows"]])
         line, = ax.plot(steps, returns, alpha=0.3, linewidth=0.8)
-        ax.plot(steps, moving_average(returns, target.window), color=line.get_color(), linewidth=1.6,
+        ax.plot(steps, target.criterion.moving_average(returns), color=line.get_color(), linewidth=1.6,
                 label=f"seed {run['seed']} ({target.window}-epoch average)")
     ax.axhline(target.threshold, color="black", linestyle="--", linewidth=1, label=f"target {target.threshold:g}")
     ax.set_xlabel("env steps")
@@ -172,8 +175,8 @@ def plot_curves(preset: str, runs: list[dict], path: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     presets = parse_presets(args.presets)
-    if not args.seeds or any(seed < 0 for seed in args.seeds):
-        raise UsageError(f"--seeds must be non-negative integers, got {args.seeds}")
+    if not args.seeds or any(not 0 <= seed < SEED_LIMIT for seed in args.seeds):
+        raise UsageError(f"--seeds must be integers >= 0 and < 2**63 (an int64), got {args.seeds}")
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
     if args.jobs < 1:
