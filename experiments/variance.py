@@ -29,6 +29,9 @@ REFERENCE = "full"
 WEIGHTS = {"full": False, "rtg": True}
 """Estimator prefix -> reward_to_go."""
 BASELINE_NAMES = ("mean", "mean-loo", "optimal", "optimal-loo", "value")
+"""The lab's own estimators; any other baseline (a ``package.module:factory`` or a registered one) that acts
+on the weights is measured through its :class:`blocs.baselines.Baseline` interface."""
+LAB_BASELINES = ("none", "mean", "optimal", "value")
 DEFAULT_ESTIMATORS = ("full,rtg,full+mean,full+mean-loo,rtg+mean,full+optimal,full+optimal-loo,rtg+optimal,"
                       "rtg+value")
 DEFAULT_TRAIN_EPOCHS = (0, 10)
@@ -48,8 +51,15 @@ class Estimator(NamedTuple):
     name: str
     reward_to_go: bool
     baseline: str
-    """none, mean, optimal or value."""
+    """none, mean, optimal, value, or the name of a plug-in baseline."""
     leave_one_out: bool
+
+
+def is_plug_in(baseline: str) -> bool:
+    """A baseline the lab reaches through the plug-in interface: a user's, or a registered one of its own."""
+    from blocs.baselines.registry import REGISTRY, is_reference
+
+    return is_reference(baseline) or (baseline in REGISTRY and baseline not in LAB_BASELINES)
 
 
 def parse_estimators(text: str) -> list[Estimator]:
@@ -60,10 +70,13 @@ def parse_estimators(text: str) -> list[Estimator]:
     out = []
     for name in [REFERENCE] + [n for n in names if n != REFERENCE]:
         weights, _, baseline = name.partition("+")
-        if weights not in WEIGHTS or (baseline and baseline not in BASELINE_NAMES):
+        if weights not in WEIGHTS or (baseline and baseline not in BASELINE_NAMES and not is_plug_in(baseline)):
             raise UsageError(f"unknown estimator {name!r}; use full or rtg, optionally followed by "
-                             f"+{', +'.join(BASELINE_NAMES)} (e.g. rtg+value)")
+                             f"+{', +'.join(BASELINE_NAMES)} or +package.module:factory (e.g. rtg+value)")
         if any(e.name == name for e in out):
+            continue
+        if is_plug_in(baseline):
+            out.append(Estimator(name, WEIGHTS[weights], baseline, False))
             continue
         base, _, loo = (baseline or "none").partition("-")
         out.append(Estimator(name, WEIGHTS[weights], base, loo == "loo"))
@@ -151,7 +164,8 @@ def bias_statistics(samples: dict, reference: str) -> dict:
 
 
 def is_unbiased(estimator: Estimator) -> bool:
-    """Exactly unbiased: no baseline, a leave-one-out one, or V fitted only on earlier batches."""
+    """Exactly unbiased: no baseline, a leave-one-out one, or V fitted only on earlier batches (a plug-in
+    baseline is not known to be)."""
     return estimator.baseline in ("none", "value") or estimator.leave_one_out
 
 
@@ -203,6 +217,31 @@ class GradientLab:
                 self.value = value_function(inputs.obs, inputs.mask, config.value_hidden_sizes, config.activation,
                                             config.value_lr, features=observations)
                 agent.session.run(tf1.variables_initializer([v for v in tf1.global_variables() if v not in before]))
+            self.plug_ins = {e.name: self._plug_in(e) for e in self.estimators if is_plug_in(e.baseline)}
+
+    def _plug_in(self, estimator: Estimator):
+        """The estimator's baseline through :class:`blocs.baselines.Baseline`: built, initialised, started."""
+        from blocs.baselines import PolicyGraph, make_baseline
+        from blocs.tf1 import tf1
+
+        agent = self.agent
+        config = agent.config.replace(baseline=estimator.baseline, reward_to_go=estimator.reward_to_go,
+                                      baseline_leave_one_out=False, normalize_advantages=False)
+        baseline = make_baseline(config)
+        if baseline.acts_on_gradient:
+            raise UsageError(f"estimator {estimator.name!r}: the lab measures baselines that act on the weights; "
+                             f"{estimator.baseline!r} acts on the gradient")
+        before = set(tf1.global_variables())
+        net = agent.net
+        baseline.build(PolicyGraph(net.inputs, net.observations, net.policy, net.rows, net.loss))
+        agent.session.run(tf1.variables_initializer([v for v in tf1.global_variables() if v not in before]))
+        baseline.start(agent.session)
+        return baseline
+
+    def after_batch(self, batch) -> None:
+        """Let the plug-in baselines learn from ``batch`` (after its gradients were computed)."""
+        for baseline in self.plug_ins.values():
+            baseline.after_update(batch)
 
     @property
     def uses_value(self) -> bool:
@@ -216,6 +255,8 @@ class GradientLab:
             w = mean_baseline(w, batch, not estimator.reward_to_go, estimator.leave_one_out)
         elif estimator.baseline == "value":
             w = w - values * batch.mask
+        elif estimator.name in self.plug_ins:
+            w = self.plug_ins[estimator.name].weights(w, batch)
         return w.astype(np.float32)
 
     def gradients(self, batch) -> dict:
@@ -443,6 +484,7 @@ def main(argv: list[str] | None = None) -> int:
                             samples[name].append(grad)
                         returns_seen.append(batch.returns.mean())
                         trajectories.append(batch.num_trajectories)
+                    lab.after_batch(batch)
                     if lab.uses_value:
                         ev = lab.fit_value(batch)
                         if measured:

@@ -116,3 +116,22 @@ def test_parse_estimators():
     assert [e.name for e in parsed] == ["full", "rtg+value", "full+optimal-loo", "rtg"]
     assert parsed[2].baseline == "optimal" and parsed[2].leave_one_out and not parsed[2].reward_to_go
     assert parsed[1].reward_to_go and parsed[1].baseline == "value" and not parsed[1].leave_one_out
+
+
+def test_the_lab_measures_a_plug_in_baseline(tmp_path):
+    out = tmp_path / "lab"
+    result = run_module("experiments.variance", *SHORT, "--estimators", "rtg,rtg+tests.user_baselines:median",
+                        "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    with open(out / "variance.csv", newline="") as f:
+        rows = {(r["train_epochs"], r["estimator"]): r for r in csv.DictReader(f)}
+    for k in ("0", "1"):
+        median = rows[(k, "rtg+tests.user_baselines:median")]
+        assert median["unbiased"] in ("False", "false", "0")
+        # Subtracting a constant b changes the estimate: its variance is not the plain estimator's.
+        assert median["total_variance"] != rows[(k, "rtg")]["total_variance"]
+
+
+def test_parse_estimators_takes_plug_ins():
+    (_, plug_in) = parse_estimators("rtg+tests.user_baselines:median")
+    assert plug_in == ("rtg+tests.user_baselines:median", True, "tests.user_baselines:median", False)
