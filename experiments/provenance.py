@@ -23,6 +23,7 @@ from blocs.files import write_atomic
 RUN_FILE = "run.json"
 PACKAGES = ("tensorflow", "gymnasium", "numpy")
 ENDINGS = ("finished", "stopped", "failed")
+UNRECORDED = "ended without recording how (its process was killed, or its machine lost)"
 
 
 def now() -> str:
@@ -103,7 +104,11 @@ class Session:
         self.record = {"command": command if command is not None else command_line(), "started": now(),
                        "ended": None, "status": "running", "reason": None, "host": socket.gethostname(),
                        "ray_node_id": ray_node_id(), **git_state(), "versions": versions(), **extra}
-        self._sessions = read(run_dir) + [self.record]
+        earlier = read(run_dir)
+        for session in earlier:
+            if session.get("status") == "running":  # its process could not say how it ended
+                session.update(status="stopped", reason=session.get("reason") or UNRECORDED)
+        self._sessions = earlier + [self.record]
         _write(run_dir, self._sessions)
 
     def end(self, status: str, reason: str | None = None) -> None:
@@ -111,6 +116,17 @@ class Session:
             raise ValueError(f"unknown ending {status!r}")
         self.record.update(ended=now(), status=status, reason=reason)
         _write(self.run_dir, self._sessions)
+
+
+def close_open_session(run_dir: str, status: str, reason: str) -> bool:
+    """End the last session of ``run_dir`` as ``status`` if it is still ``running`` (its process was stopped
+    from outside: a Ray trial ended by the sweep, or lost with its node). True if one was ended."""
+    sessions = read(run_dir)
+    if not sessions or sessions[-1].get("status") != "running":
+        return False
+    sessions[-1].update(status=status, reason=reason)
+    _write(run_dir, sessions)
+    return True
 
 
 def one_line(exc: BaseException) -> str:

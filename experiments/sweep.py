@@ -467,9 +467,6 @@ def collect(checkpoint, run_dir: str) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-LOST_NODE_WORDS = ("node", "died", "ActorDiedError", "NodeDiedError", "unexpectedly")
-
-
 def describe_trial_error(message: str | None) -> str:
     """A failed Ray trial in one line: lost with its node, or the first line of Ray's error."""
     text = (message or "").strip()
@@ -553,9 +550,14 @@ def run_ray(jobs: list[Job], workers: int | None, storage: str | None, progress:
                 progress.finished(run_result)
 
         def on_trial_error(self, iteration, trials, trial, **info):
+            from experiments import provenance
+
             spec = specs[trial.config["index"]]
-            progress.finished({"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0, "lost": True,
-                               "error": describe_trial_error(trial.error_message)})
+            error = describe_trial_error(trial.error_message)
+            if os.path.isdir(spec.run_dir):
+                provenance.close_open_session(spec.run_dir, "failed", error)
+            progress.finished({"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0,
+                               "lost": error.startswith("lost"), "error": error})
 
     made_storage = storage is None
     storage = storage or tempfile.mkdtemp(prefix="sweep-ray-")
@@ -576,6 +578,12 @@ def run_ray(jobs: list[Job], workers: int | None, storage: str | None, progress:
     finally:
         if made_storage:
             shutil.rmtree(storage, ignore_errors=True)
+    from experiments import provenance
+
+    for spec in specs:  # trials that Tune stopped when the sweep was interrupted
+        if spec.key not in progress.results and os.path.isdir(spec.run_dir):
+            provenance.close_open_session(spec.run_dir, "stopped", "the sweep was interrupted; its trial was "
+                                                                    "stopped by Ray")
     return len(progress.results) == len(specs)
 
 
