@@ -467,15 +467,26 @@ def collect(checkpoint, run_dir: str) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def describe_trial_error(message: str | None) -> str:
-    """A failed Ray trial in one line: lost with its node, or the first line of Ray's error."""
-    text = (message or "").strip()
-    first = text.splitlines()[0] if text else "see the Ray logs"
-    if "NodeDied" in text or ("node" in text.lower() and ("died" in text.lower() or "dead" in text.lower())) \
-            or "ActorDiedError" in text or "actor died unexpectedly" in text.lower():
-        return "lost with its Ray node (the node or the trial's worker died); --resume continues it from its " \
-               "last collected checkpoint"
-    return f"Ray trial failed: {first}"
+NODE_DEATH_SECONDS = 15.0
+"""How long a failed trial's node is watched for being declared dead before the failure is put on its worker."""
+
+
+def describe_trial_error(run_dir: str) -> str:
+    """A failed Ray trial in one line. A trial never fails for a run's own errors (those are its result), so
+    it was Ray's: its node was lost (the node it ran on, by its run.json, is no longer alive), or its worker."""
+    import ray
+
+    from experiments import provenance
+
+    node = (provenance.last_session(run_dir) or {}).get("ray_node_id") if os.path.isdir(run_dir) else None
+    deadline = time.monotonic() + NODE_DEATH_SECONDS
+    while node:  # the cluster may take a moment to notice that a node is gone
+        if not {n.get("NodeID"): n.get("Alive") for n in ray.nodes()}.get(node, False):
+            return f"lost with its Ray node {node[:8]}; --resume continues it from its last collected checkpoint"
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    return "its Ray worker process died (see the Ray logs); --resume continues it from its last collected checkpoint"
 
 
 def connect_ray(workers: int | None, address: str | None):
@@ -522,9 +533,12 @@ def run_ray(jobs: list[Job], workers: int | None, storage: str | None, progress:
     import shutil
     import tempfile
 
+    import logging
+
     import ray
     from ray import tune
 
+    logging.getLogger("ray.tune").setLevel(logging.CRITICAL)  # failed trials are reported here, in one line
     specs = [spec for spec, _ in jobs]
     blobs = {i: pack_folder(spec.run_dir) for i, (spec, resume) in enumerate(jobs) if resume}
     problems: dict[str, str] = {}
@@ -553,11 +567,11 @@ def run_ray(jobs: list[Job], workers: int | None, storage: str | None, progress:
             from experiments import provenance
 
             spec = specs[trial.config["index"]]
-            error = describe_trial_error(trial.error_message)
+            error = describe_trial_error(spec.run_dir)
             if os.path.isdir(spec.run_dir):
                 provenance.close_open_session(spec.run_dir, "failed", error)
             progress.finished({"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0,
-                               "lost": error.startswith("lost"), "error": error})
+                               "lost": True, "error": error})
 
     made_storage = storage is None
     storage = storage or tempfile.mkdtemp(prefix="sweep-ray-")
@@ -584,7 +598,7 @@ def run_ray(jobs: list[Job], workers: int | None, storage: str | None, progress:
         if spec.key not in progress.results and os.path.isdir(spec.run_dir):
             provenance.close_open_session(spec.run_dir, "stopped", "the sweep was interrupted; its trial was "
                                                                     "stopped by Ray")
-    return len(progress.results) == len(specs)
+    return all(spec.key in progress.results for spec in specs)
 
 
 def _has_ray_tune() -> bool:
@@ -781,6 +795,7 @@ def main(argv: list[str] | None = None) -> int:
     if backend == "ray":
         os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")  # the run folders are the results
         os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # the legacy reporter honours verbose=0
+        os.environ.setdefault("TUNE_PRINT_ALL_TRIAL_ERRORS", "0")  # a failed run is reported in one line
         started_ray = connect_ray(workers, args.ray_address)  # a bad address stops here, before any write
     else:
         started_ray = False
@@ -861,7 +876,7 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
               f"{resume_command(shown)}", file=sys.stderr)
         return 130
     if any(result.get("lost") for result in failed):
-        print(f"runs lost with their node continue with: {resume_command(shown)}", file=sys.stderr)
+        print(f"runs lost with their node or worker continue with: {resume_command(shown)}", file=sys.stderr)
     return 1 if failed else 0
 
 
