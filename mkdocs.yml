@@ -73,7 +73,9 @@ nav:
       - Performance: performance.md
   - Debugging:
       - Debugging by elimination: debugging.md
+      - Exercises: exercises.md
   - The code:
       - How it is built: how-it-is-built.md
+      - Design: design.md
       - API reference: api.md
       - Tests: tests.md

@@ -13,7 +13,7 @@ from blocs.tf1 import tf, tf1
 PROGRESS_COLUMNS = ("epoch", "env_steps", "trajectories", "return_mean", "return_std", "return_min",
                     "return_max", "length_mean", "loss", "entropy", "seconds", "grad_norm", "batch_steps",
                     "vector_steps", "idle_steps", "time_sampling", "time_weights", "time_update")
-"""``progress.csv`` columns: DESIGN.md's contract first, then the extras (steps of the batch, timings)."""
+"""``progress.csv`` columns: the run-folder contract of docs/design.md first, then the extras (steps of the batch, timings)."""
 
 CONSOLE_COLUMNS = (  # (row key, header, width, format)
     ("epoch", "epoch", 5, "d"), ("env_steps", "env steps", 10, "d"), ("trajectories", "trajs", 5, "d"),
@@ -66,9 +66,10 @@ class ProgressCsv:
     """
 
     def __init__(self, path: str, columns: Sequence[str] = PROGRESS_COLUMNS):
+        """``columns`` for a new file; a file that has a header (a resumed run) keeps its own columns."""
         self.path = path
-        self.columns = tuple(columns)
         new = not os.path.exists(path) or os.path.getsize(path) == 0
+        self.columns = tuple(columns) if new else _header(path) or tuple(columns)
         self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         if new:
             self._write_line(self.columns)
@@ -87,6 +88,11 @@ class ProgressCsv:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+
+
+def _header(path: str) -> tuple:
+    with open(path, encoding="utf-8", newline="") as f:
+        return tuple(next(csv.reader([f.readline()]), ()))
 
 
 def _fmt(value) -> str:
