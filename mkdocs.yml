@@ -77,5 +77,6 @@ nav:
       - Exercises: exercises.md
   - The code:
       - How it is built: how-it-is-built.md
+      - Design: design.md
       - API reference: api.md
       - Tests: tests.md

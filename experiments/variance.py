@@ -29,6 +29,9 @@ REFERENCE = "full"
 WEIGHTS = {"full": False, "rtg": True}
 """Estimator prefix -> reward_to_go."""
 BASELINE_NAMES = ("mean", "mean-loo", "optimal", "optimal-loo", "value")
+"""The lab's own estimators; any other baseline (a ``package.module:factory`` or a registered one) that acts
+on the weights is measured through its :class:`blocs.baselines.Baseline` interface."""
+LAB_BASELINES = ("none", "mean", "optimal", "value")
 DEFAULT_ESTIMATORS = ("full,rtg,full+mean,full+mean-loo,rtg+mean,full+optimal,full+optimal-loo,rtg+optimal,"
                       "rtg+value")
 DEFAULT_TRAIN_EPOCHS = (0, 10)
@@ -48,8 +51,15 @@ class Estimator(NamedTuple):
     name: str
     reward_to_go: bool
     baseline: str
-    """none, mean, optimal or value."""
+    """none, mean, optimal, value, or the name of a plug-in baseline."""
     leave_one_out: bool
+
+
+def is_plug_in(baseline: str) -> bool:
+    """A baseline the lab reaches through the plug-in interface: a user's, or a registered one of its own."""
+    from blocs.baselines.registry import REGISTRY, is_reference
+
+    return is_reference(baseline) or (baseline in REGISTRY and baseline not in LAB_BASELINES)
 
 
 def parse_estimators(text: str) -> list[Estimator]:
@@ -60,10 +70,13 @@ def parse_estimators(text: str) -> list[Estimator]:
     out = []
     for name in [REFERENCE] + [n for n in names if n != REFERENCE]:
         weights, _, baseline = name.partition("+")
-        if weights not in WEIGHTS or (baseline and baseline not in BASELINE_NAMES):
+        if weights not in WEIGHTS or (baseline and baseline not in BASELINE_NAMES and not is_plug_in(baseline)):
             raise UsageError(f"unknown estimator {name!r}; use full or rtg, optionally followed by "
-                             f"+{', +'.join(BASELINE_NAMES)} (e.g. rtg+value)")
+                             f"+{', +'.join(BASELINE_NAMES)} or +package.module:factory (e.g. rtg+value)")
         if any(e.name == name for e in out):
+            continue
+        if is_plug_in(baseline):
+            out.append(Estimator(name, WEIGHTS[weights], baseline, False))
             continue
         base, _, loo = (baseline or "none").partition("-")
         out.append(Estimator(name, WEIGHTS[weights], base, loo == "loo"))
@@ -151,7 +164,8 @@ def bias_statistics(samples: dict, reference: str) -> dict:
 
 
 def is_unbiased(estimator: Estimator) -> bool:
-    """Exactly unbiased: no baseline, a leave-one-out one, or V fitted only on earlier batches."""
+    """Exactly unbiased: no baseline, a leave-one-out one, or V fitted only on earlier batches (a plug-in
+    baseline is not known to be)."""
     return estimator.baseline in ("none", "value") or estimator.leave_one_out
 
 
@@ -176,46 +190,73 @@ def lab_rows(samples: dict, estimators: Sequence[Estimator], seed: int = 0) -> t
 class GradientLab:
     """Adds the estimators' gradient ops to a trained agent's graph and evaluates them on batches.
 
-    The optimal baselines are the agent's own bloc (:func:`blocs.baselines.optimal_baseline`); the value
-    baseline is the agent's value net if it was trained with one, else a fresh one in scope ``value``.
+    The optimal baselines are the agent's own bloc (:func:`blocs.baselines.optimal.optimal_baseline`); the
+    value baseline is the agent's value net if it was trained with one, else a fresh one in scope ``value``.
     """
 
     def __init__(self, agent, estimators: Sequence[Estimator]):
-        from blocs import baselines
+        from blocs.baselines.optimal import optimal_baseline
+        from blocs.baselines.value import ValueBaseline, value_function
         from blocs.tf1 import tf1
-        from blocs.value import value_function
 
         self.agent = agent
         self.estimators = list(estimators)
         config = agent.config
-        policy, inputs = agent.policy, agent.inputs
+        policy, rows, inputs = agent.net.policy, agent.net.rows, agent.net.inputs
+        observations = agent.net.observations
         with agent.graph.as_default():
-            self.optimal = {loo: baselines.optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
-                                                            policy.variables, leave_one_out=loo,
-                                                            rows=policy.rows)
+            self.optimal = {loo: optimal_baseline(policy.layers, policy.logp, inputs.mask, inputs.q_values,
+                                                  policy.variables, leave_one_out=loo, rows=rows)
                             for loo in sorted({e.leave_one_out for e in self.estimators if e.baseline == "optimal"})}
             # Sum_i G_i for the fed weights: any optimal bloc has it; build one if none was asked for.
-            self.sums = next(iter(self.optimal.values()), None) or baselines.optimal_baseline(
-                policy.layers, policy.logp, inputs.mask, inputs.q_values, policy.variables, rows=policy.rows)
-            self.value = agent.value
+            self.sums = next(iter(self.optimal.values()), None) or optimal_baseline(
+                policy.layers, policy.logp, inputs.mask, inputs.q_values, policy.variables, rows=rows)
+            self.value = agent.baseline.net if isinstance(agent.baseline, ValueBaseline) else None
             if self.value is None and any(e.baseline == "value" for e in self.estimators):
                 before = set(tf1.global_variables())
                 self.value = value_function(inputs.obs, inputs.mask, config.value_hidden_sizes, config.activation,
-                                            config.value_lr)
+                                            config.value_lr, features=observations)
                 agent.session.run(tf1.variables_initializer([v for v in tf1.global_variables() if v not in before]))
+            self.plug_ins = {e.name: self._plug_in(e) for e in self.estimators if is_plug_in(e.baseline)}
+
+    def _plug_in(self, estimator: Estimator):
+        """The estimator's baseline through :class:`blocs.baselines.Baseline`: built, initialised, started."""
+        from blocs.baselines import PolicyGraph, make_baseline
+        from blocs.tf1 import tf1
+
+        agent = self.agent
+        config = agent.config.replace(baseline=estimator.baseline, reward_to_go=estimator.reward_to_go,
+                                      baseline_leave_one_out=False, normalize_advantages=False)
+        baseline = make_baseline(config)
+        if baseline.acts_on_gradient:
+            raise UsageError(f"estimator {estimator.name!r}: the lab measures baselines that act on the weights; "
+                             f"{estimator.baseline!r} acts on the gradient")
+        before = set(tf1.global_variables())
+        net = agent.net
+        baseline.build(PolicyGraph(net.inputs, net.observations, net.policy, net.rows, net.loss))
+        agent.session.run(tf1.variables_initializer([v for v in tf1.global_variables() if v not in before]))
+        baseline.start(agent.session)
+        return baseline
+
+    def after_batch(self, batch) -> None:
+        """Let the plug-in baselines learn from ``batch`` (after its gradients were computed)."""
+        for baseline in self.plug_ins.values():
+            baseline.after_update(batch)
 
     @property
     def uses_value(self) -> bool:
         return any(e.baseline == "value" for e in self.estimators)
 
     def _weights(self, estimator: Estimator, batch, raw: dict, values):
-        from blocs import baselines
+        from blocs.baselines.mean import mean_baseline
 
         w = raw[estimator.reward_to_go]
         if estimator.baseline == "mean":
-            w = baselines.mean_baseline(w, batch, not estimator.reward_to_go, estimator.leave_one_out)
+            w = mean_baseline(w, batch, not estimator.reward_to_go, estimator.leave_one_out)
         elif estimator.baseline == "value":
             w = w - values * batch.mask
+        elif estimator.name in self.plug_ins:
+            w = self.plug_ins[estimator.name].weights(w, batch)
         return w.astype(np.float32)
 
     def gradients(self, batch) -> dict:
@@ -237,7 +278,7 @@ class GradientLab:
             for e in members:
                 if e.baseline == "optimal":
                     fetches[e.name] = self.optimal[e.leave_one_out].estimate_sum
-            feed = agent.inputs.feed(batch, w)
+            feed = agent.net.inputs.feed(batch, w)
             result = agent.session.run(fetches, feed)
             for e in members:
                 out[e.name] = result[e.name if e.baseline == "optimal" else "plain"] / batch.num_trajectories
@@ -413,21 +454,22 @@ def main(argv: list[str] | None = None) -> int:
 
     from tqdm import tqdm
 
-    from agents import ReinforceAgent
+    from agents import Trainer
     from blocs.envs import make_vector_env
     from blocs.logger import TensorBoardWriter
     from blocs.summaries import python_scalars
 
     env = make_vector_env(config.env_id, config.num_envs)
-    agent = ReinforceAgent(config, env=env)
+    trainer = Trainer(config, env=env)
+    agent = trainer.agent
     out_dir = output_dir(args, config)
     print(f"output folder: {display_path(out_dir)}")
     lab = GradientLab(agent, estimators)
     rows = []
     try:
         for k in args.train_epochs:
-            if k > agent.epoch:
-                trained = agent.train(epochs=k)
+            if k > trainer.epoch:
+                trained = trainer.train(epochs=k)
                 print(f"trained to epoch {k}: batch mean return {trained[-1]['return_mean']:.1f}")
             samples = {e.name: [] for e in estimators}
             returns_seen, trajectories, explained = [], [], []
@@ -435,13 +477,14 @@ def main(argv: list[str] | None = None) -> int:
             with tqdm(total=total, desc=f"K={k} sampling", unit="batch", file=sys.stderr, leave=False,
                       disable=None) as bar:
                 for i in range(total):
-                    batch = agent.collector.collect(agent.act, config.batch_size)
+                    batch = trainer.collector.collect(agent.act, config.batch_size)
                     measured = i >= total - args.batches
                     if measured:
                         for name, grad in lab.gradients(batch).items():
                             samples[name].append(grad)
                         returns_seen.append(batch.returns.mean())
                         trajectories.append(batch.num_trajectories)
+                    lab.after_batch(batch)
                     if lab.uses_value:
                         ev = lab.fit_value(batch)
                         if measured:
@@ -456,7 +499,7 @@ def main(argv: list[str] | None = None) -> int:
             rows += picked
             print_k(k, picked, lab.uses_value)  # as soon as it is measured, before training to the next K
     finally:
-        agent.close()
+        trainer.close()
 
     write_csv(os.path.join(out_dir, "variance.csv"), rows)
     with open(os.path.join(out_dir, "variance.json"), "w", encoding="utf-8") as f:
