@@ -122,7 +122,7 @@ def find_runs(root: str) -> tuple[list[Run], list[str]]:
     runs, empty = [], []
     top = os.path.basename(os.path.abspath(root))
     for folder, dirs, files in os.walk(root):
-        dirs.sort()
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))  # hidden: a Ray sweep's copy in progress
         if PROGRESS_FILE not in files:
             continue
         columns = read_progress(os.path.join(folder, PROGRESS_FILE))
@@ -212,6 +212,21 @@ def summarize(variants: dict[str, list[Run]], metric: str, goal: float | None, w
     return rows
 
 
+def ran_on(runs: list[Run]) -> str:
+    """Where a variant's runs ran, from their ``run.json`` (last session): ``host (Ray node id) x2; ...``."""
+    from collections import Counter
+
+    from experiments import provenance
+
+    counts = Counter(provenance.where(provenance.last_session(r.path)) for r in runs)
+    return "; ".join(f"{where} x{n}" for where, n in sorted(counts.items()))
+
+
+def add_ran_on(rows: list[dict], variants: dict[str, list[Run]]) -> None:
+    for row in rows:
+        row["ran_on"] = ran_on(variants[row["variant"]])
+
+
 def _number(value: float, digits: int = 0) -> str:
     if not math.isfinite(value):
         return "not reached" if value == math.inf else "-"
@@ -222,6 +237,9 @@ def markdown_table(rows: list[dict], metric: str, goal: float | None, window: in
     head = ["variant", "seeds", f"{metric}, last {window} epochs (mean ± 95% CI)"]
     if goal is not None:
         head += [f"epochs to {goal:g} (median)", f"env steps to {goal:g} (median)", "seeds reaching it"]
+    where = any("ran_on" in row for row in rows)
+    if where:
+        head.append("ran on")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         ci = f" ± {row['final_ci95']:.1f}" if math.isfinite(row["final_ci95"]) else ""
@@ -229,6 +247,8 @@ def markdown_table(rows: list[dict], metric: str, goal: float | None, window: in
         if goal is not None:
             cells += [_number(row["epochs_to_goal"]), _number(row["env_steps_to_goal"]),
                       f"{row['reached']}/{row['seeds']}"]
+        if where:
+            cells.append(row.get("ran_on", "?"))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -237,6 +257,8 @@ def write_csv(path: str, rows: list[dict], metric: str, goal: float | None, wind
     fields = ["variant", "seeds", "metric", "window", "final_mean", "final_ci95"]
     if goal is not None:
         fields += ["goal", "epochs_to_goal", "env_steps_to_goal", "reached"]
+    if any("ran_on" in row for row in rows):
+        fields.append("ran_on")
     with open(path, "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n", extrasaction="ignore")
         writer.writeheader()
@@ -300,6 +322,8 @@ def build_parser() -> ArgumentParser:
                    help=f"epochs of the final and to-goal moving averages (default: {WINDOW})")
     p.add_argument("--out", metavar="FILE.png",
                    help="the figure; the tables go beside it as FILE.md and FILE.csv (default: DIR/METRIC.png)")
+    p.add_argument("--where", action="store_true",
+                   help="add a column saying where each variant's runs ran (host and Ray node, from run.json)")
     return p
 
 
@@ -321,6 +345,8 @@ def main(argv: list[str] | None = None) -> int:
     variants = group(runs)
     check_distinct_seeds(variants, args.dir)
     rows = summarize(variants, args.metric, goal, args.window)
+    if args.where:
+        add_ran_on(rows, variants)
     stem = out[:-4]
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     table = markdown_table(rows, args.metric, goal, args.window)

@@ -259,7 +259,8 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
             outcome = runs.train_in_folder(agent, run_dir, stream=sys.stdout, progress_bar=False,
                                            hparams=spec.hparams, trial_id=spec.key, checkpoints=checkpoints,
                                            resumed=resume, command=spec.command or None,
-                                           provenance_extra={"sweep_run": spec.key})
+                                           provenance_extra={"sweep_run": spec.key, "setup_seconds": round(
+                                               time.monotonic() - started, 3)})
             final = hparams.final_values(runs.progress_numbers(run_dir) if resume else outcome.rows)
             result.update(status="interrupted" if outcome.interrupted else "done", epochs=outcome.epochs,
                           env_steps=outcome.env_steps, train_seconds=outcome.train_seconds,
