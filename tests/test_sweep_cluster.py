@@ -270,3 +270,16 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, t
         deterministic_rows(tmp_path / "ref" / "essay-cartpole" / "r" / "progress.csv")
     assert [s["status"] for s in sessions(lost_run)] == ["failed", "finished"]
     assert sessions(lost_run)[-1]["ray_node_id"] == cluster["head"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--backend", "ray", "--storage", "nope://bucket/x"), "--storage 'nope://bucket/x'"),
+    (("--storage", "elsewhere"), "--storage needs --backend ray"),
+    (("--backend", "ray", "--ray-address", "127.0.0.1:notaport"), "expected HOST:PORT"),
+])
+def test_bad_cluster_flags_are_one_line_exit_2_nothing_written(tmp_path, args, message):
+    logdir = tmp_path / "logs"
+    result = run_module("experiments.sweep", *SMALL, "--logdir", str(logdir), *args, cwd=ROOT,
+                        env={k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"})
+    assert_usage_error(result, message)
+    assert not logdir.exists()
