@@ -5,7 +5,11 @@ the runs. Each is a normal training run in its own process, with its own run fol
 ``<logdir>/<sweep>/<variant>/seed-<s>/``, so TensorBoard and ``experiments.plot`` compare them directly.
 ``--backend local`` (default) runs them on a pool of spawned processes on this machine; ``--backend ray``
 hands them to Ray Tune, one trial each, on a cluster (``--ray-address`` or ``RAY_ADDRESS``) or on a local
-Ray that is started and stopped for the sweep.
+Ray, bound to 127.0.0.1, that is started and stopped for the sweep. A Ray trial trains in its own working
+directory on its node and reports the run folder to Tune's storage (``--storage``) after every checkpoint;
+the sweep copies it from there into the sweep folder, so no node needs to see the sweep folder.
+``--resume SWEEP_DIR`` continues an interrupted sweep: finished runs are kept, stopped ones continue from
+their last checkpoint, missing ones start.
 """
 from __future__ import annotations
 
