@@ -44,6 +44,10 @@ extra_javascript:
 
 plugins:
   - search
+  # The essay page renders some functions' source next to the formulas they compute, and the API reference
+  # renders them again: a reference resolves to the copy on its own page (else the nearest one).
+  - autorefs:
+      resolve_closest: true
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -77,5 +81,6 @@ nav:
   - The code:
       - How it is built: how-it-is-built.md
       - Design: design.md
+      - The essay in code: essay.md
       - API reference: api.md
       - Tests: tests.md

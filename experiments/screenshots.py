@@ -5,7 +5,16 @@ on the PATH, or ``--chromium PATH``). It trains ``make train``'s run (preset ``e
 a temporary log folder, or takes ``--run RUN_DIR``, serves it with TensorBoard on 127.0.0.1 at a free port,
 has headless Chromium render the Scalars and Graphs dashboards into PNGs, and stops both.
 
+With ``--scopes`` it draws one picture per graph scope instead, for the page that puts the essay next to the
+code. TensorBoard's Graphs dashboard cannot be told by its URL to open one scope (the URL selects a run, no
+node), so each scope becomes a small graph of its own: the scope's ops with the scope's prefix removed (so
+they are drawn opened, at the top level) and, drawn closed under their own scope names, the ops outside it
+that feed it. Each small graph is written as a run named after its scope and shown with ``#graphs&run=``;
+nothing is trained, the graph is the one ``build_graph`` makes from the preset's config (the one a run of it
+writes), with ``baseline=optimal`` for the ``baseline`` scope.
+
     python -m experiments.screenshots                     # writes docs/images/tensorboard-*.png
+    python -m experiments.screenshots --scopes all        # writes docs/images/graph-<scope>.png
 """
 from __future__ import annotations
 
@@ -36,6 +45,25 @@ CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-back
 
 STARTUP_TIMEOUT = 120.0
 
+SCOPES = {
+    # scope -> the config changes whose graph has it (the preset essay-cartpole otherwise)
+    "inputs": {},
+    "policy": {},
+    "sample_action": {},
+    "loss": {},
+    "baseline": {"baseline": "optimal"},
+    "optimizer": {},
+}
+"""The scopes ``--scopes all`` draws, in build order."""
+
+SCOPE_SIZE = "1200,800"
+"""Window size of a scope's picture, before :func:`crop_to_graph` keeps the drawing only."""
+SCOPE_SIDEBAR, SCOPE_TITLE = 330, 120
+"""Pixels of the Graphs dashboard's controls on the left and of its title bars at the top."""
+MINIMAP = (340, 200)
+"""Width and height of the minimap in the bottom right corner."""
+MARGIN = 12
+
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Screenshots of TensorBoard's dashboards for the documentation.")
@@ -47,7 +75,100 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--size", default="1400,900", metavar="W,H", help="window size in pixels (default: 1400,900)")
     p.add_argument("--budget", type=int, default=15000, metavar="MS",
                    help="virtual time Chromium gives each page to load and draw (default: 15000)")
+    p.add_argument("--scopes", metavar="NAMES",
+                   help="instead of the dashboards, one picture graph-<scope>.png per graph scope: 'all' ("
+                        + ", ".join(SCOPES) + ") or a comma-separated list of them; nothing is trained")
     return p
+
+
+def parse_scopes(text: str) -> list[str]:
+    names = list(SCOPES) if text == "all" else [name.strip() for name in text.split(",") if name.strip()]
+    unknown = [name for name in names if name not in SCOPES]
+    if unknown or not names:
+        raise UsageError(f"--scopes {text!r}: unknown scope {', '.join(unknown) or '(none given)'}; "
+                         f"give 'all' or some of {', '.join(SCOPES)}")
+    return names
+
+
+def scope_graph_def(graph_def, scope: str):
+    """The ops of ``scope`` without its prefix, and the ops that feed them from outside it (their inputs cut)."""
+    from tensorflow.core.framework import graph_pb2
+
+    prefix = scope + "/"
+    inside = {node.name for node in graph_def.node if node.name.startswith(prefix)}
+    if not inside:
+        raise SystemExit(f"{PROG}: the graph has no scope {scope!r}")
+
+    def source(name: str) -> str:
+        return name.lstrip("^").split(":")[0]
+
+    def renamed(name: str) -> str:
+        if source(name) not in inside:
+            return name
+        control = "^" if name.startswith("^") else ""
+        return control + name.lstrip("^")[len(prefix):]
+
+    feeding = {source(i) for node in graph_def.node if node.name in inside for i in node.input} - inside
+    clash = {name[len(prefix):] for name in inside} & feeding
+    if clash:
+        raise SystemExit(f"{PROG}: scope {scope!r}: ops {sorted(clash)} would have the same name as ops feeding it")
+    small = graph_pb2.GraphDef()
+    small.versions.CopyFrom(graph_def.versions)
+    for node in graph_def.node:
+        if node.name in inside:
+            copy = small.node.add()
+            copy.CopyFrom(node)
+            copy.name = node.name[len(prefix):]
+            del copy.input[:]
+            copy.input.extend(renamed(i) for i in node.input)
+        elif node.name in feeding:
+            copy = small.node.add()
+            copy.CopyFrom(node)
+            del copy.input[:]
+    return small
+
+
+def write_scope_runs(logdir: str, scopes: list[str], preset: str = "essay-cartpole") -> None:
+    """One log folder ``logdir/<scope>`` per scope, holding one run ``<scope>`` with that scope's small graph."""
+    from tensorboard.compat.proto import event_pb2
+    from tensorboard.summary.writer.event_file_writer import EventFileWriter
+
+    from agents.reinforce import ReinforceAgent
+    from blocs.envs import make_vector_env
+    from experiments.configs import get_preset
+
+    graphs = {}
+    for scope in scopes:
+        changes = tuple(sorted(SCOPES[scope].items()))
+        if changes not in graphs:
+            config = get_preset(preset).replace(**dict(changes))
+            env = make_vector_env(config.env_id, 1)
+            agent = ReinforceAgent(config, env.single_observation_space, env.single_action_space)
+            graphs[changes] = agent.graph.as_graph_def()
+            agent.session.close()
+            env.close()
+        writer = EventFileWriter(os.path.join(logdir, scope, scope))
+        writer.add_event(event_pb2.Event(wall_time=time.time(), step=0,
+                                         graph_def=scope_graph_def(graphs[changes], scope).SerializeToString()))
+        writer.close()
+
+
+def crop_to_graph(path: str) -> None:
+    """Keep only the drawing: cut the dashboard's controls (left), its title bar (top) and the minimap (bottom
+    right, painted over) off a picture, then the white around the graph, and store it as a palette PNG."""
+    from PIL import Image, ImageChops, ImageDraw
+
+    with Image.open(path) as image:
+        picture = image.convert("RGB")
+    width, height = picture.size
+    ImageDraw.Draw(picture).rectangle((width - MINIMAP[0], height - MINIMAP[1], width, height), fill="white")
+    picture = picture.crop((SCOPE_SIDEBAR, SCOPE_TITLE, width, height))
+    box = ImageChops.difference(picture, Image.new("RGB", picture.size, "white")).getbbox()
+    if box is not None:
+        left, top, right, bottom = box
+        picture = picture.crop((max(left - MARGIN, 0), max(top - MARGIN, 0), min(right + MARGIN, picture.width),
+                                min(bottom + MARGIN, picture.height)))
+    picture.quantize(colors=64).save(path, optimize=True)
 
 
 def find_chromium(path: str | None) -> str:
@@ -126,8 +247,13 @@ def main(argv: list[str] | None = None) -> int:
     chromium = find_chromium(args.chromium)
     if args.run is not None and not os.path.isdir(args.run):
         raise UsageError(f"--run {args.run!r} is not a folder; give a run folder such as tb_logs/essay-cartpole/<run>")
+    scopes = parse_scopes(args.scopes) if args.scopes is not None else None
+    if scopes is not None and args.run is not None:
+        raise UsageError("--scopes draws the preset's graph and takes no --run; give one of them")
     os.makedirs(args.out, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="screenshots-") as tmp:
+        if scopes is not None:
+            return shoot_scopes(chromium, scopes, tmp, args.out, args.budget)
         if args.run is None:
             logdir = os.path.join(tmp, "tb_logs")
             run = train_run(logdir)
@@ -147,6 +273,24 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"wrote {display_path(out)}")
         finally:
             stop(proc)
+    return 0
+
+
+def shoot_scopes(chromium: str, scopes: list[str], tmp: str, out_dir: str, budget_ms: int) -> int:
+    """One TensorBoard per scope, serving that scope's run alone: the dashboard shows the first run it lists,
+    and its URL's ``run`` is not reliably applied before the page is drawn."""
+    write_scope_runs(tmp, scopes)
+    for scope in scopes:
+        logdir = os.path.join(tmp, scope)
+        port = free_port()
+        proc = serve(logdir, port)
+        try:
+            out = os.path.join(out_dir, f"graph-{scope}.png")
+            shoot(chromium, f"http://127.0.0.1:{port}/#graphs&run={scope}", out, SCOPE_SIZE, budget_ms)
+        finally:
+            stop(proc)
+        crop_to_graph(out)
+        print(f"wrote {display_path(out)}")
     return 0
 
 
