@@ -244,12 +244,12 @@ def shoot(chromium: str, url: str, out: str, size: str, budget_ms: int) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    chromium = find_chromium(args.chromium)
-    if args.run is not None and not os.path.isdir(args.run):
-        raise UsageError(f"--run {args.run!r} is not a folder; give a run folder such as tb_logs/essay-cartpole/<run>")
     scopes = parse_scopes(args.scopes) if args.scopes is not None else None
     if scopes is not None and args.run is not None:
         raise UsageError("--scopes draws the preset's graph and takes no --run; give one of them")
+    chromium = find_chromium(args.chromium)
+    if args.run is not None and not os.path.isdir(args.run):
+        raise UsageError(f"--run {args.run!r} is not a folder; give a run folder such as tb_logs/essay-cartpole/<run>")
     os.makedirs(args.out, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="screenshots-") as tmp:
         if scopes is not None:
