@@ -9,6 +9,7 @@ DOCS = [
     "mkdocs>=1.6,<2",
     "mkdocs-material>=9.5",
     "mkdocstrings[python]>=0.26",
+    "mkdocs-autorefs>=1.2",  # resolve_closest: a function rendered on two pages is linked on its own page
     "pymdown-extensions>=10",
 ]
 

@@ -58,10 +58,13 @@ SCOPES = {
 
 SCOPE_SIZE = "1200,800"
 """Window size of a scope's picture, before :func:`crop_to_graph` keeps the drawing only."""
-SCOPE_SIDEBAR, SCOPE_TITLE = 330, 120
-"""Pixels of the Graphs dashboard's controls on the left and of its title bars at the top."""
+SCOPE_SCALE = 2
+"""Device pixels per CSS pixel of a scope's picture, so that its small labels stay legible: the page shows
+each picture at half its width in pixels (``{ width=... }`` after the image, checked by the tests)."""
+SCOPE_SIDEBAR, SCOPE_TITLE = 302, 114
+"""CSS pixels of the Graphs dashboard's controls on the left and of its title bars at the top."""
 MINIMAP = (340, 200)
-"""Width and height of the minimap in the bottom right corner."""
+"""CSS width and height of the minimap in the bottom right corner."""
 MARGIN = 12
 
 
@@ -161,13 +164,16 @@ def crop_to_graph(path: str) -> None:
     with Image.open(path) as image:
         picture = image.convert("RGB")
     width, height = picture.size
-    ImageDraw.Draw(picture).rectangle((width - MINIMAP[0], height - MINIMAP[1], width, height), fill="white")
-    picture = picture.crop((SCOPE_SIDEBAR, SCOPE_TITLE, width, height))
+    k = SCOPE_SCALE
+    ImageDraw.Draw(picture).rectangle((width - k * MINIMAP[0], height - k * MINIMAP[1], width, height),
+                                      fill="white")
+    picture = picture.crop((k * SCOPE_SIDEBAR, k * SCOPE_TITLE, width, height))
     box = ImageChops.difference(picture, Image.new("RGB", picture.size, "white")).getbbox()
     if box is not None:
         left, top, right, bottom = box
-        picture = picture.crop((max(left - MARGIN, 0), max(top - MARGIN, 0), min(right + MARGIN, picture.width),
-                                min(bottom + MARGIN, picture.height)))
+        margin = k * MARGIN
+        picture = picture.crop((max(left - margin, 0), max(top - margin, 0), min(right + margin, picture.width),
+                                min(bottom + margin, picture.height)))
     picture.quantize(colors=64).save(path, optimize=True)
 
 
@@ -232,11 +238,13 @@ def stop(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-def shoot(chromium: str, url: str, out: str, size: str, budget_ms: int) -> None:
-    """One page into ``out`` (PNG), with a fresh browser profile that is removed afterwards."""
+def shoot(chromium: str, url: str, out: str, size: str, budget_ms: int, scale: int = 1) -> None:
+    """One page into ``out`` (PNG), with a fresh browser profile that is removed afterwards; ``scale`` device
+    pixels per CSS pixel."""
     with tempfile.TemporaryDirectory(prefix="chromium-profile-") as profile:
         cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--window-size={size}",
-               f"--virtual-time-budget={budget_ms}", f"--screenshot={out}", url]
+               f"--virtual-time-budget={budget_ms}", f"--screenshot={out}",
+               *([f"--force-device-scale-factor={scale}"] if scale != 1 else []), url]
         result = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     if result.returncode != 0 or not os.path.isfile(out):
         raise SystemExit(f"{PROG}: Chromium failed on {url} (exit {result.returncode}):\n{result.stderr[-2000:]}")
@@ -286,7 +294,7 @@ def shoot_scopes(chromium: str, scopes: list[str], tmp: str, out_dir: str, budge
         proc = serve(logdir, port)
         try:
             out = os.path.join(out_dir, f"graph-{scope}.png")
-            shoot(chromium, f"http://127.0.0.1:{port}/#graphs&run={scope}", out, SCOPE_SIZE, budget_ms)
+            shoot(chromium, f"http://127.0.0.1:{port}/#graphs&run={scope}", out, SCOPE_SIZE, budget_ms, SCOPE_SCALE)
         finally:
             stop(proc)
         crop_to_graph(out)

@@ -3,6 +3,7 @@ import os
 import re
 
 import pytest
+from PIL import Image
 
 from experiments import screenshots
 from tests.helpers import ROOT, assert_usage_error, run_module
@@ -53,12 +54,14 @@ def test_a_missing_scope_or_a_name_clash_stops_the_tool():
 def test_the_page_shows_every_scope_the_tool_draws_and_the_pictures_are_small():
     with open(PAGE, encoding="utf-8") as f:
         text = f.read()
-    pictured = re.findall(r"\(images/graph-(\w+)\.png\)", text)
-    assert sorted(pictured) == sorted(screenshots.SCOPES)
-    for scope in pictured:
+    pictured = dict(re.findall(r"\(images/graph-(\w+)\.png\)\{ width=\"(\d+)\" \}", text))
+    assert sorted(pictured) == sorted(screenshots.SCOPES), "every picture with its width, every scope pictured"
+    for scope, width in pictured.items():
         path = os.path.join(ROOT, "docs", "images", f"graph-{scope}.png")
-        with open(path, "rb") as f:
-            assert f.read(8) == b"\x89PNG\r\n\x1a\n", path
+        with Image.open(path) as picture:
+            assert picture.format == "PNG", path
+            # Drawn at SCOPE_SCALE device pixels per CSS pixel, shown at its CSS size.
+            assert int(width) == picture.width // screenshots.SCOPE_SCALE, (path, width, picture.width)
         assert os.path.getsize(path) < MAX_PICTURE_BYTES, path
         assert f"scope `{scope}`" in text, f"the page never names the scope {scope!r} it pictures"
 
