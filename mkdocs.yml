@@ -41,6 +41,7 @@ markdown_extensions:
 # MathJax renders the math that arithmatex marks up (loaded by the reader's browser, not at build time).
 extra_javascript:
   - javascripts/mathjax.js
+  - javascripts/essay-source.js
   - https://cdnjs.cloudflare.com/ajax/libs/mathjax/3.2.2/es5/tex-mml-chtml.js
 
 plugins:

@@ -1,0 +1,6 @@
+// The essay page shows each formula beside the code that computes it: open the source listings that
+// mkdocstrings folds away, on that page only (the API reference keeps them folded).
+document$.subscribe(() => {
+  if (!document.getElementById("the-essay-in-code")) return;
+  document.querySelectorAll("details.mkdocstrings-source").forEach((listing) => { listing.open = true; });
+});
