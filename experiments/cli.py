@@ -13,7 +13,40 @@ USAGE_EXIT = 2
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse with its errors on one line (``<prog>: error: ...``) and exit code 2."""
+    """argparse with its errors on one line (``<prog>: error: ...``) and exit code 2, and a record of its
+    flags (:meth:`given_flags`) kept through argparse's public ``add_argument``."""
+
+    def __init__(self, *args, **kwargs):
+        self.flag_actions: list[argparse.Action] = []
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs) -> argparse.Action:
+        action = super().add_argument(*args, **kwargs)
+        self.flag_actions.append(action)
+        return action
+
+    def add_argument_group(self, *args, **kwargs):
+        group = super().add_argument_group(*args, **kwargs)
+        add = group.add_argument
+
+        def add_and_record(*a, **kw):
+            action = add(*a, **kw)
+            self.flag_actions.append(action)
+            return action
+
+        group.add_argument = add_and_record
+        return group
+
+    def given_flags(self, args: argparse.Namespace, allowed: tuple = ()) -> list[str]:
+        """The flags whose value differs from their default in ``args`` (a boolean field's flags by all their
+        spellings), except ``help`` and the dests in ``allowed``."""
+        given = []
+        for action in self.flag_actions:
+            if not action.option_strings or action.dest in ("help", *allowed):
+                continue
+            if getattr(args, action.dest, action.default) != action.default:
+                given.append("/".join(action.option_strings) if action.nargs == 0 else action.option_strings[0])
+        return given
 
     def error(self, message: str):
         self.exit(USAGE_EXIT, f"{self.prog}: error: {message} (see --help)\n")

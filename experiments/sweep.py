@@ -733,9 +733,7 @@ def recorded_grid(texts: dict) -> list:
 
 
 def check_resume_flags(parser: ArgumentParser, args) -> None:
-    given = [action.option_strings[0] for action in parser._actions
-             if action.option_strings and action.dest not in ("help", "resume", *RESUME_FLAGS)
-             and getattr(args, action.dest) != action.default]
+    given = parser.given_flags(args, allowed=("resume", *RESUME_FLAGS))
     if given:
         raise UsageError(f"--resume continues a sweep with its own sweep.json; only --backend, --workers, "
                          f"--ray-address and --storage may be given with it, not {', '.join(given)}")

@@ -103,12 +103,7 @@ def check_resume_flags(parser: ArgumentParser, args) -> None:
     """With --resume the run's own config.json rules: only --epochs may be given."""
     from blocs.errors import UsageError
 
-    given = []
-    for action in parser._actions:
-        if action.dest in ("help", "resume", "epochs") or not action.option_strings:
-            continue
-        if getattr(args, action.dest) != action.default:  # a boolean field's flags: all its spellings
-            given.append("/".join(action.option_strings) if action.nargs == 0 else action.option_strings[0])
+    given = parser.given_flags(args, allowed=("resume", "epochs"))
     if given:
         raise UsageError(f"--resume continues a run with its own config.json; only --epochs TOTAL may be given "
                          f"with it, not {', '.join(given)}")
