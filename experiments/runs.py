@@ -136,7 +136,7 @@ class RunOutcome:
     """The progress rows of the completed epochs."""
 
 
-def build_agent(config: Config):
+def build_trainer(config: Config):
     """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent."""
     from blocs.envs import make_vector_env
 

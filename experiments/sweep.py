@@ -249,18 +249,18 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
             from experiments import hparams, runs
 
             config = Config.from_dict(spec.config)
-            agent = runs.build_agent(config)
+            trainer = runs.build_trainer(config)
             checkpoints = _reporting_checkpoints(run_dir, config, on_saved or (lambda epochs: None))
             if resume:
                 try:
                     lock = runs.RunLock(run_dir)
-                    info = checkpoints.resume(agent)
+                    info = checkpoints.resume(trainer)
                     runs.keep_progress_rows(run_dir, info.epochs_done)
                 except BaseException:
-                    agent.close()
+                    trainer.close()
                     raise
                 print(f"continued after epoch {info.epochs_done - 1}", flush=True)
-            outcome = runs.train_in_folder(agent, run_dir, stream=sys.stdout, progress_bar=False,
+            outcome = runs.train_in_folder(trainer, run_dir, stream=sys.stdout, progress_bar=False,
                                            hparams=spec.hparams, trial_id=spec.key, checkpoints=checkpoints,
                                            resumed=resume, command=spec.command or None,
                                            provenance_extra={"sweep_run": spec.key, "setup_seconds": round(

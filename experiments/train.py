@@ -119,11 +119,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from experiments import runs
 
-    agent = runs.build_agent(config)  # env id and spaces checked before TF loads
+    trainer = runs.build_trainer(config)  # env id and spaces checked before TF loads
     run_dir = runs.create_run_dir(args.logdir, experiment_name(config, args.config),
                                   args.run_name or runs.default_run_name(config))
     print(f"run folder: {display_path(run_dir)}")
-    return train_run(agent, run_dir)
+    return train_run(trainer, run_dir)
 
 
 def resume(args) -> int:
@@ -146,12 +146,12 @@ def resume(args) -> int:
     if last.epochs_done >= total:
         raise UsageError(f"run {run_dir!r} has completed {last.epochs_done} of {total} epochs; pass --epochs TOTAL "
                          f"with TOTAL > {last.epochs_done} to train it further")
-    agent = runs.build_agent(resumed)
+    trainer = runs.build_trainer(resumed)
     try:
-        checkpoints.resume(agent)
+        checkpoints.resume(trainer)
         lock = runs.RunLock(run_dir)
     except BaseException:
-        agent.close()
+        trainer.close()
         raise
     try:
         if total != config.epochs:
@@ -159,18 +159,18 @@ def resume(args) -> int:
         runs.keep_progress_rows(run_dir, last.epochs_done)
         print(f"run folder: {display_path(run_dir)} (resumed after epoch {last.epochs_done - 1}, "
               f"training to {total} epochs)")
-        return train_run(agent, run_dir, checkpoints=checkpoints, resumed=True)
+        return train_run(trainer, run_dir, checkpoints=checkpoints, resumed=True)
     finally:
         lock.release()
 
 
-def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
-    """Train ``agent`` to its config's epochs into ``run_dir``; report stops by signal and NaN/Inf stops."""
+def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
+    """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal and NaN/Inf stops."""
     from agents.checkpoints import Checkpoints
     from blocs.errors import NumericsError
     from experiments import runs
 
-    config = agent.config
+    config = trainer.config
     shown = display_path(run_dir)
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
@@ -178,7 +178,7 @@ def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> i
     stop = StopSignals()
     try:
         with stop:
-            outcome = runs.train_in_folder(agent, run_dir, checkpoints=checkpoints, resumed=resumed,
+            outcome = runs.train_in_folder(trainer, run_dir, checkpoints=checkpoints, resumed=resumed,
                                            should_stop=stop, hparams=run_hparams(config),
                                            trial_id=os.path.relpath(os.path.abspath(run_dir),
                                                                     os.path.dirname(os.path.dirname(
@@ -197,7 +197,7 @@ def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> i
         print(f"\nstopped by {stop.name}: {saved} in {shown}", file=sys.stderr)
         print(f"resume with: {resume_command(shown)}", file=sys.stderr)
         code = stop.exit_code
-    print(f"trained {agent.epoch} epochs, {agent.env_steps} env steps in {agent.train_seconds:.1f} s "
+    print(f"trained {trainer.epoch} epochs, {trainer.env_steps} env steps in {trainer.train_seconds:.1f} s "
           f"of training time")
     print(f"run folder: {shown}")
     print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")

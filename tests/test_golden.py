@@ -26,10 +26,10 @@ WALL_CLOCK = {"seconds", "time_sampling", "time_weights", "time_update"}
 def preset_rows(name: str, epochs: int | None) -> list[dict]:
     """The progress rows of a preset trained in-process, wall-clock columns dropped."""
     from experiments.configs import PRESETS
-    from experiments.runs import build_agent, train_rows
+    from experiments.runs import build_trainer, train_rows
 
     config = PRESETS[name] if epochs is None else PRESETS[name].replace(epochs=epochs)
-    return [{k: v for k, v in row.items() if k not in WALL_CLOCK} for row in train_rows(build_agent(config))]
+    return [{k: v for k, v in row.items() if k not in WALL_CLOCK} for row in train_rows(build_trainer(config))]
 
 
 @pytest.mark.parametrize("name", CASES)
