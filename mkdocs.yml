@@ -41,10 +41,15 @@ markdown_extensions:
 # MathJax renders the math that arithmatex marks up (loaded by the reader's browser, not at build time).
 extra_javascript:
   - javascripts/mathjax.js
+  - javascripts/essay-source.js
   - https://cdnjs.cloudflare.com/ajax/libs/mathjax/3.2.2/es5/tex-mml-chtml.js
 
 plugins:
   - search
+  # The essay page renders some functions' source next to the formulas they compute, and the API reference
+  # renders them again: a reference resolves to the copy on its own page (else the nearest one).
+  - autorefs:
+      resolve_closest: true
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -78,5 +83,6 @@ nav:
   - The code:
       - How it is built: how-it-is-built.md
       - Design: design.md
+      - The essay in code: essay.md
       - API reference: api.md
       - Tests: tests.md

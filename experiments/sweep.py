@@ -5,7 +5,11 @@ the runs. Each is a normal training run in its own process, with its own run fol
 ``<logdir>/<sweep>/<variant>/seed-<s>/``, so TensorBoard and ``experiments.plot`` compare them directly.
 ``--backend local`` (default) runs them on a pool of spawned processes on this machine; ``--backend ray``
 hands them to Ray Tune, one trial each, on a cluster (``--ray-address`` or ``RAY_ADDRESS``) or on a local
-Ray that is started and stopped for the sweep.
+Ray, bound to 127.0.0.1, that is started and stopped for the sweep. A Ray trial trains in its own working
+directory on its node and reports the run folder to Tune's storage (``--storage``) after every checkpoint;
+the sweep copies it from there into the sweep folder, so no node needs to see the sweep folder.
+``--resume SWEEP_DIR`` continues an interrupted sweep: finished runs are kept, stopped ones continue from
+their last checkpoint, missing ones start.
 """
 from __future__ import annotations
 
@@ -245,21 +249,22 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
             from experiments import hparams, runs
 
             config = Config.from_dict(spec.config)
-            agent = runs.build_agent(config)
+            trainer = runs.build_trainer(config)
             checkpoints = _reporting_checkpoints(run_dir, config, on_saved or (lambda epochs: None))
             if resume:
                 try:
                     lock = runs.RunLock(run_dir)
-                    info = checkpoints.resume(agent)
+                    info = checkpoints.resume(trainer)
                     runs.keep_progress_rows(run_dir, info.epochs_done)
                 except BaseException:
-                    agent.close()
+                    trainer.close()
                     raise
                 print(f"continued after epoch {info.epochs_done - 1}", flush=True)
-            outcome = runs.train_in_folder(agent, run_dir, stream=sys.stdout, progress_bar=False,
+            outcome = runs.train_in_folder(trainer, run_dir, stream=sys.stdout, progress_bar=False,
                                            hparams=spec.hparams, trial_id=spec.key, checkpoints=checkpoints,
                                            resumed=resume, command=spec.command or None,
-                                           provenance_extra={"sweep_run": spec.key})
+                                           provenance_extra={"sweep_run": spec.key, "setup_seconds": round(
+                                               time.monotonic() - started, 3)})
             final = hparams.final_values(runs.progress_numbers(run_dir) if resume else outcome.rows)
             result.update(status="interrupted" if outcome.interrupted else "done", epochs=outcome.epochs,
                           env_steps=outcome.env_steps, train_seconds=outcome.train_seconds,
@@ -728,9 +733,7 @@ def recorded_grid(texts: dict) -> list:
 
 
 def check_resume_flags(parser: ArgumentParser, args) -> None:
-    given = [action.option_strings[0] for action in parser._actions
-             if action.option_strings and action.dest not in ("help", "resume", *RESUME_FLAGS)
-             and getattr(args, action.dest) != action.default]
+    given = parser.given_flags(args, allowed=("resume", *RESUME_FLAGS))
     if given:
         raise UsageError(f"--resume continues a sweep with its own sweep.json; only --backend, --workers, "
                          f"--ray-address and --storage may be given with it, not {', '.join(given)}")
