@@ -22,12 +22,15 @@ play: $(STAMP)
 	run=$${run%/}; \
 	$(PY) -m experiments.play "$$run" --episodes 3 --record "$$run/play.gif"
 
+# The whole suite on two workers (pytest-xdist): one per core of the machine the times in README were taken on.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS)
 
 # Everything except the slow learning tests.
 test-fast: $(STAMP)
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -n $(TEST_WORKERS) -m "not slow"
 
 # Every preset on seeds 0,1,2: docs/results.md and docs/curves/*.png (tens of minutes on 2 cores).
 reproduce: $(STAMP)
