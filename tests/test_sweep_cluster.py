@@ -219,7 +219,7 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, t
         assert sorted(os.listdir(logdir)) == ["four"]  # nothing of Tune's in the log dir
         plot = run_module("experiments.plot", str(logdir / "four"), "--where", "--out", str(tmp_path / "p.png"))
         assert plot.returncode == 0, plot.stderr
-        row = [line for line in plot.stdout.splitlines() if line.startswith("| four")][0]
+        row = [line for line in plot.stdout.splitlines() if line.startswith("| base |")][0]
         assert all(f"(Ray node {node[:8]}) x2" in row for node in nodes), row
         assert "ran_on" in (tmp_path / "p.csv").read_text().splitlines()[0]
 
