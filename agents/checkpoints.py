@@ -4,19 +4,35 @@ Each kind is a series of ``Saver`` checkpoints ``<kind>-<epochs done>`` in one f
 ``<kind>.json`` naming the newest complete one with the counters needed to resume. The index is replaced
 (write-then-rename) only after the checkpoint files are written, and older checkpoints are deleted only
 after that, so a crash at any point leaves the index pointing at a complete checkpoint.
+
+Files are deleted by their exact names, never by a pattern: a checkpoint file goes only when its name
+parses as ``<kind>-<n>.index`` / ``<kind>-<n>.data-...`` of this folder and the new index does not keep it.
+Every field of an index is checked when it is read (types, ranges, names inside this folder), so a
+tampered or damaged index is refused in one line instead of steering a resume or a restore.
 """
 from __future__ import annotations
 
 import dataclasses
-import glob
 import json
+import math
 import os
+import re
+import shutil
 
-from blocs.errors import CheckpointError
+from blocs.errors import CheckpointError, WriteError
 from blocs.files import write_atomic
 from blocs.tf1 import tf, tf1
 
 KINDS = ("last", "best")
+INT64_MAX = 2 ** 63 - 1
+CHECKPOINT_NAME = re.compile(r"(last|best)-(0|[1-9][0-9]*)")
+"""The name of a checkpoint (its ``Saver`` prefix inside the folder): ``<kind>-<epochs done>``."""
+CHECKPOINT_FILE = re.compile(r"((?:last|best)-(?:0|[1-9][0-9]*))(?:\.index|\.data-[0-9]+-of-[0-9]+|_temp.*)")
+"""A file (or a ``Saver``'s temporary folder) belonging to one checkpoint; group 1 is its name."""
+TEMPORARY_INDEX = re.compile(r"(last|best)\.json\.tmp([0-9]+)")
+"""What :func:`blocs.files.write_atomic` leaves of an index when its process is killed mid-write."""
+NUMBER_NEUTRAL_FIELDS = ("name", "epochs", "checkpoint_every", "keep_checkpoints", "histogram_every")
+"""Config fields that may change between the checkpoint and a resume without changing any number."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +50,9 @@ class CheckpointInfo:
     """For ``best``: the mean return of the batch these parameters sampled."""
     random_state: dict | None = None
     """For ``last``: the agent's random state after those epochs (sampler counter, env generators)."""
+    config: dict | None = None
+    """For ``last``: the config fields that decide the numbers, as the checkpoint was trained with them
+    (None in indexes written before they were recorded)."""
 
 
 class Checkpoints:
@@ -47,56 +66,132 @@ class Checkpoints:
         self.directory = directory
         self.every = every
         self.keep = keep
-        best = self.latest("best")
-        self.best_return = best.return_mean if best is not None else None
-        last = self.latest("last")
-        self.last_saved_epoch = last.epochs_done if last is not None else None
+        # Read on first use: a damaged last.json must not keep anyone from the best checkpoint, or vice versa.
+        self._best_return = self._last_saved_epoch = _UNREAD
+
+    @property
+    def best_return(self) -> float | None:
+        if self._best_return is _UNREAD:
+            best = self.latest("best")
+            self._best_return = best.return_mean if best is not None else None
+        return self._best_return
+
+    @best_return.setter
+    def best_return(self, value: float | None) -> None:
+        self._best_return = value
+
+    @property
+    def last_saved_epoch(self) -> int | None:
+        if self._last_saved_epoch is _UNREAD:
+            last = self.latest("last")
+            self._last_saved_epoch = last.epochs_done if last is not None else None
+        return self._last_saved_epoch
+
+    @last_saved_epoch.setter
+    def last_saved_epoch(self, value: int | None) -> None:
+        self._last_saved_epoch = value
 
     # --- reading ------------------------------------------------------------------------------------------
     def _index_path(self, kind: str) -> str:
         return os.path.join(self.directory, f"{kind}.json")
 
     def latest(self, kind: str) -> CheckpointInfo | None:
-        """The newest complete checkpoint of ``kind``, or None when there is none yet."""
+        """The newest complete checkpoint of ``kind``, or None when there is none yet; CheckpointError
+        naming the file and the field when the index is unreadable or any field is out of place."""
+        data = self._read_index(kind)
+        if data is None:
+            return None
+        return CheckpointInfo(kind=kind, prefix=os.path.join(self.directory, data["checkpoint"]),
+                              epochs_done=data["epochs_done"], env_steps=data["env_steps"],
+                              seconds=float(data["seconds"]), return_mean=data.get("return_mean"),
+                              random_state=data.get("random_state"), config=data.get("config"))
+
+    def _read_index(self, kind: str) -> dict | None:
         path = self._index_path(kind)
         if not os.path.exists(path):
             return None
         try:
             with open(path, encoding="utf-8") as f:
                 data = json.load(f)
-            return CheckpointInfo(kind=kind, prefix=os.path.join(self.directory, data["checkpoint"]),
-                                  epochs_done=int(data["epochs_done"]), env_steps=int(data["env_steps"]),
-                                  seconds=float(data["seconds"]), return_mean=data.get("return_mean"),
-                                  random_state=data.get("random_state"))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (OSError, ValueError) as exc:
             raise CheckpointError(f"checkpoint index {path!r} is unreadable ({type(exc).__name__}: {exc}); "
                                   f"pass --checkpoint with a checkpoint path instead") from None
+        problem = index_problem(kind, data)
+        if problem:
+            raise CheckpointError(f"checkpoint index {path!r} is damaged: {problem}; it is not used (pass "
+                                  f"--checkpoint with a checkpoint path instead)")
+        return data
 
     def _kept(self, kind: str) -> list[str]:
         try:
-            with open(self._index_path(kind), encoding="utf-8") as f:
-                return list(json.load(f).get("kept", []))
-        except (OSError, ValueError, AttributeError):
+            data = self._read_index(kind)
+        except CheckpointError:
             return []
+        return list(data.get("kept", [data["checkpoint"]])) if data is not None else []
 
     # --- writing ------------------------------------------------------------------------------------------
     def _save(self, agent, kind: str, return_mean: float | None = None) -> CheckpointInfo:
-        os.makedirs(self.directory, exist_ok=True)
         name = f"{kind}-{agent.epoch}"
-        agent.save(os.path.join(self.directory, name))
-        kept = [n for n in self._kept(kind) if n != name] + [name]
-        dropped, kept = kept[:-self.keep], kept[-self.keep:]
+        try:
+            os.makedirs(self.directory, exist_ok=True)
+            agent.save(os.path.join(self.directory, name))
+        except (OSError, tf.errors.OpError) as exc:
+            raise WriteError(os.path.join(self.directory, name), _reason(exc)) from None
+        kept = ([n for n in self._kept(kind) if n != name] + [name])[-self.keep:]
         info = {"checkpoint": name, "epochs_done": agent.epoch, "env_steps": agent.env_steps,
                 "seconds": agent.train_seconds, "kept": kept}
         if return_mean is not None:
             info["return_mean"] = return_mean
         if kind == "last":
             info["random_state"] = agent.completed_state
-        write_atomic(self._index_path(kind), json.dumps(info, indent=2, sort_keys=True) + "\n")
-        for old in dropped:
-            for path in glob.glob(os.path.join(self.directory, glob.escape(old) + ".*")):
-                os.remove(path)
+            info["config"] = number_fields(agent.config.to_dict())
+        try:
+            write_atomic(self._index_path(kind), json.dumps(info, indent=2, sort_keys=True) + "\n")
+        except OSError as exc:
+            raise WriteError(self._index_path(kind), _reason(exc)) from None
+        self.remove_stale(kind)
         return self.latest(kind)
+
+    def remove_stale(self, kind: str | None = None) -> list[str]:
+        """Delete what is provably left over, and return the names deleted: the files of ``kind``'s
+        checkpoints (both kinds by default) that its index does not keep, and any index temporary whose writing
+        process has ended. Nothing goes when the index is missing or damaged: then nothing is proven."""
+        removed = []
+        try:
+            names = sorted(os.listdir(self.directory))
+        except OSError:
+            return removed
+        kinds = KINDS if kind is None else (kind,)
+        for name in names:
+            temporary = TEMPORARY_INDEX.fullmatch(name)
+            if temporary and not _process_alive(int(temporary.group(2))):
+                removed += self._remove(name)
+        for each in kinds:
+            try:
+                data = self._read_index(each)
+            except CheckpointError:
+                continue
+            if data is None:
+                continue
+            kept = set(data.get("kept", [])) | {data["checkpoint"]}
+            for name in names:
+                match = CHECKPOINT_FILE.fullmatch(name)
+                if match and match.group(1).startswith(each + "-") and match.group(1) not in kept:
+                    removed += self._remove(name)
+        return removed
+
+    def _remove(self, name: str) -> list[str]:
+        path = os.path.join(self.directory, name)
+        try:
+            if os.path.isdir(path) and not os.path.islink(path):
+                shutil.rmtree(path)
+            else:
+                os.remove(path)
+        except FileNotFoundError:
+            return []
+        except OSError as exc:
+            raise WriteError(path, _reason(exc)) from None
+        return [name]
 
     def save_last(self, agent) -> CheckpointInfo:
         self.last_saved_epoch = agent.epoch
@@ -131,7 +226,7 @@ class Checkpoints:
         agent.restore(info.prefix)
         try:
             agent.set_random_state(info.random_state)
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
             raise CheckpointError(f"checkpoint index {self._index_path('last')!r}: its random state does not fit "
                                   f"this env ({exc})") from None
         agent.epoch, agent.env_steps, agent.train_seconds = info.epochs_done, info.env_steps, info.seconds
@@ -145,6 +240,95 @@ class Checkpoints:
                 raise CheckpointError(f"no {which!r} checkpoint in {self.directory!r}; the run saved none yet")
             return info.prefix
         return which[:-len(".index")] if which.endswith(".index") else which
+
+
+def check_config(info: CheckpointInfo, config_dict: dict, config_path: str) -> None:
+    """Refuse to resume when a field that decides the numbers differs from what ``info`` was trained with
+    (the run would go on, but not as it would have without the stop)."""
+    if info.config is None:
+        return
+    now = number_fields(config_dict)
+    changed = sorted(key for key in set(info.config) | set(now) if info.config.get(key) != now.get(key))
+    if changed:
+        detail = ", ".join(f"{key} is {json.dumps(now.get(key))} there but the checkpoint was trained with "
+                           f"{json.dumps(info.config.get(key))}" for key in changed)
+        raise CheckpointError(f"{config_path} was edited after the checkpoint: {detail}; a resumed run would not "
+                              f"match the uninterrupted one, so put the value back or start a new run")
+
+
+def number_fields(config_dict: dict) -> dict:
+    """The config fields that decide a run's numbers (every field but :data:`NUMBER_NEUTRAL_FIELDS`)."""
+    return {key: value for key, value in config_dict.items() if key not in NUMBER_NEUTRAL_FIELDS}
+
+
+def index_problem(kind: str, data) -> str | None:
+    """What is wrong with the content of a ``<kind>.json`` index, or None when every field is in place."""
+    if not isinstance(data, dict):
+        return f"expected a JSON object, got {type(data).__name__}"
+    name = data.get("checkpoint")
+    if not isinstance(name, str) or not CHECKPOINT_NAME.fullmatch(name) or not name.startswith(kind + "-"):
+        return f"checkpoint={name!r} is not a name {kind}-<epochs> inside the checkpoints folder"
+    for field in ("epochs_done", "env_steps"):
+        value = data.get(field)
+        if not _is_int(value) or not 0 <= value <= INT64_MAX:
+            return f"{field}={value!r} is not an integer in [0, 2**63)"
+    if name != f"{kind}-{data['epochs_done']}":
+        return f"checkpoint={name!r} does not match epochs_done={data['epochs_done']}"
+    seconds = data.get("seconds")
+    if not _is_number(seconds) or not math.isfinite(seconds) or seconds < 0:
+        return f"seconds={seconds!r} is not a finite number >= 0"
+    kept = data.get("kept", [name])
+    if not isinstance(kept, list) or not all(isinstance(n, str) and CHECKPOINT_NAME.fullmatch(n)
+                                             and n.startswith(kind + "-") for n in kept):
+        return f"kept={kept!r} is not a list of {kind}-<epochs> names"
+    if kind == "best" or "return_mean" in data:
+        value = data.get("return_mean")
+        if not _is_number(value) or not math.isfinite(value):
+            return f"return_mean={value!r} is not a finite number"
+    if "random_state" in data:
+        state = data["random_state"]
+        if not isinstance(state, dict) or "env" not in state:
+            return "random_state is not an object with sample_calls and env"
+        calls = state.get("sample_calls")
+        if not _is_int(calls) or not 0 <= calls <= INT64_MAX:
+            return f"random_state.sample_calls={calls!r} is not an integer in [0, 2**63)"
+    if "config" in data and not isinstance(data["config"], dict):
+        return "config is not an object"
+    return None
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _process_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # this process writes one index at a time, and not now
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):  # no such process (or a pid no process can have)
+        return False
+    except PermissionError:
+        return True  # a live process of another user: leave its file
+    return True
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    return first_line(exc)
+
+
+class _Unread:
+    def __repr__(self) -> str:
+        return "<unread>"
+
+
+_UNREAD = _Unread()
 
 
 def check_checkpoint(prefix: str, variables: list) -> None:

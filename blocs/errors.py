@@ -17,6 +17,15 @@ class CheckpointError(UsageError):
     """A checkpoint that is missing, unreadable, or does not fit the graph its config builds."""
 
 
+class WriteError(UsageError):
+    """A file could not be written (a full disk, a read-only folder...); the message names the file and why."""
+
+    def __init__(self, path: str, reason: str):
+        self.path = path
+        self.reason = reason
+        super().__init__(f"cannot write {path}: {reason}")
+
+
 class NumericsError(RuntimeError):
     """A NaN or Inf reached a guarded tensor (logits, loss or a gradient); the message names epoch and tensor."""
 
