@@ -71,6 +71,7 @@ def keep_progress_rows(run_dir: str, epochs: int) -> None:
 
     A run resumed from a checkpoint older than its last logged row (``checkpoint_every`` > 1, or a crash
     between the row and the checkpoint) runs those epochs again; their old rows go, so none is doubled.
+    Call :func:`check_progress` first: this keeps the leading rows as they are.
     """
     path = os.path.join(run_dir, PROGRESS_FILE)
     if not os.path.exists(path):
@@ -92,27 +93,143 @@ def keep_progress_rows(run_dir: str, epochs: int) -> None:
         write_atomic(path, "".join(kept))
 
 
+def check_progress(run_dir: str, epochs: int, env_steps: int, columns) -> None:
+    """Refuse to continue a ``progress.csv`` that does not hold, intact, the rows of the checkpoint's epochs.
+
+    It must start with the ``columns`` header, then rows ``0 .. epochs-1`` in order, each with every column
+    and numbers where numbers belong, the last of them at the checkpoint's ``env_steps``. What follows those
+    rows (rows of epochs the checkpoint does not have, or a torn last line) is cut by
+    :func:`keep_progress_rows`: only that can be proven to be left over. UsageError, naming the line,
+    otherwise.
+    """
+    path = os.path.join(run_dir, PROGRESS_FILE)
+    shown = f"{path}"
+    if not os.path.exists(path):
+        if epochs == 0:
+            return
+        raise UsageError(f"{shown} is missing but the checkpoint has {epochs} epoch(s); the run's log cannot be "
+                         f"continued (start a new run)")
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"cannot read {shown} ({exc}); the run's log cannot be continued") from None
+    lines = text.splitlines(keepends=True)
+    header = ",".join(columns)
+    if not lines or lines[0].rstrip("\r\n") != header:
+        found = lines[0].rstrip("\r\n")[:60] if lines else "an empty file"
+        raise UsageError(f"{shown}: line 1 is not the header {header[:40]}... (found {found!r}); the file is "
+                         f"damaged, so the run is not resumed")
+    for epoch in range(epochs):
+        number = epoch + 2
+        if number > len(lines):
+            raise UsageError(f"{shown} has {len(lines) - 1} row(s) but the checkpoint has {epochs} epoch(s); rows "
+                             f"are missing, so the run is not resumed")
+        line = lines[number - 1]
+        problem = _row_problem(line, epoch, columns)
+        if problem:
+            raise UsageError(f"{shown}: line {number} {problem}; the file is damaged, so the run is not resumed")
+        if epoch == epochs - 1:
+            steps = next(csv.reader(io.StringIO(line)))[columns.index("env_steps")]
+            if int(steps) != env_steps:
+                raise UsageError(f"{shown}: line {number} (epoch {epoch}) has env_steps {steps} but the checkpoint "
+                                 f"has {env_steps}; the file does not belong to this checkpoint, so the run is "
+                                 f"not resumed")
+
+
+def _row_problem(line: str, epoch: int, columns) -> str | None:
+    if not line.endswith("\n"):
+        return f"(epoch {epoch}) is cut off"
+    try:
+        fields = next(csv.reader(io.StringIO(line)))
+    except (csv.Error, StopIteration):
+        return f"(epoch {epoch}) is not a CSV row"
+    if len(fields) != len(columns):
+        return f"has {len(fields)} field(s), not {len(columns)}"
+    if fields[0] != str(epoch):
+        return f"should be epoch {epoch} but starts with {fields[0][:20]!r}"
+    for name, value in zip(columns, fields):
+        try:
+            float(value)
+        except ValueError:
+            return f"(epoch {epoch}) has {name}={value[:20]!r}, not a number"
+    return None
+
+
 class RunLock:
-    """An exclusive lock on a run folder while it trains, so two processes never append to the same run.
+    """An exclusive lock on a run folder for the whole life of its writer, so two processes never write the
+    same run (a fresh training, a resume, a sweep's run).
 
     The lock is an ``flock`` on the folder itself: nothing is written, and it goes away with the process.
+    Within one process it is re-entrant (a second ``RunLock`` of the same folder counts up), so every layer
+    that writes a run folder may take it. A refusal names the other process where the system tells it
+    (``/proc/locks``).
     """
+
+    _held: dict = {}
+    """realpath -> [file descriptor, count] of the folders this process holds."""
 
     def __init__(self, run_dir: str):
         import fcntl
 
-        self._fd = os.open(run_dir, os.O_RDONLY)
+        self._key = os.path.realpath(run_dir)
+        held = RunLock._held.get(self._key)
+        if held is not None:
+            held[1] += 1
+            return
         try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fd = os.open(run_dir, os.O_RDONLY)
+        except OSError as exc:
+            raise UsageError(f"cannot open run folder {run_dir!r}: {exc.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            os.close(self._fd)
-            raise UsageError(f"run folder {run_dir!r} is being trained by another process; wait for it to end") \
-                from None
+            holder = lock_holder(fd)
+            os.close(fd)
+            raise UsageError(f"run folder {run_dir!r} is being written by another process{holder}; wait for it "
+                             f"to end") from None
+        RunLock._held[self._key] = [fd, 1]
 
     def release(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        held = RunLock._held.get(self._key) if self._key is not None else None
+        self._key = None
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] == 0:
+            os.close(held[0])
+            for key, value in list(RunLock._held.items()):
+                if value is held:
+                    del RunLock._held[key]
+
+    def __enter__(self) -> "RunLock":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def lock_holder(fd: int) -> str:
+    """`` (pid N: command)`` of the process holding an ``flock`` on the open folder ``fd``, from
+    ``/proc/locks``; empty where the system does not say."""
+    try:
+        info = os.fstat(fd)
+        device = f"{os.major(info.st_dev):02x}:{os.minor(info.st_dev):02x}:{info.st_ino}"
+        with open("/proc/locks", encoding="ascii", errors="replace") as f:
+            for line in f:
+                parts = line.split()
+                if len(parts) >= 6 and parts[1] == "FLOCK" and parts[5] == device:
+                    pid = parts[4]
+                    try:
+                        with open(f"/proc/{pid}/cmdline", "rb") as g:
+                            command = g.read().replace(b"\0", b" ").decode(errors="replace").strip()
+                    except OSError:
+                        command = ""
+                    command = command if len(command) <= 80 else command[:77] + "..."
+                    return f" (pid {pid}{': ' + command if command else ''})"
+    except (OSError, ValueError):
+        pass
+    return ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +244,13 @@ class RunOutcome:
     """True when Ctrl-C stopped the run; the completed epochs are kept."""
     rows: tuple
     """The progress rows of the completed epochs."""
+
+
+def check_env(env_id: str) -> None:
+    """Make the env once, as training does (its id, any user module, its spaces); UsageError otherwise."""
+    from blocs.envs import make_vector_env
+
+    make_vector_env(env_id, 1).close()
 
 
 def build_agent(config: Config):
@@ -154,15 +278,31 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     (name -> bool/int/float/str) adds TensorBoard HParams summaries: the values at the start, the final
     metrics at the end, grouped in the HParams table under ``trial_id`` (unique per run; by default one
     derived from the values). Other exceptions (a NumericsError among them) propagate after the same
-    clean-up; the agent is closed in every case.
+    clean-up; the agent is closed in every case. The folder's :class:`RunLock` is held throughout
+    (UsageError, before anything is written, when another process holds it).
     """
     from agents.checkpoints import Checkpoints
-    from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
     config = agent.config
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), config.checkpoint_every,
                                   config.keep_checkpoints)
+    try:
+        lock = RunLock(run_dir)  # this process may hold it already: then it counts up
+    except BaseException:
+        agent.close()
+        raise
+    try:
+        return _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id,
+                             resumed, should_stop)
+    finally:
+        lock.release()
+
+
+def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id, resumed,
+                  should_stop) -> RunOutcome:
+    from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
+
     if not resumed:
         write_config(run_dir, config)
     board = TensorBoardWriter(run_dir, graph=None if resumed else agent.graph,

@@ -6,12 +6,11 @@ Every flag overrides the chosen preset. The run goes to ``<logdir>/<experiment>/
 from __future__ import annotations
 
 import os
-import shlex
 import signal
 import sys
 
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    run_main
+    folder_path, run_main
 
 PROG = "python -m experiments.train"
 
@@ -32,7 +31,7 @@ def build_parser() -> ArgumentParser:
                    help="save the 'last' checkpoint every K epochs (default 1; always after the last one and at a stop)")
     p.add_argument("--keep-checkpoints", dest="keep_checkpoints", type=int, metavar="N",
                    help="how many 'last' and how many 'best' checkpoints to keep (default 2)")
-    p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
+    p.add_argument("--logdir", default="tb_logs", type=folder_path, metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--run-name", type=folder_name, metavar="NAME",
                    help="run folder name (default: date-time and seed); never overwritten, a suffix is added")
     p.add_argument("--resume", metavar="RUN_DIR",
@@ -43,14 +42,18 @@ def build_parser() -> ArgumentParser:
 
 def tensorboard_command(logdir: str) -> str:
     """The command that serves ``logdir``: this environment's ``tensorboard`` script, or its module."""
+    from experiments.commands import shell_path
+
     exe = os.path.join(os.path.dirname(sys.executable), "tensorboard")
-    exe = display_path(exe) if os.path.exists(exe) else f"{display_path(sys.executable)} -m tensorboard.main"
-    return f"{exe} --logdir {logdir} --host 127.0.0.1"
+    exe = shell_path(exe) if os.path.exists(exe) else f"{shell_path(sys.executable)} -m tensorboard.main"
+    return f"{exe} --logdir {shell_path(logdir)} --host 127.0.0.1"
 
 
 def resume_command(run_dir: str) -> str:
-    """The exact command that continues ``run_dir``, with this interpreter."""
-    return f"{shlex.quote(display_path(sys.executable))} -m experiments.train --resume {shlex.quote(run_dir)}"
+    """The exact command that continues ``run_dir``, with this interpreter (paths quoted for the shell)."""
+    from experiments.commands import shell_path
+
+    return f"{shell_path(sys.executable)} -m experiments.train --resume {shell_path(run_dir)}"
 
 
 class StopSignals:
@@ -115,21 +118,28 @@ def main(argv: list[str] | None = None) -> int:
 
     agent = runs.build_agent(config)  # env id and spaces checked before TF loads
     run_dir = runs.create_run_dir(args.logdir, config.name, args.run_name or runs.default_run_name(config))
-    print(f"run folder: {display_path(run_dir)}")
-    return train_run(agent, run_dir)
+    with runs.RunLock(run_dir):  # from its first moment: a --resume of it is refused while it trains
+        print(f"run folder: {display_path(run_dir)}")
+        return train_run(agent, run_dir)
 
 
 def resume(args) -> int:
-    """Continue ``args.resume`` in place: check everything first, then restore, then append."""
+    """Continue ``args.resume`` in place: lock the folder, check everything, then restore, then append."""
     from experiments import runs
 
     run_dir = args.resume.rstrip("/") or args.resume
     config = runs.read_config(run_dir)
     total = config.epochs if args.epochs is None else args.epochs
     resumed = config.replace(epochs=total)  # validates --epochs
+    with runs.RunLock(run_dir):  # before anything is read for good: another writer would change it
+        return _resume_locked(run_dir, config, resumed, total)
 
-    from agents.checkpoints import Checkpoints
+
+def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
+    from agents.checkpoints import Checkpoints, check_config
     from blocs.errors import UsageError
+    from blocs.logger import PROGRESS_COLUMNS
+    from experiments import runs
 
     checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
                               config.keep_checkpoints)
@@ -139,22 +149,21 @@ def resume(args) -> int:
     if last.epochs_done >= total:
         raise UsageError(f"run {run_dir!r} has completed {last.epochs_done} of {total} epochs; pass --epochs TOTAL "
                          f"with TOTAL > {last.epochs_done} to train it further")
+    check_config(last, config.to_dict(), os.path.join(run_dir, runs.CONFIG_FILE))
+    runs.check_progress(run_dir, last.epochs_done, last.env_steps, PROGRESS_COLUMNS)
     agent = runs.build_agent(resumed)
     try:
         checkpoints.resume(agent)
-        lock = runs.RunLock(run_dir)
     except BaseException:
         agent.close()
         raise
-    try:
-        if total != config.epochs:
-            runs.write_config(run_dir, resumed)
-        runs.keep_progress_rows(run_dir, last.epochs_done)
-        print(f"run folder: {display_path(run_dir)} (resumed after epoch {last.epochs_done - 1}, "
-              f"training to {total} epochs)")
-        return train_run(agent, run_dir, checkpoints=checkpoints, resumed=True)
-    finally:
-        lock.release()
+    if total != config.epochs:
+        runs.write_config(run_dir, resumed)
+    runs.keep_progress_rows(run_dir, last.epochs_done)
+    checkpoints.remove_stale()
+    print(f"run folder: {display_path(run_dir)} (resumed after epoch {last.epochs_done - 1}, "
+          f"training to {total} epochs)")
+    return train_run(agent, run_dir, checkpoints=checkpoints, resumed=True)
 
 
 def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
