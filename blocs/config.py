@@ -9,6 +9,10 @@ from typing import Any, Mapping
 from blocs.errors import ConfigError
 
 ACTIVATIONS = ("tanh", "relu", "elu", "sigmoid", "identity")
+INT64_MAX = 2 ** 63 - 1
+"""Integer fields end up in int64 tensors and arrays (the seed in the sampler's stream): none may exceed it."""
+MAX_LAYER_UNITS = 2 ** 31 - 1
+"""A layer's size is an int32 dimension in the graph."""
 BASELINES = ("none", "mean", "optimal", "value")
 
 
@@ -27,7 +31,7 @@ class Config:
     num_envs: int = 25
     """Number of sub-environments of the vector env that collects a batch; >= 1."""
     seed: int = 0
-    """Seed of the graph, the env resets and the action sampling; >= 0."""
+    """Seed of the graph, the env resets and the action sampling; in [0, 2**63)."""
     lr: float = 1e-2
     """Adam learning rate; > 0."""
     gamma: float = 1.0
@@ -70,17 +74,19 @@ class Config:
             if isinstance(getattr(self, name), list):
                 object.__setattr__(self, name, tuple(getattr(self, name)))
         _check_type(self)
-        _require(self, "name", bool(self.name) and "/" not in self.name and self.name not in (".", ".."),
-                 "a non-empty folder name without '/'")
+        _require(self, "name", bool(self.name) and "/" not in self.name and self.name not in (".", "..")
+                 and not has_control_characters(self.name),
+                 "a non-empty folder name without '/' or control characters")
         _require(self, "env_id", bool(self.env_id.strip()), "a gymnasium id such as CartPole-v0")
         _require(self, "epochs", self.epochs >= 1, ">= 1")
         _require(self, "batch_size", self.batch_size >= 1, ">= 1")
         _require(self, "num_envs", self.num_envs >= 1, ">= 1")
-        _require(self, "seed", self.seed >= 0, ">= 0")
+        _require(self, "seed", 0 <= self.seed <= INT64_MAX, "in [0, 2**63) (it seeds int64 random streams)")
         _require(self, "lr", math.isfinite(self.lr) and self.lr > 0, "> 0 and finite")
         _require(self, "gamma", 0 < self.gamma <= 1, "in (0, 1]")
-        _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(h >= 1 for h in self.hidden_sizes),
-                 "at least one layer, each >= 1")
+        _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(1 <= h <= MAX_LAYER_UNITS
+                                                                            for h in self.hidden_sizes),
+                 "at least one layer, each in [1, 2**31)")
         _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
         _require(self, "log_std_init", math.isfinite(self.log_std_init), "finite")
         _require(self, "baseline", self.baseline in BASELINES, "one of " + ", ".join(BASELINES))
@@ -90,14 +96,16 @@ class Config:
         _require(self, "normalize_advantages", not (self.normalize_advantages and self.baseline == "optimal"),
                  "False with baseline=optimal, which acts per parameter component, not on the per-step weights")
         _require(self, "value_hidden_sizes",
-                 len(self.value_hidden_sizes) >= 1 and all(h >= 1 for h in self.value_hidden_sizes),
-                 "at least one layer, each >= 1")
+                 len(self.value_hidden_sizes) >= 1 and all(1 <= h <= MAX_LAYER_UNITS
+                                                           for h in self.value_hidden_sizes),
+                 "at least one layer, each in [1, 2**31)")
         _require(self, "value_lr", math.isfinite(self.value_lr) and self.value_lr > 0, "> 0 and finite")
         _require(self, "value_iters", self.value_iters >= 1, ">= 1")
         _require(self, "histogram_every", self.histogram_every >= 1, ">= 1")
         _require(self, "tf_threads", self.tf_threads >= 1, ">= 1")
         _require(self, "checkpoint_every", self.checkpoint_every >= 1, ">= 1")
         _require(self, "keep_checkpoints", self.keep_checkpoints >= 1, ">= 1")
+        _check_int_range(self)  # after the fields' own ranges, which say more
 
     def replace(self, **changes: Any) -> "Config":
         """A copy with some fields changed, validated again."""
@@ -155,6 +163,19 @@ def field_names() -> list[str]:
 def _require(config: Config, field: str, ok: bool, allowed: str) -> None:
     if not ok:
         raise ConfigError(f"invalid {field}={getattr(config, field)!r}: must be {allowed}")
+
+
+def has_control_characters(text: str) -> bool:
+    """Whether ``text`` holds a newline, tab, ESC or another control character (no place in a file name)."""
+    return any(ord(c) < 32 or 127 <= ord(c) < 160 for c in text)
+
+
+def _check_int_range(config: Config) -> None:
+    for f in dataclasses.fields(config):
+        if f.type == "int":
+            value = getattr(config, f.name)
+            if not -INT64_MAX - 1 <= value <= INT64_MAX:
+                raise ConfigError(f"invalid {f.name}={value!r}: must fit a 64-bit integer (below 2**63)")
 
 
 _TYPES = {"str": (str,), "int": (int,), "float": (int, float), "bool": (bool,)}
