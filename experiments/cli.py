@@ -32,9 +32,9 @@ def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = N
 
 
 def int_list(text: str) -> tuple[int, ...]:
-    """``"32,32"`` -> ``(32, 32)`` for argparse."""
+    """``"32,32"`` -> ``(32, 32)`` for argparse; an empty item (``64,``, ``,64``, ``64,,64``) is refused."""
     try:
-        values = tuple(int(part) for part in text.split(",") if part.strip())
+        values = tuple(int(part) for part in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers such as 32,32, got {text!r}") from None
     return values
@@ -47,8 +47,24 @@ def display_path(path: str) -> str:
 
 
 def folder_name(text: str) -> str:
+    from blocs.config import has_control_characters
+
     if not text or "/" in text or "\\" in text or text in (".", ".."):
         raise argparse.ArgumentTypeError(f"expected a plain folder name without '/', got {text!r}")
+    if has_control_characters(text):
+        raise argparse.ArgumentTypeError(f"expected a folder name without control characters (newline, tab, "
+                                         f"ESC...), got {text!r}")
+    return text
+
+
+def folder_path(text: str) -> str:
+    """A folder path for argparse (``--logdir``): not empty, no control characters."""
+    from blocs.config import has_control_characters
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder such as tb_logs, got an empty path")
+    if has_control_characters(text):
+        raise argparse.ArgumentTypeError(f"expected a folder path without control characters, got {text!r}")
     return text
 
 
