@@ -28,6 +28,9 @@ def resolve_env_id(env_id: str) -> str:
         module, name = env_id.split(":", 1)
         try:
             importlib.import_module(module)
+        except SystemExit as exc:  # the module ended the program: say which one, instead of exiting silently
+            raise UsageError(f"env {env_id!r}: importing module {module!r} called sys.exit({exc.code!r}); a module "
+                             f"that registers envs must not exit when it is imported") from None
         except Exception as exc:  # any import-time failure of the user's module is a usage problem
             raise UsageError(f"env {env_id!r}: cannot import module {module!r} "
                              f"({type(exc).__name__}: {exc}); check the module path and that it is importable "
@@ -38,6 +41,49 @@ def resolve_env_id(env_id: str) -> str:
         where = f" after importing {env_id.split(':', 1)[0]!r}" if ":" in env_id else ""
         raise UsageError(f"unknown env id {name!r}{where}{hint}")
     return name
+
+
+def uninstalled_module(env_id: str) -> tuple[str, str] | None:
+    """For a ``package.module:EnvName-v0`` id whose top-level package is not an installed distribution's (nor
+    the standard library's): (module, where it would be imported from). None otherwise, and for plain ids.
+
+    Found without running any of the module's code (only the import path is searched), so a caller can say
+    what will be imported before it is: a run folder's ``config.json`` names its env, and importing a
+    module runs it.
+    """
+    import importlib.machinery
+    import site
+    import sys
+    import sysconfig
+
+    if ":" not in env_id:
+        return None
+    module = env_id.split(":", 1)[0]
+    top = module.split(".")[0]
+    if not top or top in sys.modules:
+        return None  # already imported in this process: importing it again runs nothing
+    try:
+        from importlib.metadata import packages_distributions
+
+        if top in packages_distributions():
+            return None
+    except Exception:  # noqa: BLE001 - broken metadata somewhere: then say where the module is
+        pass
+    try:
+        spec = importlib.machinery.PathFinder.find_spec(top)
+    except (ImportError, ValueError):
+        return None
+    if spec is None:
+        return None  # not found: the import fails with its own message
+    where = spec.origin if spec.origin not in (None, "namespace") else \
+        next(iter(spec.submodule_search_locations or []), "")
+    where = os.path.abspath(where) if where else "?"
+    trusted = [sysconfig.get_paths().get(key) for key in ("stdlib", "platstdlib", "purelib", "platlib")]
+    trusted += list(getattr(site, "getsitepackages", lambda: [])()) + [site.getusersitepackages()]
+    for folder in filter(None, trusted):
+        if where.startswith(os.path.abspath(folder) + os.sep):
+            return None
+    return module, where
 
 
 def _make(maker, name: str, *args, **kwargs):
@@ -82,12 +128,18 @@ def check_spaces(observation_space: gym.Space, action_space: gym.Space, env_id: 
         if len(action_space.shape) != 1:
             raise UsageError(f"{env_id}: action space {action_space} is not supported; Box actions must be 1-D "
                              f"(shape (act_dim,)), got shape {action_space.shape}")
+        if action_space.shape[0] == 0:
+            raise UsageError(f"{env_id}: action space {action_space} has no components; Box actions need "
+                             f"act_dim >= 1")
     else:
         raise UsageError(f"{env_id}: action space {action_space} ({type(action_space).__name__}) is not "
                          f"supported; this agent handles Discrete and 1-D Box action spaces")
     if not (isinstance(observation_space, gym.spaces.Box) and len(observation_space.shape) == 1):
         raise UsageError(f"{env_id}: observation space {observation_space} is not supported; "
                          f"this agent handles 1-D Box observations")
+    if observation_space.shape[0] == 0:
+        raise UsageError(f"{env_id}: observation space {observation_space} has no components; the policy needs "
+                         f"observations of shape (obs_dim,) with obs_dim >= 1")
 
 
 EXTRAS = {"gymnasium.envs.box2d": "box2d", "gymnasium.envs.mujoco": "mujoco"}
