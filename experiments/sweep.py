@@ -23,7 +23,7 @@ import traceback
 from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    run_main
+    folder_path, run_main
 
 PROG = "python -m experiments.sweep"
 SWEEP_FILE = "sweep.json"
@@ -34,26 +34,58 @@ NO_GRID_VARIANT = "base"
 FLAG_ALIASES = {"env": "env_id", "hidden": "hidden_sizes"}
 """``--grid`` accepts the config field names and these flag spellings."""
 NOT_IN_GRID = ("name", "seed")
+MAX_RUNS = 10_000
+"""The most runs one sweep may have (seeds x grid combinations); more is refused before anything is built."""
 
 
 # --- what to run ---------------------------------------------------------------------------------------------
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``"0-4,7"`` -> ``(0, 1, 2, 3, 4, 7)``; each seed once, in the given order."""
-    seeds: list[int] = []
+    """``"0-4,7"`` -> ``(0, 1, 2, 3, 4, 7)``; each seed once, in the given order; at most :data:`MAX_RUNS`
+    seeds (counted before any list is built)."""
+    from blocs.config import INT64_MAX
+
+    ranges = []
     try:
         for part in (p.strip() for p in text.split(",")):
             if not part:
                 continue
-            first, _, last = part.partition("-")
-            low, high = int(first), int(last) if last else int(first)
+            first, dash, last = part.partition("-")
+            low, high = int(first), int(last) if dash else int(first)
             if low < 0 or high < low:
                 raise ValueError
-            seeds += [s for s in range(low, high + 1) if s not in seeds]
+            ranges.append((low, high))
     except ValueError:
         raise UsageError(f"--seeds {text!r}: expected seeds >= 0 such as 0-9 or 0,3,5-7") from None
-    if not seeds:
+    if not ranges:
         raise UsageError("--seeds is empty; give seeds such as 0-9")
+    if max(high for _, high in ranges) > INT64_MAX:
+        raise UsageError(f"--seeds {text!r}: seeds must be below 2**63 (they seed int64 random streams)")
+    if sum(high - low + 1 for low, high in ranges) > MAX_RUNS:
+        raise UsageError(f"--seeds {text!r}: more than {MAX_RUNS:,} seeds; a sweep has at most {MAX_RUNS:,} runs")
+    seeds: dict[int, None] = {}
+    for low, high in ranges:
+        seeds.update(dict.fromkeys(range(low, high + 1)))
     return tuple(seeds)
+
+
+def check_run_count(seeds, grid) -> int:
+    """The number of runs (grid combinations x seeds); UsageError past :data:`MAX_RUNS`, before any is built."""
+    count = len(seeds)
+    for _, values in grid:
+        count *= len(values)
+    if count > MAX_RUNS:
+        sizes = " x ".join([str(len(values)) for _, values in grid] + [f"{len(seeds)} seed(s)"])
+        raise UsageError(f"the sweep would have {count:,} runs ({sizes}); at most {MAX_RUNS:,} are allowed: give "
+                         f"fewer seeds or grid values")
+    return count
+
+
+def check_envs(specs) -> None:
+    """Make each distinct env of the sweep once, as training will (id, import, spaces): UsageError first."""
+    from experiments import runs
+
+    for env_id in dict.fromkeys(spec.config["env_id"] for spec in specs):
+        runs.check_env(env_id)
 
 
 def _parse_value(field: dataclasses.Field, text: str):
@@ -409,7 +441,7 @@ def build_parser() -> ArgumentParser:
                         "layer sizes as 64x64, booleans as true,false")
     p.add_argument("--name", type=folder_name, metavar="SWEEP",
                    help="sweep folder under --logdir (default: preset name, date and time); never reused")
-    p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
+    p.add_argument("--logdir", default="tb_logs", type=folder_path, metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local: a pool of processes on this machine (default); ray: Ray Tune trials")
     p.add_argument("--workers", type=int, metavar="N",
@@ -432,7 +464,9 @@ def main(argv: list[str] | None = None) -> int:
         raise UsageError("--backend ray needs Ray Tune: pip install -e '.[ray]'")
     name = args.name or f"{args.config}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
     root = os.path.abspath(os.path.join(args.logdir, name))
+    check_run_count(seeds, grid)
     specs = expand(base, grid, seeds, root, name)  # every config validated before anything is written
+    check_envs(specs)
     if os.path.exists(root):
         raise UsageError(f"sweep folder {display_path(root)} exists already; choose another --name")
     try:
@@ -476,8 +510,10 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
     if len(failed) < len(results):
-        print(f"look at it: python -m experiments.plot {shown}")
-        print(f"            tensorboard --logdir {shown} --host 127.0.0.1")
+        from experiments.commands import shell_path
+
+        print(f"look at it: python -m experiments.plot {shell_path(shown)}")
+        print(f"            tensorboard --logdir {shell_path(shown)} --host 127.0.0.1")
     if not complete or interrupted or missing:
         return 130
     return 1 if failed else 0
