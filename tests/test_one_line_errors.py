@@ -1,0 +1,159 @@
+"""Bad input anywhere is one line naming the problem and the fix, exit code 2, nothing written."""
+import os
+import shlex
+import sys
+
+import pytest
+
+from blocs.config import Config
+from blocs.errors import ConfigError
+from tests.helpers import ROOT, assert_usage_error, run_module
+
+HUGE = str(2 ** 70)
+SMALL = ("--epochs", "1", "--batch-size", "100", "--num-envs", "2", "--hidden", "8")
+
+
+def nothing_in(folder):
+    return not os.path.exists(folder) or not any(files for _, _, files in os.walk(folder))
+
+
+# --- 6. seeds that do not fit int64 -----------------------------------------------------------------------
+@pytest.mark.parametrize("changes, message", [
+    (dict(seed=2 ** 63), "invalid seed=9223372036854775808: must be in [0, 2**63)"),
+    (dict(seed=2 ** 70), "invalid seed=1180591620717411303424"),
+    (dict(batch_size=2 ** 64), "invalid batch_size=18446744073709551616: must fit a 64-bit integer"),
+    (dict(hidden_sizes=(2 ** 31,)), "invalid hidden_sizes=(2147483648,): must be at least one layer, each in"),
+    (dict(value_hidden_sizes=(2 ** 40,)), "invalid value_hidden_sizes"),
+    (dict(name="a\nb"), "control characters"),
+])
+def test_config_refuses_integers_out_of_range(changes, message):
+    with pytest.raises(ConfigError) as caught:
+        Config(**changes)
+    assert message in str(caught.value)
+
+
+def test_config_accepts_the_largest_int64_seed():
+    assert Config(seed=2 ** 63 - 1).seed == 2 ** 63 - 1
+
+
+def test_train_refuses_a_huge_seed_before_writing(tmp_path):
+    assert_usage_error(run_module("experiments.train", *SMALL, "--seed", HUGE, "--logdir", str(tmp_path / "l")),
+                       f"invalid seed={HUGE}: must be in [0, 2**63)")
+    assert nothing_in(tmp_path / "l")
+
+
+def test_variance_refuses_a_huge_seed_before_writing(tmp_path):
+    assert_usage_error(run_module("experiments.variance", "--seed", HUGE, "--out", str(tmp_path / "v")),
+                       f"invalid seed={HUGE}")
+    assert not (tmp_path / "v").exists()
+
+
+def test_play_refuses_a_huge_seed(finished_run):
+    assert_usage_error(run_module("experiments.play", str(finished_run), "--seed", HUGE),
+                       f"--seed {HUGE}: must be in [0, 2**63)")
+
+
+# --- 7. a sweep too large to build ------------------------------------------------------------------------
+def test_sweep_refuses_a_huge_seed_list_at_once(tmp_path):
+    result = run_module("experiments.sweep", "--seeds", "0-99999999999", "--logdir", str(tmp_path), timeout=60)
+    assert_usage_error(result, "more than 10,000 seeds; a sweep has at most 10,000 runs")
+    assert nothing_in(tmp_path)
+
+
+def test_sweep_refuses_a_grid_times_seeds_past_the_cap(tmp_path):
+    values = ",".join(str(0.001 * (i + 1)) for i in range(11))
+    result = run_module("experiments.sweep", "--seeds", "0-999", "--grid", f"lr={values}", "--logdir",
+                        str(tmp_path), timeout=60)
+    assert_usage_error(result, "the sweep would have 11,000 runs (11 x 1000 seed(s)); at most 10,000")
+    assert nothing_in(tmp_path)
+
+
+def test_parse_seeds_counts_before_building():
+    from experiments.sweep import parse_seeds
+    assert parse_seeds("0-3,2,9") == (0, 1, 2, 3, 9)
+    assert len(parse_seeds("0-9999")) == 10_000
+
+
+# --- 8. a sweep's env is checked before anything is written -----------------------------------------------
+@pytest.mark.parametrize("env, message", [
+    ("Nope-v0", "unknown env id 'Nope-v0'"),
+    ("tests.envs:MultiDiscrete-v0", "is not supported; this agent handles Discrete and 1-D Box"),
+    ("tests.odd_envs:EmptyObservation-v0", "has no components"),
+])
+def test_sweep_refuses_a_bad_env_before_writing(tmp_path, env, message):
+    result = run_module("experiments.sweep", "--env", env, "--seeds", "0", "--logdir", str(tmp_path))
+    assert_usage_error(result, message)
+    assert os.listdir(tmp_path) == []
+
+
+# --- 9. empty spaces --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("env, message", [
+    ("tests.odd_envs:EmptyObservation-v0", "observation space Box([], [], (0,), float32) has no components"),
+    ("tests.odd_envs:EmptyAction-v0", "action space Box([], [], (0,), float32) has no components"),
+])
+def test_train_refuses_an_empty_space_before_writing(tmp_path, env, message):
+    assert_usage_error(run_module("experiments.train", *SMALL, "--env", env, "--logdir", str(tmp_path)), message)
+    assert os.listdir(tmp_path) == []
+
+
+# --- 15. names and paths that break the printed commands --------------------------------------------------
+@pytest.mark.parametrize("name", ["a\nb", "a\tb", "a\x1b[31mb", "a\x7fb"])
+def test_train_refuses_a_run_name_with_control_characters(tmp_path, name):
+    assert_usage_error(run_module("experiments.train", *SMALL, "--logdir", str(tmp_path), "--run-name", name),
+                       "control characters")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("module", ["experiments.train", "experiments.sweep"])
+def test_an_empty_logdir_is_refused(tmp_path, module):
+    result = run_module(module, *SMALL, "--logdir", "", cwd=str(tmp_path), env={**os.environ, "PYTHONPATH": ROOT})
+    assert_usage_error(result, "expected a folder such as tb_logs, got an empty path")
+    assert os.listdir(tmp_path) == []
+
+
+def test_sweep_refuses_an_open_seed_range(tmp_path):
+    assert_usage_error(run_module("experiments.sweep", "--seeds", "1-", "--logdir", str(tmp_path)),
+                       "--seeds '1-': expected seeds >= 0")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("hidden", ["64,", ",64", "64,,64", ""])
+def test_an_empty_layer_size_is_refused(tmp_path, hidden):
+    assert_usage_error(run_module("experiments.train", "--hidden", hidden, "--logdir", str(tmp_path)),
+                       "expected comma-separated integers such as 32,32")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("run_dir, expected", [
+    ("-logs/essay-cartpole/r", "./-logs/essay-cartpole/r"),
+    ("-z", "./-z"),
+    ("logs/it's here/r", "logs/it's here/r"),
+    ("logs/$(touch x)/r", "logs/$(touch x)/r"),
+])
+def test_the_printed_commands_survive_the_shell(tmp_path, monkeypatch, run_dir, expected):
+    from experiments.train import resume_command, tensorboard_command
+    monkeypatch.chdir(tmp_path)
+    words = shlex.split(resume_command(run_dir))
+    assert words[1:] == ["-m", "experiments.train", "--resume", expected]
+    words = shlex.split(tensorboard_command(os.path.dirname(run_dir)))
+    logdir = words[words.index("--logdir") + 1]
+    assert logdir == (os.path.dirname(expected) or ".") and not logdir.startswith("-")
+
+
+def test_the_tensorboard_command_never_has_an_empty_logdir(tmp_path):
+    (tmp_path / "essay-cartpole").mkdir()
+    result = run_module("experiments.train", *SMALL, "--logdir", "..", "--run-name", "r",
+                        cwd=str(tmp_path / "essay-cartpole"), env={**os.environ, "PYTHONPATH": ROOT})
+    assert result.returncode == 0, result.stderr
+    (line,) = [ln for ln in result.stdout.splitlines() if ln.startswith("look at it: ")]
+    words = shlex.split(line[len("look at it: "):])
+    assert words[words.index("--logdir") + 1] == "."
+
+
+# --- 16. a user module that exits at import ---------------------------------------------------------------
+def test_a_module_that_exits_at_import_is_named(tmp_path):
+    result = run_module("experiments.train", *SMALL, "--env", "tests.exiting_module:X-v0", "--logdir", str(tmp_path))
+    assert_usage_error(result, "importing module 'tests.exiting_module' called sys.exit(5)")
+    assert os.listdir(tmp_path) == []
+
+
