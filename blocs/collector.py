@@ -45,6 +45,7 @@ class Collector:
         space = env.single_action_space
         self._act = np.zeros((cap, self.num_envs) + action_shape(space), action_dtype(space))
         self._bounds = (space.low, space.high) if isinstance(space, gym.spaces.Box) else None
+        self._num_actions = int(space.n) if isinstance(space, gym.spaces.Discrete) else None
         self._rew = np.zeros((cap, self.num_envs), np.float64)
         self.total_vector_steps = 0
 
@@ -153,10 +154,28 @@ class Collector:
                            vector_steps=vector_steps, idle_steps=idle_steps)
 
     def to_env(self, actions: np.ndarray) -> np.ndarray:
-        """The actions as the env gets them: Box actions clipped to the bounds (a copy), Discrete as they are."""
+        """The actions as the env gets them: Box actions clipped to the bounds (a copy), Discrete as they are.
+
+        Always checked, with or without the blocs' checks (it costs two reductions a step): a policy whose
+        outputs are NaN or Inf samples Discrete actions outside the space or NaN Box actions, and the env
+        would fail on them with its own assertion. A :class:`blocs.checks.CheckError` says so instead (the
+        agent reports it as a NaN/Inf stop).
+        """
         if self._bounds is None:
+            if self._num_actions is not None and actions.size and (actions.min() < 0
+                                                                   or actions.max() >= self._num_actions):
+                _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
             return actions
+        if not np.isfinite(actions).all():
+            _invalid_actions(actions, "a NaN or Inf Box action")
         return np.clip(actions, *self._bounds)
+
+
+def _invalid_actions(actions: np.ndarray, what: str) -> None:
+    from blocs.checks import CheckError
+
+    raise CheckError(f"policy/sampled actions: expected finite values, got {what} ({actions.ravel()[:4].tolist()}"
+                     f"...): the policy's outputs are NaN or Inf")
 
 
 def _jsonable(value):
