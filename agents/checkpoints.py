@@ -242,6 +242,46 @@ class Checkpoints:
         return which[:-len(".index")] if which.endswith(".index") else which
 
 
+def after_numerics(checkpoints: Checkpoints, exc, show=str) -> str:
+    """What is left to use after a NaN/Inf stop (``exc``: a :class:`blocs.errors.NumericsError`), as a clause.
+
+    A checkpoint is good only if its variables are finite and its policy's outputs were: when the failing
+    tensor is one of the policy's (logits, mean, the sampled actions) in the epoch right after ``last``, the
+    parameters of ``last`` produced it, so ``last`` is named as unusable and ``best`` (whose parameters
+    sampled a finite batch) is offered instead. ``show`` formats a path.
+    """
+    try:
+        last = checkpoints.latest("last")
+        best = checkpoints.latest("best")
+    except CheckpointError:
+        last = best = None
+    if last is not None and (not _finite_checkpoint(last.prefix)
+                             or (str(exc.tensor).startswith("policy/") and last.epochs_done == exc.epoch)):
+        text = (f"the last checkpoint {show(last.prefix)} holds the parameters that produced it, so it is not "
+                f"good")
+        if best is not None and _finite_checkpoint(best.prefix):
+            text += f"; the best checkpoint {show(best.prefix)} (after {best.epochs_done} epochs) is"
+        return text
+    if last is not None:
+        return f"the last good checkpoint is {show(last.prefix)} (after {last.epochs_done} epochs)"
+    return "no checkpoint was saved yet"
+
+
+def _finite_checkpoint(prefix: str) -> bool:
+    """Whether every floating-point variable of the checkpoint at ``prefix`` is finite (False if unreadable)."""
+    import numpy as np
+
+    try:
+        reader = tf1.train.NewCheckpointReader(prefix)
+        for name in reader.get_variable_to_shape_map():
+            value = np.asarray(reader.get_tensor(name))
+            if value.dtype.kind == "f" and not np.isfinite(value).all():
+                return False
+    except (tf.errors.OpError, ValueError, RuntimeError):
+        return False
+    return True
+
+
 def check_config(info: CheckpointInfo, config_dict: dict, config_path: str) -> None:
     """Refuse to resume when a field that decides the numbers differs from what ``info`` was trained with
     (the run would go on, but not as it would have without the stop)."""
