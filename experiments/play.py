@@ -79,8 +79,11 @@ def check_args(args) -> None:
 
     if args.episodes < 1:
         raise UsageError(f"--episodes {args.episodes}: must be >= 1")
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    from blocs.config import INT64_MAX
+
+    if not 0 <= args.seed <= INT64_MAX - args.episodes:
+        raise UsageError(f"--seed {args.seed}: must be in [0, 2**63) with room for the episodes (it seeds int64 "
+                         f"random streams)")
     if not 0 < args.scale <= 4:
         raise UsageError(f"--scale {args.scale}: must be in (0, 4]")
     if args.render == "human":
@@ -173,6 +176,55 @@ def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: Fr
     return results
 
 
+def check_finite(agent, prefix: str) -> None:
+    """Refuse a checkpoint whose variables hold a NaN or an Inf: its policy cannot be played."""
+    import numpy as np
+
+    from blocs.errors import CheckpointError
+
+    for variable, value in zip(agent.saved_variables, agent.session.run(agent.saved_variables)):
+        value = np.asarray(value)
+        if value.dtype.kind == "f" and not np.isfinite(value).all():
+            raise CheckpointError(f"checkpoint {display_path(prefix)!r} holds NaN or Inf in {variable.op.name}; "
+                                  f"its policy cannot be played: play another one (--checkpoint best)")
+
+
+def play_finite(agent, env, args, recorder, prefix: str) -> list:
+    """:func:`play`, with a policy output that is NaN or Inf (finite but huge parameters) refused in one line."""
+    import numpy as np
+
+    from blocs.errors import CheckpointError, numerics_tensor
+    from blocs.tf1 import tf
+
+    def refuse(what: str):
+        return CheckpointError(f"checkpoint {display_path(prefix)!r} gives NaN or Inf in {what}; its policy cannot "
+                               f"be played: play another one (--checkpoint best)")
+
+    space = env.action_space
+    original_act, original_mode = agent.act, agent.act_deterministic
+
+    def checked(choose):
+        def act(obs):
+            actions = choose(obs)
+            invalid = (not np.isfinite(actions).all() if agent.discrete is False
+                       else bool(((actions < 0) | (actions >= space.n)).any()))
+            if invalid:
+                raise refuse("the policy's actions")
+            return actions
+        return act
+
+    agent.act, agent.act_deterministic = checked(original_act), checked(original_mode)
+    try:
+        return play(agent, env, args.episodes, args.seed, args.deterministic, recorder)
+    except tf.errors.InvalidArgumentError as exc:
+        tensor = numerics_tensor(exc.message)
+        if tensor is None:
+            raise
+        raise refuse(tensor) from None
+    finally:
+        agent.act, agent.act_deterministic = original_act, original_mode
+
+
 def format_table(results: list) -> list[str]:
     import numpy as np
 
@@ -194,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     check_args(args)
     if args.record:
         check_record_path(args.record)
+    runs.announce_env_module(config, os.path.join(display_path(args.run_dir), runs.CONFIG_FILE))
 
     # Rendering happens in a child process without TensorFlow (see experiments.play_env), started before
     # TensorFlow loads here so that the two start-ups overlap; without rendering the env stays in-process.
@@ -211,12 +264,13 @@ def main(argv: list[str] | None = None) -> int:
             env.wait_ready()
         with ReinforceAgent(config, env=make_vector_env(config.env_id, 1)) as agent:
             agent.restore(prefix)
+            check_finite(agent, prefix)
             print(f"playing {display_path(prefix)} on {config.env_id}, "
                   f"{'most probable action' if args.deterministic else 'sampled actions'}", flush=True)
             recorder = None
             if args.record:
                 recorder = FrameRecorder(args.record, env.metadata.get("render_fps") or DEFAULT_FPS)
-            results = play(agent, env, args.episodes, args.seed, args.deterministic, recorder)
+            results = play_finite(agent, env, args, recorder, prefix)
         env.close()  # before the frames are encoded: the env (and its process) has nothing more to do
         for line in format_table(results):
             print(line)
