@@ -16,3 +16,17 @@ def write_atomic(path: str, text: str) -> None:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def write_via_temporary(path: str, write) -> None:
+    """Call ``write(tmp)`` to make the file at a temporary path beside ``path`` (same extension), then rename it
+    over ``path``; on any failure the temporary is removed, so no partial file is ever left."""
+    folder, base = os.path.split(os.path.abspath(path))
+    stem, ext = os.path.splitext(base)
+    tmp = os.path.join(folder, f".{stem}.tmp{os.getpid()}{ext}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)

@@ -78,7 +78,10 @@ class ProgressCsv:
         csv.writer(buf, lineterminator="\n").writerow(values)
         data = buf.getvalue().encode("utf-8")
         written = os.write(self._fd, data)
-        assert written == len(data), f"progress.csv: wrote {written} of {len(data)} bytes of a row"
+        if written != len(data):  # a full disk can take part of a row: the next resume cuts the torn line
+            import errno
+            raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} (wrote {written} of {len(data)} bytes of a "
+                                        f"row)", self.path)
 
     def __call__(self, row: dict, summaries: Sequence[bytes] = ()) -> None:
         self._write_line([_fmt(row[c]) for c in self.columns])

@@ -137,6 +137,25 @@ def check_progress(run_dir: str, epochs: int, env_steps: int, columns) -> None:
                                  f"not resumed")
 
 
+def check_writable(run_dir: str) -> None:
+    """Refuse, before anything is written, a run folder whose files cannot be written (a read-only mount, no
+    permission): the folder, its ``checkpoints/`` and ``progress.csv`` are tried for real."""
+    import tempfile
+
+    path = run_dir
+    try:
+        for path in (run_dir, os.path.join(run_dir, CHECKPOINT_DIR)):
+            if os.path.isdir(path):
+                with tempfile.TemporaryFile(dir=path):
+                    pass
+        path = os.path.join(run_dir, PROGRESS_FILE)
+        if os.path.exists(path):
+            os.close(os.open(path, os.O_WRONLY | os.O_APPEND))  # opened, nothing written
+    except OSError as exc:
+        raise UsageError(f"run folder {run_dir!r} cannot be written ({path}: {exc.strerror}); the run cannot "
+                         f"continue there: make it writable, or copy the folder and resume the copy") from None
+
+
 def _row_problem(line: str, epoch: int, columns) -> str | None:
     if not line.endswith("\n"):
         return f"(epoch {epoch}) is cut off"
@@ -246,6 +265,19 @@ class RunOutcome:
     """The progress rows of the completed epochs."""
 
 
+def announce_env_module(config: Config, source: str) -> None:
+    """Print, before it is imported, the module a run folder's env id makes this process import when that
+    module is not an installed package (a ``config.json`` can name any module on the path, the current
+    directory's included)."""
+    from blocs.envs import uninstalled_module
+
+    found = uninstalled_module(config.env_id)
+    if found is not None:
+        module, where = found
+        print(f"note: {source} names env {config.env_id!r}: importing module {module!r} from {where}, which is "
+              f"not an installed package (importing it runs its code)", flush=True)
+
+
 def check_env(env_id: str) -> None:
     """Make the env once, as training does (its id, any user module, its spaces); UsageError otherwise."""
     from blocs.envs import make_vector_env
@@ -303,13 +335,19 @@ def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hpa
                   should_stop) -> RunOutcome:
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
-    if not resumed:
-        write_config(run_dir, config)
-    board = TensorBoardWriter(run_dir, graph=None if resumed else agent.graph,
-                              config_markdown=None if resumed else config.markdown_table(),
-                              resume_step=agent.epoch if resumed else None)
-    loggers = [ConsolePrinter(config.epochs, first_epoch=agent.epoch, stream=stream, progress_bar=progress_bar),
-               ProgressCsv(os.path.join(run_dir, PROGRESS_FILE)), board]
+    loggers = []
+    try:
+        if not resumed:
+            write_config(run_dir, config)
+        board = TensorBoardWriter(run_dir, graph=None if resumed else agent.graph,
+                                  config_markdown=None if resumed else config.markdown_table(),
+                                  resume_step=agent.epoch if resumed else None)
+        loggers.append(board)
+        loggers[:0] = [ConsolePrinter(config.epochs, first_epoch=agent.epoch, stream=stream,
+                                      progress_bar=progress_bar), ProgressCsv(os.path.join(run_dir, PROGRESS_FILE))]
+    except BaseException:
+        _close_all(loggers + [agent], failing=True)
+        raise
     rows: list[dict] = []
     loggers.append(lambda row, summaries=(): rows.append(row))
     if hparams is not None:
@@ -317,23 +355,38 @@ def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hpa
         board.writer.add_summary(hp.session_start(hparams, trial_id=trial_id))
     interrupted = False
     status = "failure"
+    failing = True
     try:
         agent.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
         if agent.epoch < config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
             interrupted = True
             checkpoints.save_last_if_behind(agent)
         status = "aborted" if interrupted else "success"
+        failing = False
     except KeyboardInterrupt:
         interrupted = True
         status = "aborted"
+        failing = False
     finally:
         if hparams is not None:
             for summary in hp.final_metrics(rows):
                 board.writer.add_summary(summary, rows[-1]["epoch"] if rows else 0)
             board.writer.add_summary(hp.session_end(status))
-        for logger in loggers:
-            if hasattr(logger, "close"):
-                logger.close()
-        agent.close()
+        # While an error propagates, a second one of the clean-up (the same full disk) must not replace it.
+        _close_all(loggers + [agent], failing=failing)
     return RunOutcome(epochs=agent.epoch, env_steps=agent.env_steps, train_seconds=agent.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))
+
+
+def _close_all(closables, failing: bool) -> None:
+    """Close each in turn, all of them; the first error is raised after, unless another one is already
+    propagating (``failing``)."""
+    first = None
+    for each in closables:
+        if hasattr(each, "close"):
+            try:
+                each.close()
+            except Exception as exc:  # noqa: BLE001 - every logger gets its close, whatever the first did
+                first = first or exc
+    if first is not None and not failing:
+        raise first

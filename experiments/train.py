@@ -14,6 +14,7 @@ from experiments.cli import ArgumentParser, add_config_arguments, config_from_ar
 
 PROG = "python -m experiments.train"
 
+USAGE_EXIT = 2
 NUMERICS_EXIT = 3
 """Exit code when a NaN or Inf stopped training."""
 
@@ -58,16 +59,27 @@ def resume_command(run_dir: str) -> str:
 
 class StopSignals:
     """While active, SIGINT and SIGTERM ask training to stop after the last completed epoch; a second one
-    stops at once (KeyboardInterrupt). Called with no argument, it answers whether a stop was asked."""
+    stops at once (KeyboardInterrupt), but only while training runs (``armed``): during the report after it,
+    further signals change nothing. Any signal after the second is ignored, so a burst of them ends the
+    same way as two. Called with no argument, it answers whether a stop was asked."""
+
+    ignore_after_stop = False
+    """Set by the command (:func:`entry`): once a stop was asked, further signals are ignored until the
+    process has exited, instead of the default handlers coming back (a late Ctrl-C would end the exit with a
+    traceback or kill it by signal)."""
 
     def __init__(self):
         self.signum: int | None = None
+        self.armed = False
+        self._raised = False
         self._previous = {}
 
     def _handle(self, signum, frame) -> None:
-        if self.signum is not None:
+        if self.signum is None:
+            self.signum = signum
+        elif self.armed and not self._raised:
+            self._raised = True
             raise KeyboardInterrupt
-        self.signum = signum
 
     def __call__(self) -> bool:
         return self.signum is not None
@@ -79,7 +91,7 @@ class StopSignals:
 
     def __exit__(self, *exc) -> None:
         for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
+            signal.signal(signum, signal.SIG_IGN if self.signum is not None and self.ignore_after_stop else handler)
 
     @property
     def name(self) -> str:
@@ -151,6 +163,8 @@ def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
                          f"with TOTAL > {last.epochs_done} to train it further")
     check_config(last, config.to_dict(), os.path.join(run_dir, runs.CONFIG_FILE))
     runs.check_progress(run_dir, last.epochs_done, last.env_steps, PROGRESS_COLUMNS)
+    runs.check_writable(run_dir)
+    runs.announce_env_module(config, os.path.join(display_path(run_dir), runs.CONFIG_FILE))
     agent = runs.build_agent(resumed)
     try:
         checkpoints.resume(agent)
@@ -167,9 +181,10 @@ def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
 
 
 def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
-    """Train ``agent`` to its config's epochs into ``run_dir``; report stops by signal and NaN/Inf stops."""
-    from agents.checkpoints import Checkpoints
-    from blocs.errors import NumericsError
+    """Train ``agent`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
+    files that cannot be written (a full disk...), each with what is kept and how to go on."""
+    from agents.checkpoints import Checkpoints, after_numerics
+    from blocs.errors import NumericsError, WriteError
     from experiments import runs
 
     config = agent.config
@@ -177,38 +192,83 @@ def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> i
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
                                   config.keep_checkpoints)
-    stop = StopSignals()
+    interrupted = False
+    with StopSignals() as stop:  # held through the report too: a late signal cannot cut it short
+        stop.armed = True
+        try:
+            interrupted = runs.train_in_folder(agent, run_dir, checkpoints=checkpoints, resumed=resumed,
+                                               should_stop=stop).interrupted
+        except KeyboardInterrupt:  # a second signal, during the clean-up after training
+            interrupted = True
+        except NumericsError as exc:
+            stop.armed = False
+            print(f"{PROG}: error: {exc}; training stopped, {after_numerics(checkpoints, exc, display_path)}; "
+                  f"lower --lr or check the env's rewards", file=sys.stderr)
+            return NUMERICS_EXIT
+        except (WriteError, OSError) as exc:
+            stop.armed = False
+            print(f"{PROG}: error: {write_failure(exc, checkpoints, shown)}", file=sys.stderr)
+            return USAGE_EXIT
+        finally:
+            stop.armed = False
+        code = 0
+        if interrupted:
+            last = checkpoints.latest("last")
+            saved = f"{last.epochs_done} completed epoch(s) are saved" if last is not None else "no epoch completed"
+            print(f"\nstopped by {stop.name}: {saved} in {shown}", file=sys.stderr)
+            if last is not None:
+                print(f"resume with: {resume_command(shown)}", file=sys.stderr)
+            code = stop.exit_code
+        print(f"trained {agent.epoch} epochs, {agent.env_steps} env steps in {agent.train_seconds:.1f} s "
+              f"of training time")
+        print(f"run folder: {shown}")
+        print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
+        return code
+
+
+def write_failure(exc: OSError, checkpoints, shown: str) -> str:
+    """One line for a file training could not write: which and why, what is kept, and how to go on."""
+    from agents.checkpoints import CheckpointError
+
+    if isinstance(exc, OSError):
+        where = f"cannot write {exc.filename}" if exc.filename else "cannot write the run's files"
+        problem = f"{where}: {exc.strerror or exc}"
+    else:
+        problem = str(exc)
     try:
-        with stop:
-            outcome = runs.train_in_folder(agent, run_dir, checkpoints=checkpoints, resumed=resumed,
-                                           should_stop=stop)
-    except NumericsError as exc:
         last = checkpoints.latest("last")
-        kept = (f"the last good checkpoint is {display_path(last.prefix)} (after {last.epochs_done} epochs)"
-                if last is not None else "no checkpoint was saved yet")
-        print(f"{PROG}: error: {exc}; training stopped, {kept}; lower --lr or check the env's rewards",
-              file=sys.stderr)
-        return NUMERICS_EXIT
-    code = 0
-    if outcome.interrupted:
-        last = checkpoints.latest("last")
-        saved = f"{last.epochs_done} completed epoch(s) are saved" if last is not None else "no epoch completed"
-        print(f"\nstopped by {stop.name}: {saved} in {shown}", file=sys.stderr)
-        print(f"resume with: {resume_command(shown)}", file=sys.stderr)
-        code = stop.exit_code
-    print(f"trained {agent.epoch} epochs, {agent.env_steps} env steps in {agent.train_seconds:.1f} s "
-          f"of training time")
-    print(f"run folder: {shown}")
-    print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
-    return code
+    except CheckpointError:
+        last = None
+    if last is None:
+        return (f"{problem}; training stopped and no checkpoint was written, so the run cannot be resumed: fix the "
+                f"disk (free space, a writable folder), then start it again")
+    return (f"{problem}; training stopped, the last complete checkpoint is {display_path(last.prefix)} (after "
+            f"{last.epochs_done} epochs); fix the disk (free space, a writable folder), then resume with: "
+            f"{resume_command(shown)}")
+
+
+class _TerminatedEarly(KeyboardInterrupt):
+    """SIGTERM before training has taken the signals over."""
+
+
+def _terminate_early(signum, frame) -> None:
+    raise _TerminatedEarly
 
 
 def entry(argv: list[str] | None = None) -> int:
+    StopSignals.ignore_after_stop = True
+    previous = signal.signal(signal.SIGTERM, _terminate_early)
     try:
         return run_main(main, argv, prog=PROG)
-    except KeyboardInterrupt:
-        print(f"\n{PROG}: interrupted before training started", file=sys.stderr)
-        return STOP_EXIT[signal.SIGINT]
+    except KeyboardInterrupt as exc:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot interrupt this message
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        name = "SIGTERM" if isinstance(exc, _TerminatedEarly) else "SIGINT"
+        print(f"\n{PROG}: stopped by {name} before training started; nothing was trained", file=sys.stderr)
+        return STOP_EXIT[signal.SIGTERM if name == "SIGTERM" else signal.SIGINT]
+    finally:
+        if signal.getsignal(signal.SIGTERM) is _terminate_early:  # not a stop's SIG_IGN
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":
