@@ -30,6 +30,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from blocs.errors import UsageError
+from blocs.files import write_via_temporary
 from experiments.cli import ArgumentParser, display_path, run_main
 
 PROG = "python -m experiments.plot"
@@ -149,8 +150,15 @@ def find_runs(root: str) -> tuple[list[Run], list[str]]:
 
 
 def read_progress(path: str) -> dict:
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{display_path(path)} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                         f"{exc.start}); it is not a progress.csv written by experiments.train: move it away") \
+            from None
+    except (OSError, csv.Error) as exc:
+        raise UsageError(f"cannot read {display_path(path)} ({exc})") from None
     if not rows:
         return {}
     columns = {}
@@ -289,6 +297,37 @@ def build_parser() -> ArgumentParser:
     return p
 
 
+def check_outputs(paths: Sequence[str]) -> None:
+    """Refuse outputs that cannot be files: a folder of that name, or a file where a folder must be."""
+    for path in paths:
+        if os.path.isdir(path):
+            raise UsageError(f"--out: {display_path(path)!r} is a folder; give a file name such as "
+                             f"{display_path(os.path.join(path, 'curves.png'))}")
+        folder = os.path.dirname(os.path.abspath(path))
+        while not os.path.exists(folder):
+            folder = os.path.dirname(folder)
+        if not os.path.isdir(folder):
+            raise UsageError(f"--out {display_path(path)!r}: {display_path(folder)!r} is a file, not a folder")
+
+
+def write_outputs(out: str, writers) -> None:
+    """Make ``out``'s folder and write each (path, write(tmp)) whole through a temporary file; a failure (a
+    read-only place, a full disk) is one line and leaves no partial file."""
+    path = out
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        for path, write in writers:
+            write_via_temporary(path, write)
+    except OSError as exc:
+        raise UsageError(f"cannot write {display_path(path)}: {exc.strerror or exc}; nothing partial is left, "
+                         f"pass another --out") from None
+
+
+def _write_text(path: str, text: str) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.window < 1:
@@ -296,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or os.path.join(args.dir, f"{args.metric}.png")
     if not out.lower().endswith(".png"):
         raise UsageError(f"--out {out!r}: the figure is a PNG; give a file name ending in .png")
+    check_outputs([out, out[:-4] + ".md", out[:-4] + ".csv"])
     runs, empty = find_runs(args.dir)
     if not runs:
         raise UsageError(f"no run with a non-empty {PROGRESS_FILE} under {args.dir!r}")
@@ -307,12 +347,11 @@ def main(argv: list[str] | None = None) -> int:
     variants = group(runs)
     rows = summarize(variants, args.metric, goal, args.window)
     stem = out[:-4]
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     table = markdown_table(rows, args.metric, goal, args.window)
-    draw(out, variants, args.metric, args.x, goal, os.path.basename(os.path.abspath(args.dir)))
-    with open(stem + ".md", "w", encoding="utf-8") as f:
-        f.write(table)
-    write_csv(stem + ".csv", rows, args.metric, goal, args.window)
+    title = os.path.basename(os.path.abspath(args.dir))
+    write_outputs(out, [(out, lambda tmp: draw(tmp, variants, args.metric, args.x, goal, title)),
+                        (stem + ".md", lambda tmp: _write_text(tmp, table)),
+                        (stem + ".csv", lambda tmp: write_csv(tmp, rows, args.metric, goal, args.window))])
     print(table, end="")
     if empty:
         print(f"left out {len(empty)} run(s) without a completed epoch: "
