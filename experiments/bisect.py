@@ -18,6 +18,7 @@ import importlib
 import math
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from typing import Callable, NamedTuple, Sequence
@@ -31,6 +32,7 @@ PROG = "python -m experiments.bisect"
 PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
 
 EXIT_PASS, EXIT_SUSPECT, EXIT_REFERENCE_FAILS = 0, 1, 3  # bad usage: 2, from experiments.cli.run_main
+EXIT_INTERRUPTED = 130  # Ctrl-C: 128 + SIGINT, as the shell reports it
 
 
 class Source(NamedTuple):
@@ -155,6 +157,8 @@ def run_one(assignment: tuple, settings, seed: int) -> dict:
 
 
 def _warm_up() -> None:
+    # Ctrl-C reaches the whole process group; the bisect itself answers it and ends the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     import blocs.tf1  # noqa: F401  (pay TensorFlow's import once per worker, before the first check)
 
 
@@ -162,6 +166,12 @@ def make_pool(workers: int) -> futures.ProcessPoolExecutor:
     """Worker processes (spawned: TensorFlow does not survive a fork), each importing TF once."""
     return futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                        initializer=_warm_up)
+
+
+def end_workers(pool: futures.ProcessPoolExecutor) -> None:
+    """Stop the workers now (they ignore Ctrl-C), without waiting for the runs they are in."""
+    for process in list(getattr(pool, "_processes", {}).values()):
+        process.terminate()
 
 
 # --- running the plan -------------------------------------------------------------------------------------
@@ -387,8 +397,8 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     if args.inject is not None and args.inject not in BUGS:
         raise UsageError(f"unknown bug {args.inject!r}; choose one of {', '.join(BUGS)} (or list)")
     seeds = tuple(args.seeds)
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise UsageError(f"--seeds: expected distinct seeds >= 0, got {','.join(map(str, seeds)) or 'none'}")
+    if not seeds or min(seeds) < 0 or max(seeds) >= 2 ** 63 or len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds: expected distinct seeds in [0, 2**63), got {','.join(map(str, seeds)) or 'none'}")
     from agents.reference import Settings
 
     window = Settings.window
@@ -425,7 +435,7 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     print(f"bisect on {settings.env_id}: {mode}; pass = {settings.window}-epoch average >= {settings.goal:g} within "
           f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
     code, _ = bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=pool,
-                     cache=cache)
+                     cache=cache)  # Ctrl-C: see entry()
     return code
 
 
@@ -441,6 +451,10 @@ def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, 
                              printer=Printer(stream), cache=cache, workers=workers)
     except BrokenPart as exc:
         raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        if own_pool:
+            end_workers(pool)
+        raise
     finally:
         if own_pool:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -452,5 +466,15 @@ def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, 
     return code, results
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command, with Ctrl-C ending it in one line (exit 130) and its worker processes with it."""
+    try:
+        return run_main(main, argv, prog=PROG)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot cut the message short
+        print(f"\n{PROG}: interrupted; no verdict (the checks finished so far are above)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(main, prog=PROG))
+    sys.exit(entry())

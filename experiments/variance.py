@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sys
 from typing import NamedTuple, Sequence
 
@@ -24,6 +25,8 @@ from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
     run_main
 
+INTERRUPTED_EXIT = 130
+"""Exit code after Ctrl-C (128 + SIGINT), as the shell reports it."""
 PROG = "python -m experiments.variance"
 REFERENCE = "full"
 WEIGHTS = {"full": False, "rtg": True}
@@ -381,6 +384,7 @@ def check_args(args) -> None:
 
 
 def output_dir(args, config) -> str:
+    """Make the output folder; only once the results are there to write, so a stopped lab leaves none."""
     from experiments import runs
 
     if args.out is None:
@@ -392,6 +396,23 @@ def output_dir(args, config) -> str:
     return args.out
 
 
+def check_out(out: str | None) -> None:
+    """Refuse, before any work, an ``--out`` that cannot become a folder (under a file, a read-only place)."""
+    import tempfile
+
+    folder = os.path.abspath(out if out is not None else "tb_logs")
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder):
+        raise UsageError(f"cannot create --out folder {out!r}: {folder!r} is a file")
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise UsageError(f"cannot create --out folder {out!r}: {folder!r} is not writable ({exc.strerror})") \
+            from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_args(args)
@@ -400,17 +421,31 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None and os.path.exists(os.path.join(args.out, "variance.csv")):
         raise UsageError(f"{args.out!r} already holds variance.csv; choose another --out")
 
-    from tqdm import tqdm
-
     from agents import ReinforceAgent
     from blocs.envs import make_vector_env
     from blocs.logger import TensorBoardWriter
     from blocs.summaries import python_scalars
 
+    check_out(args.out)
     env = make_vector_env(config.env_id, config.num_envs)
     agent = ReinforceAgent(config, env=env)
-    out_dir = output_dir(args, config)
-    print(f"output folder: {display_path(out_dir)}")
+    print(f"measuring {', '.join(e.name for e in estimators)} on {config.env_id}; the results are written at the "
+          f"end", flush=True)
+    rows, lab = measure(args, config, agent, estimators)  # Ctrl-C here: see entry()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # the results are written whole (a few seconds)
+    try:
+        out_dir = output_dir(args, config)
+        write_results(args, argv, config, estimators, rows, out_dir, python_scalars, TensorBoardWriter)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    report(args, rows, lab, estimators, out_dir)
+    return 0
+
+
+def measure(args, config, agent, estimators) -> tuple[list, "GradientLab"]:
+    """Train to each ``--train-epochs`` value and measure the estimators there; the rows and the lab."""
+    from tqdm import tqdm
+
     lab = GradientLab(agent, estimators)
     rows = []
     try:
@@ -444,7 +479,10 @@ def main(argv: list[str] | None = None) -> int:
                              "value_explained_variance": float(np.mean(explained)) if explained else float("nan")})
     finally:
         agent.close()
+    return rows, lab
 
+
+def write_results(args, argv, config, estimators, rows, out_dir, python_scalars, TensorBoardWriter) -> None:
     write_csv(os.path.join(out_dir, "variance.csv"), rows)
     with open(os.path.join(out_dir, "variance.json"), "w", encoding="utf-8") as f:
         json.dump({"command": " ".join([PROG] + (sys.argv[1:] if argv is None else list(argv))),
@@ -463,6 +501,8 @@ def main(argv: list[str] | None = None) -> int:
                 writer({"epoch": row["train_epochs"]}, [python_scalars(tensorboard_scalars(row))])
         writer.close()
 
+
+def report(args, rows, lab, estimators, out_dir) -> None:
     for k in args.train_epochs:
         picked = [r for r in rows if r["train_epochs"] == k]
         first = picked[0]
@@ -476,8 +516,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: with fewer than {MIN_BATCHES_FOR_NORMAL} batches the z-scores' normal approximation is rough")
     print(f"\nwrote {', '.join(['variance.csv', 'variance.json', 'variance.png'])} and TensorBoard runs to "
           f"{display_path(out_dir)}")
-    return 0
+
+
+def entry(argv: list[str] | None = None) -> int:
+    """The command, with Ctrl-C before the results are written ending it in one line (exit 130)."""
+    try:
+        return run_main(main, argv, prog=PROG)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot cut the message short
+        print(f"\n{PROG}: interrupted; nothing was written", file=sys.stderr)
+        return INTERRUPTED_EXIT
 
 
 if __name__ == "__main__":
-    sys.exit(run_main(main, prog=PROG))
+    sys.exit(entry())
