@@ -1,0 +1,56 @@
+"""A run folder's config.json names its env; a module that is not an installed package is named before the
+import that runs it (play and --resume)."""
+import json
+import os
+import shutil
+
+from tests.helpers import ROOT, run_module
+
+SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8")
+
+
+def note_in(stdout):
+    return [ln for ln in stdout.splitlines() if ln.startswith("note: ")]
+
+
+def test_play_names_a_module_from_the_current_directory_before_importing_it(finished_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    data = json.loads((run / "config.json").read_text())
+    data["env_id"] = "tests.envs:CartPole-v0"  # the same env, reached through a module of this checkout
+    (run / "config.json").write_text(json.dumps(data))
+    result = run_module("experiments.play", str(run), "--episodes", "1")
+    assert result.returncode == 0, result.stderr
+    (note,) = note_in(result.stdout)
+    assert f"importing module 'tests.envs' from {os.path.join(ROOT, 'tests')}" in note
+    assert "not an installed package" in note
+    assert result.stdout.index("note: ") < result.stdout.index("playing ")
+
+
+def test_resume_names_the_module_too(tmp_path):
+    first = run_module("experiments.train", *SMALL, "--epochs", "1", "--env", "tests.envs:CartPole-v0",
+                       "--logdir", str(tmp_path), "--run-name", "r")
+    assert first.returncode == 0, first.stderr
+    assert note_in(first.stdout) == []  # the user typed the id: nothing to tell
+    resumed = run_module("experiments.train", "--resume", str(tmp_path / "essay-cartpole" / "r"), "--epochs", "2")
+    assert resumed.returncode == 0, resumed.stderr
+    (note,) = note_in(resumed.stdout)
+    assert "config.json names env 'tests.envs:CartPole-v0': importing module 'tests.envs'" in note
+
+
+def test_no_note_for_an_installed_package(finished_run):
+    result = run_module("experiments.play", str(finished_run), "--episodes", "1")
+    assert result.returncode == 0, result.stderr
+    assert note_in(result.stdout) == []
+
+
+def test_finding_the_module_runs_none_of_its_code(tmp_path, monkeypatch):
+    from blocs.envs import uninstalled_module
+
+    package = tmp_path / "loud"
+    package.mkdir()
+    (package / "__init__.py").write_text("raise SystemExit('imported')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert uninstalled_module("loud.envs:X-v0") == ("loud.envs", str(package / "__init__.py"))
+    assert uninstalled_module("CartPole-v0") is None
+    assert uninstalled_module("gymnasium.envs:CartPole-v0") is None
