@@ -5,6 +5,13 @@ from setuptools import setup
 
 HERE = Path(__file__).resolve().parent
 
+DOCS = [
+    "mkdocs>=1.6,<2",
+    "mkdocs-material>=9.5",
+    "mkdocstrings[python]>=0.26",
+    "pymdown-extensions>=10",
+]
+
 setup(
     name="reinforce-blocs",
     version="0.1.0",
@@ -12,6 +19,11 @@ setup(
     long_description=(HERE / "README.md").read_text(encoding="utf-8"),
     long_description_content_type="text/markdown",
     packages=["blocs", "agents", "experiments"],
+    # reinforce-<tool> on the environment's PATH: the same as python -m experiments.<tool>.
+    entry_points={"console_scripts": [
+        f"reinforce-{tool}=experiments.console:{tool}"
+        for tool in ("train", "play", "sweep", "plot", "variance", "bisect", "benchmark", "reproduce")
+    ]},
     python_requires=">=3.10",
     install_requires=[
         "tensorflow>=2.16,<2.22",
@@ -31,10 +43,13 @@ setup(
         # Environments beyond classic control, named after gymnasium's own extras.
         "box2d": ["gymnasium[box2d]>=1.0,<2"],
         "mujoco": ["gymnasium[mujoco]>=1.0,<2"],
+        # The documentation site (make docs): MkDocs with Material, math and the API reference from docstrings.
+        "docs": DOCS,
         "dev": [
             "pytest>=7",
             "ray[tune]>=2.9",
             "gymnasium[box2d,mujoco]>=1.0,<2",
+            *DOCS,
         ],
         # MP4 recordings (experiments.play --record OUT.mp4) are encoded by moviepy.
         "video": [

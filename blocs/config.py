@@ -14,6 +14,8 @@ INT64_MAX = 2 ** 63 - 1
 MAX_LAYER_UNITS = 2 ** 31 - 1
 """A layer's size is an int32 dimension in the graph."""
 BASELINES = ("none", "mean", "optimal", "value")
+SEED_LIMIT = 2 ** 63
+"""Seeds are below this: the graph and the action sampling take them as int64."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +33,7 @@ class Config:
     num_envs: int = 25
     """Number of sub-environments of the vector env that collects a batch; >= 1."""
     seed: int = 0
-    """Seed of the graph, the env resets and the action sampling; in [0, 2**63)."""
+    """Seed of the graph, the env resets and the action sampling; >= 0 and < 2**63 (an int64)."""
     lr: float = 1e-2
     """Adam learning rate; > 0."""
     gamma: float = 1.0
@@ -61,7 +63,7 @@ class Config:
     histogram_every: int = 10
     """Write the histogram summaries every this many epochs (and on the last); >= 1."""
     check_numerics: bool = True
-    """Graph-side NaN/Inf checks on the loss and Python-side shape/dtype assertions; off for speed."""
+    """Graph-side NaN/Inf checks on the loss and Python-side shape/dtype assertions; off for speed (REINFORCE_BLOCS_CHECKS=0 in the environment also turns them off)."""
     tf_threads: int = 1
     """Threads of the TF session's large ops (ops themselves run in the caller's thread); 1 gives bit-exact CPU determinism; >= 1."""
     checkpoint_every: int = 1
@@ -81,7 +83,7 @@ class Config:
         _require(self, "epochs", self.epochs >= 1, ">= 1")
         _require(self, "batch_size", self.batch_size >= 1, ">= 1")
         _require(self, "num_envs", self.num_envs >= 1, ">= 1")
-        _require(self, "seed", 0 <= self.seed <= INT64_MAX, "in [0, 2**63) (it seeds int64 random streams)")
+        _require(self, "seed", 0 <= self.seed < SEED_LIMIT, ">= 0 and < 2**63 (an int64)")
         _require(self, "lr", math.isfinite(self.lr) and self.lr > 0, "> 0 and finite")
         _require(self, "gamma", 0 < self.gamma <= 1, "in (0, 1]")
         _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(1 <= h <= MAX_LAYER_UNITS
@@ -151,8 +153,13 @@ class Config:
         return [(f.name, json.dumps(data[f.name]), FIELD_DOCS.get(f.name, "")) for f in dataclasses.fields(self)]
 
     def markdown_table(self) -> str:
+        """The rows of :meth:`describe` as a markdown table; a ``|`` in a cell (``pi(a_t|s_t)``) is escaped so
+        that it does not end the cell."""
+        def cell(text: str) -> str:
+            return text.replace("|", "\\|")
+
         lines = ["| field | value | meaning |", "|---|---|---|"]
-        lines += [f"| {name} | `{value}` | {doc} |" for name, value, doc in self.describe()]
+        lines += [f"| {name} | `{cell(value)}` | {cell(doc)} |" for name, value, doc in self.describe()]
         return "\n".join(lines)
 
 

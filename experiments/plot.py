@@ -29,6 +29,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from blocs.commands import python_module
+from blocs.criterion import WINDOW, Criterion
 from blocs.errors import UsageError
 from blocs.files import write_via_temporary
 from experiments.cli import ArgumentParser, display_path, run_main
@@ -39,7 +41,6 @@ CONFIG_FILE = "config.json"
 GRID_POINTS = 200
 MIN_SEED_FRACTION = 0.5
 """A variant's curve is drawn where at least this fraction of its seeds have data."""
-WINDOW = 5
 CONFIDENCE = 0.95
 FIGURE_INCHES = (8.0, 5.0)
 DPI = 100
@@ -97,12 +98,7 @@ def mean_and_ci(values: np.ndarray, confidence: float = CONFIDENCE):
 
 def first_epoch_reaching(values: Sequence[float], goal: float, window: int = WINDOW) -> int | None:
     """Index of the last epoch of the first full ``window`` whose average reaches ``goal``, or None."""
-    values = np.asarray(values, dtype=float)
-    if len(values) < window:
-        return None
-    averages = np.convolve(values, np.ones(window) / window, mode="valid")
-    hits = np.nonzero(averages >= goal)[0]
-    return int(hits[0]) + window - 1 if len(hits) else None
+    return Criterion(goal, window).first_epoch(values)
 
 
 def interpolate(x: np.ndarray, y: np.ndarray, grid: np.ndarray) -> np.ndarray:
@@ -175,6 +171,24 @@ def group(runs: list[Run]) -> dict[str, list[Run]]:
     for run in runs:
         variants.setdefault(run.variant, []).append(run)
     return variants
+
+
+def check_distinct_seeds(variants: dict[str, list[Run]], root: str) -> None:
+    """Refuse a variant whose runs repeat a seed: the same seed gives the same numbers, so counting it twice
+    would shrink the band without any evidence (two ``make train`` runs are not two seeds)."""
+    for variant, runs in variants.items():
+        by_seed: dict[int, list[Run]] = {}
+        for run in runs:
+            if run.seed is not None:
+                by_seed.setdefault(run.seed, []).append(run)
+        repeated = {seed: group for seed, group in by_seed.items() if len(group) > 1}
+        if repeated:
+            seed, same = min(repeated.items())
+            where = f"variant {variant!r}" if len(variants) > 1 else display_path(root)
+            names = ", ".join(display_path(r.path) for r in same)
+            raise UsageError(f"{where}: {len(same)} runs have seed {seed} ({names}); the same seed repeats the same "
+                             f"numbers, so it would count as {len(same)} seeds: keep one run per seed under DIR "
+                             f"({python_module('experiments.sweep', '--seeds', '0-4')} makes such a folder)")
 
 
 def common_grid(runs: list[Run], x: str) -> np.ndarray:
@@ -281,7 +295,7 @@ def default_goal(runs: list[Run], metric: str) -> float | None:
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog=PROG, description="Plot learning curves over seeds with a 95%% confidence band and "
+    p = ArgumentParser(prog=PROG, description="Plot learning curves over seeds with a 95% confidence band and "
                                               "write a summary table (markdown and CSV).")
     p.add_argument("dir", metavar="DIR", help="sweep or experiment folder: every progress.csv below it is read")
     p.add_argument("--metric", default="return_mean", metavar="COLUMN",
@@ -345,6 +359,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"choose one of {', '.join(numeric)}")
     goal = args.goal if args.goal is not None else default_goal(runs, args.metric)
     variants = group(runs)
+    check_distinct_seeds(variants, args.dir)
     rows = summarize(variants, args.metric, goal, args.window)
     stem = out[:-4]
     table = markdown_table(rows, args.metric, goal, args.window)

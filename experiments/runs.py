@@ -175,6 +175,13 @@ def _row_problem(line: str, epoch: int, columns) -> str | None:
     return None
 
 
+def progress_numbers(run_dir: str) -> list[dict]:
+    """The ``return_mean`` and ``env_steps`` of every row of a run folder's ``progress.csv``, as numbers."""
+    with open(os.path.join(run_dir, PROGRESS_FILE), newline="", encoding="utf-8") as f:
+        return [{"return_mean": float(row["return_mean"]), "env_steps": int(float(row["env_steps"])),
+                 "epoch": int(row["epoch"])} for row in csv.DictReader(f)]
+
+
 class RunLock:
     """An exclusive lock on a run folder for the whole life of its writer, so two processes never write the
     same run (a fresh training, a resume, a sweep's run).
@@ -295,9 +302,17 @@ def build_agent(config: Config):
     return ReinforceAgent(config, env=env)
 
 
+def train_rows(agent, epochs: int | None = None) -> list[dict]:
+    """Train ``agent`` in-process without any files (to ``epochs``, default the config's) and close it;
+    returns the progress rows."""
+    with agent:
+        return agent.train(epochs)
+
+
 def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = True,
                     hparams: dict | None = None, trial_id: str | None = None, checkpoints=None,
-                    resumed: bool = False, should_stop=None) -> RunOutcome:
+                    resumed: bool = False, should_stop=None, command: str | None = None,
+                    provenance_extra: dict | None = None) -> RunOutcome:
     """One run of ``agent`` into the existing folder ``run_dir``, to ``agent.config.epochs``, with every file
     of the contract.
 
@@ -312,6 +327,10 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     derived from the values). Other exceptions (a NumericsError among them) propagate after the same
     clean-up; the agent is closed in every case. The folder's :class:`RunLock` is held throughout
     (UsageError, before anything is written, when another process holds it).
+
+    Every call appends one session to the folder's ``run.json`` (:mod:`experiments.provenance`): ``command``
+    (default: this process's command line), where and from what code it ran, and how it ended;
+    ``provenance_extra`` adds keys to that session.
     """
     from agents.checkpoints import Checkpoints
 
@@ -326,17 +345,19 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
         raise
     try:
         return _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id,
-                             resumed, should_stop)
+                             resumed, should_stop, command, provenance_extra)
     finally:
         lock.release()
 
 
 def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id, resumed,
-                  should_stop) -> RunOutcome:
+                  should_stop, command, provenance_extra) -> RunOutcome:
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
+    from experiments import provenance
 
     loggers = []
     try:
+        session = provenance.Session(run_dir, command, **(provenance_extra or {}))
         if not resumed:
             write_config(run_dir, config)
         board = TensorBoardWriter(run_dir, graph=None if resumed else agent.graph,
@@ -350,11 +371,15 @@ def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hpa
         raise
     rows: list[dict] = []
     loggers.append(lambda row, summaries=(): rows.append(row))
+    earlier: list[dict] = []
     if hparams is not None:
         from experiments import hparams as hp
         board.writer.add_summary(hp.session_start(hparams, trial_id=trial_id))
+        if resumed:  # the final metrics are over the whole run, not only this session's epochs
+            earlier = progress_numbers(run_dir)[:agent.epoch]
     interrupted = False
     status = "failure"
+    reason = None
     failing = True
     try:
         agent.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
@@ -367,15 +392,30 @@ def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hpa
         interrupted = True
         status = "aborted"
         failing = False
+    except BaseException as exc:
+        reason = provenance.one_line(exc)
+        raise
     finally:
-        if hparams is not None:
-            for summary in hp.final_metrics(rows):
-                board.writer.add_summary(summary, rows[-1]["epoch"] if rows else 0)
-            board.writer.add_summary(hp.session_end(status))
         # While an error propagates, a second one of the clean-up (the same full disk) must not replace it.
-        _close_all(loggers + [agent], failing=failing)
+        ending = {"success": "finished", "aborted": "stopped"}.get(status, "failed")
+        closing = [_Call(lambda: session.end(ending, reason))]
+        if hparams is not None:
+            def final_summaries():
+                every = earlier + rows
+                for summary in hp.final_metrics(every, interrupted=interrupted):
+                    board.writer.add_summary(summary, every[-1]["epoch"] if every else 0)
+                board.writer.add_summary(hp.session_end(status))
+            closing.append(_Call(final_summaries))
+        _close_all(closing + loggers + [agent], failing=failing)
     return RunOutcome(epochs=agent.epoch, env_steps=agent.env_steps, train_seconds=agent.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))
+
+
+class _Call:
+    """A clean-up step for :func:`_close_all`."""
+
+    def __init__(self, function):
+        self.close = function
 
 
 def _close_all(closables, failing: bool) -> None:

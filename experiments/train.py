@@ -21,17 +21,9 @@ NUMERICS_EXIT = 3
 STOP_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 """Exit codes after a stop by signal: 128 + the signal number, as a shell reports it."""
 
-TRAIN_FLAG_FIELDS = ("checkpoint_every", "keep_checkpoints")
-"""Config fields set by flags of this command only (argparse dest = field name)."""
-
-
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Train REINFORCE (basic policy gradient) as a TF1 graph.")
     add_config_arguments(p)
-    p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, metavar="K",
-                   help="save the 'last' checkpoint every K epochs (default 1; always after the last one and at a stop)")
-    p.add_argument("--keep-checkpoints", dest="keep_checkpoints", type=int, metavar="N",
-                   help="how many 'last' and how many 'best' checkpoints to keep (default 2)")
     p.add_argument("--logdir", default="tb_logs", type=folder_path, metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--run-name", type=folder_name, metavar="NAME",
                    help="run folder name (default: date-time and seed); never overwritten, a suffix is added")
@@ -41,9 +33,29 @@ def build_parser() -> ArgumentParser:
     return p
 
 
+def experiment_name(config, preset: str) -> str:
+    """The experiment folder of a run: the preset's name, or ``<preset>@<env>`` when ``--env`` replaced the
+    preset's env, so such runs are not filed (and played, and plotted) as the preset's own."""
+    import re
+
+    from experiments.configs import get_preset
+
+    if config.env_id == get_preset(preset).env_id:
+        return config.name
+    return f"{config.name}@{re.sub(r'[^A-Za-z0-9._-]+', '-', config.env_id)}"
+
+
+def run_hparams(config) -> dict:
+    """The run's HParams values (every config field but the preset name), so that TensorBoard's HParams
+    dashboard compares any runs, not only those of a sweep."""
+    from experiments.hparams import config_hparams
+
+    return {key: value for key, value in config_hparams(config).items() if key != "name"}
+
+
 def tensorboard_command(logdir: str) -> str:
     """The command that serves ``logdir``: this environment's ``tensorboard`` script, or its module."""
-    from experiments.commands import shell_path
+    from blocs.commands import shell_path
 
     exe = os.path.join(os.path.dirname(sys.executable), "tensorboard")
     exe = shell_path(exe) if os.path.exists(exe) else f"{shell_path(sys.executable)} -m tensorboard.main"
@@ -52,7 +64,7 @@ def tensorboard_command(logdir: str) -> str:
 
 def resume_command(run_dir: str) -> str:
     """The exact command that continues ``run_dir``, with this interpreter (paths quoted for the shell)."""
-    from experiments.commands import shell_path
+    from blocs.commands import shell_path
 
     return f"{shell_path(sys.executable)} -m experiments.train --resume {shell_path(run_dir)}"
 
@@ -110,8 +122,8 @@ def check_resume_flags(parser: ArgumentParser, args) -> None:
     for action in parser._actions:
         if action.dest in ("help", "resume", "epochs") or not action.option_strings:
             continue
-        if getattr(args, action.dest) != action.default:
-            given.append(action.option_strings[0])
+        if getattr(args, action.dest) != action.default:  # a boolean field's flags: all its spellings
+            given.append("/".join(action.option_strings) if action.nargs == 0 else action.option_strings[0])
     if given:
         raise UsageError(f"--resume continues a run with its own config.json; only --epochs TOTAL may be given "
                          f"with it, not {', '.join(given)}")
@@ -123,13 +135,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.resume is not None:
         check_resume_flags(parser, args)
         return resume(args)
-    overrides = {key: getattr(args, key) for key in TRAIN_FLAG_FIELDS if getattr(args, key) is not None}
-    config = config_from_args(args).replace(**overrides)  # validates every field before anything is built
+    config = config_from_args(args)  # validates every field before anything is built
 
     from experiments import runs
 
     agent = runs.build_agent(config)  # env id and spaces checked before TF loads
-    run_dir = runs.create_run_dir(args.logdir, config.name, args.run_name or runs.default_run_name(config))
+    run_dir = runs.create_run_dir(args.logdir, experiment_name(config, args.config),
+                                  args.run_name or runs.default_run_name(config))
     with runs.RunLock(run_dir):  # from its first moment: a --resume of it is refused while it trains
         print(f"run folder: {display_path(run_dir)}")
         return train_run(agent, run_dir)
@@ -196,8 +208,11 @@ def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> i
     with StopSignals() as stop:  # held through the report too: a late signal cannot cut it short
         stop.armed = True
         try:
-            interrupted = runs.train_in_folder(agent, run_dir, checkpoints=checkpoints, resumed=resumed,
-                                               should_stop=stop).interrupted
+            interrupted = runs.train_in_folder(
+                agent, run_dir, checkpoints=checkpoints, resumed=resumed, should_stop=stop,
+                hparams=run_hparams(config),
+                trial_id=os.path.relpath(os.path.abspath(run_dir),
+                                         os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))).interrupted
         except KeyboardInterrupt:  # a second signal, during the clean-up after training
             interrupted = True
         except NumericsError as exc:

@@ -355,7 +355,7 @@ def tensorboard_scalars(row: dict) -> dict:
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Measure the variance and bias of policy-gradient estimators on "
                                               "the same batches from a frozen policy.")
-    add_config_arguments(p, exclude=("epochs",))  # the lab trains for --train-epochs
+    add_config_arguments(p, exclude=("epochs", "name"))  # the lab trains for --train-epochs; its name is fixed
     p.add_argument("--train-epochs", type=int_list, default=DEFAULT_TRAIN_EPOCHS, metavar="K[,K...]",
                    help="epochs of training before freezing the policy; several values measure at each "
                         "(training continues between them); default: 0,10")
@@ -411,6 +411,17 @@ def check_out(out: str | None) -> None:
     except OSError as exc:
         raise UsageError(f"cannot create --out folder {out!r}: {folder!r} is not writable ({exc.strerror})") \
             from None
+
+
+def print_k(k: int, picked: Sequence[dict], uses_value: bool) -> None:
+    """The table of one K, with the frozen policy's return, the batch size in trajectories and the value fit."""
+    first = picked[0]
+    print(f"\nK = {k}: frozen policy's batch mean return {first['return_mean']:.1f}, "
+          f"{first['trajectories_mean']:.1f} trajectories per batch (1/N = {1 / first['trajectories_mean']:.2%})"
+          + (f", value net explained variance {first['value_explained_variance']:.3f}" if uses_value else ""))
+    print(f"bias checked against {first['bias_reference']} (the exactly unbiased estimator of lowest "
+          f"variance); * = baseline estimated from the same batch")
+    print(format_table(picked), flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -473,10 +484,12 @@ def measure(args, config, agent, estimators) -> tuple[list, "GradientLab"]:
                     bar.update(1)
             _, measured_rows = lab_rows({name: np.stack(v) for name, v in samples.items()}, estimators,
                                         seed=config.seed)
-            for row in measured_rows:
-                rows.append({"train_epochs": k, "return_mean": float(np.mean(returns_seen)),
-                             "trajectories_mean": float(np.mean(trajectories)), **row,
-                             "value_explained_variance": float(np.mean(explained)) if explained else float("nan")})
+            picked = [{"train_epochs": k, "return_mean": float(np.mean(returns_seen)),
+                       "trajectories_mean": float(np.mean(trajectories)), **row,
+                       "value_explained_variance": float(np.mean(explained)) if explained else float("nan")}
+                      for row in measured_rows]
+            rows += picked
+            print_k(k, picked, lab.uses_value)  # as soon as it is measured, before training to the next K
     finally:
         agent.close()
     return rows, lab
@@ -503,15 +516,6 @@ def write_results(args, argv, config, estimators, rows, out_dir, python_scalars,
 
 
 def report(args, rows, lab, estimators, out_dir) -> None:
-    for k in args.train_epochs:
-        picked = [r for r in rows if r["train_epochs"] == k]
-        first = picked[0]
-        print(f"\nK = {k}: frozen policy's batch mean return {first['return_mean']:.1f}, "
-              f"{first['trajectories_mean']:.1f} trajectories per batch (1/N = {1 / first['trajectories_mean']:.2%})"
-              + (f", value net explained variance {first['value_explained_variance']:.3f}" if lab.uses_value else ""))
-        print(f"bias checked against {picked[0]['bias_reference']} (the exactly unbiased estimator of lowest "
-              f"variance); * = baseline estimated from the same batch")
-        print(format_table(picked))
     if args.batches < MIN_BATCHES_FOR_NORMAL:
         print(f"note: with fewer than {MIN_BATCHES_FOR_NORMAL} batches the z-scores' normal approximation is rough")
     print(f"\nwrote {', '.join(['variance.csv', 'variance.json', 'variance.png'])} and TensorBoard runs to "

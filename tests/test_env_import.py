@@ -32,7 +32,7 @@ def test_resume_names_the_module_too(tmp_path):
                        "--logdir", str(tmp_path), "--run-name", "r")
     assert first.returncode == 0, first.stderr
     assert note_in(first.stdout) == []  # the user typed the id: nothing to tell
-    resumed = run_module("experiments.train", "--resume", str(tmp_path / "essay-cartpole" / "r"), "--epochs", "2")
+    resumed = run_module("experiments.train", "--resume", str(tmp_path / "essay-cartpole@tests.envs-CartPole-v0" / "r"), "--epochs", "2")
     assert resumed.returncode == 0, resumed.stderr
     (note,) = note_in(resumed.stdout)
     assert "config.json names env 'tests.envs:CartPole-v0': importing module 'tests.envs'" in note

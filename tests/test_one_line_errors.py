@@ -19,7 +19,7 @@ def nothing_in(folder):
 
 # --- 6. seeds that do not fit int64 -----------------------------------------------------------------------
 @pytest.mark.parametrize("changes, message", [
-    (dict(seed=2 ** 63), "invalid seed=9223372036854775808: must be in [0, 2**63)"),
+    (dict(seed=2 ** 63), "invalid seed=9223372036854775808: must be >= 0 and < 2**63"),
     (dict(seed=2 ** 70), "invalid seed=1180591620717411303424"),
     (dict(batch_size=2 ** 64), "invalid batch_size=18446744073709551616: must fit a 64-bit integer"),
     (dict(hidden_sizes=(2 ** 31,)), "invalid hidden_sizes=(2147483648,): must be at least one layer, each in"),
@@ -38,7 +38,7 @@ def test_config_accepts_the_largest_int64_seed():
 
 def test_train_refuses_a_huge_seed_before_writing(tmp_path):
     assert_usage_error(run_module("experiments.train", *SMALL, "--seed", HUGE, "--logdir", str(tmp_path / "l")),
-                       f"invalid seed={HUGE}: must be in [0, 2**63)")
+                       f"invalid seed={HUGE}: must be >= 0 and < 2**63")
     assert nothing_in(tmp_path / "l")
 
 
@@ -50,7 +50,7 @@ def test_variance_refuses_a_huge_seed_before_writing(tmp_path):
 
 def test_play_refuses_a_huge_seed(finished_run):
     assert_usage_error(run_module("experiments.play", str(finished_run), "--seed", HUGE),
-                       f"--seed {HUGE}: must be in [0, 2**63)")
+                       f"--seed {HUGE}: must be >= 0, and S+i of every episode i below 2**63")
 
 
 # --- 7. a sweep too large to build ------------------------------------------------------------------------
@@ -113,11 +113,11 @@ def test_an_empty_logdir_is_refused(tmp_path, module):
 
 def test_sweep_refuses_an_open_seed_range(tmp_path):
     assert_usage_error(run_module("experiments.sweep", "--seeds", "1-", "--logdir", str(tmp_path)),
-                       "--seeds '1-': expected seeds >= 0")
+                       "--seeds '1-': expected seeds >= 0 and < 2**63")
     assert os.listdir(tmp_path) == []
 
 
-@pytest.mark.parametrize("hidden", ["64,", ",64", "64,,64", ""])
+@pytest.mark.parametrize("hidden", ["64,", ",64", "64,,64"])
 def test_an_empty_layer_size_is_refused(tmp_path, hidden):
     assert_usage_error(run_module("experiments.train", "--hidden", hidden, "--logdir", str(tmp_path)),
                        "expected comma-separated integers such as 32,32")

@@ -33,6 +33,10 @@ def test_short_lab_run_writes_every_file(tmp_path):
     header = next(line for line in lines if line.startswith("estimator"))
     assert "var/full" in header and "shift" in header and "moved" in header
     assert sum(line.startswith("full ") for line in lines) == 2  # one table per K
+    # Each K's table is printed as soon as it is measured, before training to the next K.
+    position = {prefix: next(i for i, line in enumerate(lines) if line.startswith(prefix))
+                for prefix in ("K = 0:", "trained to epoch 1", "K = 1:")}
+    assert position["K = 0:"] < position["trained to epoch 1"] < position["K = 1:"]
     assert "fewer than 30 batches" in result.stdout
 
 
@@ -78,7 +82,7 @@ def test_estimator_flags_reach_config_json(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (("--baseline", "median"), "argument --baseline: invalid choice: 'median'"),
+    (("--baseline", "median"), "invalid baseline='median': must be one of none, mean"),
     (("--leave-one-out",), "invalid baseline_leave_one_out=True: must be False unless baseline is mean or optimal"),
     (("--baseline", "value", "--value-lr", "0"), "invalid value_lr=0.0: must be > 0"),
     (("--baseline", "value", "--value-iters", "0"), "invalid value_iters=0: must be >= 1"),
