@@ -198,7 +198,10 @@ class Checkpoints:
         return self._save(agent, "last")
 
     def offer_best(self, agent, return_mean: float) -> bool:
-        """Save ``best`` when ``return_mean`` (of the batch the current parameters sampled) beats the best."""
+        """Save ``best`` when ``return_mean`` (of the batch the current parameters sampled) beats the best; a
+        NaN or infinite return (NaN rewards, which stop training right after) is never the best."""
+        if not math.isfinite(return_mean):
+            return False
         if self.best_return is not None and return_mean <= self.best_return:
             return False
         self.best_return = return_mean

@@ -88,7 +88,7 @@ class Config:
         _require(self, "gamma", 0 < self.gamma <= 1, "in (0, 1]")
         _require(self, "hidden_sizes", len(self.hidden_sizes) >= 1 and all(1 <= h <= MAX_LAYER_UNITS
                                                                             for h in self.hidden_sizes),
-                 "at least one layer, each in [1, 2**31)")
+                 "at least one layer, each >= 1 and < 2**31")
         _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
         _require(self, "log_std_init", math.isfinite(self.log_std_init), "finite")
         _require(self, "baseline", self.baseline in BASELINES, "one of " + ", ".join(BASELINES))
@@ -100,7 +100,7 @@ class Config:
         _require(self, "value_hidden_sizes",
                  len(self.value_hidden_sizes) >= 1 and all(1 <= h <= MAX_LAYER_UNITS
                                                            for h in self.value_hidden_sizes),
-                 "at least one layer, each in [1, 2**31)")
+                 "at least one layer, each >= 1 and < 2**31")
         _require(self, "value_lr", math.isfinite(self.value_lr) and self.value_lr > 0, "> 0 and finite")
         _require(self, "value_iters", self.value_iters >= 1, ">= 1")
         _require(self, "histogram_every", self.histogram_every >= 1, ">= 1")

@@ -22,7 +22,7 @@ def nothing_in(folder):
     (dict(seed=2 ** 63), "invalid seed=9223372036854775808: must be >= 0 and < 2**63"),
     (dict(seed=2 ** 70), "invalid seed=1180591620717411303424"),
     (dict(batch_size=2 ** 64), "invalid batch_size=18446744073709551616: must fit a 64-bit integer"),
-    (dict(hidden_sizes=(2 ** 31,)), "invalid hidden_sizes=(2147483648,): must be at least one layer, each in"),
+    (dict(hidden_sizes=(2 ** 31,)), "invalid hidden_sizes=(2147483648,): must be at least one layer, each >= 1 and < 2**31"),
     (dict(value_hidden_sizes=(2 ** 40,)), "invalid value_hidden_sizes"),
     (dict(name="a\nb"), "control characters"),
 ])
