@@ -91,9 +91,17 @@ def check_refused(result, message, before, run):
         assert snapshot(run) == before
 
 
+RESUME_MESSAGES = {
+    # last.json records the config the checkpoint was trained with: --resume names the edited field first.
+    "shapes do not match": "was edited after the checkpoint: hidden_sizes is [16] there but the checkpoint was "
+                           "trained with [8]",
+}
+
+
 @pytest.mark.parametrize("case", list(DAMAGES) + ["no checkpoints"])
 def test_resume_refuses_a_broken_run(finished_run, tmp_path, case):
     damage, message = DAMAGES.get(case, (no_checkpoints, "has no checkpoint to resume from"))
+    message = RESUME_MESSAGES.get(case, message)
     run = broken_copy(finished_run, tmp_path, damage)
     before = snapshot(run)
     check_refused(run_module("experiments.train", "--resume", str(run), "--epochs", "5"), message, before, run)
