@@ -86,6 +86,13 @@ def test_sweep_refuses_a_bad_env_before_writing(tmp_path, env, message):
     assert os.listdir(tmp_path) == []
 
 
+def test_sweep_refuses_a_bad_env_among_the_grid_values_before_writing(tmp_path):
+    result = run_module("experiments.sweep", "--seeds", "0", "--grid", "env=CartPole-v0,CartPole-v9", "--logdir",
+                        str(tmp_path))
+    assert_usage_error(result, "unknown env id 'CartPole-v9'")
+    assert os.listdir(tmp_path) == []
+
+
 # --- 9. empty spaces --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("env, message", [
     ("tests.odd_envs:EmptyObservation-v0", "observation space Box([], [], (0,), float32) has no components"),
