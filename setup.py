@@ -9,6 +9,7 @@ DOCS = [
     "mkdocs>=1.6,<2",
     "mkdocs-material>=9.5",
     "mkdocstrings[python]>=0.26",
+    "mkdocs-autorefs>=1.2",  # resolve_closest: a function rendered on two pages is linked on its own page
     "pymdown-extensions>=10",
 ]
 
@@ -47,6 +48,7 @@ setup(
         "docs": DOCS,
         "dev": [
             "pytest>=7",
+            "psutil>=5.9",  # the tests' check that a Ray sweep listens on loopback only
             "ray[tune]>=2.9",
             "gymnasium[box2d,mujoco]>=1.0,<2",
             *DOCS,

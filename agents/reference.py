@@ -23,8 +23,9 @@ batching        ``(trajectories, obs_dim) -> obj`` with numpy ``obs`` [N, T, D] 
                 int, ``rew`` [N, T] float and ``mask`` [N, T] float32 (1 on real steps, 0 on padding)
 ==============  ===================================================================================
 
-The pass criterion is the essay's integration test made robust: the 5-epoch moving average of the batch
-mean return reaches the goal (195 on CartPole-v0) within the epoch budget. The returns it is measured on
+The pass criterion is the essay's integration test made robust (:class:`blocs.criterion.Criterion`): the
+moving average of the batch mean return over a window of epochs (5 in the presets' targets) reaches the goal
+(195 on CartPole-v0) within the epoch budget. The returns it is measured on
 are counted by the harness on the environment itself (:class:`EpisodeReturns`), not by any part, so a broken
 collector or batching cannot fool it. Training stops as soon as the criterion holds.
 """
@@ -488,7 +489,7 @@ def _check_batch(batch, num_trajectories: int, obs_dim: int) -> None:
         checks.mask("batch.mask", batch.mask)
         n, t = batch.mask.shape
         if n != num_trajectories:
-            raise checks.CheckError(f"batch: expected one row per trajectory ({num_trajectories}), got {n} rows")
+            raise checks.CheckError("batch", f"one row per trajectory ({num_trajectories})", f"{n} rows")
         checks.array("batch.mask", batch.mask, shape=(n, t), dtype=np.float32)
         checks.array("batch.obs", batch.obs, shape=(n, t, obs_dim), dtype=np.float32)
         checks.array("batch.act", batch.act, shape=(n, t), kind="i")

@@ -172,10 +172,10 @@ class Collector:
 
 
 def _invalid_actions(actions: np.ndarray, what: str) -> None:
-    from blocs.checks import CheckError
+    from blocs.checks import FINITE, CheckError
 
-    raise CheckError(f"policy/sampled actions: expected finite values, got {what} ({actions.ravel()[:4].tolist()}"
-                     f"...): the policy's outputs are NaN or Inf")
+    raise CheckError("policy/sampled actions", FINITE, f"{what} ({actions.ravel()[:4].tolist()}...): the policy's "
+                     f"outputs are NaN or Inf")
 
 
 def _jsonable(value):

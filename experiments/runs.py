@@ -293,28 +293,36 @@ def check_env(env_id: str) -> None:
 
 
 def build_agent(config: Config):
-    """The vector env (id and spaces checked before TensorFlow loads), then the agent with its graph."""
+    """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent."""
     from blocs.envs import make_vector_env
 
     env = make_vector_env(config.env_id, config.num_envs)
-    from agents import ReinforceAgent
+    from agents.trainer import Trainer
 
-    return ReinforceAgent(config, env=env)
+    return Trainer(config, env=env)
 
 
-def train_rows(agent, epochs: int | None = None) -> list[dict]:
-    """Train ``agent`` in-process without any files (to ``epochs``, default the config's) and close it;
+def train_rows(trainer, epochs: int | None = None) -> list[dict]:
+    """Train ``trainer`` in-process without any files (to ``epochs``, default the config's) and close it;
     returns the progress rows."""
-    with agent:
-        return agent.train(epochs)
+    with trainer:
+        return trainer.train(epochs)
 
 
-def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = True,
+def progress_columns(trainer) -> tuple:
+    """``progress.csv``'s columns: the fixed ones, then the keys of the baseline's metrics, if any."""
+    from blocs.logger import PROGRESS_COLUMNS
+
+    metrics = list(trainer.agent.net.metrics) + list(trainer.agent.baseline.fed_metrics)
+    return PROGRESS_COLUMNS + tuple(m.key for m in metrics if m.in_row and m.key not in PROGRESS_COLUMNS)
+
+
+def train_in_folder(trainer, run_dir: str, *, stream=None, progress_bar: bool = True,
                     hparams: dict | None = None, trial_id: str | None = None, checkpoints=None,
                     resumed: bool = False, should_stop=None, command: str | None = None,
                     provenance_extra: dict | None = None) -> RunOutcome:
-    """One run of ``agent`` into the existing folder ``run_dir``, to ``agent.config.epochs``, with every file
-    of the contract.
+    """One run of ``trainer`` (an ``agents.trainer.Trainer``) into the existing folder ``run_dir``, to
+    ``trainer.config.epochs``, with every file of the contract.
 
     Writes ``config.json`` (unless ``resumed``: then the folder's files are continued, and the event file is
     a new one whose steps continue), then trains with the console table (on ``stream``), ``progress.csv``,
@@ -325,7 +333,7 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     (name -> bool/int/float/str) adds TensorBoard HParams summaries: the values at the start, the final
     metrics at the end, grouped in the HParams table under ``trial_id`` (unique per run; by default one
     derived from the values). Other exceptions (a NumericsError among them) propagate after the same
-    clean-up; the agent is closed in every case. The folder's :class:`RunLock` is held throughout
+    clean-up; the trainer is closed in every case. The folder's :class:`RunLock` is held throughout
     (UsageError, before anything is written, when another process holds it).
 
     Every call appends one session to the folder's ``run.json`` (:mod:`experiments.provenance`): ``command``
@@ -334,23 +342,23 @@ def train_in_folder(agent, run_dir: str, *, stream=None, progress_bar: bool = Tr
     """
     from agents.checkpoints import Checkpoints
 
-    config = agent.config
+    config = trainer.config
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), config.checkpoint_every,
                                   config.keep_checkpoints)
     try:
         lock = RunLock(run_dir)  # this process may hold it already: then it counts up
     except BaseException:
-        agent.close()
+        trainer.close()
         raise
     try:
-        return _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id,
+        return _train_locked(trainer, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id,
                              resumed, should_stop, command, provenance_extra)
     finally:
         lock.release()
 
 
-def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id, resumed,
+def _train_locked(trainer, run_dir, config, checkpoints, stream, progress_bar, hparams, trial_id, resumed,
                   should_stop, command, provenance_extra) -> RunOutcome:
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
     from experiments import provenance
@@ -360,14 +368,15 @@ def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hpa
         session = provenance.Session(run_dir, command, **(provenance_extra or {}))
         if not resumed:
             write_config(run_dir, config)
-        board = TensorBoardWriter(run_dir, graph=None if resumed else agent.graph,
+        board = TensorBoardWriter(run_dir, graph=None if resumed else trainer.agent.graph,
                                   config_markdown=None if resumed else config.markdown_table(),
-                                  resume_step=agent.epoch if resumed else None)
+                                  resume_step=trainer.epoch if resumed else None)
         loggers.append(board)
-        loggers[:0] = [ConsolePrinter(config.epochs, first_epoch=agent.epoch, stream=stream,
-                                      progress_bar=progress_bar), ProgressCsv(os.path.join(run_dir, PROGRESS_FILE))]
+        loggers[:0] = [ConsolePrinter(config.epochs, first_epoch=trainer.epoch, stream=stream,
+                                      progress_bar=progress_bar),
+                       ProgressCsv(os.path.join(run_dir, PROGRESS_FILE), progress_columns(trainer))]
     except BaseException:
-        _close_all(loggers + [agent], failing=True)
+        _close_all(loggers + [trainer], failing=True)
         raise
     rows: list[dict] = []
     loggers.append(lambda row, summaries=(): rows.append(row))
@@ -376,16 +385,16 @@ def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hpa
         from experiments import hparams as hp
         board.writer.add_summary(hp.session_start(hparams, trial_id=trial_id))
         if resumed:  # the final metrics are over the whole run, not only this session's epochs
-            earlier = progress_numbers(run_dir)[:agent.epoch]
+            earlier = progress_numbers(run_dir)[:trainer.epoch]
     interrupted = False
     status = "failure"
     reason = None
     failing = True
     try:
-        agent.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
-        if agent.epoch < config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
+        trainer.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
+        if trainer.epoch < config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
             interrupted = True
-            checkpoints.save_last_if_behind(agent)
+            checkpoints.save_last_if_behind(trainer)
         status = "aborted" if interrupted else "success"
         failing = False
     except KeyboardInterrupt:
@@ -406,8 +415,8 @@ def _train_locked(agent, run_dir, config, checkpoints, stream, progress_bar, hpa
                     board.writer.add_summary(summary, every[-1]["epoch"] if every else 0)
                 board.writer.add_summary(hp.session_end(status))
             closing.append(_Call(final_summaries))
-        _close_all(closing + loggers + [agent], failing=failing)
-    return RunOutcome(epochs=agent.epoch, env_steps=agent.env_steps, train_seconds=agent.train_seconds,
+        _close_all(closing + loggers + [trainer], failing=failing)
+    return RunOutcome(epochs=trainer.epoch, env_steps=trainer.env_steps, train_seconds=trainer.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))
 
 

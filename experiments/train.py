@@ -162,7 +162,6 @@ def resume(args) -> int:
 def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
     from agents.checkpoints import Checkpoints, check_config
     from blocs.errors import UsageError
-    from blocs.logger import PROGRESS_COLUMNS
     from experiments import runs
 
     checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
@@ -174,11 +173,12 @@ def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
         raise UsageError(f"run {run_dir!r} has completed {last.epochs_done} of {total} epochs; pass --epochs TOTAL "
                          f"with TOTAL > {last.epochs_done} to train it further")
     check_config(last, config.to_dict(), os.path.join(run_dir, runs.CONFIG_FILE))
-    runs.check_progress(run_dir, last.epochs_done, last.env_steps, PROGRESS_COLUMNS)
     runs.check_writable(run_dir)
     runs.announce_env_module(config, os.path.join(display_path(run_dir), runs.CONFIG_FILE))
     agent = runs.build_agent(resumed)
     try:
+        # progress.csv's columns depend on the baseline's metrics: known once the trainer is built.
+        runs.check_progress(run_dir, last.epochs_done, last.env_steps, runs.progress_columns(agent))
         checkpoints.resume(agent)
     except BaseException:
         agent.close()
