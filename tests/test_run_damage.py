@@ -236,6 +236,15 @@ def lines_of(text):
     return text.splitlines(keepends=True)
 
 
+def with_field(text, line, field, value):
+    """``text`` with field ``field`` of line ``line`` (0 = the header) replaced by ``value``."""
+    lines = lines_of(text)
+    fields = lines[line].rstrip("\n").split(",")
+    fields[field] = value
+    lines[line] = ",".join(fields) + "\n"
+    return "".join(lines)
+
+
 PROGRESS_DAMAGES = {
     "truncated mid-row": (lambda t: t[:len("".join(lines_of(t)[:3])) + 7], "line 4 (epoch 2) is cut off"),
     "row deleted": (lambda t: "".join(lines_of(t)[:2] + lines_of(t)[3:]), "line 3 should be epoch 1 but starts"),
@@ -243,10 +252,9 @@ PROGRESS_DAMAGES = {
     "header removed": (lambda t: "".join(lines_of(t)[1:]), "line 1 is not the header"),
     "garbage row": (lambda t: "".join(lines_of(t)[:2] + ["garbage\n"] + lines_of(t)[2:]),
                     "line 3 has 1 field(s)"),
-    "garbage value": (lambda t: t.replace(lines_of(t)[2].split(",")[3], "abc", 1), "line 3 (epoch 1) has return_mean"),
+    "garbage value": (lambda t: with_field(t, 2, 3, "abc"), "line 3 (epoch 1) has return_mean"),
     "empty file": (lambda t: "", "line 1 is not the header"),
-    "another run's rows": (lambda t: t.replace(lines_of(t)[3].split(",")[1], "1", 1), "has env_steps 1 but the "
-                                                                                     "checkpoint has"),
+    "another run's rows": (lambda t: with_field(t, 3, 1, "1"), "has env_steps 1 but the checkpoint has"),
 }
 
 
