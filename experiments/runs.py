@@ -292,7 +292,7 @@ def check_env(env_id: str) -> None:
     make_vector_env(env_id, 1).close()
 
 
-def build_agent(config: Config):
+def build_trainer(config: Config):
     """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent."""
     from blocs.envs import make_vector_env
 

@@ -118,12 +118,7 @@ def check_resume_flags(parser: ArgumentParser, args) -> None:
     """With --resume the run's own config.json rules: only --epochs may be given."""
     from blocs.errors import UsageError
 
-    given = []
-    for action in parser._actions:
-        if action.dest in ("help", "resume", "epochs") or not action.option_strings:
-            continue
-        if getattr(args, action.dest) != action.default:  # a boolean field's flags: all its spellings
-            given.append("/".join(action.option_strings) if action.nargs == 0 else action.option_strings[0])
+    given = parser.given_flags(args, allowed=("resume", "epochs"))
     if given:
         raise UsageError(f"--resume continues a run with its own config.json; only --epochs TOTAL may be given "
                          f"with it, not {', '.join(given)}")
@@ -139,12 +134,12 @@ def main(argv: list[str] | None = None) -> int:
 
     from experiments import runs
 
-    agent = runs.build_agent(config)  # env id and spaces checked before TF loads
+    trainer = runs.build_trainer(config)  # env id and spaces checked before TF loads
     run_dir = runs.create_run_dir(args.logdir, experiment_name(config, args.config),
                                   args.run_name or runs.default_run_name(config))
     with runs.RunLock(run_dir):  # from its first moment: a --resume of it is refused while it trains
         print(f"run folder: {display_path(run_dir)}")
-        return train_run(agent, run_dir)
+        return train_run(trainer, run_dir)
 
 
 def resume(args) -> int:
@@ -175,13 +170,13 @@ def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
     check_config(last, config.to_dict(), os.path.join(run_dir, runs.CONFIG_FILE))
     runs.check_writable(run_dir)
     runs.announce_env_module(config, os.path.join(display_path(run_dir), runs.CONFIG_FILE))
-    agent = runs.build_agent(resumed)
+    trainer = runs.build_trainer(resumed)
     try:
         # progress.csv's columns depend on the baseline's metrics: known once the trainer is built.
-        runs.check_progress(run_dir, last.epochs_done, last.env_steps, runs.progress_columns(agent))
-        checkpoints.resume(agent)
+        runs.check_progress(run_dir, last.epochs_done, last.env_steps, runs.progress_columns(trainer))
+        checkpoints.resume(trainer)
     except BaseException:
-        agent.close()
+        trainer.close()
         raise
     if total != config.epochs:
         runs.write_config(run_dir, resumed)
@@ -189,17 +184,17 @@ def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
     checkpoints.remove_stale()
     print(f"run folder: {display_path(run_dir)} (resumed after epoch {last.epochs_done - 1}, "
           f"training to {total} epochs)")
-    return train_run(agent, run_dir, checkpoints=checkpoints, resumed=True)
+    return train_run(trainer, run_dir, checkpoints=checkpoints, resumed=True)
 
 
-def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
-    """Train ``agent`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
+def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
+    """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
     files that cannot be written (a full disk...), each with what is kept and how to go on."""
     from agents.checkpoints import Checkpoints, after_numerics
     from blocs.errors import NumericsError, WriteError
     from experiments import runs
 
-    config = agent.config
+    config = trainer.config
     shown = display_path(run_dir)
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
@@ -209,7 +204,7 @@ def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> i
         stop.armed = True
         try:
             interrupted = runs.train_in_folder(
-                agent, run_dir, checkpoints=checkpoints, resumed=resumed, should_stop=stop,
+                trainer, run_dir, checkpoints=checkpoints, resumed=resumed, should_stop=stop,
                 hparams=run_hparams(config),
                 trial_id=os.path.relpath(os.path.abspath(run_dir),
                                          os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))).interrupted
@@ -234,7 +229,7 @@ def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> i
             if last is not None:
                 print(f"resume with: {resume_command(shown)}", file=sys.stderr)
             code = stop.exit_code
-        print(f"trained {agent.epoch} epochs, {agent.env_steps} env steps in {agent.train_seconds:.1f} s "
+        print(f"trained {trainer.epoch} epochs, {trainer.env_steps} env steps in {trainer.train_seconds:.1f} s "
               f"of training time")
         print(f"run folder: {shown}")
         print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
