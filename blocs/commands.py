@@ -24,3 +24,18 @@ def python_module(module: str, *args: str) -> str:
 def pip_install(*args: str) -> str:
     """The pip command that installs into this environment: ``pip_install("-e", ".[ray]")``."""
     return python_module("pip", "install", *args)
+
+
+def path_argument(path: str) -> str:
+    """A path as a command's argument, before quoting: relative to the working directory when it lies below
+    it, ``./`` before a leading ``-`` (so no command takes it for a flag), ``.`` for the empty path."""
+    if not path:
+        return "."
+    rel = os.path.relpath(path)
+    shown = rel if not rel.startswith("..") else os.path.abspath(path)
+    return os.path.join(".", shown) if shown.startswith("-") else shown
+
+
+def shell_path(path: str) -> str:
+    """:func:`path_argument`, quoted for a shell."""
+    return shlex.quote(path_argument(path))

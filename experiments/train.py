@@ -6,15 +6,15 @@ Every flag overrides the chosen preset. The run goes to ``<logdir>/<experiment>/
 from __future__ import annotations
 
 import os
-import shlex
 import signal
 import sys
 
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    run_main
+    folder_path, run_main
 
 PROG = "python -m experiments.train"
 
+USAGE_EXIT = 2
 NUMERICS_EXIT = 3
 """Exit code when a NaN or Inf stopped training."""
 
@@ -24,7 +24,7 @@ STOP_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Train REINFORCE (basic policy gradient) as a TF1 graph.")
     add_config_arguments(p)
-    p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
+    p.add_argument("--logdir", default="tb_logs", type=folder_path, metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--run-name", type=folder_name, metavar="NAME",
                    help="run folder name (default: date-time and seed); never overwritten, a suffix is added")
     p.add_argument("--resume", metavar="RUN_DIR",
@@ -55,28 +55,43 @@ def run_hparams(config) -> dict:
 
 def tensorboard_command(logdir: str) -> str:
     """The command that serves ``logdir``: this environment's ``tensorboard`` script, or its module."""
+    from blocs.commands import shell_path
+
     exe = os.path.join(os.path.dirname(sys.executable), "tensorboard")
-    exe = display_path(exe) if os.path.exists(exe) else f"{display_path(sys.executable)} -m tensorboard.main"
-    return f"{exe} --logdir {logdir} --host 127.0.0.1"
+    exe = shell_path(exe) if os.path.exists(exe) else f"{shell_path(sys.executable)} -m tensorboard.main"
+    return f"{exe} --logdir {shell_path(logdir)} --host 127.0.0.1"
 
 
 def resume_command(run_dir: str) -> str:
-    """The exact command that continues ``run_dir``, with this interpreter."""
-    return f"{shlex.quote(display_path(sys.executable))} -m experiments.train --resume {shlex.quote(run_dir)}"
+    """The exact command that continues ``run_dir``, with this interpreter (paths quoted for the shell)."""
+    from blocs.commands import shell_path
+
+    return f"{shell_path(sys.executable)} -m experiments.train --resume {shell_path(run_dir)}"
 
 
 class StopSignals:
     """While active, SIGINT and SIGTERM ask training to stop after the last completed epoch; a second one
-    stops at once (KeyboardInterrupt). Called with no argument, it answers whether a stop was asked."""
+    stops at once (KeyboardInterrupt), but only while training runs (``armed``): during the report after it,
+    further signals change nothing. Any signal after the second is ignored, so a burst of them ends the
+    same way as two. Called with no argument, it answers whether a stop was asked."""
+
+    ignore_after_stop = False
+    """Set by the command (:func:`entry`): once a stop was asked, further signals are ignored until the
+    process has exited, instead of the default handlers coming back (a late Ctrl-C would end the exit with a
+    traceback or kill it by signal)."""
 
     def __init__(self):
         self.signum: int | None = None
+        self.armed = False
+        self._raised = False
         self._previous = {}
 
     def _handle(self, signum, frame) -> None:
-        if self.signum is not None:
+        if self.signum is None:
+            self.signum = signum
+        elif self.armed and not self._raised:
+            self._raised = True
             raise KeyboardInterrupt
-        self.signum = signum
 
     def __call__(self) -> bool:
         return self.signum is not None
@@ -88,7 +103,7 @@ class StopSignals:
 
     def __exit__(self, *exc) -> None:
         for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
+            signal.signal(signum, signal.SIG_IGN if self.signum is not None and self.ignore_after_stop else handler)
 
     @property
     def name(self) -> str:
@@ -103,12 +118,7 @@ def check_resume_flags(parser: ArgumentParser, args) -> None:
     """With --resume the run's own config.json rules: only --epochs may be given."""
     from blocs.errors import UsageError
 
-    given = []
-    for action in parser._actions:
-        if action.dest in ("help", "resume", "epochs") or not action.option_strings:
-            continue
-        if getattr(args, action.dest) != action.default:  # a boolean field's flags: all its spellings
-            given.append("/".join(action.option_strings) if action.nargs == 0 else action.option_strings[0])
+    given = parser.given_flags(args, allowed=("resume", "epochs"))
     if given:
         raise UsageError(f"--resume continues a run with its own config.json; only --epochs TOTAL may be given "
                          f"with it, not {', '.join(given)}")
@@ -124,24 +134,30 @@ def main(argv: list[str] | None = None) -> int:
 
     from experiments import runs
 
-    agent = runs.build_agent(config)  # env id and spaces checked before TF loads
+    trainer = runs.build_trainer(config)  # env id and spaces checked before TF loads
     run_dir = runs.create_run_dir(args.logdir, experiment_name(config, args.config),
                                   args.run_name or runs.default_run_name(config))
-    print(f"run folder: {display_path(run_dir)}")
-    return train_run(agent, run_dir)
+    with runs.RunLock(run_dir):  # from its first moment: a --resume of it is refused while it trains
+        print(f"run folder: {display_path(run_dir)}")
+        return train_run(trainer, run_dir)
 
 
 def resume(args) -> int:
-    """Continue ``args.resume`` in place: check everything first, then restore, then append."""
+    """Continue ``args.resume`` in place: lock the folder, check everything, then restore, then append."""
     from experiments import runs
 
     run_dir = args.resume.rstrip("/") or args.resume
     config = runs.read_config(run_dir)
     total = config.epochs if args.epochs is None else args.epochs
     resumed = config.replace(epochs=total)  # validates --epochs
+    with runs.RunLock(run_dir):  # before anything is read for good: another writer would change it
+        return _resume_locked(run_dir, config, resumed, total)
 
-    from agents.checkpoints import Checkpoints
+
+def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
+    from agents.checkpoints import Checkpoints, check_config
     from blocs.errors import UsageError
+    from experiments import runs
 
     checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
                               config.keep_checkpoints)
@@ -151,70 +167,118 @@ def resume(args) -> int:
     if last.epochs_done >= total:
         raise UsageError(f"run {run_dir!r} has completed {last.epochs_done} of {total} epochs; pass --epochs TOTAL "
                          f"with TOTAL > {last.epochs_done} to train it further")
-    agent = runs.build_agent(resumed)
+    check_config(last, config.to_dict(), os.path.join(run_dir, runs.CONFIG_FILE))
+    runs.check_writable(run_dir)
+    runs.announce_env_module(config, os.path.join(display_path(run_dir), runs.CONFIG_FILE))
+    trainer = runs.build_trainer(resumed)
     try:
-        checkpoints.resume(agent)
-        lock = runs.RunLock(run_dir)
+        # progress.csv's columns depend on the baseline's metrics: known once the trainer is built.
+        runs.check_progress(run_dir, last.epochs_done, last.env_steps, runs.progress_columns(trainer))
+        checkpoints.resume(trainer)
     except BaseException:
-        agent.close()
+        trainer.close()
         raise
-    try:
-        if total != config.epochs:
-            runs.write_config(run_dir, resumed)
-        runs.keep_progress_rows(run_dir, last.epochs_done)
-        print(f"run folder: {display_path(run_dir)} (resumed after epoch {last.epochs_done - 1}, "
-              f"training to {total} epochs)")
-        return train_run(agent, run_dir, checkpoints=checkpoints, resumed=True)
-    finally:
-        lock.release()
+    if total != config.epochs:
+        runs.write_config(run_dir, resumed)
+    runs.keep_progress_rows(run_dir, last.epochs_done)
+    checkpoints.remove_stale()
+    print(f"run folder: {display_path(run_dir)} (resumed after epoch {last.epochs_done - 1}, "
+          f"training to {total} epochs)")
+    return train_run(trainer, run_dir, checkpoints=checkpoints, resumed=True)
 
 
-def train_run(agent, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
-    """Train ``agent`` to its config's epochs into ``run_dir``; report stops by signal and NaN/Inf stops."""
-    from agents.checkpoints import Checkpoints
-    from blocs.errors import NumericsError
+def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
+    """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
+    files that cannot be written (a full disk...), each with what is kept and how to go on."""
+    from agents.checkpoints import Checkpoints, after_numerics
+    from blocs.errors import NumericsError, WriteError
     from experiments import runs
 
-    config = agent.config
+    config = trainer.config
     shown = display_path(run_dir)
     if checkpoints is None:
         checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
                                   config.keep_checkpoints)
-    stop = StopSignals()
+    interrupted = False
+    with StopSignals() as stop:  # held through the report too: a late signal cannot cut it short
+        stop.armed = True
+        try:
+            interrupted = runs.train_in_folder(
+                trainer, run_dir, checkpoints=checkpoints, resumed=resumed, should_stop=stop,
+                hparams=run_hparams(config),
+                trial_id=os.path.relpath(os.path.abspath(run_dir),
+                                         os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))).interrupted
+        except KeyboardInterrupt:  # a second signal, during the clean-up after training
+            interrupted = True
+        except NumericsError as exc:
+            stop.armed = False
+            print(f"{PROG}: error: {exc}; training stopped, {after_numerics(checkpoints, exc, display_path)}; "
+                  f"lower --lr or check the env's rewards", file=sys.stderr)
+            return NUMERICS_EXIT
+        except (WriteError, OSError) as exc:
+            stop.armed = False
+            print(f"{PROG}: error: {write_failure(exc, checkpoints, shown)}", file=sys.stderr)
+            return USAGE_EXIT
+        finally:
+            stop.armed = False
+        code = 0
+        if interrupted:
+            last = checkpoints.latest("last")
+            saved = f"{last.epochs_done} completed epoch(s) are saved" if last is not None else "no epoch completed"
+            print(f"\nstopped by {stop.name}: {saved} in {shown}", file=sys.stderr)
+            if last is not None:
+                print(f"resume with: {resume_command(shown)}", file=sys.stderr)
+            code = stop.exit_code
+        print(f"trained {trainer.epoch} epochs, {trainer.env_steps} env steps in {trainer.train_seconds:.1f} s "
+              f"of training time")
+        print(f"run folder: {shown}")
+        print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
+        return code
+
+
+def write_failure(exc: OSError, checkpoints, shown: str) -> str:
+    """One line for a file training could not write: which and why, what is kept, and how to go on."""
+    from agents.checkpoints import CheckpointError
+
+    if isinstance(exc, OSError):
+        where = f"cannot write {exc.filename}" if exc.filename else "cannot write the run's files"
+        problem = f"{where}: {exc.strerror or exc}"
+    else:
+        problem = str(exc)
     try:
-        with stop:
-            outcome = runs.train_in_folder(agent, run_dir, checkpoints=checkpoints, resumed=resumed,
-                                           should_stop=stop, hparams=run_hparams(config),
-                                           trial_id=os.path.relpath(os.path.abspath(run_dir),
-                                                                    os.path.dirname(os.path.dirname(
-                                                                        os.path.abspath(run_dir)))))
-    except NumericsError as exc:
         last = checkpoints.latest("last")
-        kept = (f"the last good checkpoint is {display_path(last.prefix)} (after {last.epochs_done} epochs)"
-                if last is not None else "no checkpoint was saved yet")
-        print(f"{PROG}: error: {exc}; training stopped, {kept}; lower --lr or check the env's rewards",
-              file=sys.stderr)
-        return NUMERICS_EXIT
-    code = 0
-    if outcome.interrupted:
-        last = checkpoints.latest("last")
-        saved = f"{last.epochs_done} completed epoch(s) are saved" if last is not None else "no epoch completed"
-        print(f"\nstopped by {stop.name}: {saved} in {shown}", file=sys.stderr)
-        print(f"resume with: {resume_command(shown)}", file=sys.stderr)
-        code = stop.exit_code
-    print(f"trained {agent.epoch} epochs, {agent.env_steps} env steps in {agent.train_seconds:.1f} s "
-          f"of training time")
-    print(f"run folder: {shown}")
-    print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
-    return code
+    except CheckpointError:
+        last = None
+    if last is None:
+        return (f"{problem}; training stopped and no checkpoint was written, so the run cannot be resumed: fix the "
+                f"disk (free space, a writable folder), then start it again")
+    return (f"{problem}; training stopped, the last complete checkpoint is {display_path(last.prefix)} (after "
+            f"{last.epochs_done} epochs); fix the disk (free space, a writable folder), then resume with: "
+            f"{resume_command(shown)}")
+
+
+class _TerminatedEarly(KeyboardInterrupt):
+    """SIGTERM before training has taken the signals over."""
+
+
+def _terminate_early(signum, frame) -> None:
+    raise _TerminatedEarly
 
 
 def entry(argv: list[str] | None = None) -> int:
+    StopSignals.ignore_after_stop = True
+    previous = signal.signal(signal.SIGTERM, _terminate_early)
     try:
         return run_main(main, argv, prog=PROG)
-    except KeyboardInterrupt:
-        print(f"\n{PROG}: interrupted before training started", file=sys.stderr)
-        return STOP_EXIT[signal.SIGINT]
+    except KeyboardInterrupt as exc:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot interrupt this message
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        name = "SIGTERM" if isinstance(exc, _TerminatedEarly) else "SIGINT"
+        print(f"\n{PROG}: stopped by {name} before training started; nothing was trained", file=sys.stderr)
+        return STOP_EXIT[signal.SIGTERM if name == "SIGTERM" else signal.SIGINT]
+    finally:
+        if signal.getsignal(signal.SIGTERM) is _terminate_early:  # not a stop's SIG_IGN
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":
