@@ -82,8 +82,24 @@ def display_path(path: str) -> str:
 
 
 def folder_name(text: str) -> str:
+    from blocs.config import has_control_characters
+
     if not text or "/" in text or "\\" in text or text in (".", ".."):
         raise argparse.ArgumentTypeError(f"expected a plain folder name without '/', got {text!r}")
+    if has_control_characters(text):
+        raise argparse.ArgumentTypeError(f"expected a folder name without control characters (newline, tab, "
+                                         f"ESC...), got {text!r}")
+    return text
+
+
+def folder_path(text: str) -> str:
+    """A folder path for argparse (``--logdir``): not empty, no control characters."""
+    from blocs.config import has_control_characters
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder such as tb_logs, got an empty path")
+    if has_control_characters(text):
+        raise argparse.ArgumentTypeError(f"expected a folder path without control characters, got {text!r}")
     return text
 
 

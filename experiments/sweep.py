@@ -29,7 +29,7 @@ from blocs.config import SEED_LIMIT, Config
 from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    run_main
+    folder_path, run_main
 
 PROG = "python -m experiments.sweep"
 SWEEP_FILE = "sweep.json"
@@ -41,26 +41,54 @@ NOT_IN_GRID = ("name", "seed")
 """Set by ``--name`` and ``--seeds`` instead."""
 LIST_VALUES = ";"
 """Separates the values of a list field in ``--grid`` (its elements are separated by commas, as on its flag)."""
+MAX_RUNS = 10_000
+"""The most runs one sweep may have (seeds x grid combinations); more is refused before anything is built."""
 
 
 # --- what to run ---------------------------------------------------------------------------------------------
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``"0-4,7"`` -> ``(0, 1, 2, 3, 4, 7)``; each seed once, in the given order."""
-    seeds: list[int] = []
+    """``"0-4,7"`` -> ``(0, 1, 2, 3, 4, 7)``; each seed once, in the given order; at most :data:`MAX_RUNS`
+    seeds (counted before any list is built)."""
+    ranges = []
     try:
         for part in (p.strip() for p in text.split(",")):
             if not part:
                 continue
-            first, _, last = part.partition("-")
-            low, high = int(first), int(last) if last else int(first)
+            first, dash, last = part.partition("-")
+            low, high = int(first), int(last) if dash else int(first)
             if low < 0 or high < low or high >= SEED_LIMIT:
                 raise ValueError
-            seeds += [s for s in range(low, high + 1) if s not in seeds]
+            ranges.append((low, high))
     except ValueError:
         raise UsageError(f"--seeds {text!r}: expected seeds >= 0 and < 2**63 such as 0-9 or 0,3,5-7") from None
-    if not seeds:
+    if not ranges:
         raise UsageError("--seeds is empty; give seeds such as 0-9")
+    if sum(high - low + 1 for low, high in ranges) > MAX_RUNS:
+        raise UsageError(f"--seeds {text!r}: more than {MAX_RUNS:,} seeds; a sweep has at most {MAX_RUNS:,} runs")
+    seeds: dict[int, None] = {}
+    for low, high in ranges:
+        seeds.update(dict.fromkeys(range(low, high + 1)))
     return tuple(seeds)
+
+
+def check_run_count(seeds, grid) -> int:
+    """The number of runs (grid combinations x seeds); UsageError past :data:`MAX_RUNS`, before any is built."""
+    count = len(seeds)
+    for _, values in grid:
+        count *= len(values)
+    if count > MAX_RUNS:
+        sizes = " x ".join([str(len(values)) for _, values in grid] + [f"{len(seeds)} seed(s)"])
+        raise UsageError(f"the sweep would have {count:,} runs ({sizes}); at most {MAX_RUNS:,} are allowed: give "
+                         f"fewer seeds or grid values")
+    return count
+
+
+def check_envs(specs) -> None:
+    """Make each distinct env of the sweep once, as training will (id, import, spaces): UsageError first."""
+    from experiments import runs
+
+    for env_id in dict.fromkeys(spec.config["env_id"] for spec in specs):
+        runs.check_env(env_id)
 
 
 def grid_keys() -> dict[str, str]:
@@ -656,7 +684,7 @@ def build_parser() -> ArgumentParser:
                         "(hidden_sizes='32;64,64'), booleans as true,false")
     p.add_argument("--name", type=folder_name, metavar="SWEEP",
                    help="sweep folder under --logdir (default: preset name, date and time); never reused")
-    p.add_argument("--logdir", default="tb_logs", metavar="DIR", help="log root (default: tb_logs)")
+    p.add_argument("--logdir", default="tb_logs", type=folder_path, metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--backend", choices=("local", "ray"), default=None,
                    help="local: a pool of processes on this machine (default); ray: Ray Tune trials")
     p.add_argument("--workers", type=int, metavar="N",
@@ -791,7 +819,9 @@ def main(argv: list[str] | None = None) -> int:
     if backend == "ray" and not _has_ray_tune():
         raise UsageError(f"--backend ray needs Ray Tune: {pip_install('-e', '.[ray]')}")
     storage = check_storage(args.storage)
+    check_run_count(seeds, grid)
     specs = expand(base, grid, seeds, root, name, command)  # every config validated before anything is written
+    check_envs(specs)
     if args.resume is None and os.path.exists(root):
         raise UsageError(f"sweep folder {display_path(root)} exists already; choose another --name")
     workers = args.workers or (os.cpu_count() or 1) if backend == "local" else args.workers
@@ -869,14 +899,14 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
     if len(failed) < len(results):
-        from blocs.commands import python_module
+        from blocs.commands import path_argument, python_module
         from experiments.train import tensorboard_command
 
-        print(f"look at it: {python_module('experiments.plot', shown)}")
+        print(f"look at it: {python_module('experiments.plot', path_argument(shown))}")
         print(f"            {tensorboard_command(shown)}")
     if not complete or interrupted or stopped or missing:
         print(f"stopped: {len(results) - len(failed)} of {len(specs)} runs finished; resume with: "
-              f"{resume_command(shown)}", file=sys.stderr)
+              f"{resume_command(path_argument(shown))}", file=sys.stderr)
         return 130
     if any(result.get("lost") for result in failed):
         print(f"runs lost with their node or worker continue with: {resume_command(shown)}", file=sys.stderr)
