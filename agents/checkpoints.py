@@ -37,7 +37,7 @@ NUMBER_NEUTRAL_FIELDS = ("name", "epochs", "checkpoint_every", "keep_checkpoints
 
 @dataclasses.dataclass(frozen=True)
 class CheckpointInfo:
-    """One entry of an index: where the checkpoint is and the agent counters that go with it."""
+    """One entry of an index: where the checkpoint is and the trainer's counters that go with it."""
 
     kind: str
     prefix: str
@@ -49,7 +49,7 @@ class CheckpointInfo:
     return_mean: float | None = None
     """For ``best``: the mean return of the batch these parameters sampled."""
     random_state: dict | None = None
-    """For ``last``: the agent's random state after those epochs (sampler counter, env generators)."""
+    """For ``last``: the trainer's random state after those epochs (sampler counter, env generators)."""
     config: dict | None = None
     """For ``last``: the config fields that decide the numbers, as the checkpoint was trained with them
     (None in indexes written before they were recorded)."""
@@ -58,8 +58,10 @@ class CheckpointInfo:
 class Checkpoints:
     """Saves and finds the checkpoints of one run folder's ``checkpoints/``.
 
-    ``best`` holds the parameters that sampled the batch with the highest mean return so far: the agent
+    ``best`` holds the parameters that sampled the batch with the highest mean return so far: the trainer
     offers each batch before its update, so the saved parameters are the ones the return was measured on.
+    The methods take an :class:`agents.trainer.Trainer` (its counters, random state, ``save`` and
+    ``restore``).
     """
 
     def __init__(self, directory: str, every: int = 1, keep: int = 2):
@@ -130,21 +132,21 @@ class Checkpoints:
         return list(data.get("kept", [data["checkpoint"]])) if data is not None else []
 
     # --- writing ------------------------------------------------------------------------------------------
-    def _save(self, agent, kind: str, return_mean: float | None = None) -> CheckpointInfo:
-        name = f"{kind}-{agent.epoch}"
+    def _save(self, trainer, kind: str, return_mean: float | None = None) -> CheckpointInfo:
+        name = f"{kind}-{trainer.epoch}"
         try:
             os.makedirs(self.directory, exist_ok=True)
-            agent.save(os.path.join(self.directory, name))
+            trainer.save(os.path.join(self.directory, name))
         except (OSError, tf.errors.OpError) as exc:
             raise WriteError(os.path.join(self.directory, name), _reason(exc)) from None
         kept = ([n for n in self._kept(kind) if n != name] + [name])[-self.keep:]
-        info = {"checkpoint": name, "epochs_done": agent.epoch, "env_steps": agent.env_steps,
-                "seconds": agent.train_seconds, "kept": kept}
+        info = {"checkpoint": name, "epochs_done": trainer.epoch, "env_steps": trainer.env_steps,
+                "seconds": trainer.train_seconds, "kept": kept}
         if return_mean is not None:
             info["return_mean"] = return_mean
         if kind == "last":
-            info["random_state"] = agent.completed_state
-            info["config"] = number_fields(agent.config.to_dict())
+            info["random_state"] = trainer.completed_state
+            info["config"] = number_fields(trainer.config.to_dict())
         try:
             write_atomic(self._index_path(kind), json.dumps(info, indent=2, sort_keys=True) + "\n")
         except OSError as exc:
@@ -193,11 +195,11 @@ class Checkpoints:
             raise WriteError(path, _reason(exc)) from None
         return [name]
 
-    def save_last(self, agent) -> CheckpointInfo:
-        self.last_saved_epoch = agent.epoch
-        return self._save(agent, "last")
+    def save_last(self, trainer) -> CheckpointInfo:
+        self.last_saved_epoch = trainer.epoch
+        return self._save(trainer, "last")
 
-    def offer_best(self, agent, return_mean: float) -> bool:
+    def offer_best(self, trainer, return_mean: float) -> bool:
         """Save ``best`` when ``return_mean`` (of the batch the current parameters sampled) beats the best; a
         NaN or infinite return (NaN rewards, which stop training right after) is never the best."""
         if not math.isfinite(return_mean):
@@ -205,34 +207,34 @@ class Checkpoints:
         if self.best_return is not None and return_mean <= self.best_return:
             return False
         self.best_return = return_mean
-        self._save(agent, "best", return_mean)
+        self._save(trainer, "best", return_mean)
         return True
 
-    def after_epoch(self, agent, total_epochs: int) -> None:
+    def after_epoch(self, trainer, total_epochs: int) -> None:
         """Save ``last`` every ``every`` epochs and after the final one."""
-        if agent.epoch % self.every == 0 or agent.epoch >= total_epochs:
-            self.save_last(agent)
+        if trainer.epoch % self.every == 0 or trainer.epoch >= total_epochs:
+            self.save_last(trainer)
 
-    def save_last_if_behind(self, agent) -> None:
+    def save_last_if_behind(self, trainer) -> None:
         """At a stop: make sure ``last`` holds the last completed epoch."""
-        if self.last_saved_epoch != agent.epoch:
-            self.save_last(agent)
+        if self.last_saved_epoch != trainer.epoch:
+            self.save_last(trainer)
 
-    def resume(self, agent) -> CheckpointInfo:
-        """Restore ``last`` into ``agent`` with its counters; CheckpointError when there is none."""
+    def resume(self, trainer) -> CheckpointInfo:
+        """Restore ``last`` into ``trainer`` with its counters; CheckpointError when there is none."""
         info = self.latest("last")
         if info is None:
             raise CheckpointError(f"no checkpoint to resume from in {self.directory!r} (last.json is missing)")
         if info.random_state is None:
             raise CheckpointError(f"checkpoint index {self._index_path('last')!r} has no random state; "
                                   f"it cannot be resumed exactly")
-        agent.restore(info.prefix)
+        trainer.restore(info.prefix)
         try:
-            agent.set_random_state(info.random_state)
+            trainer.set_random_state(info.random_state)
         except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
             raise CheckpointError(f"checkpoint index {self._index_path('last')!r}: its random state does not fit "
                                   f"this env ({exc})") from None
-        agent.epoch, agent.env_steps, agent.train_seconds = info.epochs_done, info.env_steps, info.seconds
+        trainer.epoch, trainer.env_steps, trainer.train_seconds = info.epochs_done, info.env_steps, info.seconds
         return info
 
     def resolve(self, which: str) -> str:
