@@ -279,11 +279,18 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
             config = Config.from_dict(spec.config)
             trainer = runs.build_trainer(config)
             checkpoints = _reporting_checkpoints(run_dir, config, on_saved or (lambda epochs: None))
-            if resume:
+            if resume:  # the checks of experiments.train --resume, then the same restore
+                from agents.checkpoints import check_config
+
                 try:
                     lock = runs.RunLock(run_dir)
+                    last = checkpoints.latest("last")
+                    check_config(last, spec.config, os.path.join(run_dir, runs.CONFIG_FILE))
+                    runs.check_writable(run_dir)
+                    runs.check_progress(run_dir, last.epochs_done, last.env_steps, runs.progress_columns(trainer))
                     info = checkpoints.resume(trainer)
                     runs.keep_progress_rows(run_dir, info.epochs_done)
+                    checkpoints.remove_stale()
                 except BaseException:
                     trainer.close()
                     raise
