@@ -905,8 +905,9 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
         print(f"not started ({len(missing)}): {', '.join(missing)}")
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
+    from blocs.commands import path_argument, python_module
+
     if len(failed) < len(results):
-        from blocs.commands import path_argument, python_module
         from experiments.train import tensorboard_command
 
         print(f"look at it: {python_module('experiments.plot', path_argument(shown))}")
@@ -916,7 +917,8 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
               f"{resume_command(path_argument(shown))}", file=sys.stderr)
         return 130
     if any(result.get("lost") for result in failed):
-        print(f"runs lost with their node or worker continue with: {resume_command(shown)}", file=sys.stderr)
+        print(f"runs lost with their node or worker continue with: {resume_command(path_argument(shown))}",
+              file=sys.stderr)
     return 1 if failed else 0
 
 
