@@ -279,11 +279,18 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
             config = Config.from_dict(spec.config)
             trainer = runs.build_trainer(config)
             checkpoints = _reporting_checkpoints(run_dir, config, on_saved or (lambda epochs: None))
-            if resume:
+            if resume:  # the checks of experiments.train --resume, then the same restore
+                from agents.checkpoints import check_config
+
                 try:
                     lock = runs.RunLock(run_dir)
+                    last = checkpoints.latest("last")
+                    check_config(last, spec.config, os.path.join(run_dir, runs.CONFIG_FILE))
+                    runs.check_writable(run_dir)
+                    runs.check_progress(run_dir, last.epochs_done, last.env_steps, runs.progress_columns(trainer))
                     info = checkpoints.resume(trainer)
                     runs.keep_progress_rows(run_dir, info.epochs_done)
+                    checkpoints.remove_stale()
                 except BaseException:
                     trainer.close()
                     raise
@@ -898,8 +905,9 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
         print(f"not started ({len(missing)}): {', '.join(missing)}")
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
+    from blocs.commands import path_argument, python_module
+
     if len(failed) < len(results):
-        from blocs.commands import path_argument, python_module
         from experiments.train import tensorboard_command
 
         print(f"look at it: {python_module('experiments.plot', path_argument(shown))}")
@@ -909,7 +917,8 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
               f"{resume_command(path_argument(shown))}", file=sys.stderr)
         return 130
     if any(result.get("lost") for result in failed):
-        print(f"runs lost with their node or worker continue with: {resume_command(shown)}", file=sys.stderr)
+        print(f"runs lost with their node or worker continue with: {resume_command(path_argument(shown))}",
+              file=sys.stderr)
     return 1 if failed else 0
 
 
