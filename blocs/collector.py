@@ -99,7 +99,11 @@ class Collector:
             actions = act_fn(obs)
             self._obs[v] = obs      # s_t, for every sub-env; rows of sub-envs not recording are never read
             self._act[v] = actions  # a_t, the raw sample
-            obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
+            try:
+                obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
+            except Exception:
+                self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
+                raise
             self._rew[v] = rew      # r_{t+1}
             self._after_step(v, obs)
             v += 1
@@ -156,19 +160,22 @@ class Collector:
     def to_env(self, actions: np.ndarray) -> np.ndarray:
         """The actions as the env gets them: Box actions clipped to the bounds (a copy), Discrete as they are.
 
-        Always checked, with or without the blocs' checks (it costs two reductions a step): a policy whose
-        outputs are NaN or Inf samples Discrete actions outside the space or NaN Box actions, and the env
-        would fail on them with its own assertion. A :class:`blocs.checks.CheckError` says so instead (the
-        agent reports it as a NaN/Inf stop).
+        A policy whose outputs are NaN or Inf samples Discrete actions outside the space or NaN Box actions.
+        Box actions are checked here, before clipping would hide a NaN; Discrete ones only when the env step
+        fails (:meth:`check_actions`), so the hot loop pays nothing for them.
         """
         if self._bounds is None:
-            if self._num_actions is not None and actions.size and (actions.min() < 0
-                                                                   or actions.max() >= self._num_actions):
-                _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
             return actions
         if not np.isfinite(actions).all():
             _invalid_actions(actions, "a NaN or Inf Box action")
         return np.clip(actions, *self._bounds)
+
+    def check_actions(self, actions: np.ndarray) -> None:
+        """A :class:`blocs.checks.CheckError` (reported as a NaN/Inf stop) if Discrete ``actions`` lie outside
+        the space, which is what a policy with NaN or Inf outputs samples."""
+        if self._num_actions is not None and actions.size and (actions.min() < 0
+                                                               or actions.max() >= self._num_actions):
+            _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
 
 
 def _invalid_actions(actions: np.ndarray, what: str) -> None:

@@ -254,7 +254,9 @@ def test_two_quick_sigints_end_with_the_resume_command(tmp_path, gap):
     assert code == 130, err
     assert "Traceback" not in err
     done = json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"]
-    assert done >= 2
+    # The signals may land between an epoch's progress row and its checkpoint: that epoch is then not saved
+    # (a resume drops its row), so at least the epoch before it is.
+    assert done >= 1
     assert f"stopped by SIGINT: {done} completed epoch(s) are saved in {run}" in err
     assert any(ln.startswith("resume with: ") for ln in err.splitlines())
 
@@ -272,11 +274,24 @@ def test_a_second_signal_outside_training_changes_nothing():
         assert stop() and stop.name == "SIGINT"
 
 
+def wait_until_caught(proc, signum, limit: float = 60.0) -> None:
+    """Wait until ``proc`` has a handler for ``signum`` (Linux: the SigCgt mask of /proc/<pid>/status)."""
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        with open(f"/proc/{proc.pid}/status") as f:
+            caught = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+        if caught & (1 << (signum - 1)):
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"no handler for signal {signum} after {limit} s")
+
+
 def test_sigterm_before_training_starts_says_so():
     proc = subprocess.Popen([sys.executable, "-m", "experiments.train", *SMALL, "--epochs", "1", "--logdir",
                              "/nonexistent-never-reached"], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    time.sleep(0.5)  # loading TensorFlow
+    wait_until_caught(proc, signal.SIGTERM)  # the handler is in place; TensorFlow is still loading
     proc.send_signal(signal.SIGTERM)
     code, err = finish(proc)
     assert code == 143, err
