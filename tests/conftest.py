@@ -1,7 +1,15 @@
 """Shared fixtures: small configs and agents on CartPole."""
+import signal
+
 import pytest
 
 from blocs.config import Config
+
+# The tests stop the commands they start with SIGINT, as Ctrl-C in a terminal would. A test run started in
+# the background (`make test &`, some CI runners) begins with SIGINT ignored, and its children would inherit
+# that and never see the signal: give this process (and so every child) the default disposition back.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
