@@ -26,7 +26,7 @@ from typing import Callable, NamedTuple, Sequence
 from blocs.errors import UsageError
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_main
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_main_interruptible
 
 PROG = "python -m experiments.bisect"
 
@@ -36,7 +36,6 @@ REFERENCE_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "hidden_sizes"
 """The Config fields the reference takes (``agents.reference.config_fields()``), plus ``check_numerics``."""
 
 EXIT_PASS, EXIT_SUSPECT, EXIT_REFERENCE_FAILS = 0, 1, 3  # bad usage: 2, from experiments.cli.run_main
-EXIT_INTERRUPTED = 130  # Ctrl-C: 128 + SIGINT, as the shell reports it
 
 
 class Source(NamedTuple):
@@ -510,12 +509,7 @@ def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, 
 
 def entry(argv: list[str] | None = None) -> int:
     """The command, with Ctrl-C ending it in one line (exit 130) and its worker processes with it."""
-    try:
-        return run_main(main, argv, prog=PROG)
-    except KeyboardInterrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot cut the message short
-        print(f"\n{PROG}: interrupted; no verdict (the checks finished so far are above)", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    return run_main_interruptible(main, argv, PROG, "no verdict (the checks finished so far are above)")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,8 @@ from typing import Callable
 from blocs.errors import UsageError
 
 USAGE_EXIT = 2
+INTERRUPTED_EXIT = 130
+"""Ctrl-C: 128 + SIGINT, as the shell reports it."""
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -63,6 +65,20 @@ def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = N
         # The reader of our output went away (e.g. `| head`): stop quietly, as shell tools do.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+
+
+def run_main_interruptible(main: Callable[[list[str] | None], int], argv: list[str] | None, prog: str,
+                           interrupted: str) -> int:
+    """:func:`run_main`, with Ctrl-C ending the command in one line (``<prog>: interrupted; <interrupted>``) and
+    exit code 130; a second Ctrl-C cannot cut that line short."""
+    import signal
+
+    try:
+        return run_main(main, argv, prog=prog)
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        print(f"\n{prog}: interrupted; {interrupted}", file=sys.stderr)
+        return INTERRUPTED_EXIT
 
 
 def int_list(text: str) -> tuple[int, ...]:

@@ -12,7 +12,8 @@ import os
 import sys
 
 from blocs.config import SEED_LIMIT
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_run, display_path, run_main
+from experiments.cli import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path, \
+    run_main
 
 PROG = "python -m experiments.play"
 PLAY_FIELDS = ("check_numerics", "tf_threads")
@@ -21,7 +22,6 @@ PLAY_FIELDS = ("check_numerics", "tf_threads")
 RECORD_FORMATS = (".gif", ".mp4")
 DEFAULT_FPS = 30
 """Frames per second of a recording when the env's metadata gives no ``render_fps``."""
-INTERRUPTED_EXIT = 130
 """Exit code after Ctrl-C (128 + SIGINT), as the shell reports it."""
 CAPTION_HEIGHT = 14
 """Pixels of the caption strip (episode, step, return) added above each recorded frame."""

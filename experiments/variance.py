@@ -23,9 +23,8 @@ import numpy as np
 
 from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
-    run_main
+    run_main_interruptible
 
-INTERRUPTED_EXIT = 130
 """Exit code after Ctrl-C (128 + SIGINT), as the shell reports it."""
 PROG = "python -m experiments.variance"
 REFERENCE = "full"
@@ -567,12 +566,7 @@ def report(args, rows, lab, estimators, out_dir) -> None:
 
 def entry(argv: list[str] | None = None) -> int:
     """The command, with Ctrl-C before the results are written ending it in one line (exit 130)."""
-    try:
-        return run_main(main, argv, prog=PROG)
-    except KeyboardInterrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot cut the message short
-        print(f"\n{PROG}: interrupted; nothing was written", file=sys.stderr)
-        return INTERRUPTED_EXIT
+    return run_main_interruptible(main, argv, PROG, "nothing was written")
 
 
 if __name__ == "__main__":

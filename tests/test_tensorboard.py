@@ -12,6 +12,7 @@ import pytest
 
 from blocs.metrics import SCALAR_TAGS
 from experiments.hparams import FINAL_TAGS
+from experiments.screenshots import stop
 from tests.helpers import free_port, run_module
 
 STARTUP_TIMEOUT = 120
@@ -47,12 +48,7 @@ def served_run(tmp_path):
             time.sleep(0.5)
         yield base, "essay-cartpole/short", tags
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop(proc)
 
 
 def test_tensorboard_serves_tags_and_graph(served_run):
