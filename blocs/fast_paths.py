@@ -58,9 +58,8 @@ class RealStepsPolicy(NamedTuple):
     policy: plain.CategoricalPolicy | plain.GaussianPolicy
     """As the plain head returns it; ``logp`` and ``entropy`` are [N, T] with zeros on the padding."""
     rows: tf.Tensor
-    """[M, 2] int64 (n, t) of the real steps, row-major: the rows of ``policy.layers``."""
-    learning_output: tf.Tensor
-    """[M, num_actions] logits or [M, act_dim] mean that ``logp`` was computed from."""
+    """[M, 2] int64 (n, t) of the real steps, row-major: the rows of ``policy.layers`` (whose last
+    pre-activation is the [M, num_actions] logits or [M, act_dim] mean that ``logp`` was computed from)."""
 
 
 def _real_steps(obs: tf.Tensor, act: tf.Tensor, mask: tf.Tensor) -> tuple:
@@ -91,8 +90,7 @@ def categorical_policy(obs: tf.Tensor, act: tf.Tensor, mask: tf.Tensor, num_acti
         logp = _scatter(plain.categorical_logp(log_probs, real_act), rows, mask, "logp")
         entropy = _scatter(plain.categorical_entropy(log_probs), rows, mask, "entropy")
         variables = plain.trainable_variables(scope)
-    return RealStepsPolicy(plain.CategoricalPolicy(logits, logp, entropy, variables, tuple(layers)), rows,
-                           real_logits)
+    return RealStepsPolicy(plain.CategoricalPolicy(logits, logp, entropy, variables, tuple(layers)), rows)
 
 
 def gaussian_policy(obs: tf.Tensor, act: tf.Tensor, mask: tf.Tensor, act_dim: int, hidden_sizes: Sequence[int],
@@ -111,5 +109,4 @@ def gaussian_policy(obs: tf.Tensor, act: tf.Tensor, mask: tf.Tensor, act_dim: in
         logp = _scatter(plain.gaussian_logp(real_act, real_mean, log_std), rows, mask, "logp")
         entropy = plain.gaussian_entropy(log_std, tf.shape(obs)[:2])
         variables = plain.trainable_variables(scope)
-    return RealStepsPolicy(plain.GaussianPolicy(mean, log_std, logp, entropy, variables, tuple(layers)), rows,
-                           real_mean)
+    return RealStepsPolicy(plain.GaussianPolicy(mean, log_std, logp, entropy, variables, tuple(layers)), rows)
