@@ -266,7 +266,7 @@ def _terminate_early(signum, frame) -> None:
 
 
 def entry(argv: list[str] | None = None) -> int:
-    StopSignals.ignore_after_stop = True
+    ignoring, StopSignals.ignore_after_stop = StopSignals.ignore_after_stop, True
     previous = signal.signal(signal.SIGTERM, _terminate_early)
     try:
         return run_main(main, argv, prog=PROG)
@@ -277,6 +277,7 @@ def entry(argv: list[str] | None = None) -> int:
         print(f"\n{PROG}: stopped by {name} before training started; nothing was trained", file=sys.stderr)
         return STOP_EXIT[signal.SIGTERM if name == "SIGTERM" else signal.SIGINT]
     finally:
+        StopSignals.ignore_after_stop = ignoring  # for this command only, not for later callers in this process
         if signal.getsignal(signal.SIGTERM) is _terminate_early:  # not a stop's SIG_IGN
             signal.signal(signal.SIGTERM, previous)
 

@@ -12,6 +12,17 @@ if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+@pytest.fixture(autouse=True)
+def _signal_dispositions_are_kept():
+    """A test that runs a command in-process may leave SIGINT or SIGTERM ignored (as the command does on its way
+    out); the later tests of this worker, and the commands they start, must still see both signals."""
+    before = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for signum, handler in before.items():
+        if handler is not None and signal.getsignal(signum) != handler:
+            signal.signal(signum, handler)
+
+
 @pytest.fixture
 def small_config():
     return Config(name="test", env_id="CartPole-v0", epochs=3, batch_size=400, num_envs=4, seed=7,

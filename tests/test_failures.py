@@ -274,6 +274,19 @@ def test_a_second_signal_outside_training_changes_nothing():
         assert stop() and stop.name == "SIGINT"
 
 
+def test_the_train_command_leaves_later_stops_in_its_process_as_they_were(tmp_path):
+    """After ``train.entry`` returns, a stop in the same process gives the previous handler back instead of
+    ignoring the signal: otherwise every command started later from that process would ignore Ctrl-C."""
+    from experiments import train
+    from experiments.train import StopSignals
+
+    assert train.entry([*SMALL, "--epochs", "1", "--logdir", str(tmp_path), "--run-name", "r"]) == 0
+    before = signal.getsignal(signal.SIGINT)
+    with StopSignals() as stop:
+        os.kill(os.getpid(), signal.SIGINT)
+    assert stop() and signal.getsignal(signal.SIGINT) is before
+
+
 def wait_until_caught(proc, signum, limit: float = 60.0) -> None:
     """Wait until ``proc`` has a handler for ``signum`` (Linux: the SigCgt mask of /proc/<pid>/status)."""
     deadline = time.monotonic() + limit
