@@ -1,14 +1,84 @@
-"""Running the project's CLIs as a user would: a subprocess from the repository root."""
+"""Running the project's CLIs as a user would: in a subprocess from the repository root (:func:`run_module`),
+or, where the process boundary is not what a test is about, the same command in this process (:func:`run_cli`),
+which spares the test a TensorFlow import of a few seconds."""
+import contextlib
+import importlib
+import io
 import os
+import signal
 import subprocess
 import sys
+import traceback
+import types
+import warnings
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run_module(module, *args, cwd=ROOT, timeout=300, env=None):
+    """``python -m <module> ARGS`` in a new process: for tests of what only a process shows (signals, imports at
+    start-up, the environment, exit by a user's module, locks held by another process)."""
     return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout, env=env)
+
+
+def run_cli(module, *args, cwd=ROOT) -> subprocess.CompletedProcess:
+    """``python -m <module> ARGS`` run in this process, with what :func:`run_module` would give back: the exit
+    code, and stdout and stderr as text.
+
+    The command runs what its ``__main__`` block runs (``entry(argv)``, or ``run_main(main, argv)``) with
+    ``sys.argv`` and ``__main__`` as ``python -m`` sets them, in ``cwd`` (put first on ``sys.path``, as ``-m``
+    does). An exception that escapes is printed to the captured stderr as a traceback and gives exit code 1, as
+    it would in a process; warnings are shown on stderr under Python's default filters. Signal dispositions and
+    the working directory are put back afterwards."""
+    from experiments.cli import run_main
+
+    argv = [str(a) for a in args]
+    command = importlib.import_module(module)
+    out, err = io.StringIO(), io.StringIO()
+    saved_signals = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    saved_argv, saved_main, saved_path, saved_cwd = sys.argv, sys.modules["__main__"], list(sys.path), os.getcwd()
+    main = types.ModuleType("__main__")
+    main.__spec__ = command.__spec__
+    cwd = os.fspath(cwd)
+    modules_before = set(sys.modules)
+    try:
+        os.chdir(cwd)
+        sys.path.insert(0, cwd)
+        sys.argv, sys.modules["__main__"] = [command.__file__, *argv], main
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+                warnings.catch_warnings(record=True) as caught:
+            warnings.resetwarnings()  # Python's own defaults, not the test runner's
+            for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
+                warnings.simplefilter("ignore", category)
+            try:
+                code = command.entry(argv) if hasattr(command, "entry") else \
+                    run_main(command.main, argv, prog=command.PROG)
+            except SystemExit as exc:
+                code = exc.code
+                if code is not None and not isinstance(code, int):
+                    print(code, file=sys.stderr)
+                    code = 1
+            except KeyboardInterrupt:
+                raise
+            except BaseException:  # noqa: B902 - what the interpreter would print on the way out
+                traceback.print_exc()
+                code = 1
+            for w in caught:
+                err.write(warnings.formatwarning(w.message, w.category, w.filename, w.lineno, w.line))
+    finally:
+        sys.argv, sys.modules["__main__"], sys.path[:] = saved_argv, saved_main, saved_path
+        os.chdir(saved_cwd)
+        if os.path.realpath(cwd) != os.path.realpath(ROOT):  # a user's module from cwd is not kept for later tests
+            for name in set(sys.modules) - modules_before:
+                file = getattr(sys.modules[name], "__file__", None) or ""
+                if os.path.realpath(file).startswith(os.path.realpath(cwd) + os.sep):
+                    del sys.modules[name]
+        for signum, handler in saved_signals.items():
+            if handler is not None:
+                signal.signal(signum, handler)
+    return subprocess.CompletedProcess([sys.executable, "-m", module, *argv], 0 if code is None else code,
+                                       out.getvalue(), err.getvalue())
 
 
 def assert_usage_error(result, message):
