@@ -12,6 +12,12 @@ if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def pytest_collection_modifyitems(config, items):
+    """The slow tests first (the order is otherwise kept): the two workers then share them out early, and the
+    many short tests fill in the end, instead of one long test running alone at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.fixture(autouse=True)
 def _signal_dispositions_are_kept():
     """A test that runs a command in-process may leave SIGINT or SIGTERM ignored (as the command does on its way
@@ -33,10 +39,10 @@ def small_config():
 def finished_run(tmp_path_factory):
     """A run folder written by the real ``experiments.train`` CLI: 3 short epochs, done. Do not modify it:
     copy it (``shutil.copytree``) to change anything."""
-    from tests.helpers import run_module
+    from tests.helpers import run_cli
 
     logdir = tmp_path_factory.mktemp("finished")
-    result = run_module("experiments.train", "--epochs", "3", "--batch-size", "300", "--num-envs", "4",
+    result = run_cli("experiments.train", "--epochs", "3", "--batch-size", "300", "--num-envs", "4",
                         "--hidden", "8", "--logdir", str(logdir), "--run-name", "done")
     assert result.returncode == 0, result.stderr
     return logdir / "essay-cartpole" / "done"
