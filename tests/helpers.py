@@ -5,6 +5,7 @@ import contextlib
 import importlib
 import io
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -113,3 +114,48 @@ def deterministic_rows(progress_csv, timing=("seconds", "time_sampling", "time_w
     import csv
     with open(progress_csv, newline="") as f:
         return [{k: v for k, v in row.items() if k not in timing} for row in csv.DictReader(f)]
+
+
+def assert_complete_run(run_dir, epochs):
+    """A run folder of a finished run: its files, one progress row per epoch, the last checkpoint on disk."""
+    import csv
+    import json
+
+    from experiments.runs import CONFIG_FILE, PROGRESS_FILE
+
+    run_dir = os.fspath(run_dir)
+    names = os.listdir(run_dir)
+    assert {CONFIG_FILE, PROGRESS_FILE, "checkpoints", "console.log"} <= set(names), names
+    assert any(name.startswith("events.out.tfevents") for name in names)
+    with open(os.path.join(run_dir, PROGRESS_FILE), newline="") as f:
+        assert [row["epoch"] for row in csv.DictReader(f)] == [str(e) for e in range(epochs)]
+    with open(os.path.join(run_dir, "checkpoints", "last.json")) as f:
+        last = json.load(f)
+    assert last["epochs_done"] == epochs
+    assert os.path.exists(os.path.join(run_dir, "checkpoints", last["checkpoint"] + ".index"))
+
+
+def made_once(tmp_path_factory, name, make):
+    """``(folder, value)`` where ``value = make(folder)`` (anything JSON holds) ran once in the whole test run,
+    for tests that only read ``folder`` (copy it with ``shutil.copytree`` to change anything). Under
+    pytest-xdist the workers share it: the first to ask makes it while the others wait for it, rather than
+    each worker training the same runs again. A ``make`` that raises leaves nothing: the next test tries again."""
+    import fcntl
+    import json
+
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # the run's own temporary folder, which holds each worker's
+    folder, record = base / f"made-{name}", base / f"made-{name}.json"
+    with open(base / f"made-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # held until the file is closed
+        if not record.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            try:
+                value = make(folder)
+            except BaseException:
+                shutil.rmtree(folder, ignore_errors=True)
+                raise
+            record.write_text(json.dumps(value))
+        return folder, json.loads(record.read_text())

@@ -1,4 +1,5 @@
-"""``python -m experiments.sweep`` as a user runs it: a local grid x seeds, a failing run, Ray, Ctrl-C, HParams."""
+"""``python -m experiments.sweep`` as a user runs it: a local grid x seeds, a failing run, Ctrl-C, HParams. The
+Ray backend (the same layout and numbers as the local one) is tested in test_sweep_cluster.py."""
 import csv
 import glob
 import json
@@ -14,7 +15,7 @@ from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
 from experiments.sweep import parse_grid, parse_seeds
-from tests.helpers import ROOT, assert_usage_error, run_module
+from tests.helpers import ROOT, assert_complete_run, assert_usage_error, made_once, run_cli
 
 SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 TIMING_COLUMNS = {"seconds", "time_sampling", "time_weights", "time_update"}
@@ -27,16 +28,6 @@ def progress(run_dir):
 
 def without_timing(rows):
     return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows]
-
-
-def assert_complete_run(run_dir, epochs):
-    names = os.listdir(run_dir)
-    assert {CONFIG_FILE, PROGRESS_FILE, "checkpoints", "console.log"} <= set(names), names
-    assert any(name.startswith("events.out.tfevents") for name in names)
-    assert [row["epoch"] for row in progress(run_dir)] == [str(e) for e in range(epochs)]
-    last = json.loads(open(os.path.join(run_dir, "checkpoints", "last.json")).read())
-    assert last["epochs_done"] == epochs
-    assert os.path.exists(os.path.join(run_dir, "checkpoints", last["checkpoint"] + ".index"))
 
 
 # --- parsing -------------------------------------------------------------------------------------------------
@@ -65,10 +56,15 @@ def test_grid_values_take_the_field_types():
 # --- a local sweep -------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory):
-    logdir = tmp_path_factory.mktemp("sweeps")
-    result = run_module("experiments.sweep", *SMALL, "--seeds", "0-1", "--grid", "lr=0.01,0.02",
-                        "--logdir", str(logdir), "--name", "grid", "--workers", "2")
-    return logdir / "grid", result
+    """A sweep of 2 lr values x 2 seeds on the local backend (each run in a process of its own), made once for
+    every test of the run: do not change it."""
+    def make(logdir):
+        result = run_cli("experiments.sweep", *SMALL, "--seeds", "0-1", "--grid", "lr=0.01,0.02",
+                         "--logdir", logdir, "--name", "grid", "--workers", "2")
+        return [result.returncode, result.stdout, result.stderr]
+
+    logdir, (code, out, err) = made_once(tmp_path_factory, "local-sweep", make)
+    return logdir / "grid", subprocess.CompletedProcess(["experiments.sweep"], code, out, err)
 
 
 def test_local_sweep_writes_one_complete_run_folder_per_run(local_sweep):
@@ -93,7 +89,7 @@ def test_local_sweep_writes_one_complete_run_folder_per_run(local_sweep):
 
 def test_a_sweep_run_is_the_same_as_a_training_run(local_sweep, tmp_path):
     root, _ = local_sweep
-    result = run_module("experiments.train", *SMALL, "--seed", "1", "--lr", "0.02", "--logdir", str(tmp_path),
+    result = run_cli("experiments.train", *SMALL, "--seed", "1", "--lr", "0.02", "--logdir", str(tmp_path),
                         "--run-name", "r")
     assert result.returncode == 0, result.stderr
     assert without_timing(progress(tmp_path / "essay-cartpole" / "r")) == \
@@ -103,7 +99,7 @@ def test_a_sweep_run_is_the_same_as_a_training_run(local_sweep, tmp_path):
 def test_the_summary_of_the_sweep_matches_its_runs(local_sweep, tmp_path):
     root, _ = local_sweep
     out = tmp_path / "summary.png"
-    result = run_module("experiments.plot", str(root), "--goal", "1000", "--out", str(out))
+    result = run_cli("experiments.plot", str(root), "--goal", "1000", "--out", str(out))
     assert result.returncode == 0, result.stderr
     with open(tmp_path / "summary.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -148,7 +144,7 @@ def test_hparams_summaries_are_in_each_run_event_file(local_sweep):
 
 def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
     # Every env is made once before anything is written, so the failure comes during training: NaN rewards.
-    result = run_module("experiments.sweep", *SMALL, "--seeds", "3", "--grid", "env=tests.envs:NanReward-v0,CartPole-v0",
+    result = run_cli("experiments.sweep", *SMALL, "--seeds", "3", "--grid", "env=tests.envs:NanReward-v0,CartPole-v0",
                         "--logdir", str(tmp_path), "--name", "fails")
     assert result.returncode == 1, result.stdout + result.stderr
     assert_complete_run(tmp_path / "fails" / "env_id=CartPole-v0" / "seed-3", epochs=2)
@@ -170,14 +166,14 @@ def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
     logdir = tmp_path / "logs"
-    result = run_module("experiments.sweep", *SMALL, *args, "--logdir", str(logdir))
+    result = run_cli("experiments.sweep", *SMALL, *args, "--logdir", str(logdir))
     assert_usage_error(result, message)
     assert not logdir.exists()
 
 
 def test_an_existing_sweep_folder_is_never_reused(tmp_path):
     (tmp_path / "taken").mkdir()
-    result = run_module("experiments.sweep", *SMALL, "--logdir", str(tmp_path), "--name", "taken")
+    result = run_cli("experiments.sweep", *SMALL, "--logdir", str(tmp_path), "--name", "taken")
     assert result.returncode == 2 and "exists already; choose another --name" in result.stderr
     assert os.listdir(tmp_path / "taken") == []
 
@@ -210,20 +206,3 @@ def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     assert not (tmp_path / "stop" / "base" / "seed-1").exists()  # never started
     assert "not started (1): base/seed-1" in out
     assert "interrupted (1), completed epochs kept: base/seed-0" in out
-
-
-# --- Ray -----------------------------------------------------------------------------------------------------
-def test_ray_backend_gives_the_same_layout_and_numbers_as_local(local_sweep, tmp_path):
-    pytest.importorskip("ray.tune")
-    root, _ = local_sweep
-    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
-    result = run_module("experiments.sweep", *SMALL, "--seeds", "0-1", "--grid", "lr=0.01", "--backend", "ray",
-                        "--workers", "2", "--logdir", str(tmp_path), "--name", "grid", env=env, timeout=600)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert sorted(os.listdir(tmp_path / "grid")) == ["lr=0.01", "sweep.json"]
-    assert sorted(os.listdir(tmp_path / "grid" / "lr=0.01")) == ["seed-0", "seed-1"]
-    for seed in (0, 1):
-        ray_run = tmp_path / "grid" / "lr=0.01" / f"seed-{seed}"
-        assert_complete_run(ray_run, epochs=2)
-        assert without_timing(progress(ray_run)) == without_timing(progress(root / "lr=0.01" / f"seed-{seed}"))
-    assert "sweep finished: 2 done, 0 running, 0 failed of 2" in result.stdout

@@ -1,5 +1,6 @@
-"""Sweeps beyond one process: Ctrl-C and --resume (local and Ray), a two-node Ray cluster on loopback with a
-storage folder apart from the log dir, a node lost mid-run, and every Ray server on 127.0.0.1."""
+"""Sweeps beyond one process: Ctrl-C and --resume (local and Ray: the same layout and numbers as a local sweep
+run through), a two-node Ray cluster on loopback with a storage folder apart from the log dir, a node lost
+mid-run, and every Ray server on 127.0.0.1."""
 import csv
 import json
 import os
@@ -13,7 +14,8 @@ import time
 import pytest
 
 from experiments.provenance import RUN_FILE
-from tests.helpers import ROOT, assert_usage_error, deterministic_rows, run_module
+from tests.helpers import ROOT, assert_complete_run, assert_usage_error, deterministic_rows, made_once, run_cli, \
+    run_module
 
 pytest.importorskip("ray.tune")
 psutil = pytest.importorskip("psutil")
@@ -21,6 +23,10 @@ from tests.listeners import ListenerPoll  # noqa: E402
 
 SMALL = ("--batch-size", "200", "--num-envs", "4")
 EPOCHS = 40
+GRID = ("--grid", "lr=0.02")
+VARIANT = "lr=0.02"
+"""The interrupted sweeps and their reference: one variant of a grid, not the default lr."""
+RUNS = [f"{VARIANT}/seed-0", f"{VARIANT}/seed-1"]
 
 
 def sweep_command(*args):
@@ -103,41 +109,46 @@ def interrupt_when(proc, ready, timeout=300):
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
-    """The reference: the same sweep as the interrupted ones, run through on the local backend."""
-    logdir = tmp_path_factory.mktemp("reference")
-    result = run_module("experiments.sweep", *SMALL, "--epochs", str(EPOCHS), "--seeds", "0-1", "--workers", "2",
-                        "--logdir", str(logdir), "--name", "s", timeout=600)
-    assert result.returncode == 0, result.stdout + result.stderr
+    """The reference: the same sweep as the interrupted ones, run through on the local backend (once for every
+    test of the run: do not change it)."""
+    def make(logdir):
+        result = run_cli("experiments.sweep", *SMALL, "--epochs", EPOCHS, *GRID, "--seeds", "0-1", "--workers", "2",
+                         "--logdir", logdir, "--name", "s")
+        assert result.returncode == 0, result.stdout + result.stderr
+
+    logdir, _ = made_once(tmp_path_factory, "uninterrupted-sweep", make)
     return logdir / "s"
 
 
 @pytest.mark.slow
 def test_a_local_sweep_stopped_by_ctrl_c_resumes_to_the_uninterrupted_result(uninterrupted, tmp_path):
     root = tmp_path / "s"
-    proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), "--seeds", "0-1", "--workers", "1",
+    proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), *GRID, "--seeds", "0-1", "--workers", "1",
                                           "--logdir", str(tmp_path), "--name", "s"),
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    out, err = interrupt_when(proc, lambda: rows_done(root / "base" / "seed-0") >= 3)
+    out, err = interrupt_when(proc, lambda: rows_done(root / RUNS[0]) >= 3)
     assert proc.returncode == 130, (out, err)
     assert "--resume" in err.strip().splitlines()[-1] and "Traceback" not in err
-    stopped = root / "base" / "seed-0"
-    assert 3 <= rows_done(stopped) < EPOCHS and not (root / "base" / "seed-1").exists()
+    stopped = root / RUNS[0]
+    assert 3 <= rows_done(stopped) < EPOCHS and not (root / RUNS[1]).exists()
     assert [s["status"] for s in sessions(stopped)] == ["stopped"]
     assert hparams_end_status(stopped) == "STATUS_RUNNING" and final_scalar(stopped, "final/interrupted") == 1.0
 
-    result = run_module("experiments.sweep", "--resume", str(root), timeout=600)
+    # The resumed sweep in this process (its runs still have processes of their own): only the Ctrl-C above
+    # needs a process of its own.
+    result = run_cli("experiments.sweep", "--resume", root)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "0 finished run(s) kept, 1 continue from their last checkpoint, 1 start" in result.stdout
-    assert_same_runs(root, uninterrupted, ["base/seed-0", "base/seed-1"])
+    assert_same_runs(root, uninterrupted, RUNS)
     assert [s["status"] for s in sessions(stopped)] == ["stopped", "finished"]
     assert hparams_end_status(stopped) == "STATUS_SUCCESS" and final_scalar(stopped, "final/interrupted") == 0.0
     assert final_scalar(stopped, "final/epochs") == EPOCHS
 
-    again = run_module("experiments.sweep", "--resume", str(root))  # nothing left to do: all kept
+    again = run_cli("experiments.sweep", "--resume", root)  # nothing left to do: all kept
     assert again.returncode == 0 and "2 finished run(s) kept, 0 continue" in again.stdout
-    assert_usage_error(run_module("experiments.sweep", "--resume", str(root), "--lr", "0.5"),
+    assert_usage_error(run_cli("experiments.sweep", "--resume", root, "--lr", "0.5"),
                        "only --backend, --workers, --ray-address and --storage may be given with it, not --lr")
-    assert_usage_error(run_module("experiments.sweep", "--resume", str(tmp_path)), "has no sweep.json")
+    assert_usage_error(run_cli("experiments.sweep", "--resume", tmp_path), "has no sweep.json")
 
 
 @pytest.mark.slow
@@ -145,18 +156,18 @@ def test_a_ray_sweep_stopped_by_ctrl_c_resumes_to_the_uninterrupted_result_on_lo
                                                                                        ray_tmp):
     root = tmp_path / "s"
     env = ray_env(ray_tmp)
-    proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), "--seeds", "0-1", "--workers", "1",
+    proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), *GRID, "--seeds", "0-1", "--workers", "1",
                                           "--backend", "ray", "--logdir", str(tmp_path), "--name", "s"),
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     with ListenerPoll(lambda: [proc.pid]) as poll:
-        out, err = interrupt_when(proc, lambda: rows_done(root / "base" / "seed-0") >= 3)
+        out, err = interrupt_when(proc, lambda: rows_done(root / RUNS[0]) >= 3)
     assert proc.returncode == 130, (out, err)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("stopped: 0 of 2 runs finished; resume with: "), err
     assert lines[0].endswith(f"-m experiments.sweep --resume {root}")
     assert {name for _, _, name in poll.seen} >= {"gcs_server", "raylet"}, poll.seen  # the poll saw Ray
     assert not poll.outside, f"Ray listened beyond loopback: {sorted(poll.outside)}"
-    stopped = root / "base" / "seed-0"
+    stopped = root / RUNS[0]
     assert 3 <= rows_done(stopped) < EPOCHS
     assert [(s["status"], s["reason"]) for s in sessions(stopped)] == \
         [("stopped", "the sweep was interrupted; its trial was stopped by Ray")]
@@ -164,7 +175,15 @@ def test_a_ray_sweep_stopped_by_ctrl_c_resumes_to_the_uninterrupted_result_on_lo
     result = run_module("experiments.sweep", "--resume", str(root), "--workers", "2", env=env, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "0 finished run(s) kept, 1 continue from their last checkpoint, 1 start; on Ray" in result.stdout
-    assert_same_runs(root, uninterrupted, ["base/seed-0", "base/seed-1"])
+    assert "sweep finished: 2 done, 0 running, 0 failed of 2" in result.stdout
+    # The Ray backend gives the local backend's layout and numbers: the run stopped and continued, and the one
+    # started by the resumed sweep.
+    assert sorted(os.listdir(root)) == [VARIANT, "sweep.json"]
+    assert sorted(os.listdir(root / VARIANT)) == ["seed-0", "seed-1"]
+    for key in RUNS:
+        assert_complete_run(root / key, epochs=EPOCHS)
+        assert json.loads((root / key / "config.json").read_text())["lr"] == 0.02
+    assert_same_runs(root, uninterrupted, RUNS)
     assert [s["status"] for s in sessions(stopped)] == ["stopped", "finished"]
     assert all(s["ray_node_id"] for s in sessions(stopped))
 
@@ -190,7 +209,7 @@ def cluster(ray_tmp):
 
 
 @pytest.mark.slow
-def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, tmp_path):
+def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, uninterrupted, tmp_path):
     env, address = cluster["env"], cluster["address"]
     nodes = {cluster["head"], cluster["worker"]}
     logdir, storage = tmp_path / "logs", tmp_path / "storage"
@@ -217,7 +236,7 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, t
         assert any(name.startswith("checkpoint_") for _, _, names in os.walk(storage) for name in names) or \
             any(d.startswith("checkpoint_") for _, dirs, _ in os.walk(storage) for d in dirs)
         assert sorted(os.listdir(logdir)) == ["four"]  # nothing of Tune's in the log dir
-        plot = run_module("experiments.plot", str(logdir / "four"), "--where", "--out", str(tmp_path / "p.png"))
+        plot = run_cli("experiments.plot", logdir / "four", "--where", "--out", tmp_path / "p.png")
         assert plot.returncode == 0, plot.stderr
         row = [line for line in plot.stdout.splitlines() if line.startswith("| base |")][0]
         assert all(f"(Ray node {node[:8]}) x2" in row for node in nodes), row
@@ -225,16 +244,16 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, t
 
         # --ray-address auto; the added node is lost while a run trains on it.
         root = logdir / "lost"
-        proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), "--seeds", "0-1", "--backend", "ray",
+        proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), *GRID, "--seeds", "0-1", "--backend", "ray",
                                               "--ray-address", "auto", "--logdir", str(logdir), "--name", "lost"),
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
         def on_worker():
-            for seed in (0, 1):
-                run = root / "base" / f"seed-{seed}"
+            for key in RUNS:
+                run = root / key
                 try:
                     if rows_done(run) >= 2 and sessions(run)[-1]["ray_node_id"] == cluster["worker"]:
-                        return f"base/seed-{seed}"
+                        return key
                 except (OSError, ValueError, KeyError, IndexError):
                     pass
             return None
@@ -263,11 +282,7 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, t
     result = run_module("experiments.sweep", "--resume", str(root), "--ray-address", "auto", env=env, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "1 finished run(s) kept, 1 continue from their last checkpoint, 0 start" in result.stdout
-    reference = run_module("experiments.train", *SMALL, "--epochs", str(EPOCHS), "--seed", lost[-1],
-                           "--logdir", str(tmp_path / "ref"), "--run-name", "r", timeout=600)
-    assert reference.returncode == 0, reference.stderr
-    assert deterministic_rows(lost_run / "progress.csv") == \
-        deterministic_rows(tmp_path / "ref" / "essay-cartpole" / "r" / "progress.csv")
+    assert_same_runs(root, uninterrupted, [lost])  # as if it had run through
     assert [s["status"] for s in sessions(lost_run)] == ["failed", "finished"]
     assert sessions(lost_run)[-1]["ray_node_id"] == cluster["head"]
 
