@@ -10,7 +10,7 @@ from agents import reference
 from agents.injected_bugs import BUGS
 from experiments import bisect
 from experiments.cli import run_main
-from tests.helpers import run_module
+from tests.helpers import run_cli, run_module
 
 SEEDS = (0, 1)
 """Seeds of the slow tests: fixed, and every one must pass (or fail) for the check to pass (or fail)."""
@@ -68,7 +68,7 @@ def test_verdicts():
 
 
 def test_inject_list_names_every_bug_and_its_part():
-    out = run_module("experiments.bisect", "--inject", "list")
+    out = run_cli("experiments.bisect", "--inject", "list")
     assert out.returncode == 0, out.stderr
     lines = out.stdout.strip().splitlines()
     assert len(lines) == len(BUGS)
@@ -98,8 +98,8 @@ def user_folder(tmp_path):
 
 
 def test_a_users_part_from_the_working_directory_is_used(user_folder):
-    out = run_module("experiments.bisect", *QUICK, "--order", "collector",
-                     "--part", "collector=myparts:CountingCollector", cwd=user_folder)
+    out = run_cli("experiments.bisect", *QUICK, "--order", "collector",
+                  "--part", "collector=myparts:CountingCollector", cwd=user_folder)
     assert out.returncode == 0, out.stderr
     # 5 epochs in the check that inserts it, none in the reference's check: the mark proves it ran
     assert (user_folder / "collected.txt").read_text().splitlines() == ["batch"] * 5

@@ -13,7 +13,7 @@ import pytest
 from blocs.metrics import SCALAR_TAGS
 from experiments.hparams import FINAL_TAGS
 from experiments.screenshots import stop
-from tests.helpers import free_port, run_module
+from tests.helpers import free_port
 
 STARTUP_TIMEOUT = 120
 
@@ -24,11 +24,10 @@ def get(url):
 
 
 @pytest.fixture
-def served_run(tmp_path):
-    logdir = tmp_path / "logs"
-    result = run_module("experiments.train", "--epochs", "2", "--batch-size", "300", "--num-envs", "4",
-                        "--logdir", str(logdir), "--run-name", "short")
-    assert result.returncode == 0, result.stderr
+def served_run(finished_run):
+    """TensorBoard serving the shared 3-epoch run (it only reads the folder)."""
+    logdir = finished_run.parent.parent
+    run = f"{finished_run.parent.name}/{finished_run.name}"
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "tensorboard.main", "--logdir", str(logdir),
                              "--host", "127.0.0.1", "--port", str(port), "--reload_interval", "1"],
@@ -40,13 +39,13 @@ def served_run(tmp_path):
             assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
             try:
                 tags = json.loads(get(base + "/data/plugin/scalars/tags"))
-                if "essay-cartpole/short" in tags and set(SCALAR_TAGS) <= set(tags["essay-cartpole/short"]):
+                if run in tags and set(SCALAR_TAGS) <= set(tags[run]):
                     break
             except (urllib.error.URLError, ConnectionError):
                 pass
             assert time.monotonic() < deadline, "TensorBoard did not serve the run in time"
             time.sleep(0.5)
-        yield base, "essay-cartpole/short", tags
+        yield base, run, tags
     finally:
         stop(proc)
 
@@ -57,7 +56,7 @@ def test_tensorboard_serves_tags_and_graph(served_run):
     assert set(tags[run]) == set(SCALAR_TAGS) | set(FINAL_TAGS)
     series = json.loads(get(base + "/data/plugin/scalars/scalars?" +
                             urllib.parse.urlencode({"run": run, "tag": "returns/average"})))
-    assert [point[1] for point in series] == [0, 1]
+    assert [point[1] for point in series] == [0, 1, 2]
     graph = get(base + "/data/plugin/graphs/graph?" + urllib.parse.urlencode({"run": run})).decode()
     for node in ("inputs/obs", "inputs/act", "inputs/q_values", "inputs/mask", "policy/dense_0/kernel",
                  "sample_action/action", "loss/pseudo_loss", "optimizer/train_op", "summaries/scalars"):
