@@ -10,7 +10,7 @@ from blocs import checks
 from blocs.batch import pad_trajectories
 from blocs.checks import CheckError
 from experiments.runs import CONFIG_FILE
-from tests.helpers import run_module
+from tests.helpers import run_cli
 
 
 def make_batch():
@@ -167,16 +167,15 @@ SHORT = ("--epochs", "1", "--batch-size", "50", "--num-envs", "2")
 
 
 @pytest.mark.parametrize("how", ["flag", "env"])
-def test_train_command_turns_checks_off_by_flag_or_environment(tmp_path, how):
-    import os
-    env = dict(os.environ)
-    env.pop(checks.ENV_VAR, None)
+def test_train_command_turns_checks_off_by_flag_or_environment(tmp_path, how, monkeypatch):
+    # The variable is read when the agent is built, not at import: setting it in this process is enough.
+    monkeypatch.delenv(checks.ENV_VAR, raising=False)
     args = list(SHORT) + ["--logdir", str(tmp_path), "--run-name", "r"]
     if how == "flag":
         args.append("--no-checks")
     else:
-        env[checks.ENV_VAR] = "0"
-    result = run_module("experiments.train", *args, env=env)
+        monkeypatch.setenv(checks.ENV_VAR, "0")
+    result = run_cli("experiments.train", *args)
     assert result.returncode == 0, result.stderr
     config = json.loads((tmp_path / "essay-cartpole" / "r" / CONFIG_FILE).read_text())
     assert config["check_numerics"] is False

@@ -4,12 +4,13 @@ import os
 import pytest
 
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
-from tests.helpers import assert_usage_error, run_module
+from tests.helpers import assert_usage_error, run_cli, run_module
 
 SHORT = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 
 
 def test_short_run_writes_the_run_folder_and_prints_how_to_look(tmp_path):
+    """End to end: ``python -m experiments.train`` in a process of its own, as a user starts it."""
     result = run_module("experiments.train", *SHORT, "--logdir", str(tmp_path), "--run-name", "r")
     assert result.returncode == 0, result.stderr
     run = tmp_path / "essay-cartpole" / "r"
@@ -25,7 +26,7 @@ def test_short_run_writes_the_run_folder_and_prints_how_to_look(tmp_path):
 
 
 def test_flags_override_the_preset_in_config_json(tmp_path):
-    result = run_module("experiments.train", *SHORT, "--seed", "3", "--lr", "0.005", "--gamma", "0.99",
+    result = run_cli("experiments.train", *SHORT, "--seed", "3", "--lr", "0.005", "--gamma", "0.99",
                         "--hidden", "16,8", "--full-return", "--logdir", str(tmp_path), "--run-name", "r")
     assert result.returncode == 0, result.stderr
     from blocs.config import Config
@@ -37,14 +38,14 @@ def test_flags_override_the_preset_in_config_json(tmp_path):
 
 def test_run_folder_is_never_overwritten(tmp_path):
     for _ in range(2):
-        result = run_module("experiments.train", *SHORT, "--logdir", str(tmp_path), "--run-name", "same")
+        result = run_cli("experiments.train", *SHORT, "--logdir", str(tmp_path), "--run-name", "same")
         assert result.returncode == 0, result.stderr
     assert sorted(os.listdir(tmp_path / "essay-cartpole")) == ["same", "same-1"]
     assert len((tmp_path / "essay-cartpole" / "same" / PROGRESS_FILE).read_text().splitlines()) == 3
 
 
 def test_users_own_env_by_module_path(tmp_path):
-    result = run_module("experiments.train", *SHORT, "--env", "tests.envs:Counter-v0", "--logdir", str(tmp_path),
+    result = run_cli("experiments.train", *SHORT, "--env", "tests.envs:Counter-v0", "--logdir", str(tmp_path),
                         "--run-name", "counter")
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "essay-cartpole@tests.envs-Counter-v0" / "counter" / PROGRESS_FILE).exists()
@@ -70,7 +71,7 @@ def test_users_own_env_by_module_path(tmp_path):
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
     logdir = tmp_path / "logs"
-    result = run_module("experiments.train", *SHORT, *args, "--logdir", str(logdir))
+    result = run_cli("experiments.train", *SHORT, *args, "--logdir", str(logdir))
     assert_usage_error(result, message)
     assert not logdir.exists()
 
@@ -78,14 +79,14 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
 def test_unwritable_logdir_is_a_usage_error(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    result = run_module("experiments.train", *SHORT, "--logdir", str(blocker / "sub"))
+    result = run_cli("experiments.train", *SHORT, "--logdir", str(blocker / "sub"))
     assert result.returncode == 2
     assert "cannot create log folder" in result.stderr and "Traceback" not in result.stderr
     assert blocker.read_text() == "not a folder"
 
 
 def test_help_documents_every_flag():
-    result = run_module("experiments.train", "--help")
+    result = run_cli("experiments.train", "--help")
     assert result.returncode == 0
     for flag in ("--config", "--env", "--epochs", "--batch-size", "--num-envs", "--seed", "--lr", "--gamma",
                  "--hidden", "--full-return", "--logdir", "--run-name"):

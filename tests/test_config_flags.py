@@ -11,7 +11,7 @@ from blocs.criterion import Criterion
 from blocs.errors import ConfigError, UsageError
 from experiments import benchmark, bisect, cli, play, sweep, train, variance
 from experiments.configs import PRESETS, TARGETS
-from tests.helpers import assert_usage_error, run_module
+from tests.helpers import assert_usage_error, run_cli
 
 COMMANDS = {  # command -> the fields it sets in its own way (the rest must all have a flag)
     "train": (train.build_parser, ()),
@@ -89,7 +89,7 @@ def test_every_field_reaches_the_config(monkeypatch):
 ])
 def test_bad_values_of_the_new_flags_are_one_line_exit_2(tmp_path, args, message):
     logdir = tmp_path / "logs"
-    result = run_module("experiments.train", "--epochs", "1", *args, "--logdir", str(logdir))
+    result = run_cli("experiments.train", "--epochs", "1", *args, "--logdir", str(logdir))
     assert_usage_error(result, message)
     assert not logdir.exists()
 
@@ -125,7 +125,7 @@ def test_grid_list_values_are_separated_by_semicolons_and_the_old_spelling_still
 def test_sweep_seeds_must_fit_int64(tmp_path):
     with pytest.raises(UsageError, match="< 2\\*\\*63"):
         sweep.parse_seeds(f"0,{2 ** 63}")
-    result = run_module("experiments.sweep", "--seeds", str(2 ** 63), "--logdir", str(tmp_path / "logs"))
+    result = run_cli("experiments.sweep", "--seeds", str(2 ** 63), "--logdir", str(tmp_path / "logs"))
     assert_usage_error(result, "--seeds")
     assert not (tmp_path / "logs").exists()
 

@@ -9,11 +9,12 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
 
-from tests.helpers import ROOT, assert_usage_error, run_module, snapshot
+from tests.helpers import ROOT, assert_usage_error, run_cli, run_module, snapshot
 
 SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8")
 WAIT_LIMIT = 240  # seconds: a guard against a hung child, not a timing assertion
@@ -59,27 +60,47 @@ def rows_in(path):
 
 
 # --- 10. a full disk during training ----------------------------------------------------------------------
+def fill_once(path, rows, folder):
+    """Start a thread that fills the filesystem of ``folder`` once ``path`` has ``rows`` rows, while this thread
+    trains: returned are the thread, an event that ends it early, and a list that receives the filler's path
+    (or the thread's exception). Past WAIT_LIMIT it stops the training with SIGINT instead, so a run that
+    never gets there fails the test rather than training on."""
+    stop, outcome = threading.Event(), []
+
+    def watch():
+        try:
+            deadline = time.monotonic() + WAIT_LIMIT
+            while rows_in(path) < rows:
+                if stop.wait(0.05):
+                    return
+                if time.monotonic() > deadline:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    return
+            outcome.append(fill(folder))
+        except BaseException as exc:  # noqa: B902 - raised again in the test's thread
+            outcome.append(exc)
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread, stop, outcome
+
+
 def test_a_full_disk_during_training_is_one_line_with_the_resume_command(tmpfs):
     logdir = tmpfs("8m")
     run = logdir / "essay-cartpole" / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "experiments.train", *SMALL, "--epochs", "100000", "--logdir",
-                             str(logdir), "--run-name", "r"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    thread, stop, outcome = fill_once(run / "progress.csv", 3, logdir)
     try:
-        deadline = time.monotonic() + WAIT_LIMIT
-        while rows_in(run / "progress.csv") < 3:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
-        filler = fill(logdir)
-        out, err = proc.communicate(timeout=WAIT_LIMIT)
+        result = run_cli("experiments.train", *SMALL, "--epochs", "100000", "--logdir", str(logdir),
+                         "--run-name", "r")
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 2, err
-    assert "Traceback" not in err
-    (line,) = [ln for ln in err.splitlines() if "error:" in ln]
+        stop.set()
+        thread.join()
+    (filler,) = outcome
+    if isinstance(filler, BaseException):
+        raise filler
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    (line,) = [ln for ln in result.stderr.splitlines() if "error:" in ln]
     assert "No space left on device" in line and "the last complete checkpoint is" in line
     from agents.checkpoints import Checkpoints
     last = Checkpoints(str(run / "checkpoints")).latest("last")
@@ -87,8 +108,8 @@ def test_a_full_disk_during_training_is_one_line_with_the_resume_command(tmpfs):
     # Free the space: the printed command continues the run from that checkpoint.
     os.remove(filler)
     command = shlex.split(line.split("resume with: ", 1)[1])
-    resumed = subprocess.run(command + ["--epochs", str(last.epochs_done + 2)], cwd=ROOT, capture_output=True,
-                             text=True, timeout=WAIT_LIMIT)
+    assert os.path.samefile(os.path.join(ROOT, command[0]), sys.executable) and command[1] == "-m", command
+    resumed = run_cli(command[2], *command[3:], "--epochs", str(last.epochs_done + 2))
     assert resumed.returncode == 0, resumed.stderr
     rows = [int(r.split(",")[0]) for r in (run / "progress.csv").read_text().splitlines()[1:]]
     assert rows == list(range(last.epochs_done + 2))
@@ -98,7 +119,7 @@ def test_a_run_started_on_a_full_disk_says_it_cannot_be_resumed(tmpfs):
     logdir = tmpfs("1m")
     (logdir / "essay-cartpole").mkdir()
     fill(logdir)
-    result = run_module("experiments.train", *SMALL, "--epochs", "2", "--logdir", str(logdir), "--run-name", "r")
+    result = run_cli("experiments.train", *SMALL, "--epochs", "2", "--logdir", str(logdir), "--run-name", "r")
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
     (line,) = [ln for ln in result.stderr.splitlines() if "error:" in ln]
@@ -129,7 +150,7 @@ def test_resume_of_a_read_only_run_is_one_line(finished_run, tmpfs):
     shutil.copytree(finished_run, run)
     read_only(mount)
     before = snapshot(run)
-    assert_usage_error(run_module("experiments.train", "--resume", str(run), "--epochs", "5"),
+    assert_usage_error(run_cli("experiments.train", "--resume", str(run), "--epochs", "5"),
                        "cannot be written")
     assert snapshot(run) == before
 
@@ -147,7 +168,7 @@ def runs_to_plot(folder):
 def test_plot_refuses_a_progress_csv_that_is_not_utf8(tmp_path):
     root = runs_to_plot(tmp_path / "sweep")
     (root / "seed-1" / "progress.csv").write_bytes(b"epoch,env_steps,return_mean\n0,1,\xff\xfe\n")
-    assert_usage_error(run_module("experiments.plot", str(root), "--out", str(tmp_path / "o.png")),
+    assert_usage_error(run_cli("experiments.plot", str(root), "--out", str(tmp_path / "o.png")),
                        "is not UTF-8 text (byte 0xff")
     assert not (tmp_path / "o.png").exists()
 
@@ -161,7 +182,7 @@ def test_plot_refuses_an_out_that_cannot_be_a_file(tmp_path, case):
     else:
         (tmp_path / "o.png").mkdir()
         out, message = tmp_path / "o.png", "is a folder; give a file name"
-    assert_usage_error(run_module("experiments.plot", str(root), "--out", str(out)), message)
+    assert_usage_error(run_cli("experiments.plot", str(root), "--out", str(out)), message)
     assert (tmp_path / "a-file").read_text() == "x" if case == "under a file" else os.listdir(out) == []
 
 
@@ -175,7 +196,7 @@ def test_plot_on_a_disk_that_cannot_take_it_leaves_no_partial_file(tmp_path, tmp
     else:
         fill(mount)
     before = sorted(os.listdir(mount))
-    assert_usage_error(run_module("experiments.plot", str(root), "--out", str(mount / "o.png")), message)
+    assert_usage_error(run_cli("experiments.plot", str(root), "--out", str(mount / "o.png")), message)
     assert sorted(os.listdir(mount)) == before
 
 
@@ -214,6 +235,7 @@ def test_ctrl_c_of_variance_is_one_line_and_leaves_no_out(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow  # a whole multi-process run: the bisect and two spawned workers each import TensorFlow
 def test_ctrl_c_of_bisect_is_one_line_and_ends_its_workers():
     proc = start("experiments.bisect", "--seeds", "0,1", "--workers", "2", "--batch-size", "2000",
                  "--num-envs", "4", ready="bisect on", new_session=True)
@@ -316,7 +338,7 @@ def test_sigterm_before_training_starts_says_so():
 @pytest.fixture(scope="module")
 def blown_up(tmp_path_factory):
     logdir = tmp_path_factory.mktemp("lr")
-    result = run_module("experiments.train", *SMALL, "--epochs", "5", "--lr", "3e38", "--logdir", str(logdir),
+    result = run_cli("experiments.train", *SMALL, "--epochs", "5", "--lr", "3e38", "--logdir", str(logdir),
                         "--run-name", "r")
     return result, logdir / "essay-cartpole" / "r"
 
@@ -332,14 +354,14 @@ def test_a_blown_up_checkpoint_is_not_called_good(blown_up):
 
 def test_play_refuses_a_blown_up_checkpoint_in_one_line(blown_up):
     _, run = blown_up
-    assert_usage_error(run_module("experiments.play", str(run), "--checkpoint", "last", "--episodes", "1"),
+    assert_usage_error(run_cli("experiments.play", str(run), "--checkpoint", "last", "--episodes", "1"),
                        "gives NaN or Inf in policy/logits (Inf); its policy cannot be played")
-    result = run_module("experiments.play", str(run), "--checkpoint", "best", "--episodes", "1")
+    result = run_cli("experiments.play", str(run), "--checkpoint", "best", "--episodes", "1")
     assert result.returncode == 0, result.stderr
 
 
 def test_without_checks_a_blown_up_run_still_stops_with_exit_3(tmp_path):
-    result = run_module("experiments.train", *SMALL, "--epochs", "5", "--lr", "3e38", "--no-checks",
+    result = run_cli("experiments.train", *SMALL, "--epochs", "5", "--lr", "3e38", "--no-checks",
                         "--logdir", str(tmp_path), "--run-name", "r")
     assert result.returncode == 3, result.stderr
     (line,) = result.stderr.strip().splitlines()

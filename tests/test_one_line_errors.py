@@ -7,7 +7,7 @@ import pytest
 
 from blocs.config import Config
 from blocs.errors import ConfigError
-from tests.helpers import ROOT, assert_usage_error, run_module
+from tests.helpers import assert_usage_error, run_cli, run_module
 
 HUGE = str(2 ** 70)
 SMALL = ("--epochs", "1", "--batch-size", "100", "--num-envs", "2", "--hidden", "8")
@@ -37,24 +37,25 @@ def test_config_accepts_the_largest_int64_seed():
 
 
 def test_train_refuses_a_huge_seed_before_writing(tmp_path):
-    assert_usage_error(run_module("experiments.train", *SMALL, "--seed", HUGE, "--logdir", str(tmp_path / "l")),
+    assert_usage_error(run_cli("experiments.train", *SMALL, "--seed", HUGE, "--logdir", str(tmp_path / "l")),
                        f"invalid seed={HUGE}: must be >= 0 and < 2**63")
     assert nothing_in(tmp_path / "l")
 
 
 def test_variance_refuses_a_huge_seed_before_writing(tmp_path):
-    assert_usage_error(run_module("experiments.variance", "--seed", HUGE, "--out", str(tmp_path / "v")),
+    assert_usage_error(run_cli("experiments.variance", "--seed", HUGE, "--out", str(tmp_path / "v")),
                        f"invalid seed={HUGE}")
     assert not (tmp_path / "v").exists()
 
 
 def test_play_refuses_a_huge_seed(finished_run):
-    assert_usage_error(run_module("experiments.play", str(finished_run), "--seed", HUGE),
+    assert_usage_error(run_cli("experiments.play", str(finished_run), "--seed", HUGE),
                        f"--seed {HUGE}: must be >= 0, and S+i of every episode i below 2**63")
 
 
 # --- 7. a sweep too large to build ------------------------------------------------------------------------
 def test_sweep_refuses_a_huge_seed_list_at_once(tmp_path):
+    # In a process of its own, with a time limit: a sweep that built its runs first would never end here.
     result = run_module("experiments.sweep", "--seeds", "0-99999999999", "--logdir", str(tmp_path), timeout=60)
     assert_usage_error(result, "more than 10,000 seeds; a sweep has at most 10,000 runs")
     assert nothing_in(tmp_path)
@@ -63,7 +64,7 @@ def test_sweep_refuses_a_huge_seed_list_at_once(tmp_path):
 def test_sweep_refuses_a_grid_times_seeds_past_the_cap(tmp_path):
     values = ",".join(str(0.001 * (i + 1)) for i in range(11))
     result = run_module("experiments.sweep", "--seeds", "0-999", "--grid", f"lr={values}", "--logdir",
-                        str(tmp_path), timeout=60)
+                        str(tmp_path), timeout=60)  # a process with a time limit, as above
     assert_usage_error(result, "the sweep would have 11,000 runs (11 x 1000 seed(s)); at most 10,000")
     assert nothing_in(tmp_path)
 
@@ -81,13 +82,13 @@ def test_parse_seeds_counts_before_building():
     ("tests.odd_envs:EmptyObservation-v0", "has no components"),
 ])
 def test_sweep_refuses_a_bad_env_before_writing(tmp_path, env, message):
-    result = run_module("experiments.sweep", "--env", env, "--seeds", "0", "--logdir", str(tmp_path))
+    result = run_cli("experiments.sweep", "--env", env, "--seeds", "0", "--logdir", str(tmp_path))
     assert_usage_error(result, message)
     assert os.listdir(tmp_path) == []
 
 
 def test_sweep_refuses_a_bad_env_among_the_grid_values_before_writing(tmp_path):
-    result = run_module("experiments.sweep", "--seeds", "0", "--grid", "env=CartPole-v0,CartPole-v9", "--logdir",
+    result = run_cli("experiments.sweep", "--seeds", "0", "--grid", "env=CartPole-v0,CartPole-v9", "--logdir",
                         str(tmp_path))
     assert_usage_error(result, "unknown env id 'CartPole-v9'")
     assert os.listdir(tmp_path) == []
@@ -99,34 +100,34 @@ def test_sweep_refuses_a_bad_env_among_the_grid_values_before_writing(tmp_path):
     ("tests.odd_envs:EmptyAction-v0", "action space Box([], [], (0,), float32) has no components"),
 ])
 def test_train_refuses_an_empty_space_before_writing(tmp_path, env, message):
-    assert_usage_error(run_module("experiments.train", *SMALL, "--env", env, "--logdir", str(tmp_path)), message)
+    assert_usage_error(run_cli("experiments.train", *SMALL, "--env", env, "--logdir", str(tmp_path)), message)
     assert os.listdir(tmp_path) == []
 
 
 # --- 15. names and paths that break the printed commands --------------------------------------------------
 @pytest.mark.parametrize("name", ["a\nb", "a\tb", "a\x1b[31mb", "a\x7fb"])
 def test_train_refuses_a_run_name_with_control_characters(tmp_path, name):
-    assert_usage_error(run_module("experiments.train", *SMALL, "--logdir", str(tmp_path), "--run-name", name),
+    assert_usage_error(run_cli("experiments.train", *SMALL, "--logdir", str(tmp_path), "--run-name", name),
                        "control characters")
     assert os.listdir(tmp_path) == []
 
 
 @pytest.mark.parametrize("module", ["experiments.train", "experiments.sweep"])
 def test_an_empty_logdir_is_refused(tmp_path, module):
-    result = run_module(module, *SMALL, "--logdir", "", cwd=str(tmp_path), env={**os.environ, "PYTHONPATH": ROOT})
+    result = run_cli(module, *SMALL, "--logdir", "", cwd=tmp_path)
     assert_usage_error(result, "expected a folder such as tb_logs, got an empty path")
     assert os.listdir(tmp_path) == []
 
 
 def test_sweep_refuses_an_open_seed_range(tmp_path):
-    assert_usage_error(run_module("experiments.sweep", "--seeds", "1-", "--logdir", str(tmp_path)),
+    assert_usage_error(run_cli("experiments.sweep", "--seeds", "1-", "--logdir", str(tmp_path)),
                        "--seeds '1-': expected seeds >= 0 and < 2**63")
     assert os.listdir(tmp_path) == []
 
 
 @pytest.mark.parametrize("hidden", ["64,", ",64", "64,,64"])
 def test_an_empty_layer_size_is_refused(tmp_path, hidden):
-    assert_usage_error(run_module("experiments.train", "--hidden", hidden, "--logdir", str(tmp_path)),
+    assert_usage_error(run_cli("experiments.train", "--hidden", hidden, "--logdir", str(tmp_path)),
                        "expected comma-separated integers such as 32,32")
     assert os.listdir(tmp_path) == []
 
@@ -149,8 +150,8 @@ def test_the_printed_commands_survive_the_shell(tmp_path, monkeypatch, run_dir, 
 
 def test_the_tensorboard_command_never_has_an_empty_logdir(tmp_path):
     (tmp_path / "essay-cartpole").mkdir()
-    result = run_module("experiments.train", *SMALL, "--logdir", "..", "--run-name", "r",
-                        cwd=str(tmp_path / "essay-cartpole"), env={**os.environ, "PYTHONPATH": ROOT})
+    result = run_cli("experiments.train", *SMALL, "--logdir", "..", "--run-name", "r",
+                     cwd=tmp_path / "essay-cartpole")
     assert result.returncode == 0, result.stderr
     (line,) = [ln for ln in result.stdout.splitlines() if ln.startswith("look at it: ")]
     words = shlex.split(line[len("look at it: "):])
@@ -159,6 +160,7 @@ def test_the_tensorboard_command_never_has_an_empty_logdir(tmp_path):
 
 # --- 16. a user module that exits at import ---------------------------------------------------------------
 def test_a_module_that_exits_at_import_is_named(tmp_path):
+    # In a process of its own: the module ends the interpreter it is imported in.
     result = run_module("experiments.train", *SMALL, "--env", "tests.exiting_module:X-v0", "--logdir", str(tmp_path))
     assert_usage_error(result, "importing module 'tests.exiting_module' called sys.exit(5)")
     assert os.listdir(tmp_path) == []

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from experiments import provenance
-from tests.helpers import ROOT, run_module
+from tests.helpers import ROOT, run_cli
 
 
 def sessions(run_dir):
@@ -65,7 +65,7 @@ def test_training_and_its_resume_each_add_a_session(finished_run, tmp_path):
     assert first["command"].startswith("python -m experiments.train --epochs 3")
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)
-    result = run_module("experiments.train", "--resume", str(run), "--epochs", "4")
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
     assert result.returncode == 0, result.stderr
     before, after = sessions(run)
     assert before == first

@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from tests.helpers import run_module
+from tests.helpers import run_cli
 
 
 def event_values(run_dir):
@@ -42,7 +42,7 @@ def test_a_single_training_run_writes_hparams(finished_run):
 
 
 def test_a_run_on_another_env_is_filed_under_a_name_that_says_so(tmp_path):
-    result = run_module("experiments.train", "--env", "CartPole-v1", "--epochs", "1", "--batch-size", "200",
+    result = run_cli("experiments.train", "--env", "CartPole-v1", "--epochs", "1", "--batch-size", "200",
                         "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path), "--run-name", "r")
     assert result.returncode == 0, result.stderr
     assert os.listdir(tmp_path) == ["essay-cartpole@CartPole-v1"]
