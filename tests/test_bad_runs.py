@@ -1,5 +1,5 @@
-"""Every bad input to ``--resume`` and ``experiments.play``, through the real CLI: one line, exit 2, no
-traceback, nothing written or overwritten."""
+"""Every bad input to ``--resume`` and ``experiments.play``, through the real CLI (run in this process: the
+refusals are not about the process): one line, exit 2, no traceback, nothing written or overwritten."""
 import glob
 import importlib.util
 import json
@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from tests.helpers import run_module, snapshot
+from tests.helpers import run_cli, run_module, snapshot
 
 
 def broken_copy(finished_run, tmp_path, damage):
@@ -104,7 +104,7 @@ def test_resume_refuses_a_broken_run(finished_run, tmp_path, case):
     message = RESUME_MESSAGES.get(case, message)
     run = broken_copy(finished_run, tmp_path, damage)
     before = snapshot(run)
-    check_refused(run_module("experiments.train", "--resume", str(run), "--epochs", "5"), message, before, run)
+    check_refused(run_cli("experiments.train", "--resume", str(run), "--epochs", "5"), message, before, run)
 
 
 # The config cases share their code with --resume (experiments.runs.read_config); one of them is enough here.
@@ -115,7 +115,7 @@ def test_play_refuses_a_broken_run(finished_run, tmp_path, case):
     run = broken_copy(finished_run, tmp_path, damage)
     before = snapshot(run)
     out = tmp_path / "out.gif"
-    check_refused(run_module("experiments.play", str(run), "--checkpoint", "last", "--record", str(out)), message,
+    check_refused(run_cli("experiments.play", str(run), "--checkpoint", "last", "--record", str(out)), message,
                   before, run)
     assert not out.exists()
 
@@ -124,7 +124,7 @@ def test_play_refuses_a_broken_run(finished_run, tmp_path, case):
 def test_missing_run_folder(tmp_path, command):
     missing = tmp_path / "nope"
     args = ("experiments.train", "--resume", str(missing)) if command == "train" else ("experiments.play", str(missing))
-    check_refused(run_module(*args), f"run folder '{missing}' does not exist", None, None)
+    check_refused(run_cli(*args), f"run folder '{missing}' does not exist", None, None)
     assert not missing.exists()
 
 
@@ -134,14 +134,14 @@ def test_resume_of_a_finished_run_without_more_epochs(finished_run, tmp_path, ep
     before = snapshot(run)
     extra = () if epochs is None else ("--epochs", epochs)
     total = 3 if epochs is None else int(epochs)
-    check_refused(run_module("experiments.train", "--resume", str(run), *extra),
+    check_refused(run_cli("experiments.train", "--resume", str(run), *extra),
                   f"has completed {done} of {total} epochs; pass --epochs TOTAL with TOTAL > {done}", before, run)
 
 
 def test_resume_refuses_other_flags(finished_run, tmp_path):
     run = broken_copy(finished_run, tmp_path, nothing)
     before = snapshot(run)
-    check_refused(run_module("experiments.train", "--resume", str(run), "--epochs", "5", "--lr", "0.1"),
+    check_refused(run_cli("experiments.train", "--resume", str(run), "--epochs", "5", "--lr", "0.1"),
                   "only --epochs TOTAL may be given with it, not --lr", before, run)
 
 
@@ -161,14 +161,14 @@ def blocked_folder(tmp_path):
 def test_play_refuses_a_bad_record_path(finished_run, tmp_path, target, message):
     before = snapshot(finished_run)
     out = target(tmp_path)
-    check_refused(run_module("experiments.play", str(finished_run), "--record", out), message, before, finished_run)
+    check_refused(run_cli("experiments.play", str(finished_run), "--record", out), message, before, finished_run)
     assert not os.path.isfile(out) or out.endswith("a-file")
 
 
 @pytest.mark.skipif(importlib.util.find_spec("moviepy") is not None, reason="moviepy is installed")
 def test_play_mp4_without_moviepy_names_the_extra(finished_run, tmp_path):
     out = tmp_path / "out.mp4"
-    check_refused(run_module("experiments.play", str(finished_run), "--record", str(out)),
+    check_refused(run_cli("experiments.play", str(finished_run), "--record", str(out)),
                   "needs moviepy, which is not installed; install the 'video' extra", None, None)
     assert not out.exists()
 
@@ -179,11 +179,12 @@ def test_play_mp4_without_moviepy_names_the_extra(finished_run, tmp_path):
     (("--render", "human", "--record", "x.gif"), "cannot be combined"),
 ])
 def test_play_refuses_bad_flags(finished_run, args, message):
-    check_refused(run_module("experiments.play", str(finished_run), *args), message, None, None)
+    check_refused(run_cli("experiments.play", str(finished_run), *args), message, None, None)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("moviepy") is None, reason="needs the 'video' extra (moviepy)")
 def test_play_records_an_mp4_where_moviepy_is_installed(finished_run, tmp_path):
+    # In a subprocess: a real recording through moviepy and its ffmpeg, end to end, where the extra is installed.
     out = tmp_path / "out.mp4"
     result = run_module("experiments.play", str(finished_run), "--episodes", "1", "--scale", "0.33",
                         "--record", str(out))

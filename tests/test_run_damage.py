@@ -12,7 +12,7 @@ import pytest
 from agents.checkpoints import Checkpoints
 from blocs.config import Config
 from blocs.errors import CheckpointError
-from tests.helpers import ROOT, assert_usage_error, run_module, snapshot
+from tests.helpers import ROOT, assert_usage_error, run_cli, snapshot
 
 
 class FakeAgent:
@@ -109,7 +109,7 @@ def test_play_of_best_works_with_a_broken_last_json(finished_run, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)
     (run / "checkpoints" / "last.json").write_text('{"checkpoint": "../../x", "epochs_done": -5}')
-    result = run_module("experiments.play", str(run), "--episodes", "1")
+    result = run_cli("experiments.play", str(run), "--episodes", "1")
     assert result.returncode == 0, result.stderr
     assert "playing" in result.stdout
 
@@ -124,7 +124,7 @@ def test_resume_refuses_a_tampered_last_json(finished_run, tmp_path, changes, me
     shutil.copytree(finished_run, run)
     tamper(run / "checkpoints", **changes)
     before = snapshot(run)
-    assert_usage_error(run_module("experiments.train", "--resume", str(run), "--epochs", "5"), message)
+    assert_usage_error(run_cli("experiments.train", "--resume", str(run), "--epochs", "5"), message)
     assert snapshot(run) == before
 
 
@@ -183,7 +183,7 @@ def test_resume_removes_the_stale_files_before_it_trains(finished_run, tmp_path)
     folder = run / "checkpoints"
     FakeAgent().save(str(folder / "last-1"))
     (folder / f"last.json.tmp{dead_pid()}").write_text("{")
-    result = run_module("experiments.train", "--resume", str(run), "--epochs", "4")
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
     assert result.returncode == 0, result.stderr
     names = files(folder)
     assert not [n for n in names if n.startswith("last-1.") or ".tmp" in n], names
@@ -201,7 +201,8 @@ def test_resume_of_a_run_that_is_still_training_is_refused_naming_the_process(tm
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "the run saved no checkpoint"
             time.sleep(0.05)
-        result = run_module("experiments.train", "--resume", str(run), "--epochs", "200000")
+        # The refused resume runs in this process: the lock it meets is held by the other one.
+        result = run_cli("experiments.train", "--resume", str(run), "--epochs", "200000")
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=240)
@@ -265,7 +266,7 @@ def test_resume_refuses_a_damaged_progress_csv(finished_run, tmp_path, case):
     shutil.copytree(finished_run, run)
     edit_progress(edit)(run)
     before = snapshot(run)
-    assert_usage_error(run_module("experiments.train", "--resume", str(run), "--epochs", "4"), message)
+    assert_usage_error(run_cli("experiments.train", "--resume", str(run), "--epochs", "4"), message)
     assert snapshot(run) == before
 
 
@@ -275,7 +276,7 @@ def test_resume_repairs_a_torn_row_after_the_checkpoint(finished_run, tmp_path):
     intact = (run / "progress.csv").read_text()
     with open(run / "progress.csv", "a") as f:
         f.write("3,1234,5,2")  # a process killed while writing epoch 3's row
-    result = run_module("experiments.train", "--resume", str(run), "--epochs", "4")
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
     assert result.returncode == 0, result.stderr
     rows = lines_of((run / "progress.csv").read_text())
     assert "".join(rows[:4]) == intact and len(rows) == 5 and rows[4].startswith("3,")
@@ -290,7 +291,7 @@ def test_resume_refuses_a_config_edited_after_the_checkpoint(finished_run, tmp_p
     old, data[field] = data[field], value
     (run / "config.json").write_text(json.dumps(data))
     before = snapshot(run)
-    assert_usage_error(run_module("experiments.train", "--resume", str(run), "--epochs", "4"),
+    assert_usage_error(run_cli("experiments.train", "--resume", str(run), "--epochs", "4"),
                        f"was edited after the checkpoint: {field} is {json.dumps(value)} there but the checkpoint "
                        f"was trained with {json.dumps(old)}")
     assert snapshot(run) == before
@@ -302,5 +303,5 @@ def test_resume_accepts_a_config_edit_that_changes_no_number(finished_run, tmp_p
     data = json.loads((run / "config.json").read_text())
     data.update(keep_checkpoints=3, histogram_every=2)
     (run / "config.json").write_text(json.dumps(data))
-    result = run_module("experiments.train", "--resume", str(run), "--epochs", "4")
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
     assert result.returncode == 0, result.stderr
