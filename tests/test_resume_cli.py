@@ -1,4 +1,5 @@
-"""Stopping and resuming ``python -m experiments.train`` as a user does: real signals to a subprocess."""
+"""Stopping and resuming ``python -m experiments.train`` as a user does: real signals to a subprocess. What
+follows a stop (the resume, a reference run without one) runs in this process."""
 import json
 import os
 import shlex
@@ -8,7 +9,7 @@ import sys
 import time
 
 from experiments.runs import CHECKPOINT_DIR, PROGRESS_FILE
-from tests.helpers import ROOT, deterministic_rows, run_module
+from tests.helpers import ROOT, deterministic_rows, run_cli
 
 SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8", "--seed", "5")
 ROWS_BEFORE_SIGNAL = 4
@@ -59,11 +60,11 @@ def test_sigint_then_the_printed_resume_command_gives_the_uninterrupted_numbers(
     result, run = start_and_signal(tmp_path / "a", signal.SIGINT)
     done, command = check_stopped_cleanly(result, run, 130, "SIGINT")
     total = done + 3
-    resumed = subprocess.run(command + ["--epochs", str(total)], cwd=ROOT, capture_output=True, text=True,
-                             timeout=WAIT_LIMIT)
+    assert command[0] == sys.executable  # the printed command is this interpreter's, so it can run here
+    resumed = run_cli(command[2], *command[3:], "--epochs", str(total))
     assert resumed.returncode == 0, resumed.stderr
     assert f"resumed after epoch {done - 1}, training to {total} epochs" in resumed.stdout
-    straight = run_module("experiments.train", *SMALL, "--epochs", str(total), "--logdir", str(tmp_path / "b"),
+    straight = run_cli("experiments.train", *SMALL, "--epochs", str(total), "--logdir", str(tmp_path / "b"),
                           "--run-name", "r")
     assert straight.returncode == 0, straight.stderr
     assert deterministic_rows(run / PROGRESS_FILE) == \
@@ -84,13 +85,13 @@ def test_sigterm_stops_cleanly_with_exit_143(tmp_path):
 
 def test_resume_from_an_older_checkpoint_drops_the_rows_after_it(tmp_path):
     """A crash after some rows but before their checkpoint: resume runs those epochs again, rows not doubled."""
-    first = run_module("experiments.train", *SMALL, "--checkpoint-every", "3", "--logdir", str(tmp_path),
+    first = run_cli("experiments.train", *SMALL, "--checkpoint-every", "3", "--logdir", str(tmp_path),
                        "--run-name", "r", "--epochs", "3")
     assert first.returncode == 0, first.stderr
     run = tmp_path / "essay-cartpole" / "r"
     index = run / CHECKPOINT_DIR / "last.json"
     after_three = index.read_text()
-    more = run_module("experiments.train", "--resume", str(run), "--epochs", "5")
+    more = run_cli("experiments.train", "--resume", str(run), "--epochs", "5")
     assert more.returncode == 0, more.stderr
     reference = deterministic_rows(run / PROGRESS_FILE)
     assert json.loads(index.read_text())["kept"] == ["last-3", "last-5"]
@@ -98,7 +99,7 @@ def test_resume_from_an_older_checkpoint_drops_the_rows_after_it(tmp_path):
     index.write_text(after_three)
     with open(run / PROGRESS_FILE, "a") as f:
         f.write("5,123,4,1.0")
-    resumed = run_module("experiments.train", "--resume", str(run), "--epochs", "5")
+    resumed = run_cli("experiments.train", "--resume", str(run), "--epochs", "5")
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed after epoch 2" in resumed.stdout
     assert deterministic_rows(run / PROGRESS_FILE) == reference
