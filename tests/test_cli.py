@@ -23,6 +23,7 @@ def test_short_run_writes_the_run_folder_and_prints_how_to_look(tmp_path):
     assert f"--logdir {tmp_path / 'essay-cartpole'} --host 127.0.0.1" in out
     assert str(run) in out
     assert "Traceback" not in result.stderr
+    assert result.stderr == ""  # nothing from TensorFlow or gymnasium either, which only a process of its own shows
 
 
 def test_flags_override_the_preset_in_config_json(tmp_path):

@@ -337,8 +337,10 @@ def test_sigterm_before_training_starts_says_so():
 # --- 14. a learning rate that blows the parameters up -----------------------------------------------------
 @pytest.fixture(scope="module")
 def blown_up(tmp_path_factory):
+    # In a process of its own: the one stderr line below also proves TensorFlow's runtime quiet, which logs the
+    # failed CheckNumerics on file descriptor 2 unless the log level it read when it loaded says not to.
     logdir = tmp_path_factory.mktemp("lr")
-    result = run_cli("experiments.train", *SMALL, "--epochs", "5", "--lr", "3e38", "--logdir", str(logdir),
+    result = run_module("experiments.train", *SMALL, "--epochs", "5", "--lr", "3e38", "--logdir", str(logdir),
                         "--run-name", "r")
     return result, logdir / "essay-cartpole" / "r"
 
