@@ -263,7 +263,9 @@ def _row(cells, widths):
     return "  ".join(f"{c:>{w}}" for c, w in zip(cells, widths))
 
 
-def print_report(result: dict, out=sys.stdout) -> None:
+def print_report(result: dict, out=None) -> None:
+    """The report on ``out`` (default: ``sys.stdout`` at the time of the call, so a redirection applies)."""
+    out = sys.stdout if out is None else out
     p = lambda line="": print(line, file=out)  # noqa: E731
     m = result["machine"]
     p(f"machine: {m['cpus']} CPUs, {m['platform']}, python {m['python']}, tensorflow {m['tensorflow']}, "

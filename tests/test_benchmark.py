@@ -3,14 +3,15 @@ import json
 
 import pytest
 
-from tests.helpers import run_module
+from tests.helpers import run_cli, run_module
 
 
+@pytest.mark.slow  # a whole-tool run: 28 measurements, each with its own agent and graph
 def test_tiny_benchmark_writes_every_field(tmp_path):
     out = tmp_path / "bench.json"
-    result = run_module("experiments.benchmark", "--epochs", "1", "--batch-size", "300", "--num-envs", "1,4",
-                        "--single-step-epochs", "1", "--scaling", "300,600", "--full-run-epochs", "2",
-                        "--repeats", "2", "--json", str(out))
+    result = run_cli("experiments.benchmark", "--epochs", "1", "--batch-size", "300", "--num-envs", "1,4",
+                     "--single-step-epochs", "1", "--scaling", "300,600", "--full-run-epochs", "2",
+                     "--repeats", "2", "--json", str(out))
     assert result.returncode == 0, result.stderr
     data = json.loads(out.read_text())
     assert [e["num_envs"] for e in data["per_num_envs"]] == [1, 4]
