@@ -4,7 +4,7 @@ import re
 import numpy as np
 import pytest
 
-from tests.helpers import run_module
+from tests.helpers import run_cli, run_module
 
 ROW = re.compile(r"^\s+(\d+)\s+(-?\d+\.\d)\s+(\d+)$")
 
@@ -16,8 +16,8 @@ def table(stdout):
 
 def test_play_prints_a_table_and_records_one_frame_per_state(finished_run, tmp_path):
     out = tmp_path / "play.gif"
-    result = run_module("experiments.play", str(finished_run), "--episodes", "3", "--seed", "4", "--record",
-                        str(out))
+    result = run_cli("experiments.play", str(finished_run), "--episodes", "3", "--seed", "4", "--record",
+                     str(out))
     assert result.returncode == 0, result.stderr
     rows = table(result.stdout)
     assert [episode for episode, _, _ in rows] == [1, 2, 3]
@@ -68,8 +68,8 @@ def test_the_most_probable_action_is_played(finished_run, monkeypatch):
 def pendulum_run(tmp_path_factory):
     """A tiny InvertedPendulum-v5 (MuJoCo) run: one epoch of about 100 steps, so its episodes are short."""
     logdir = tmp_path_factory.mktemp("pendulum")
-    result = run_module("experiments.train", "--config", "inverted-pendulum", "--epochs", "1", "--batch-size",
-                        "100", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir), "--run-name", "ip")
+    result = run_cli("experiments.train", "--config", "inverted-pendulum", "--epochs", "1", "--batch-size",
+                     "100", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir), "--run-name", "ip")
     assert result.returncode == 0, result.stderr
     return logdir / "inverted-pendulum" / "ip"
 
@@ -82,8 +82,8 @@ def test_a_mujoco_env_is_recorded_and_plays_as_without_rendering(pendulum_run, t
     from experiments.play import CAPTION_HEIGHT
 
     out = tmp_path / "pendulum.gif"
-    recorded = run_module("experiments.play", str(pendulum_run), "--episodes", "1", "--seed", "3",
-                          "--record", str(out))
+    recorded = run_cli("experiments.play", str(pendulum_run), "--episodes", "1", "--seed", "3",
+                       "--record", str(out))
     assert recorded.returncode == 0, recorded.stderr
     assert "Traceback" not in recorded.stderr
     rows = table(recorded.stdout)
@@ -99,7 +99,7 @@ def test_a_mujoco_env_is_recorded_and_plays_as_without_rendering(pendulum_run, t
     assert scene.std() > 0 and np.abs(scene[0].astype(int) - scene[-1].astype(int)).max() > 0
     assert not [p.name for p in tmp_path.iterdir() if p.name != out.name]  # no temporary file left
 
-    unrendered = run_module("experiments.play", str(pendulum_run), "--episodes", "1", "--seed", "3")
+    unrendered = run_cli("experiments.play", str(pendulum_run), "--episodes", "1", "--seed", "3")
     assert unrendered.returncode == 0, unrendered.stderr
     assert table(unrendered.stdout) == rows
 
@@ -108,16 +108,18 @@ def test_a_mujoco_env_is_recorded_and_plays_as_without_rendering(pendulum_run, t
 def probe_run(tmp_path_factory):
     """A run on tests.envs:TensorFlowProbe-v0, whose rewards tell whether TensorFlow is loaded next to it."""
     logdir = tmp_path_factory.mktemp("probe")
-    result = run_module("experiments.train", "--env", "tests.envs:TensorFlowProbe-v0", "--epochs", "1",
-                        "--batch-size", "12", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir),
-                        "--run-name", "probe")
+    result = run_cli("experiments.train", "--env", "tests.envs:TensorFlowProbe-v0", "--epochs", "1",
+                     "--batch-size", "12", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir),
+                     "--run-name", "probe")
     assert result.returncode == 0, result.stderr
     return logdir / "essay-cartpole@tests.envs-TensorFlowProbe-v0" / "probe"
 
 
 def test_the_rendering_env_process_never_loads_tensorflow(probe_run, tmp_path):
     """The probe pays +1 per step without TensorFlow in its process and -1 with it: recorded, the episodes
-    are played in the env process (+3), unrendered next to the agent (-3)."""
+    are played in the env process (+3), unrendered next to the agent (-3). The recording is a real
+    ``python -m`` process, which starts its env process before it loads TensorFlow itself; unrendered, play
+    runs here, next to this process's TensorFlow, as it runs next to its own."""
     from tests.envs import TensorFlowProbeEnv
 
     recorded = run_module("experiments.play", str(probe_run), "--episodes", "2", "--record",
@@ -125,7 +127,7 @@ def test_the_rendering_env_process_never_loads_tensorflow(probe_run, tmp_path):
     assert recorded.returncode == 0, recorded.stderr
     length = TensorFlowProbeEnv.LENGTH
     assert table(recorded.stdout) == [(1, float(length), length), (2, float(length), length)]
-    unrendered = run_module("experiments.play", str(probe_run), "--episodes", "2")
+    unrendered = run_cli("experiments.play", str(probe_run), "--episodes", "2")
     assert unrendered.returncode == 0, unrendered.stderr
     assert table(unrendered.stdout) == [(1, -float(length), length), (2, -float(length), length)]
 
@@ -167,8 +169,8 @@ def test_a_crash_of_the_env_process_is_one_usage_error():
 def box_run(tmp_path_factory):
     """A run on tests.envs:BoxEcho-v0 (2-D Box actions, no render modes)."""
     logdir = tmp_path_factory.mktemp("box")
-    trained = run_module("experiments.train", "--env", "tests.envs:BoxEcho-v0", "--epochs", "1",
-                         "--batch-size", "50", "--num-envs", "2", "--logdir", str(logdir), "--run-name", "box")
+    trained = run_cli("experiments.train", "--env", "tests.envs:BoxEcho-v0", "--epochs", "1",
+                      "--batch-size", "50", "--num-envs", "2", "--logdir", str(logdir), "--run-name", "box")
     assert trained.returncode == 0, trained.stderr
     return logdir / "essay-cartpole@tests.envs-BoxEcho-v0" / "box"
 
@@ -254,6 +256,6 @@ def marked_processes(mark: str) -> list[int]:
 
 def test_play_runs_a_box_action_run(box_run):
     """Continuous actions reach the env clipped; play prints its table for them too."""
-    played = run_module("experiments.play", str(box_run), "--episodes", "2")
+    played = run_cli("experiments.play", str(box_run), "--episodes", "2")
     assert played.returncode == 0, played.stderr
     assert "2 episode(s): return" in played.stdout

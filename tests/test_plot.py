@@ -9,7 +9,7 @@ import pytest
 from blocs.logger import PROGRESS_COLUMNS
 from experiments.plot import common_grid, curves, find_runs, first_epoch_reaching, group, interpolate, \
     mean_and_ci, t_quantile
-from tests.helpers import run_module
+from tests.helpers import run_cli, run_module
 
 T2 = 4.302652729911275  # t(0.975) with 2 degrees of freedom
 T1 = 12.706204736174707  # ... with 1
@@ -96,7 +96,7 @@ def png_size(path):
 
 def test_plot_command_writes_the_png_and_the_tables(hand_made, tmp_path):
     out = tmp_path / "figs" / "curves.png"
-    result = run_module("experiments.plot", str(hand_made), "--x", "epoch", "--goal", "30", "--out", str(out))
+    result = run_cli("experiments.plot", str(hand_made), "--x", "epoch", "--goal", "30", "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert png_size(out) == (800, 500)
     with open(tmp_path / "figs" / "curves.csv", newline="") as f:
@@ -118,7 +118,7 @@ def test_plot_command_writes_the_png_and_the_tables(hand_made, tmp_path):
 
 
 def test_goal_defaults_to_the_envs_threshold_and_medians_count_misses(hand_made, tmp_path):
-    result = run_module("experiments.plot", str(hand_made), "--out", str(tmp_path / "p.png"))
+    result = run_cli("experiments.plot", str(hand_made), "--out", str(tmp_path / "p.png"))
     assert result.returncode == 0, result.stderr
     with open(tmp_path / "p.csv", newline="") as f:
         rows = {row["variant"]: row for row in csv.DictReader(f)}
@@ -134,7 +134,7 @@ def test_goal_defaults_to_the_envs_threshold_and_medians_count_misses(hand_made,
     (("--window", "0"), "invalid --window 0"),
 ])
 def test_bad_input_is_one_line_exit_2(hand_made, args, message):
-    result = run_module("experiments.plot", str(hand_made), *args)
+    result = run_cli("experiments.plot", str(hand_made), *args)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], result.stderr
@@ -154,7 +154,7 @@ def test_repeated_seeds_are_refused_not_counted(tmp_path):
     write_run(root / "20261212-080000-seed0", [20.0, 40.0], 100, 0)
     write_run(root / "20261212-090000-seed1", [25.0, 45.0], 100, 1)
     before = sorted(p.name for p in root.iterdir())
-    result = run_module("experiments.plot", str(root))
+    result = run_cli("experiments.plot", str(root))
     assert result.returncode == 2 and "Traceback" not in result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "2 runs have seed 0" in lines[0] and "20261212-080000-seed0" in lines[0], lines

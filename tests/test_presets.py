@@ -8,7 +8,7 @@ import pytest
 from agents import Trainer
 from experiments.configs import PRESETS, TARGETS, Target, epoch_reaching, first_epoch_reaching, get_preset, \
     moving_average
-from tests.helpers import run_module
+from tests.helpers import run_cli, run_module
 
 
 def test_every_preset_has_a_target_and_the_issue_budgets():
@@ -77,10 +77,11 @@ def test_expensive_presets_improve_over_the_first_epoch(preset):
     assert np.mean(last) > np.mean(first), f"{preset}: first epochs {first}, last epochs {last}"
 
 
+@pytest.mark.slow  # a whole-tool run: four training processes, each importing TensorFlow
 def test_reproduce_writes_the_table_and_curves(tmp_path):
     out, logdir = tmp_path / "docs", tmp_path / "logs"
-    result = run_module("experiments.reproduce", "--presets", "cartpole-v1,inverted-pendulum", "--seeds", "0,1",
-                        "--epochs", "2", "--jobs", "2", "--logdir", str(logdir), "--out", str(out))
+    result = run_cli("experiments.reproduce", "--presets", "cartpole-v1,inverted-pendulum", "--seeds", "0,1",
+                     "--epochs", "2", "--jobs", "2", "--logdir", str(logdir), "--out", str(out))
     assert result.returncode == 0, result.stderr
     table = (out / "results.md").read_text()
     assert "| `cartpole-v1` | CartPole-v1 | ≥ 475 | 0,1 |" in table

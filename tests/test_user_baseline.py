@@ -7,13 +7,13 @@ import pytest
 
 from blocs.config import Config
 from blocs.errors import ConfigError, UsageError
-from tests.helpers import assert_usage_error, run_module
+from tests.helpers import assert_usage_error, run_cli
 
 
 def test_a_user_baseline_trains_and_reports_like_the_built_in_ones(tmp_path):
-    result = run_module("experiments.train", "--epochs", "2", "--batch-size", "200", "--num-envs", "4",
-                        "--hidden", "8", "--baseline", "tests.user_baselines:median", "--logdir", str(tmp_path),
-                        "--run-name", "median")
+    result = run_cli("experiments.train", "--epochs", "2", "--batch-size", "200", "--num-envs", "4",
+                     "--hidden", "8", "--baseline", "tests.user_baselines:median", "--logdir", str(tmp_path),
+                     "--run-name", "median")
     assert result.returncode == 0, result.stderr
     run = tmp_path / "essay-cartpole" / "median"
     assert json.loads((run / "config.json").read_text())["baseline"] == "tests.user_baselines:median"
@@ -71,7 +71,7 @@ def test_the_config_refuses_what_is_neither_a_name_nor_a_reference():
 
 
 def test_a_bad_user_baseline_on_the_command_line_writes_nothing(tmp_path):
-    result = run_module("experiments.train", "--epochs", "1", "--baseline", "tests.user_baselines:nothing",
-                        "--logdir", str(tmp_path))
+    result = run_cli("experiments.train", "--epochs", "1", "--baseline", "tests.user_baselines:nothing",
+                     "--logdir", str(tmp_path))
     assert_usage_error(result, "has no callable 'nothing'")
     assert not any(tmp_path.rglob("config.json"))

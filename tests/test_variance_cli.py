@@ -9,14 +9,14 @@ import pytest
 from blocs.config import Config
 from experiments.runs import CONFIG_FILE
 from experiments.variance import DEFAULT_ESTIMATORS, bias_statistics, parse_estimators, variance_statistics
-from tests.helpers import assert_usage_error, run_module
+from tests.helpers import assert_usage_error, run_cli, run_module
 
 SHORT = ("--train-epochs", "0,1", "--batches", "4", "--batch-size", "200", "--num-envs", "4", "--value-warmup", "1")
 
 
 def test_short_lab_run_writes_every_file(tmp_path):
     out = tmp_path / "lab"
-    result = run_module("experiments.variance", *SHORT, "--out", str(out))
+    result = run_cli("experiments.variance", *SHORT, "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert "Traceback" not in result.stderr
     names = [e.name for e in parse_estimators(DEFAULT_ESTIMATORS)]
@@ -52,7 +52,7 @@ def test_short_lab_run_writes_every_file(tmp_path):
 ])
 def test_lab_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
     out = tmp_path / "lab"
-    result = run_module("experiments.variance", *SHORT, *args, "--out", str(out))
+    result = run_cli("experiments.variance", *SHORT, *args, "--out", str(out))
     assert_usage_error(result, message)
     assert not out.exists()
 
@@ -67,15 +67,15 @@ def test_lab_refuses_to_overwrite_results(tmp_path):
 
 
 def test_estimator_flags_reach_config_json(tmp_path):
-    result = run_module("experiments.train", "--epochs", "2", "--batch-size", "200", "--num-envs", "4",
-                        "--baseline", "value", "--normalize-advantages", "--value-hidden", "16,16", "--value-lr",
-                        "0.003", "--value-iters", "7", "--logdir", str(tmp_path), "--run-name", "r")
+    result = run_cli("experiments.train", "--epochs", "2", "--batch-size", "200", "--num-envs", "4",
+                     "--baseline", "value", "--normalize-advantages", "--value-hidden", "16,16", "--value-lr",
+                     "0.003", "--value-iters", "7", "--logdir", str(tmp_path), "--run-name", "r")
     assert result.returncode == 0, result.stderr
     config = Config.from_json((tmp_path / "essay-cartpole" / "r" / CONFIG_FILE).read_text())
     assert (config.baseline, config.normalize_advantages, config.value_hidden_sizes, config.value_lr,
             config.value_iters) == ("value", True, (16, 16), 0.003, 7)
-    result = run_module("experiments.train", "--config", "cartpole-full-optimal", "--epochs", "1", "--batch-size",
-                        "200", "--num-envs", "4", "--leave-one-out", "--logdir", str(tmp_path), "--run-name", "o")
+    result = run_cli("experiments.train", "--config", "cartpole-full-optimal", "--epochs", "1", "--batch-size",
+                     "200", "--num-envs", "4", "--leave-one-out", "--logdir", str(tmp_path), "--run-name", "o")
     assert result.returncode == 0, result.stderr
     config = Config.from_json((tmp_path / "cartpole-full-optimal" / "o" / CONFIG_FILE).read_text())
     assert (config.baseline, config.reward_to_go, config.baseline_leave_one_out) == ("optimal", False, True)
@@ -89,7 +89,7 @@ def test_estimator_flags_reach_config_json(tmp_path):
     (("--value-hidden", ""), "invalid value_hidden_sizes=(): must be at least one layer"),
 ])
 def test_train_estimator_flags_bad_input(tmp_path, args, message):
-    result = run_module("experiments.train", "--epochs", "1", *args, "--logdir", str(tmp_path / "logs"))
+    result = run_cli("experiments.train", "--epochs", "1", *args, "--logdir", str(tmp_path / "logs"))
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], result.stderr
@@ -120,8 +120,8 @@ def test_parse_estimators():
 
 def test_the_lab_measures_a_plug_in_baseline(tmp_path):
     out = tmp_path / "lab"
-    result = run_module("experiments.variance", *SHORT, "--estimators", "rtg,rtg+tests.user_baselines:median",
-                        "--out", str(out))
+    result = run_cli("experiments.variance", *SHORT, "--estimators", "rtg,rtg+tests.user_baselines:median",
+                     "--out", str(out))
     assert result.returncode == 0, result.stderr
     with open(out / "variance.csv", newline="") as f:
         rows = {(r["train_epochs"], r["estimator"]): r for r in csv.DictReader(f)}
