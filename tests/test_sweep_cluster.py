@@ -244,8 +244,9 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, u
 
         # --ray-address auto; the added node is lost while a run trains on it.
         root = logdir / "lost"
-        proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), *GRID, "--seeds", "0-1", "--backend", "ray",
-                                              "--ray-address", "auto", "--logdir", str(logdir), "--name", "lost"),
+        proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), *GRID, "--seeds", "0-1",
+                                              "--backend", "ray", "--ray-address", "auto", "--logdir", str(logdir),
+                                              "--name", "lost"),
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
         def on_worker():
