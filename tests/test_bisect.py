@@ -1,7 +1,11 @@
 """``experiments.bisect``: the plan and verdict logic, a user's own parts, bad input, and (slow) the essay's
 procedure on the project's parts and on every injected bug, in both modes."""
+import collections.abc
 import dataclasses
+import hashlib
 import io
+import os
+import pickle
 import textwrap
 
 import pytest
@@ -10,7 +14,7 @@ from agents import reference
 from agents.injected_bugs import BUGS
 from experiments import bisect
 from experiments.cli import run_main
-from tests.helpers import run_cli, run_module
+from tests.helpers import made_once, run_cli, run_module
 
 SEEDS = (0, 1)
 """Seeds of the slow tests: fixed, and every one must pass (or fail) for the check to pass (or fail)."""
@@ -114,10 +118,46 @@ def pool():
     executor.shutdown(wait=True, cancel_futures=True)
 
 
+class SharedCache(collections.abc.MutableMapping):
+    """The bisect's cache of check outcomes as files in a folder, which the xdist workers of a test run share."""
+
+    def __init__(self, folder):
+        self.folder = folder
+
+    def _path(self, key):
+        return self.folder / (hashlib.sha256(repr(key).encode()).hexdigest() + ".pickle")
+
+    def __getitem__(self, key):
+        try:
+            stored, value = pickle.loads(self._path(key).read_bytes())
+        except FileNotFoundError:
+            raise KeyError(key) from None
+        assert stored == key, (stored, key)
+        return value
+
+    def __setitem__(self, key, value):
+        path = self._path(key)
+        partial = path.with_name(f"{path.name}.{os.getpid()}")
+        partial.write_bytes(pickle.dumps((key, value)))
+        os.replace(partial, path)  # another worker reads all of it or nothing
+
+    def __delitem__(self, key):
+        self._path(key).unlink()
+
+    def __iter__(self):
+        for path in sorted(self.folder.glob("*.pickle")):
+            yield pickle.loads(path.read_bytes())[0]
+
+    def __len__(self):
+        return len(list(self.folder.glob("*.pickle")))
+
+
 @pytest.fixture(scope="module")
-def cache():
-    """Runs are deterministic, so the checks the tests share (the reference, honest prefixes) run once."""
-    return {}
+def cache(tmp_path_factory):
+    """Runs are deterministic, so the checks the tests share (the reference, honest prefixes) run once in the
+    test run, also when its tests are shared out to several xdist workers."""
+    folder, _ = made_once(tmp_path_factory, "bisect-cache", lambda folder: None)
+    return SharedCache(folder)
 
 
 def run_command(capsys, *args, pool=None, cache=None):
