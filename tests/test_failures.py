@@ -227,10 +227,12 @@ def test_ctrl_c_of_variance_is_one_line_and_leaves_no_out(tmp_path):
     out = tmp_path / "lab"
     proc = start("experiments.variance", "--train-epochs", "0", "--batches", "500", "--batch-size", "200",
                  "--num-envs", "2", "--hidden", "8", "--out", str(out), ready="measuring")
+    wait_until_caught(proc, signal.SIGINT)
     time.sleep(1.0)
+    masks = signal_masks(proc.pid)
     proc.send_signal(signal.SIGINT)
     code, err = finish(proc)
-    assert code == 130, err
+    assert code == 130, (err, masks)
     assert err.strip().splitlines() == ["python -m experiments.variance: interrupted; nothing was written"]
     assert not out.exists()
 
@@ -307,6 +309,12 @@ def test_the_train_command_leaves_later_stops_in_its_process_as_they_were(tmp_pa
     with StopSignals() as stop:
         os.kill(os.getpid(), signal.SIGINT)
     assert stop() and signal.getsignal(signal.SIGINT) is before
+
+
+def signal_masks(pid) -> dict:
+    """The signal masks of a process as Linux reports them (/proc/<pid>/status), for a failing test's message."""
+    with open(f"/proc/{pid}/status") as f:
+        return dict(line.split()[:2] for line in f if line.startswith(("SigBlk", "SigIgn", "SigCgt", "SigPnd")))
 
 
 def wait_until_caught(proc, signum, limit: float = 60.0) -> None:
