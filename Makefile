@@ -23,14 +23,16 @@ play: $(STAMP)
 	$(PY) -m experiments.play "$$run" --episodes 3 --record "$$run/play.gif"
 
 # The whole suite on two workers (pytest-xdist): one per core of the machine the times in README were taken on.
+# Tests are handed out two at a time, so the slow ones (collected first) are shared between the workers.
 TEST_WORKERS ?= 2
+PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --maxschedchunk 2
 
 test: $(STAMP)
-	$(PY) -m pytest -n $(TEST_WORKERS)
+	$(PYTEST)
 
-# Everything except the slow learning tests.
+# Everything except the slow tests (learning runs, Ray clusters, whole-tool runs).
 test-fast: $(STAMP)
-	$(PY) -m pytest -n $(TEST_WORKERS) -m "not slow"
+	$(PYTEST) -m "not slow"
 
 # Every preset on seeds 0,1,2: docs/results.md and docs/curves/*.png (tens of minutes on 2 cores).
 reproduce: $(STAMP)
