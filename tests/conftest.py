@@ -18,6 +18,20 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _thread_pool_as_a_command_makes_it():
+    """TensorFlow sizes its CPU thread pool from the first session of a process: make that session as a
+    command makes its agent's (``tf_threads=1``), so a run in this process has the numbers of a run in its own."""
+    from blocs.callables import session_config
+    from blocs.tf1 import tf, tf1
+
+    graph = tf.Graph()
+    with graph.as_default():
+        one = tf1.constant(1.0)
+    with tf1.Session(graph=graph, config=session_config(1)) as session:
+        session.run(one)
+
+
 @pytest.fixture(autouse=True)
 def _signal_dispositions_are_kept():
     """A test that runs a command in-process may leave SIGINT or SIGTERM ignored (as the command does on its way
