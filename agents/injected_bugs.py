@@ -27,7 +27,7 @@ class Bug(NamedTuple):
     """check_numerics -> the broken implementation of the part."""
 
 
-# --- collector: s_{t+1} recorded with a_t (the essay's second silent error) -------------------------------
+# --- collector: s_{t+1} recorded with a_t (the silent error the essay spells out) -------------------------
 
 class NextObsCollector(Collector):
     """``blocs.collector.Collector`` with the observation stored after the step instead of before it."""
@@ -40,7 +40,7 @@ class NextObsProjectCollector(project_parts.Collector):
     collector_class = NextObsCollector
 
 
-# --- batching: trajectories misaligned (the essay's first silent error) -----------------------------------
+# --- batching: trajectories misaligned (the essay's uneven-trajectories trap) ------------------------------
 
 def ragged_batching(trajectories, obs_dim: int) -> PaddedBatch:
     """``pad_trajectories``, then observations and actions moved to the end of their rows (padded at the
