@@ -60,7 +60,9 @@ def test_sigint_then_the_printed_resume_command_gives_the_uninterrupted_numbers(
     result, run = start_and_signal(tmp_path / "a", signal.SIGINT)
     done, command = check_stopped_cleanly(result, run, 130, "SIGINT")
     total = done + 3
-    assert command[0] == sys.executable  # the printed command is this interpreter's, so it can run here
+    # The printed command is this interpreter's (a path relative to the folder it was printed in, the repository
+    # root, when the interpreter is inside it), so it can run here.
+    assert os.path.samefile(os.path.join(ROOT, command[0]), sys.executable) and command[1] == "-m", command
     resumed = run_cli(command[2], *command[3:], "--epochs", str(total))
     assert resumed.returncode == 0, resumed.stderr
     assert f"resumed after epoch {done - 1}, training to {total} epochs" in resumed.stdout
