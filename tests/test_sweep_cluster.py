@@ -134,6 +134,22 @@ def test_a_local_sweep_stopped_by_ctrl_c_resumes_to_the_uninterrupted_result(uni
     assert [s["status"] for s in sessions(stopped)] == ["stopped"]
     assert hparams_end_status(stopped) == "STATUS_RUNNING" and final_scalar(stopped, "final/interrupted") == 1.0
 
+    # A copy whose stopped run lost progress rows the checkpoint has: that run is refused with the check of
+    # train --resume, and its progress.csv is left as it was; the other run starts.
+    damaged = tmp_path / "damaged"
+    shutil.copytree(root, damaged)
+    progress_csv = damaged / RUNS[0] / "progress.csv"
+    done = json.loads((damaged / RUNS[0] / "checkpoints" / "last.json").read_text())["epochs_done"]
+    lines = progress_csv.read_text().splitlines(keepends=True)
+    progress_csv.write_text("".join(lines[:done]))  # the header and epochs 0 .. done-2
+    before = progress_csv.read_bytes()
+    refused = run_cli("experiments.sweep", "--resume", damaged, "--workers", "2")
+    assert refused.returncode == 1, refused.stdout + refused.stderr
+    assert (f"failed {RUNS[0]}: {progress_csv} has {done - 1} row(s) but the checkpoint has {done} epoch(s); rows "
+            f"are missing, so the run is not resumed") in refused.stdout, refused.stdout
+    assert progress_csv.read_bytes() == before
+    assert_complete_run(damaged / RUNS[1], epochs=EPOCHS)
+
     # The resumed sweep in this process (its runs still have processes of their own): only the Ctrl-C above
     # needs a process of its own.
     result = run_cli("experiments.sweep", "--resume", root)
