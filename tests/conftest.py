@@ -36,11 +36,10 @@ def _thread_pool_as_a_command_makes_it():
 def _signal_dispositions_are_kept():
     """A test that runs a command in-process may leave SIGINT or SIGTERM ignored (as the command does on its way
     out); the later tests of this worker, and the commands they start, must still see both signals."""
-    before = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
-    yield
-    for signum, handler in before.items():
-        if handler is not None and signal.getsignal(signum) != handler:
-            signal.signal(signum, handler)
+    from tests.helpers import signal_dispositions_kept
+
+    with signal_dispositions_kept():
+        yield
 
 
 @pytest.fixture

@@ -23,6 +23,27 @@ def run_module(module, *args, cwd=ROOT, timeout=300, env=None):
                           timeout=timeout, env=env)
 
 
+@contextlib.contextmanager
+def signal_dispositions_kept():
+    """SIGINT and SIGTERM get back the handlers they had on entry (a command may leave them ignored on its way
+    out, and every process started afterwards would inherit that)."""
+    saved = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for signum, handler in saved.items():
+            if handler is not None and signal.getsignal(signum) != handler:
+                signal.signal(signum, handler)
+
+
+def run_printed(words, *more) -> subprocess.CompletedProcess:
+    """A ``python -m ...`` command a command printed (split into ``words``), checked to name this interpreter
+    (printed relative to the repository root when the interpreter is inside it), then run with ``more``
+    arguments by :func:`run_cli`."""
+    assert os.path.samefile(os.path.join(ROOT, words[0]), sys.executable) and words[1] == "-m", words
+    return run_cli(words[2], *words[3:], *more)
+
+
 def run_cli(module, *args, cwd=ROOT) -> subprocess.CompletedProcess:
     """``python -m <module> ARGS`` run in this process, with what :func:`run_module` would give back: the exit
     code, and stdout and stderr as text.
@@ -37,7 +58,6 @@ def run_cli(module, *args, cwd=ROOT) -> subprocess.CompletedProcess:
     argv = [str(a) for a in args]
     command = importlib.import_module(module)
     out, err = io.StringIO(), io.StringIO()
-    saved_signals = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
     saved_argv, saved_main, saved_path, saved_cwd = sys.argv, sys.modules["__main__"], list(sys.path), os.getcwd()
     main = types.ModuleType("__main__")
     main.__spec__ = command.__spec__
@@ -47,7 +67,7 @@ def run_cli(module, *args, cwd=ROOT) -> subprocess.CompletedProcess:
         os.chdir(cwd)
         sys.path.insert(0, cwd)
         sys.argv, sys.modules["__main__"] = [command.__file__, *argv], main
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+        with signal_dispositions_kept(), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
                 warnings.catch_warnings(record=True) as caught:
             warnings.resetwarnings()  # Python's own defaults, not the test runner's
             for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
@@ -75,9 +95,6 @@ def run_cli(module, *args, cwd=ROOT) -> subprocess.CompletedProcess:
                 file = getattr(sys.modules[name], "__file__", None) or ""
                 if os.path.realpath(file).startswith(os.path.realpath(cwd) + os.sep):
                     del sys.modules[name]
-        for signum, handler in saved_signals.items():
-            if handler is not None:
-                signal.signal(signum, handler)
     return subprocess.CompletedProcess([sys.executable, "-m", module, *argv], 0 if code is None else code,
                                        out.getvalue(), err.getvalue())
 

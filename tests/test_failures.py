@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from tests.helpers import ROOT, assert_usage_error, run_cli, run_module, snapshot
+from tests.helpers import ROOT, assert_usage_error, run_cli, run_module, run_printed, snapshot
 
 SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8")
 WAIT_LIMIT = 240  # seconds: a guard against a hung child, not a timing assertion
@@ -107,9 +107,7 @@ def test_a_full_disk_during_training_is_one_line_with_the_resume_command(tmpfs):
     assert os.path.exists(last.prefix + ".index")
     # Free the space: the printed command continues the run from that checkpoint.
     os.remove(filler)
-    command = shlex.split(line.split("resume with: ", 1)[1])
-    assert os.path.samefile(os.path.join(ROOT, command[0]), sys.executable) and command[1] == "-m", command
-    resumed = run_cli(command[2], *command[3:], "--epochs", str(last.epochs_done + 2))
+    resumed = run_printed(shlex.split(line.split("resume with: ", 1)[1]), "--epochs", str(last.epochs_done + 2))
     assert resumed.returncode == 0, resumed.stderr
     rows = [int(r.split(",")[0]) for r in (run / "progress.csv").read_text().splitlines()[1:]]
     assert rows == list(range(last.epochs_done + 2))
@@ -322,9 +320,7 @@ def wait_until_caught(proc, signum, limit: float = 60.0) -> None:
     deadline = time.monotonic() + limit
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
-        with open(f"/proc/{proc.pid}/status") as f:
-            caught = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
-        if caught & (1 << (signum - 1)):
+        if int(signal_masks(proc.pid)["SigCgt:"], 16) & (1 << (signum - 1)):
             return
         time.sleep(0.01)
     raise AssertionError(f"no handler for signal {signum} after {limit} s")

@@ -9,7 +9,7 @@ import sys
 import time
 
 from experiments.runs import CHECKPOINT_DIR, PROGRESS_FILE
-from tests.helpers import ROOT, deterministic_rows, run_cli
+from tests.helpers import ROOT, deterministic_rows, run_cli, run_printed
 
 SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8", "--seed", "5")
 ROWS_BEFORE_SIGNAL = 4
@@ -60,14 +60,11 @@ def test_sigint_then_the_printed_resume_command_gives_the_uninterrupted_numbers(
     result, run = start_and_signal(tmp_path / "a", signal.SIGINT)
     done, command = check_stopped_cleanly(result, run, 130, "SIGINT")
     total = done + 3
-    # The printed command is this interpreter's (a path relative to the folder it was printed in, the repository
-    # root, when the interpreter is inside it), so it can run here.
-    assert os.path.samefile(os.path.join(ROOT, command[0]), sys.executable) and command[1] == "-m", command
-    resumed = run_cli(command[2], *command[3:], "--epochs", str(total))
+    resumed = run_printed(command, "--epochs", str(total))
     assert resumed.returncode == 0, resumed.stderr
     assert f"resumed after epoch {done - 1}, training to {total} epochs" in resumed.stdout
     straight = run_cli("experiments.train", *SMALL, "--epochs", str(total), "--logdir", str(tmp_path / "b"),
-                          "--run-name", "r")
+                       "--run-name", "r")
     assert straight.returncode == 0, straight.stderr
     assert deterministic_rows(run / PROGRESS_FILE) == \
         deterministic_rows(tmp_path / "b" / "essay-cartpole" / "r" / PROGRESS_FILE)
