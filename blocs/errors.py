@@ -52,3 +52,12 @@ def numerics_tensor(error_text: str) -> str | None:
         return None
     name = ("gradient/" if match.group(1) else "") + match.group(2)
     return f"{name} ({match.group(3)})"
+
+
+def message_line(exc: BaseException, empty: str | None = None) -> str:
+    """The first line of an exception's message; ``empty`` (default: the exception's type name) when it has
+    none. What a one-line error quotes of an exception from a library or a user's code."""
+    text = str(exc).strip()
+    if text:
+        return text.splitlines()[0]
+    return type(exc).__name__ if empty is None else empty

@@ -34,10 +34,9 @@ from blocs.criterion import WINDOW, Criterion
 from blocs.errors import UsageError
 from blocs.files import write_via_temporary
 from experiments.cli import ArgumentParser, display_path, run_main
+from experiments.runs import CONFIG_FILE, PROGRESS_FILE, read_rows
 
 PROG = "python -m experiments.plot"
-PROGRESS_FILE = "progress.csv"
-CONFIG_FILE = "config.json"
 GRID_POINTS = 200
 MIN_SEED_FRACTION = 0.5
 """A variant's curve is drawn where at least this fraction of its seeds have data."""
@@ -146,24 +145,12 @@ def find_runs(root: str) -> tuple[list[Run], list[str]]:
 
 
 def read_progress(path: str) -> dict:
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except UnicodeDecodeError as exc:
-        raise UsageError(f"{display_path(path)} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
-                         f"{exc.start}); it is not a progress.csv written by experiments.train: move it away") \
-            from None
-    except (OSError, csv.Error) as exc:
-        raise UsageError(f"cannot read {display_path(path)} ({exc})") from None
+    """column name -> float array of a ``progress.csv``'s numeric columns (those with a number in every row)."""
+    rows = read_rows(path)
     if not rows:
         return {}
-    columns = {}
-    for name in rows[0]:
-        try:
-            columns[name] = np.array([float(row[name]) for row in rows])
-        except (TypeError, ValueError):
-            pass  # not a numeric column
-    return columns
+    return {name: np.array([row[name] for row in rows]) for name in rows[0]
+            if all(isinstance(row[name], float) for row in rows)}
 
 
 def group(runs: list[Run]) -> dict[str, list[Run]]:

@@ -131,9 +131,9 @@ def close_open_session(run_dir: str, status: str, reason: str) -> bool:
 
 def one_line(exc: BaseException) -> str:
     """An exception as the one line a session's ``reason`` keeps."""
-    from blocs.errors import UsageError
+    from blocs.errors import UsageError, message_line
 
-    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    text = message_line(exc, empty="")
     if isinstance(exc, UsageError):
         return text
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

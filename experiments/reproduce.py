@@ -1,20 +1,18 @@
 """Reproduce every preset's learning target: ``python -m experiments.reproduce`` (or ``make reproduce``).
 
-Trains each preset on several seeds with ``python -m experiments.train`` (one process per run, ``--jobs`` at
-a time), then writes ``<out>/results.md`` (preset, seeds, env steps, final 5-epoch moving average of the
-batch mean return, mean +- std over seeds, target reached, wall-clock) and one learning-curve PNG per preset
-under ``<out>/curves/``. The runs stay in ``<logdir>/<preset>/`` as ordinary run folders.
+Trains each preset on several seeds on the worker pool (``--jobs`` runs at a time, as a local sweep trains its
+runs), then writes ``<out>/results.md`` (preset, seeds, env steps, final 5-epoch moving average of the batch
+mean return, mean +- std over seeds, target reached, wall-clock) and one learning-curve PNG per preset under
+``<out>/curves/``. The runs stay in ``<logdir>/<preset>/seed-<s>/`` as ordinary run folders. Run it again
+with the same ``--logdir`` and it goes on where it stopped: finished runs are kept, stopped ones continue
+from their last checkpoint, missing ones start.
 """
 from __future__ import annotations
 
-import concurrent.futures
-import csv
 import datetime
 import os
 import platform
-import subprocess
 import sys
-import time
 
 import numpy as np
 
@@ -25,7 +23,6 @@ from experiments.cli import ArgumentParser, display_path, int_list, run_main
 
 PROG = "python -m experiments.reproduce"
 DEFAULT_SEEDS = (0, 1, 2)
-RUN_FOLDER_PREFIX = "run folder: "
 
 
 def build_parser() -> ArgumentParser:
@@ -38,7 +35,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--seeds", type=int_list, default=DEFAULT_SEEDS, metavar="0,1,2",
                    help="seeds of each preset (default: 0,1,2)")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help="runs at a time, one process each (default: 1; wall-clock numbers are cleanest at 1)")
+                   help="runs at a time, one worker process each (default: 1; wall-clock numbers are cleanest at 1)")
     p.add_argument("--epochs", type=int, metavar="N",
                    help="override every preset's epochs, for a quick look (the targets need the preset's own)")
     p.add_argument("--logdir", default=os.path.join("tb_logs", "reproduce"), metavar="DIR",
@@ -62,27 +59,51 @@ def parse_presets(text: str) -> list[str]:
     return names
 
 
-def train_one(preset: str, seed: int, logdir: str, epochs: int | None = None) -> dict:
-    """One run through the training CLI; returns its folder, progress rows and wall-clock."""
-    start = time.perf_counter()
-    extra = ["--epochs", str(epochs)] if epochs is not None else []
-    result = subprocess.run([sys.executable, "-m", "experiments.train", "--config", preset, "--seed", str(seed),
-                             "--logdir", logdir, "--run-name", f"seed{seed}", *extra],
-                            capture_output=True, text=True)
-    wall = time.perf_counter() - start
-    if result.returncode != 0:
-        tail = result.stderr.strip().splitlines()[-1:] or ["(no output)"]
-        raise UsageError(f"training {preset} seed {seed} failed (exit {result.returncode}): {tail[0]}")
-    run_dir = next(line[len(RUN_FOLDER_PREFIX):] for line in result.stdout.splitlines()
-                   if line.startswith(RUN_FOLDER_PREFIX))
-    return {"preset": preset, "seed": seed, "run_dir": run_dir, "rows": read_progress(run_dir), "wall": wall}
+def run_specs(presets: list[str], seeds, logdir: str, epochs: int | None) -> list:
+    """One run per preset and seed, in ``<logdir>/<preset>/seed-<s>/`` (every config validated)."""
+    from experiments.configs import PRESETS
+    from experiments.hparams import config_hparams
+    from experiments.sweeps.grid import RunSpec
+
+    specs = []
+    for preset in presets:
+        for seed in seeds:
+            config = PRESETS[preset].replace(seed=seed, **({} if epochs is None else {"epochs": epochs}))
+            specs.append(RunSpec(root=os.path.abspath(logdir), variant=preset, seed=seed, config=config.to_dict(),
+                                 hparams={"variant": preset, **config_hparams(config)}))
+    return specs
 
 
-def read_progress(run_dir: str) -> list[dict]:
-    from experiments.runs import PROGRESS_FILE
+def train_all(specs: list, jobs: int) -> dict:
+    """Train what is left of ``specs`` on the worker pool; {key: result}. UsageError naming the first run
+    that failed; KeyboardInterrupt (their completed epochs kept) when stopped."""
+    from experiments.sweeps.backends.local import LocalBackend
+    from experiments.sweeps.display import Progress
+    from experiments.sweeps.state import plan
 
-    with open(os.path.join(run_dir, PROGRESS_FILE), newline="", encoding="utf-8") as f:
-        return [{key: float(value) for key, value in row.items()} for row in csv.DictReader(f)]
+    todo, kept = plan(specs)
+    progress = Progress(len(specs))
+    for key, state in kept.items():
+        progress.kept({"key": key, "status": "done", "epochs": state.epochs_done, "env_steps": state.env_steps,
+                       "error": None, "wall_seconds": None})
+    try:
+        complete = LocalBackend(None).run(todo, jobs, progress) if todo else True
+    finally:
+        progress.close()
+    failed = [result for result in progress.results.values() if result["status"] == "failed"]
+    if failed:
+        raise UsageError(f"training {failed[0]['key']} failed: {failed[0]['error']}")
+    if not complete or any(result["status"] != "done" for result in progress.results.values()):
+        raise KeyboardInterrupt
+    return progress.results
+
+
+def finished_run(spec, result: dict) -> dict:
+    """A trained run as the summary reads it: its progress rows, and its wall-clock when trained now."""
+    from experiments.runs import read_rows
+
+    return {"preset": spec.variant, "seed": spec.seed, "run_dir": spec.run_dir, "rows": read_rows(spec.run_dir),
+            "wall": result.get("wall_seconds")}
 
 
 def summarize(preset: str, runs: list[dict]) -> dict:
@@ -98,7 +119,7 @@ def summarize(preset: str, runs: list[dict]) -> dict:
         "final_mean": float(np.mean(finals)), "final_std": float(np.std(finals)),
         "reached": reached,
         "train_seconds": float(np.mean([run["rows"][-1]["seconds"] for run in runs])),
-        "wall": float(np.mean([run["wall"] for run in runs])),
+        "wall": float(np.mean(walls)) if (walls := [run["wall"] for run in runs if run["wall"] is not None]) else None,
     }
 
 
@@ -127,7 +148,8 @@ def results_markdown(summaries: list[dict], machine: str, command: str, jobs: in
         f"over the seeds. Reached lists, per seed, the first epoch whose {WINDOW}-epoch moving average meets the "
         "target "
         "(– if never). Train s is the training wall-clock of one run (sampling, update, logging); wall s adds "
-        "the process start, the TensorFlow import and the graph build. Both are means over the seeds.", "",
+        "building the run's env and graph in a worker that has imported TensorFlow already (– for runs trained by "
+        "an earlier invocation). Both are means over the seeds.", "",
         "| preset | env | target | seeds | env steps | final MA (mean ± std) | reached (epoch per seed) "
         "| train s | wall s |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -140,7 +162,8 @@ def results_markdown(summaries: list[dict], machine: str, command: str, jobs: in
         lines.append(
             f"| `{s['preset']}` | {s['env_id']} | ≥ {target.threshold:g}{within} | "
             f"{','.join(map(str, s['seeds']))} | {s['env_steps']:,.0f} | {s['final_mean']:.1f} ± {s['final_std']:.1f} "
-            f"| {hits}/{len(s['reached'])}: {reached} | {s['train_seconds']:.0f} | {s['wall']:.0f} |")
+            f"| {hits}/{len(s['reached'])}: {reached} | {s['train_seconds']:.0f} | "
+            f"{'–' if s['wall'] is None else format(s['wall'], '.0f')} |")
     lines += ["", "Learning curves (batch mean return per epoch, one line per seed; the dashed line is the target):", ""]
     lines += [f"![{s['preset']}](curves/{s['preset']}.png)" for s in summaries]
     return "\n".join(lines) + "\n"
@@ -181,23 +204,24 @@ def main(argv: list[str] | None = None) -> int:
         raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+    for flag, path in (("--out", args.out), ("--logdir", args.logdir)):  # before any run trains
+        if os.path.exists(path) and not os.path.isdir(path):
+            raise UsageError(f"{flag} {path!r} is a file, not a folder; pass a folder")
     try:
         import matplotlib  # noqa: F401
     except ImportError:
         from blocs.commands import pip_install
 
         raise UsageError(f"the learning curves need matplotlib: {pip_install('matplotlib')}") from None
-    jobs = [(preset, seed) for preset in presets for seed in args.seeds]
-    print(f"{len(jobs)} runs ({len(presets)} presets x {len(args.seeds)} seeds), {args.jobs} at a time, "
+    specs = run_specs(presets, args.seeds, args.logdir, args.epochs)
+    print(f"{len(specs)} runs ({len(presets)} presets x {len(args.seeds)} seeds), {args.jobs} at a time, "
           f"logs in {args.logdir}", flush=True)
-    done: dict[tuple[str, int], dict] = {}
-    with concurrent.futures.ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {pool.submit(train_one, preset, seed, args.logdir, args.epochs): (preset, seed) for preset, seed in jobs}
-        for future in concurrent.futures.as_completed(futures):
-            run = future.result()
-            done[futures[future]] = run
-            print(f"  {run['preset']} seed {run['seed']}: final return {run['rows'][-1]['return_mean']:.1f} "
-                  f"after {int(run['rows'][-1]['env_steps'])} env steps, {run['wall']:.0f} s", flush=True)
+    try:
+        results = train_all(specs, args.jobs)
+    except KeyboardInterrupt:
+        print(f"stopped: the completed epochs are kept; {PROG} with the same flags continues", file=sys.stderr)
+        return 130
+    done = {(spec.variant, spec.seed): finished_run(spec, results[spec.key]) for spec in specs}
     curves = os.path.join(args.out, "curves")
     os.makedirs(curves, exist_ok=True)
     summaries = []

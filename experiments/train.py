@@ -149,65 +149,34 @@ def resume(args) -> int:
     run_dir = args.resume.rstrip("/") or args.resume
     config = runs.read_config(run_dir)
     total = config.epochs if args.epochs is None else args.epochs
-    resumed = config.replace(epochs=total)  # validates --epochs
+    config.replace(epochs=total)  # validates --epochs before the folder is locked
     with runs.RunLock(run_dir):  # before anything is read for good: another writer would change it
-        return _resume_locked(run_dir, config, resumed, total)
-
-
-def _resume_locked(run_dir: str, config, resumed, total: int) -> int:
-    from agents.checkpoints import Checkpoints, check_config
-    from blocs.errors import UsageError
-    from experiments import runs
-
-    checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
-                              config.keep_checkpoints)
-    last = checkpoints.latest("last")
-    if last is None:
-        raise UsageError(f"{run_dir!r} has no checkpoint to resume from (checkpoints/last.json is missing)")
-    if last.epochs_done >= total:
-        raise UsageError(f"run {run_dir!r} has completed {last.epochs_done} of {total} epochs; pass --epochs TOTAL "
-                         f"with TOTAL > {last.epochs_done} to train it further")
-    check_config(last, config.to_dict(), os.path.join(run_dir, runs.CONFIG_FILE))
-    runs.check_writable(run_dir)
-    runs.announce_env_module(config, os.path.join(display_path(run_dir), runs.CONFIG_FILE))
-    trainer = runs.build_trainer(resumed)
-    try:
-        # progress.csv's columns depend on the baseline's metrics: known once the trainer is built.
-        runs.check_progress(run_dir, last.epochs_done, last.env_steps, runs.progress_columns(trainer))
-        checkpoints.resume(trainer)
-    except BaseException:
-        trainer.close()
-        raise
-    if total != config.epochs:
-        runs.write_config(run_dir, resumed)
-    runs.keep_progress_rows(run_dir, last.epochs_done)
-    checkpoints.remove_stale()
-    print(f"run folder: {display_path(run_dir)} (resumed after epoch {last.epochs_done - 1}, "
-          f"training to {total} epochs)")
-    return train_run(trainer, run_dir, checkpoints=checkpoints, resumed=True)
+        resumed = runs.resume_trainer(run_dir, config, total,
+                                      announce=os.path.join(display_path(run_dir), runs.CONFIG_FILE))
+        print(f"run folder: {display_path(run_dir)} (resumed after epoch {resumed.epochs_done - 1}, "
+              f"training to {total} epochs)")
+        return train_run(resumed.trainer, run_dir, checkpoints=resumed.checkpoints, resumed=True)
 
 
 def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
     """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
     files that cannot be written (a full disk...), each with what is kept and how to go on."""
-    from agents.checkpoints import Checkpoints, after_numerics
+    from agents.checkpoints import after_numerics
     from blocs.errors import NumericsError, WriteError
     from experiments import runs
 
     config = trainer.config
     shown = display_path(run_dir)
     if checkpoints is None:
-        checkpoints = Checkpoints(os.path.join(run_dir, runs.CHECKPOINT_DIR), config.checkpoint_every,
-                                  config.keep_checkpoints)
+        checkpoints = runs.run_checkpoints(run_dir, config)
+    reporting = runs.Reporting(hparams=run_hparams(config), trial_id=os.path.relpath(
+        os.path.abspath(run_dir), os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))
     interrupted = False
     with StopSignals() as stop:  # held through the report too: a late signal cannot cut it short
         stop.armed = True
         try:
-            interrupted = runs.train_in_folder(
-                trainer, run_dir, checkpoints=checkpoints, resumed=resumed, should_stop=stop,
-                hparams=run_hparams(config),
-                trial_id=os.path.relpath(os.path.abspath(run_dir),
-                                         os.path.dirname(os.path.dirname(os.path.abspath(run_dir))))).interrupted
+            interrupted = runs.train_in_folder(trainer, run_dir, checkpoints=checkpoints, resumed=resumed,
+                                               should_stop=stop, reporting=reporting).interrupted
         except KeyboardInterrupt:  # a second signal, during the clean-up after training
             interrupted = True
         except NumericsError as exc:

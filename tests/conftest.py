@@ -22,14 +22,9 @@ def pytest_collection_modifyitems(config, items):
 def _thread_pool_as_a_command_makes_it():
     """TensorFlow sizes its CPU thread pool from the first session of a process: make that session as a
     command makes its agent's (``tf_threads=1``), so a run in this process has the numbers of a run in its own."""
-    from blocs.callables import session_config
-    from blocs.tf1 import tf, tf1
+    from experiments.workers import first_session_as_a_command
 
-    graph = tf.Graph()
-    with graph.as_default():
-        one = tf1.constant(1.0)
-    with tf1.Session(graph=graph, config=session_config(1)) as session:
-        session.run(one)
+    first_session_as_a_command()
 
 
 @pytest.fixture(autouse=True)

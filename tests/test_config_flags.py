@@ -10,6 +10,7 @@ from blocs.config import Config, field_names
 from blocs.criterion import Criterion
 from blocs.errors import ConfigError, UsageError
 from experiments import benchmark, bisect, cli, play, sweep, train, variance
+from experiments.sweeps import grid as sweep_grid
 from experiments.configs import PRESETS, TARGETS
 from tests.helpers import assert_usage_error, run_cli
 
@@ -109,22 +110,22 @@ def test_resume_refuses_the_new_flags_too():
 def test_a_grid_value_is_read_as_its_flag_reads_it(flag, text):
     args = parse(flag, text)
     name = next(n for n in cli.config_overrides(args))
-    assert sweep.parse_grid([f"{name}={text}"]) == [(name, [(text, getattr(args, name))])]
-    assert sweep.parse_grid([f"{flag}={text}"]) == [(name, [(text, getattr(args, name))])]
+    assert sweep_grid.parse_grid([f"{name}={text}"]) == [(name, [(text, getattr(args, name))])]
+    assert sweep_grid.parse_grid([f"{flag}={text}"]) == [(name, [(text, getattr(args, name))])]
 
 
 def test_grid_list_values_are_separated_by_semicolons_and_the_old_spelling_still_reads():
-    assert sweep.parse_grid(["hidden_sizes=32;64,64"]) == [("hidden_sizes", [("32", (32,)), ("64,64", (64, 64))])]
-    assert sweep.parse_grid(["hidden=32,64x64"]) == [("hidden_sizes", [("32", (32,)), ("64x64", (64, 64))])]
+    assert sweep_grid.parse_grid(["hidden_sizes=32;64,64"]) == [("hidden_sizes", [("32", (32,)), ("64,64", (64, 64))])]
+    assert sweep_grid.parse_grid(["hidden=32,64x64"]) == [("hidden_sizes", [("32", (32,)), ("64x64", (64, 64))])]
     with pytest.raises(UsageError, match=r"bad value '64,' for hidden_sizes .*separate the values of a list by ';'"):
-        sweep.parse_grid(["hidden_sizes=32;64,"])
+        sweep_grid.parse_grid(["hidden_sizes=32;64,"])
     with pytest.raises(UsageError, match="unknown config field 'no-checks'"):
-        sweep.parse_grid(["no-checks=true"])  # a flag that sets the field False is not a grid key
+        sweep_grid.parse_grid(["no-checks=true"])  # a flag that sets the field False is not a grid key
 
 
 def test_sweep_seeds_must_fit_int64(tmp_path):
     with pytest.raises(UsageError, match="< 2\\*\\*63"):
-        sweep.parse_seeds(f"0,{2 ** 63}")
+        sweep_grid.parse_seeds(f"0,{2 ** 63}")
     result = run_cli("experiments.sweep", "--seeds", str(2 ** 63), "--logdir", str(tmp_path / "logs"))
     assert_usage_error(result, "--seeds")
     assert not (tmp_path / "logs").exists()

@@ -8,7 +8,7 @@ import pytest
 from agents import Trainer
 from experiments.configs import PRESETS, TARGETS, Target, epoch_reaching, first_epoch_reaching, get_preset, \
     moving_average
-from tests.helpers import run_cli, run_module
+from tests.helpers import assert_usage_error, run_cli, run_module
 
 
 def test_every_preset_has_a_target_and_the_issue_budgets():
@@ -77,7 +77,7 @@ def test_expensive_presets_improve_over_the_first_epoch(preset):
     assert np.mean(last) > np.mean(first), f"{preset}: first epochs {first}, last epochs {last}"
 
 
-@pytest.mark.slow  # a whole-tool run: four training processes, each importing TensorFlow
+@pytest.mark.slow  # a whole-tool run: four trainings on two workers, each importing TensorFlow
 def test_reproduce_writes_the_table_and_curves(tmp_path):
     out, logdir = tmp_path / "docs", tmp_path / "logs"
     result = run_cli("experiments.reproduce", "--presets", "cartpole-v1,inverted-pendulum", "--seeds", "0,1",
@@ -92,8 +92,8 @@ def test_reproduce_writes_the_table_and_curves(tmp_path):
         assert png[:8] == b"\x89PNG\r\n\x1a\n"
         width, height = struct.unpack(">II", png[16:24])
         assert width > 300 and height > 200
-        assert (logdir / preset / "seed0" / "progress.csv").exists()
-        assert (logdir / preset / "seed1" / "config.json").exists()
+        assert (logdir / preset / "seed-0" / "progress.csv").exists()
+        assert (logdir / preset / "seed-1" / "config.json").exists()
 
 
 @pytest.mark.parametrize("args, message", [
@@ -107,6 +107,15 @@ def test_reproduce_bad_input(tmp_path, args, message):
     assert result.returncode == 2
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "docs").exists() and not (tmp_path / "logs").exists()
+
+
+def test_reproduce_refuses_an_out_that_is_a_file_before_training(tmp_path):
+    out = tmp_path / "results"
+    out.write_text("mine")
+    result = run_cli("experiments.reproduce", "--presets", "cartpole-v1", "--seeds", "0", "--out", str(out),
+                     "--logdir", str(tmp_path / "logs"))
+    assert_usage_error(result, f"--out {str(out)!r} is a file, not a folder; pass a folder")
+    assert out.read_text() == "mine" and not (tmp_path / "logs").exists()
 
 
 BLOCKED_TRAIN = ("import sys; sys.modules[{module!r}] = None; from experiments.cli import run_main; "

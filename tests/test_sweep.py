@@ -14,7 +14,7 @@ import pytest
 from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
-from experiments.sweep import parse_grid, parse_seeds
+from experiments.sweeps.grid import parse_grid, parse_seeds
 from tests.helpers import ROOT, assert_complete_run, assert_usage_error, made_once, run_cli
 
 SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")

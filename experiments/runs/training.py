@@ -1,0 +1,213 @@
+"""Building a run's trainer and training it into its folder, with every file of the run-folder contract."""
+from __future__ import annotations
+
+import dataclasses
+import os
+
+from blocs.config import Config
+from experiments.runs.layout import CHECKPOINT_DIR, PROGRESS_FILE, write_config
+from experiments.runs.lock import RunLock
+from experiments.runs.progress import progress_numbers
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOutcome:
+    """What one training run into a folder ended with."""
+
+    epochs: int
+    """Completed epochs (all of them are in ``progress.csv`` and the checkpoint)."""
+    env_steps: int
+    train_seconds: float
+    interrupted: bool
+    """True when Ctrl-C stopped the run; the completed epochs are kept."""
+    rows: tuple
+    """The progress rows of the completed epochs."""
+
+
+def announce_env_module(config: Config, source: str) -> None:
+    """Print, before it is imported, the module a run folder's env id makes this process import when that
+    module is not an installed package (a ``config.json`` can name any module on the path, the current
+    directory's included)."""
+    from blocs.envs import uninstalled_module
+
+    found = uninstalled_module(config.env_id)
+    if found is not None:
+        module, where = found
+        print(f"note: {source} names env {config.env_id!r}: importing module {module!r} from {where}, which is "
+              f"not an installed package (importing it runs its code)", flush=True)
+
+
+def check_env(env_id: str) -> None:
+    """Make the env once, as training does (its id, any user module, its spaces); UsageError otherwise."""
+    from blocs.envs import make_vector_env
+
+    make_vector_env(env_id, 1).close()
+
+
+def build_trainer(config: Config):
+    """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent."""
+    from blocs.envs import make_vector_env
+
+    env = make_vector_env(config.env_id, config.num_envs)
+    from agents.trainer import Trainer
+
+    return Trainer(config, env=env)
+
+
+def train_rows(trainer, epochs: int | None = None) -> list[dict]:
+    """Train ``trainer`` in-process without any files (to ``epochs``, default the config's) and close it;
+    returns the progress rows."""
+    with trainer:
+        return trainer.train(epochs)
+
+
+def progress_columns(trainer) -> tuple:
+    """``progress.csv``'s columns: the fixed ones, then the keys of the baseline's metrics, if any."""
+    from blocs.logger import PROGRESS_COLUMNS
+
+    metrics = list(trainer.agent.net.metrics) + list(trainer.agent.baseline.fed_metrics)
+    return PROGRESS_COLUMNS + tuple(m.key for m in metrics if m.in_row and m.key not in PROGRESS_COLUMNS)
+
+
+@dataclasses.dataclass(frozen=True)
+class Reporting:
+    """How a run into a folder shows itself, besides its files."""
+
+    stream: object = None
+    """Where the console table goes (default: stdout)."""
+    progress_bar: bool = True
+    hparams: dict | None = None
+    """name -> bool/int/float/str: TensorBoard HParams summaries, the values at the start and the final
+    metrics at the end, grouped in the HParams table under ``trial_id`` (unique per run; by default one
+    derived from the values). None: no HParams summaries."""
+    trial_id: str | None = None
+    command: str | None = None
+    """The command recorded in ``run.json`` (default: this process's command line)."""
+    provenance_extra: dict | None = None
+    """Keys added to this session of ``run.json``."""
+
+
+def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = False, should_stop=None,
+                    reporting: Reporting = Reporting()) -> RunOutcome:
+    """One run of ``trainer`` (an ``agents.trainer.Trainer``) into the existing folder ``run_dir``, to
+    ``trainer.config.epochs``, with every file of the contract.
+
+    Writes ``config.json`` (unless ``resumed``: then the folder's files are continued, and the event file is
+    a new one whose steps continue), then trains with the console table, ``progress.csv``, the event file and
+    the ``last``/``best`` checkpoints (``checkpoints``: an ``agents.checkpoints.Checkpoints``, by default the
+    folder's). ``should_stop`` (polled during training) stops it after the last completed epoch, whose
+    ``last`` checkpoint is then saved; Ctrl-C (KeyboardInterrupt) stops it at once, and the epochs already
+    checkpointed are kept (all of them with ``checkpoint_every`` 1). Other exceptions (a NumericsError among
+    them) propagate after the same clean-up; the trainer is closed in every case. The folder's
+    :class:`RunLock` is held throughout (UsageError, before anything is written, when another process holds
+    it). Every call appends one session to the folder's ``run.json`` (:mod:`experiments.provenance`).
+    """
+    if checkpoints is None:
+        checkpoints = run_checkpoints(run_dir, trainer.config)
+    try:
+        lock = RunLock(run_dir)  # this process may hold it already: then it counts up
+    except BaseException:
+        trainer.close()
+        raise
+    try:
+        loggers, board, session = _open_loggers(trainer, run_dir, resumed, reporting)
+        return _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting, loggers, board,
+                             session)
+    finally:
+        lock.release()
+
+
+def run_checkpoints(run_dir: str, config: Config, on_saved=None):
+    """The checkpoint store of a run folder (``checkpoints/``), with the config's schedule."""
+    from agents.checkpoints import Checkpoints
+
+    store = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), config.checkpoint_every, config.keep_checkpoints)
+    if on_saved is not None:
+        store.on_saved = on_saved
+    return store
+
+
+def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting) -> tuple:
+    """The run's session of ``run.json``, ``config.json`` (a new run), and its loggers: the console table,
+    ``progress.csv``, the event file. Closes the trainer and what was opened when one of them fails."""
+    from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
+    from experiments import provenance
+
+    config = trainer.config
+    loggers = []
+    try:
+        session = provenance.Session(run_dir, reporting.command, **(reporting.provenance_extra or {}))
+        if not resumed:
+            write_config(run_dir, config)
+        board = TensorBoardWriter(run_dir, graph=None if resumed else trainer.agent.graph,
+                                  config_markdown=None if resumed else config.markdown_table(),
+                                  resume_step=trainer.epoch if resumed else None)
+        loggers = [ConsolePrinter(config.epochs, first_epoch=trainer.epoch, stream=reporting.stream,
+                                  progress_bar=reporting.progress_bar),
+                   ProgressCsv(os.path.join(run_dir, PROGRESS_FILE), progress_columns(trainer)), board]
+    except BaseException:
+        _close_all(loggers + [trainer], failing=True)
+        raise
+    return loggers, board, session
+
+
+def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting, loggers, board,
+                  session) -> RunOutcome:
+    """Train with the open loggers; close everything, whatever happens, recording how the run ended."""
+    from experiments import hparams as hp
+    from experiments import provenance
+
+    rows: list[dict] = []
+    loggers = loggers + [lambda row, summaries=(): rows.append(row)]
+    earlier: list[dict] = []
+    if reporting.hparams is not None:
+        board.writer.add_summary(hp.session_start(reporting.hparams, trial_id=reporting.trial_id))
+        if resumed:  # the final metrics are over the whole run, not only this session's epochs
+            earlier = progress_numbers(run_dir)[:trainer.epoch]
+    interrupted, status, reason, failing = False, "failure", None, True
+    try:
+        trainer.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
+        if trainer.epoch < trainer.config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
+            interrupted = True
+            checkpoints.save_last_if_behind(trainer)
+        status, failing = ("aborted" if interrupted else "success"), False
+    except KeyboardInterrupt:
+        interrupted, status, failing = True, "aborted", False
+    except BaseException as exc:
+        reason = provenance.one_line(exc)
+        raise
+    finally:
+        # While an error propagates, a second one of the clean-up (the same full disk) must not replace it.
+        ending = {"success": "finished", "aborted": "stopped"}.get(status, "failed")
+        closing = [_Call(lambda: session.end(ending, reason))]
+        if reporting.hparams is not None:
+            def final_summaries():
+                every = earlier + rows
+                for summary in hp.final_metrics(every, interrupted=interrupted):
+                    board.writer.add_summary(summary, every[-1]["epoch"] if every else 0)
+                board.writer.add_summary(hp.session_end(status))
+            closing.append(_Call(final_summaries))
+        _close_all(closing + loggers + [trainer], failing=failing)
+    return RunOutcome(epochs=trainer.epoch, env_steps=trainer.env_steps, train_seconds=trainer.train_seconds,
+                      interrupted=interrupted, rows=tuple(rows))
+
+
+class _Call:
+    """A clean-up step for :func:`_close_all`."""
+
+    def __init__(self, function):
+        self.close = function
+
+
+def _close_all(closables, failing: bool) -> None:
+    """Close each in turn, all of them; the first error is raised after, unless another one is already
+    propagating (``failing``)."""
+    first = None
+    for each in closables:
+        if hasattr(each, "close"):
+            try:
+                each.close()
+            except Exception as exc:  # noqa: BLE001 - every logger gets its close, whatever the first did
+                first = first or exc
+    if first is not None and not failing:
+        raise first

@@ -1,0 +1,274 @@
+"""The one way the tools run many trainings: a pool of spawned worker processes, each of which imports
+TensorFlow once and then trains one run after another, each in its own ``tf.Graph`` and session.
+
+A sweep's local backend, the bisect, the exercises' learning check and ``reproduce`` submit their runs here.
+:class:`WorkerPool` is a :class:`concurrent.futures.Executor`: ``submit(function, *args)`` gives a future
+of the function's result in a worker (the function and its arguments must pickle: module-level functions,
+plain data). A worker that dies in a job (killed, out of memory, a crash in native code) fails that job's
+future with :class:`WorkerDied` and is replaced; the other jobs go on.
+
+Numbers: TensorFlow sizes its CPU thread pool from the first session a process makes, so each worker makes
+that session as a command does (:func:`first_session_as_a_command`) before its first job. A run in a worker
+therefore has the numbers of the same run made by ``python -m experiments.train``, bit for bit.
+
+Signals: a worker ignores Ctrl-C between jobs; during one, its first SIGINT raises KeyboardInterrupt in the
+job (training stops and keeps its completed epochs) and later ones are ignored. The pool's owner decides:
+:meth:`WorkerPool.interrupt` passes a SIGINT to every busy worker, :meth:`WorkerPool.terminate` ends them
+at once. A worker also ends when the process that owns the pool is gone (its pipe closes, and on Linux
+the kernel sends it SIGTERM), so no run trains on as an orphan.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+import queue
+import signal
+import threading
+from multiprocessing.connection import wait
+
+
+class WorkerDied(Exception):
+    """The worker process running a job ended without giving its result."""
+
+    def __init__(self, exitcode):
+        super().__init__(f"the run's process ended with exit code {exitcode}")
+        self.exitcode = exitcode
+
+
+class JobInterrupted(Exception):
+    """A job stopped by KeyboardInterrupt that it did not handle itself."""
+
+
+def first_session_as_a_command() -> None:
+    """Make this process's first TensorFlow session as a command makes its agent's (``tf_threads=1``):
+    TensorFlow sizes its CPU thread pool from it, and a run's last bits depend on that pool."""
+    from blocs.callables import session_config
+    from blocs.tf1 import tf, tf1
+
+    graph = tf.Graph()
+    with graph.as_default():
+        one = tf1.constant(1.0)
+    with tf1.Session(graph=graph, config=session_config(1)) as session:
+        session.run(one)
+
+
+def _end_with_parent() -> None:
+    """Ask Linux for SIGTERM when the parent process dies (elsewhere the closed pipe ends the worker)."""
+    try:
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def _interrupt_once(signum, frame):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def _worker_main(connection, parent_pid: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _end_with_parent()
+    if os.getppid() != parent_pid:  # the parent died before the request above was made
+        return
+    first_session_as_a_command()
+    while True:
+        try:
+            message = connection.recv()
+        except (EOFError, OSError):
+            return  # the pool's owner is gone
+        if message is None:
+            return
+        function, args = message
+        signal.signal(signal.SIGINT, _interrupt_once)
+        try:
+            reply = ("ok", function(*args))
+        except KeyboardInterrupt:
+            reply = ("interrupted", None)
+        except BaseException as exc:  # noqa: B902 - a user's SystemExit included: the job failed, the worker goes on
+            reply = ("error", exc)
+        finally:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            connection.send(reply)
+        except (BrokenPipeError, OSError):
+            return
+        except Exception as exc:  # noqa: BLE001 - a result or an exception that does not pickle
+            connection.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+class _Worker:
+    """One worker process and the pipe to it; ``job`` is the (future, function, args) it runs, if any."""
+
+    def __init__(self, context):
+        self.connection, child = context.Pipe(duplex=True)
+        self.process = context.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
+                                       name="reinforce-blocs worker")
+        self.process.start()
+        child.close()
+        self.job = None
+
+    def send(self, job) -> None:
+        self.job = job
+        self.connection.send((job[1], job[2]))
+
+
+class WorkerPool(concurrent.futures.Executor):
+    """``workers`` spawned processes (TensorFlow does not survive a fork) that run submitted jobs one after
+    another. Started lazily: a worker starts when there is a job for it."""
+
+    def __init__(self, workers: int):
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.size = workers
+        self._context = multiprocessing.get_context("spawn")
+        self._workers: list[_Worker] = []
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake_reader, self._wake_writer = self._context.Pipe(duplex=False)
+        self._lock = threading.Lock()
+        self._closing = False
+        self._thread = threading.Thread(target=self._serve, name="worker pool", daemon=True)
+        self._thread.start()
+
+    # --- the Executor interface -----------------------------------------------------------------------------
+    def submit(self, function, /, *args, **kwargs) -> concurrent.futures.Future:
+        if kwargs:
+            raise TypeError("WorkerPool.submit takes positional arguments only")
+        future = concurrent.futures.Future()
+        with self._lock:
+            if self._closing:
+                raise RuntimeError("cannot submit to a pool that is shut down")
+            self._queue.put((future, function, args))
+            self._wake()
+        return future
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        with self._lock:
+            self._closing = True
+            if cancel_futures:
+                self._cancel_queued()
+            self._wake()
+        if wait:
+            self._thread.join()
+
+    # --- what a pool's owner does on Ctrl-C ------------------------------------------------------------------
+    @property
+    def busy(self) -> int:
+        return sum(worker.job is not None for worker in list(self._workers))
+
+    def interrupt(self) -> None:
+        """Cancel the queued jobs and pass a SIGINT to every busy worker: each job stops as Ctrl-C stops it."""
+        with self._lock:
+            self._cancel_queued()
+        for worker in list(self._workers):
+            if worker.job is not None and worker.process.is_alive():
+                os.kill(worker.process.pid, signal.SIGINT)
+
+    def terminate(self) -> None:
+        """End every worker now, without waiting for its job (whose future fails with WorkerDied)."""
+        with self._lock:
+            self._closing = True
+            self._cancel_queued()
+        for worker in list(self._workers):
+            if worker.process.is_alive():
+                worker.process.terminate()
+        self._wake()
+
+    # --- the pool's own thread ---------------------------------------------------------------------------------
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_writer.fileno(), b"!")
+        except OSError:
+            pass
+
+    def _cancel_queued(self) -> None:
+        while True:
+            try:
+                future, _, _ = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            future.cancel()
+
+    def _serve(self) -> None:
+        try:
+            while True:
+                self._dispatch()
+                with self._lock:
+                    if self._closing and self._queue.empty() and not self.busy:
+                        break
+                ready = wait([self._wake_reader] + [w.connection for w in self._workers if w.job]
+                             + [w.process.sentinel for w in self._workers if w.job])
+                if self._wake_reader in ready:
+                    os.read(self._wake_reader.fileno(), 4096)
+                for worker in list(self._workers):
+                    if worker.job is not None and (worker.connection in ready or worker.process.sentinel in ready):
+                        self._collect(worker)
+        finally:
+            self._stop_workers()
+
+    def _dispatch(self) -> None:
+        """Hand queued jobs to idle workers, starting workers up to the pool's size."""
+        while True:
+            idle = [w for w in self._workers if w.job is None]
+            if not idle and len(self._workers) >= self.size:
+                return
+            try:
+                job = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            if not job[0].set_running_or_notify_cancel():
+                continue
+            worker = idle[0] if idle else self._start_worker()
+            try:
+                worker.send(job)
+            except (BrokenPipeError, OSError):
+                self._replace(worker)
+                job[0].set_exception(WorkerDied(worker.process.exitcode))
+
+    def _start_worker(self) -> _Worker:
+        worker = _Worker(self._context)
+        self._workers.append(worker)
+        return worker
+
+    def _collect(self, worker: _Worker) -> None:
+        """The result of ``worker``'s job, or its death: the future is settled, the worker freed or replaced."""
+        future = worker.job[0]
+        try:
+            kind, value = worker.connection.recv()
+        except (EOFError, OSError):
+            worker.process.join()
+            self._replace(worker)
+            future.set_exception(WorkerDied(worker.process.exitcode))
+            return
+        except Exception as exc:  # noqa: BLE001 - a result that does not unpickle here
+            kind, value = "error", RuntimeError(f"the job's result could not be read ({type(exc).__name__}: {exc})")
+        worker.job = None
+        if kind == "ok":
+            future.set_result(value)
+        elif kind == "interrupted":
+            future.set_exception(JobInterrupted("the job was stopped by Ctrl-C"))
+        else:
+            future.set_exception(value)
+
+    def _replace(self, worker: _Worker) -> None:
+        worker.job = None
+        worker.connection.close()
+        self._workers.remove(worker)  # a new one starts when a job needs it
+
+    def _stop_workers(self) -> None:
+        for worker in self._workers:
+            try:
+                worker.connection.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        for worker in self._workers:
+            worker.process.join(timeout=10)
+            if worker.process.is_alive():
+                worker.process.terminate()
+                worker.process.join()
+            worker.connection.close()
+        self._workers.clear()
+        self._cancel_queued()
