@@ -1,73 +1,57 @@
 """A run's checkpoints: ``last`` (every k epochs and at a stop) and ``best`` (by batch return mean).
 
 Each kind is a series of ``Saver`` checkpoints ``<kind>-<epochs done>`` in one folder, plus an index
-``<kind>.json`` naming the newest complete one with the counters needed to resume. The index is replaced
-(write-then-rename) only after the checkpoint files are written, and older checkpoints are deleted only
-after that, so a crash at any point leaves the index pointing at a complete checkpoint.
+``<kind>.json`` (:mod:`agents.checkpoint_index`, which checks every field it reads) naming the newest
+complete one with the counters needed to resume. The index is replaced (write-then-rename) only after the
+checkpoint files are written, and older checkpoints are deleted only after that, so a crash at any point
+leaves the index pointing at a complete checkpoint.
 
 Files are deleted by their exact names, never by a pattern: a checkpoint file goes only when its name
 parses as ``<kind>-<n>.index`` / ``<kind>-<n>.data-...`` of this folder and the new index does not keep it.
-Every field of an index is checked when it is read (types, ranges, names inside this folder), so a
-tampered or damaged index is refused in one line instead of steering a resume or a restore.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
 import re
 import shutil
+from typing import Callable
 
+from agents.checkpoint_index import (CHECKPOINT_NAME, INT64_MAX, KINDS, CheckpointInfo,  # noqa: F401
+                                     index_path, index_problem, info_of, kept_names, read_index, write_index)
 from blocs.errors import CheckpointError, WriteError
-from blocs.files import write_atomic
 from blocs.tf1 import tf, tf1
 
-KINDS = ("last", "best")
-INT64_MAX = 2 ** 63 - 1
-CHECKPOINT_NAME = re.compile(r"(last|best)-(0|[1-9][0-9]*)")
-"""The name of a checkpoint (its ``Saver`` prefix inside the folder): ``<kind>-<epochs done>``."""
 CHECKPOINT_FILE = re.compile(r"((?:last|best)-(?:0|[1-9][0-9]*))(?:\.index|\.data-[0-9]+-of-[0-9]+|_temp.*)")
 """A file (or a ``Saver``'s temporary folder) belonging to one checkpoint; group 1 is its name."""
 TEMPORARY_INDEX = re.compile(r"(last|best)\.json\.tmp([0-9]+)")
 """What :func:`blocs.files.write_atomic` leaves of an index when its process is killed mid-write."""
 NUMBER_NEUTRAL_FIELDS = ("name", "epochs", "checkpoint_every", "keep_checkpoints", "histogram_every")
 """Config fields that may change between the checkpoint and a resume without changing any number."""
-
-
-@dataclasses.dataclass(frozen=True)
-class CheckpointInfo:
-    """One entry of an index: where the checkpoint is and the trainer's counters that go with it."""
-
-    kind: str
-    prefix: str
-    """The ``Saver`` path prefix (``<folder>/<kind>-<epochs_done>``)."""
-    epochs_done: int
-    """Epochs completed before these parameters; the next epoch to run when resuming from them."""
-    env_steps: int
-    seconds: float
-    return_mean: float | None = None
-    """For ``best``: the mean return of the batch these parameters sampled."""
-    random_state: dict | None = None
-    """For ``last``: the trainer's random state after those epochs (sampler counter, env generators)."""
-    config: dict | None = None
-    """For ``last``: the config fields that decide the numbers, as the checkpoint was trained with them
-    (None in indexes written before they were recorded)."""
+UNCHANGED_INSTEAD = "pass --checkpoint with a checkpoint path instead"
+"""The default of :class:`Checkpoints`' ``instead``, so that stores built before ``instead`` existed word their
+errors as they did; the commands build theirs with ``experiments.checkpoints.of_run``, which passes its own."""
 
 
 class Checkpoints:
-    """Saves and finds the checkpoints of one run folder's ``checkpoints/``.
+    """Saves and finds the checkpoints of one folder, ``directory``.
 
     ``best`` holds the parameters that sampled the batch with the highest mean return so far: the trainer
     offers each batch before its update, so the saved parameters are the ones the return was measured on.
     The methods take an :class:`agents.trainer.Trainer` (its counters, random state, ``save`` and
-    ``restore``).
+    ``restore``). ``on_saved(epochs_done)``, when given, is called after each ``last`` checkpoint is on disk
+    (its index written, older ones pruned). ``instead`` ends the message of an index that cannot be used:
+    what the reader can do instead (None: nothing).
     """
 
-    def __init__(self, directory: str, every: int = 1, keep: int = 2):
+    def __init__(self, directory: str, every: int = 1, keep: int = 2, *,
+                 on_saved: Callable[[int], object] | None = None, instead: str | None = UNCHANGED_INSTEAD):
         self.directory = directory
         self.every = every
         self.keep = keep
+        self.on_saved = on_saved
+        self.instead = instead
         # Read on first use: a damaged last.json must not keep anyone from the best checkpoint, or vice versa.
         self._best_return = self._last_saved_epoch = _UNREAD
 
@@ -94,42 +78,23 @@ class Checkpoints:
         self._last_saved_epoch = value
 
     # --- reading ------------------------------------------------------------------------------------------
-    def _index_path(self, kind: str) -> str:
-        return os.path.join(self.directory, f"{kind}.json")
-
     def latest(self, kind: str) -> CheckpointInfo | None:
         """The newest complete checkpoint of ``kind``, or None when there is none yet; CheckpointError
         naming the file and the field when the index is unreadable or any field is out of place."""
         data = self._read_index(kind)
-        if data is None:
-            return None
-        return CheckpointInfo(kind=kind, prefix=os.path.join(self.directory, data["checkpoint"]),
-                              epochs_done=data["epochs_done"], env_steps=data["env_steps"],
-                              seconds=float(data["seconds"]), return_mean=data.get("return_mean"),
-                              random_state=data.get("random_state"), config=data.get("config"))
+        return info_of(self.directory, kind, data) if data is not None else None
 
     def _read_index(self, kind: str) -> dict | None:
-        path = self._index_path(kind)
-        if not os.path.exists(path):
-            return None
-        try:
-            with open(path, encoding="utf-8") as f:
-                data = json.load(f)
-        except (OSError, ValueError) as exc:
-            raise CheckpointError(f"checkpoint index {path!r} is unreadable ({type(exc).__name__}: {exc}); "
-                                  f"pass --checkpoint with a checkpoint path instead") from None
-        problem = index_problem(kind, data)
-        if problem:
-            raise CheckpointError(f"checkpoint index {path!r} is damaged: {problem}; it is not used (pass "
-                                  f"--checkpoint with a checkpoint path instead)")
-        return data
+        return read_index(self.directory, kind, self.instead)
 
-    def _kept(self, kind: str) -> list[str]:
-        try:
-            data = self._read_index(kind)
-        except CheckpointError:
-            return []
-        return list(data.get("kept", [data["checkpoint"]])) if data is not None else []
+    def resolve(self, which: str) -> str:
+        """``last`` / ``best`` -> the newest checkpoint prefix of that kind; anything else is a path prefix."""
+        if which in KINDS:
+            info = self.latest(which)
+            if info is None:
+                raise CheckpointError(f"no {which!r} checkpoint in {self.directory!r}; the run saved none yet")
+            return info.prefix
+        return which[:-len(".index")] if which.endswith(".index") else which
 
     # --- writing ------------------------------------------------------------------------------------------
     def _save(self, trainer, kind: str, return_mean: float | None = None) -> CheckpointInfo:
@@ -139,18 +104,21 @@ class Checkpoints:
             trainer.save(os.path.join(self.directory, name))
         except (OSError, tf.errors.OpError) as exc:
             raise WriteError(os.path.join(self.directory, name), _reason(exc)) from None
-        kept = ([n for n in self._kept(kind) if n != name] + [name])[-self.keep:]
+        try:
+            earlier = kept_names(self._read_index(kind))
+        except CheckpointError:
+            earlier = []
         info = {"checkpoint": name, "epochs_done": trainer.epoch, "env_steps": trainer.env_steps,
-                "seconds": trainer.train_seconds, "kept": kept}
+                "seconds": trainer.train_seconds, "kept": ([n for n in earlier if n != name] + [name])[-self.keep:]}
         if return_mean is not None:
             info["return_mean"] = return_mean
         if kind == "last":
             info["random_state"] = trainer.completed_state
             info["config"] = number_fields(trainer.config.to_dict())
         try:
-            write_atomic(self._index_path(kind), json.dumps(info, indent=2, sort_keys=True) + "\n")
+            write_index(self.directory, kind, info)
         except OSError as exc:
-            raise WriteError(self._index_path(kind), _reason(exc)) from None
+            raise WriteError(index_path(self.directory, kind), _reason(exc)) from None
         self.remove_stale(kind)
         return self.latest(kind)
 
@@ -158,46 +126,14 @@ class Checkpoints:
         """Delete what is provably left over, and return the names deleted: the files of ``kind``'s
         checkpoints (both kinds by default) that its index does not keep, and any index temporary whose writing
         process has ended. Nothing goes when the index is missing or damaged: then nothing is proven."""
-        removed = []
-        try:
-            names = sorted(os.listdir(self.directory))
-        except OSError:
-            return removed
-        kinds = KINDS if kind is None else (kind,)
-        for name in names:
-            temporary = TEMPORARY_INDEX.fullmatch(name)
-            if temporary and not _process_alive(int(temporary.group(2))):
-                removed += self._remove(name)
-        for each in kinds:
-            try:
-                data = self._read_index(each)
-            except CheckpointError:
-                continue
-            if data is None:
-                continue
-            kept = set(data.get("kept", [])) | {data["checkpoint"]}
-            for name in names:
-                match = CHECKPOINT_FILE.fullmatch(name)
-                if match and match.group(1).startswith(each + "-") and match.group(1) not in kept:
-                    removed += self._remove(name)
-        return removed
-
-    def _remove(self, name: str) -> list[str]:
-        path = os.path.join(self.directory, name)
-        try:
-            if os.path.isdir(path) and not os.path.islink(path):
-                shutil.rmtree(path)
-            else:
-                os.remove(path)
-        except FileNotFoundError:
-            return []
-        except OSError as exc:
-            raise WriteError(path, _reason(exc)) from None
-        return [name]
+        return remove_stale(self.directory, KINDS if kind is None else (kind,))
 
     def save_last(self, trainer) -> CheckpointInfo:
         self.last_saved_epoch = trainer.epoch
-        return self._save(trainer, "last")
+        info = self._save(trainer, "last")
+        if self.on_saved is not None:
+            self.on_saved(info.epochs_done)
+        return info
 
     def offer_best(self, trainer, return_mean: float) -> bool:
         """Save ``best`` when ``return_mean`` (of the batch the current parameters sampled) beats the best; a
@@ -221,55 +157,102 @@ class Checkpoints:
             self.save_last(trainer)
 
     def resume(self, trainer) -> CheckpointInfo:
-        """Restore ``last`` into ``trainer`` with its counters; CheckpointError when there is none."""
-        info = self.latest("last")
-        if info is None:
-            raise CheckpointError(f"no checkpoint to resume from in {self.directory!r} (last.json is missing)")
-        if info.random_state is None:
-            raise CheckpointError(f"checkpoint index {self._index_path('last')!r} has no random state; "
-                                  f"it cannot be resumed exactly")
-        trainer.restore(info.prefix)
+        """Restore ``last`` into ``trainer`` with its counters (:func:`restore_last`)."""
+        return restore_last(self, trainer)
+
+
+def restore_last(checkpoints: Checkpoints, trainer) -> CheckpointInfo:
+    """Restore ``checkpoints``' ``last`` into ``trainer`` with its counters; CheckpointError when there is none,
+    or when its random state is missing or does not fit the trainer's env."""
+    info = checkpoints.latest("last")
+    if info is None:
+        raise CheckpointError(f"no checkpoint to resume from in {checkpoints.directory!r} (last.json is missing)")
+    path = index_path(checkpoints.directory, "last")
+    if info.random_state is None:
+        raise CheckpointError(f"checkpoint index {path!r} has no random state; it cannot be resumed exactly")
+    trainer.restore(info.prefix)
+    try:
+        trainer.set_random_state(info.random_state)
+    except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
+        raise CheckpointError(f"checkpoint index {path!r}: its random state does not fit this env ({exc})") from None
+    trainer.epoch, trainer.env_steps, trainer.train_seconds = info.epochs_done, info.env_steps, info.seconds
+    return info
+
+
+def remove_stale(directory: str, kinds=KINDS) -> list[str]:
+    """Delete from ``directory`` the files of ``kinds``' checkpoints that their index does not keep, and the
+    index temporaries whose writing process has ended; return the names deleted. A kind whose index is
+    missing or damaged keeps all its files."""
+    removed = []
+    try:
+        names = sorted(os.listdir(directory))
+    except OSError:
+        return removed
+    for name in names:
+        temporary = TEMPORARY_INDEX.fullmatch(name)
+        if temporary and not _process_alive(int(temporary.group(2))):
+            removed += _remove(directory, name)
+    for kind in kinds:
         try:
-            trainer.set_random_state(info.random_state)
-        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
-            raise CheckpointError(f"checkpoint index {self._index_path('last')!r}: its random state does not fit "
-                                  f"this env ({exc})") from None
-        trainer.epoch, trainer.env_steps, trainer.train_seconds = info.epochs_done, info.env_steps, info.seconds
-        return info
-
-    def resolve(self, which: str) -> str:
-        """``last`` / ``best`` -> the newest checkpoint prefix of that kind; anything else is a path prefix."""
-        if which in KINDS:
-            info = self.latest(which)
-            if info is None:
-                raise CheckpointError(f"no {which!r} checkpoint in {self.directory!r}; the run saved none yet")
-            return info.prefix
-        return which[:-len(".index")] if which.endswith(".index") else which
+            data = read_index(directory, kind)
+        except CheckpointError:
+            continue
+        if data is None:
+            continue
+        kept = set(data.get("kept", [])) | {data["checkpoint"]}
+        for name in names:
+            match = CHECKPOINT_FILE.fullmatch(name)
+            if match and match.group(1).startswith(kind + "-") and match.group(1) not in kept:
+                removed += _remove(directory, name)
+    return removed
 
 
-def after_numerics(checkpoints: Checkpoints, exc, show=str) -> str:
-    """What is left to use after a NaN/Inf stop (``exc``: a :class:`blocs.errors.NumericsError`), as a clause.
+def _remove(directory: str, name: str) -> list[str]:
+    path = os.path.join(directory, name)
+    try:
+        if os.path.isdir(path) and not os.path.islink(path):
+            shutil.rmtree(path)
+        else:
+            os.remove(path)
+    except FileNotFoundError:
+        return []
+    except OSError as exc:
+        raise WriteError(path, _reason(exc)) from None
+    return [name]
+
+
+def numerics_verdict(checkpoints: Checkpoints, exc) -> tuple[CheckpointInfo | None, bool, CheckpointInfo | None]:
+    """After a NaN/Inf stop (``exc``: a :class:`blocs.errors.NumericsError`): ``(last, last_is_good, best)``,
+    ``best`` only when ``last`` is not good and ``best`` is (otherwise None); both None when unreadable.
 
     A checkpoint is good only if its variables are finite and its policy's outputs were: when the failing
     tensor is one of the policy's (logits, mean, the sampled actions) in the epoch right after ``last``, the
-    parameters of ``last`` produced it, so ``last`` is named as unusable and ``best`` (whose parameters
-    sampled a finite batch) is offered instead. ``show`` formats a path.
+    parameters of ``last`` produced it, so ``last`` is not good, and ``best`` (whose parameters sampled a
+    finite batch) is the one to use.
     """
     try:
         last = checkpoints.latest("last")
         best = checkpoints.latest("best")
     except CheckpointError:
-        last = best = None
+        return None, False, None
     if last is not None and (not _finite_checkpoint(last.prefix)
                              or (str(exc.tensor).startswith("policy/") and last.epochs_done == exc.epoch)):
-        text = (f"the last checkpoint {show(last.prefix)} holds the parameters that produced it, so it is not "
-                f"good")
-        if best is not None and _finite_checkpoint(best.prefix):
-            text += f"; the best checkpoint {show(best.prefix)} (after {best.epochs_done} epochs) is"
-        return text
-    if last is not None:
+        return last, False, best if best is not None and _finite_checkpoint(best.prefix) else None
+    return last, last is not None, None
+
+
+def after_numerics(checkpoints: Checkpoints, exc, show=str) -> str:
+    """What is left to use after a NaN/Inf stop, as a clause (``show`` formats a path); the commands word it
+    with ``experiments.checkpoints.after_numerics``, this one stays for callers written before it."""
+    last, good, best = numerics_verdict(checkpoints, exc)
+    if last is None:
+        return "no checkpoint was saved yet"
+    if good:
         return f"the last good checkpoint is {show(last.prefix)} (after {last.epochs_done} epochs)"
-    return "no checkpoint was saved yet"
+    text = f"the last checkpoint {show(last.prefix)} holds the parameters that produced it, so it is not good"
+    if best is not None:
+        text += f"; the best checkpoint {show(best.prefix)} (after {best.epochs_done} epochs) is"
+    return text
 
 
 def _finite_checkpoint(prefix: str) -> bool:
@@ -304,50 +287,6 @@ def check_config(info: CheckpointInfo, config_dict: dict, config_path: str) -> N
 def number_fields(config_dict: dict) -> dict:
     """The config fields that decide a run's numbers (every field but :data:`NUMBER_NEUTRAL_FIELDS`)."""
     return {key: value for key, value in config_dict.items() if key not in NUMBER_NEUTRAL_FIELDS}
-
-
-def index_problem(kind: str, data) -> str | None:
-    """What is wrong with the content of a ``<kind>.json`` index, or None when every field is in place."""
-    if not isinstance(data, dict):
-        return f"expected a JSON object, got {type(data).__name__}"
-    name = data.get("checkpoint")
-    if not isinstance(name, str) or not CHECKPOINT_NAME.fullmatch(name) or not name.startswith(kind + "-"):
-        return f"checkpoint={name!r} is not a name {kind}-<epochs> inside the checkpoints folder"
-    for field in ("epochs_done", "env_steps"):
-        value = data.get(field)
-        if not _is_int(value) or not 0 <= value <= INT64_MAX:
-            return f"{field}={value!r} is not an integer in [0, 2**63)"
-    if name != f"{kind}-{data['epochs_done']}":
-        return f"checkpoint={name!r} does not match epochs_done={data['epochs_done']}"
-    seconds = data.get("seconds")
-    if not _is_number(seconds) or not math.isfinite(seconds) or seconds < 0:
-        return f"seconds={seconds!r} is not a finite number >= 0"
-    kept = data.get("kept", [name])
-    if not isinstance(kept, list) or not all(isinstance(n, str) and CHECKPOINT_NAME.fullmatch(n)
-                                             and n.startswith(kind + "-") for n in kept):
-        return f"kept={kept!r} is not a list of {kind}-<epochs> names"
-    if kind == "best" or "return_mean" in data:
-        value = data.get("return_mean")
-        if not _is_number(value) or not math.isfinite(value):
-            return f"return_mean={value!r} is not a finite number"
-    if "random_state" in data:
-        state = data["random_state"]
-        if not isinstance(state, dict) or "env" not in state:
-            return "random_state is not an object with sample_calls and env"
-        calls = state.get("sample_calls")
-        if not _is_int(calls) or not 0 <= calls <= INT64_MAX:
-            return f"random_state.sample_calls={calls!r} is not an integer in [0, 2**63)"
-    if "config" in data and not isinstance(data["config"], dict):
-        return "config is not an object"
-    return None
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _process_alive(pid: int) -> bool:
