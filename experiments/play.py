@@ -257,10 +257,10 @@ def main(argv: list[str] | None = None) -> int:
     env = ChildProcessEnv(config.env_id, render_mode, args.scale) if render_mode else None
     try:
         from agents import ReinforceAgent
-        from agents.checkpoints import Checkpoints
         from blocs.envs import make_vector_env
+        from experiments.checkpoints import of_run
 
-        prefix = Checkpoints(os.path.join(args.run_dir, runs.CHECKPOINT_DIR)).resolve(args.checkpoint)
+        prefix = of_run(args.run_dir).resolve(args.checkpoint)
         if env is None:
             env = InProcessEnv(config.env_id)
         else:

@@ -13,6 +13,7 @@ from blocs.config import Config
 from blocs.errors import CheckpointError, NumericsError
 from blocs.tf1 import tf1
 from experiments import runs
+from experiments.checkpoints import of_run
 
 TIMING = ("seconds", "time_sampling", "time_weights", "time_update")
 OBS = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)
@@ -39,7 +40,7 @@ def test_config_json_rebuilds_the_same_graph(tmp_path, small_config):
 def test_last_every_k_best_by_return_and_a_bounded_number_kept(tmp_path, small_config):
     config = small_config.replace(epochs=5, checkpoint_every=2, keep_checkpoints=2)
     folder = str(tmp_path / "checkpoints")
-    checkpoints = Checkpoints(folder, config.checkpoint_every, config.keep_checkpoints)
+    checkpoints = of_run(str(tmp_path), config)
     with Trainer(config) as trainer:
         agent = trainer.agent
         rows = trainer.train(checkpoints=checkpoints)

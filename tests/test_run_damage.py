@@ -305,3 +305,57 @@ def test_resume_accepts_a_config_edit_that_changes_no_number(finished_run, tmp_p
     (run / "config.json").write_text(json.dumps(data))
     result = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
     assert result.returncode == 0, result.stderr
+
+
+# --- the store's hook and the commands' wording -----------------------------------------------------------
+def test_on_saved_hears_each_last_checkpoint_once_it_is_on_disk(tmp_path):
+    folder = tmp_path / "checkpoints"
+    heard = []
+
+    def on_saved(epochs_done):
+        heard.append((epochs_done, Checkpoints(str(folder)).latest("last").epochs_done, files(folder)))
+
+    checkpoints = Checkpoints(str(folder), keep=1, on_saved=on_saved)
+    train_epochs(checkpoints, 2)
+    checkpoints.offer_best(FakeAgent(2), 1.0)  # best is not last: not heard
+    assert heard == [(1, 1, ["last-1.data-00000-of-00001", "last-1.index", "last.json"]),
+                     (2, 2, ["last-2.data-00000-of-00001", "last-2.index", "last.json"])]
+
+
+def test_of_run_is_the_run_folders_store_and_words_an_unusable_index_for_the_commands(tmp_path):
+    from experiments.checkpoints import of_run
+
+    checkpoints = of_run(str(tmp_path), Config(checkpoint_every=3, keep_checkpoints=4))
+    assert (checkpoints.directory, checkpoints.every, checkpoints.keep) == (str(tmp_path / "checkpoints"), 3, 4)
+    assert (of_run(str(tmp_path)).every, of_run(str(tmp_path)).keep) == (1, 2)
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "last.json").write_text("{broken")
+    with pytest.raises(CheckpointError) as caught:
+        checkpoints.latest("last")
+    assert str(caught.value).endswith("); pass --checkpoint with a checkpoint path instead")
+    with pytest.raises(CheckpointError) as caught:
+        Checkpoints(str(tmp_path / "checkpoints"), instead=None).latest("last")
+    assert "unreadable (JSONDecodeError: " in str(caught.value) and str(caught.value).endswith(")")
+    (tmp_path / "checkpoints" / "last.json").write_text("[]")
+    with pytest.raises(CheckpointError) as caught:
+        checkpoints.latest("last")
+    assert str(caught.value).endswith("; it is not used (pass --checkpoint with a checkpoint path instead)")
+    with pytest.raises(CheckpointError) as caught:
+        Checkpoints(str(tmp_path / "checkpoints"), instead=None).latest("last")
+    assert str(caught.value).endswith("expected a JSON object, got list; it is not used")
+
+
+def test_after_a_nan_stop_an_unreadable_last_is_not_called_good(tmp_path):
+    from agents import checkpoints as store
+    from blocs.errors import NumericsError
+    from experiments.checkpoints import after_numerics
+
+    folder = tmp_path / "checkpoints"
+    exc = NumericsError(3, "loss/pseudo_loss")
+    assert after_numerics(Checkpoints(str(folder)), exc) == "no checkpoint was saved yet"
+    train_epochs(Checkpoints(str(folder)), 2)  # FakeAgent's files are no checkpoint TensorFlow can read
+    expected = f"the last checkpoint {folder / 'last-2'} holds the parameters that produced it, so it is not good"
+    assert after_numerics(Checkpoints(str(folder)), exc) == expected
+    assert store.after_numerics(Checkpoints(str(folder)), exc) == expected
+    (folder / "last.json").write_text("{broken")
+    assert after_numerics(Checkpoints(str(folder)), exc) == "no checkpoint was saved yet"

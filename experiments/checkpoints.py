@@ -1,0 +1,44 @@
+"""A run folder's checkpoints as the commands use them: the store of ``<run>/checkpoints/`` and the wording of
+what is left to use, for the console.
+
+The store itself (:class:`agents.checkpoints.Checkpoints`) knows only its folder; the run-folder layout and
+the flags a message may name are the commands' business, so they live here.
+"""
+from __future__ import annotations
+
+import os
+
+from experiments.runs import CHECKPOINT_DIR
+
+INSTEAD = "pass --checkpoint with a checkpoint path instead"
+"""What a message about an index that cannot be used tells the reader to do instead."""
+
+
+def of_run(run_dir: str, config=None, on_saved=None):
+    """The store of ``run_dir``'s checkpoints folder, saving ``last`` every ``config.checkpoint_every`` epochs and
+    keeping ``config.keep_checkpoints`` of each kind (the store's defaults without ``config``: enough to read
+    one); ``on_saved(epochs_done)`` is called after each ``last`` checkpoint is on disk."""
+    from agents.checkpoints import Checkpoints
+
+    counts = {} if config is None else {"every": config.checkpoint_every, "keep": config.keep_checkpoints}
+    return Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), **counts, on_saved=on_saved, instead=INSTEAD)
+
+
+def after_numerics(checkpoints, exc, show=str) -> str:
+    """What is left to use after a NaN/Inf stop (``exc``: a :class:`blocs.errors.NumericsError`), as a clause;
+    ``show`` formats a path (``experiments.cli.display_path`` on the console).
+
+    Which checkpoint is still good is :func:`agents.checkpoints.numerics_verdict`'s answer: ``last`` is not when
+    its parameters produced the NaN/Inf, and then ``best`` is offered instead when it is finite.
+    """
+    from agents.checkpoints import numerics_verdict
+
+    last, good, best = numerics_verdict(checkpoints, exc)
+    if last is None:
+        return "no checkpoint was saved yet"
+    if good:
+        return f"the last good checkpoint is {show(last.prefix)} (after {last.epochs_done} epochs)"
+    text = f"the last checkpoint {show(last.prefix)} holds the parameters that produced it, so it is not good"
+    if best is not None:
+        text += f"; the best checkpoint {show(best.prefix)} (after {best.epochs_done} epochs) is"
+    return text
