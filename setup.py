@@ -5,6 +5,16 @@ from setuptools import setup
 
 HERE = Path(__file__).resolve().parent
 
+
+def console_scripts() -> list[str]:
+    """The console scripts of experiments/tools.py, the one list of the tools, read without importing the
+    package (whose dependencies need not be installed yet)."""
+    path = HERE / "experiments" / "tools.py"
+    namespace = {}
+    exec(compile(path.read_text(encoding="utf-8"), str(path), "exec"), namespace)
+    return namespace["console_scripts"]()
+
+
 DOCS = [
     "mkdocs>=1.6,<2",
     "mkdocs-material>=9.5",
@@ -21,10 +31,7 @@ setup(
     long_description_content_type="text/markdown",
     packages=["blocs", "agents", "experiments"],
     # reinforce-<tool> on the environment's PATH: the same as python -m experiments.<tool>.
-    entry_points={"console_scripts": [
-        f"reinforce-{tool}=experiments.console:{tool}"
-        for tool in ("train", "play", "sweep", "plot", "variance", "bisect", "benchmark", "reproduce")
-    ]},
+    entry_points={"console_scripts": console_scripts()},
     python_requires=">=3.10",
     install_requires=[
         "tensorflow>=2.16,<2.22",

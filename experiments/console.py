@@ -2,53 +2,38 @@
 
 ``reinforce-<tool> ARGS`` is ``python -m experiments.<tool> ARGS`` with this environment's Python, so it
 works from any folder once the environment is activated (``source .venv/bin/activate``), or as
-``.venv/bin/reinforce-<tool>`` without activating it.
+``.venv/bin/reinforce-<tool>`` without activating it. Each script calls the function named after its tool
+here, made for every tool of :data:`experiments.tools.TOOLS`.
 """
 from __future__ import annotations
 
 import importlib
 
-TOOLS = ("train", "play", "sweep", "plot", "variance", "bisect", "benchmark", "reproduce")
-"""The tools with a console script, each ``reinforce-<tool>`` -> :func:`<tool>` here."""
+from experiments import tools
+
+TOOLS = tuple(tools.TOOLS)
+"""The tools with a console script, each ``reinforce-<tool>`` -> ``<tool>()`` here."""
 
 
 def _run(tool: str) -> int:
     from experiments.cli import run_main
 
-    module = importlib.import_module(f"experiments.{tool}")
-    module.PROG = f"reinforce-{tool}"  # usage lines and errors name the command that was typed
+    module = importlib.import_module(tools.TOOLS[tool])
+    module.PROG = tools.script(tool)  # usage lines and errors name the command that was typed
     if hasattr(module, "entry"):
         return module.entry()
     return run_main(module.main, prog=module.PROG)
 
 
-def train() -> int:
-    return _run("train")
+def _entry(tool: str):
+    def entry() -> int:
+        return _run(tool)
+
+    entry.__name__ = entry.__qualname__ = tool
+    entry.__doc__ = f"``{tools.script(tool)}``: the command line of ``python -m {tools.TOOLS[tool]}``."
+    return entry
 
 
-def play() -> int:
-    return _run("play")
-
-
-def sweep() -> int:
-    return _run("sweep")
-
-
-def plot() -> int:
-    return _run("plot")
-
-
-def variance() -> int:
-    return _run("variance")
-
-
-def bisect() -> int:
-    return _run("bisect")
-
-
-def benchmark() -> int:
-    return _run("benchmark")
-
-
-def reproduce() -> int:
-    return _run("reproduce")
+for _tool in TOOLS:
+    globals()[_tool] = _entry(_tool)
+del _tool

@@ -6,21 +6,28 @@ import sys
 
 import pytest
 
-from experiments import console
+from experiments import console, tools
 from tests.helpers import ROOT
 
 
 def declared_scripts():
-    """name -> target of setup.py's console_scripts, read from its source (setup.py is not importable)."""
-    with open(os.path.join(ROOT, "setup.py"), encoding="utf-8") as f:
-        tree = ast.parse(f.read())
-    for node in ast.walk(tree):
-        if isinstance(node, ast.keyword) and node.arg == "entry_points":
-            entry_points = node.value
-            break
-    comp = entry_points.values[0]  # the comprehension over the tools
-    tools = ast.literal_eval(comp.generators[0].iter)
-    return {f"reinforce-{tool}": f"experiments.console:{tool}" for tool in tools}
+    """name -> target of the console_scripts setup.py passes to setuptools (it is run with ``setup`` caught)."""
+    import runpy
+
+    import setuptools
+
+    declared = {}
+
+    def setup(**kwargs):
+        declared.update(line.split("=", 1) for line in kwargs["entry_points"]["console_scripts"])
+
+    original = setuptools.setup
+    setuptools.setup = setup
+    try:
+        runpy.run_path(os.path.join(ROOT, "setup.py"), run_name="__main__")
+    finally:
+        setuptools.setup = original
+    return declared
 
 
 def test_every_tool_has_a_script_and_every_script_a_function():
@@ -29,6 +36,15 @@ def test_every_tool_has_a_script_and_every_script_a_function():
     for target in scripts.values():
         module, function = target.split(":")
         assert callable(getattr(importlib.import_module(module), function)), target
+    assert scripts == {f"reinforce-{tool}": f"experiments.console:{tool}" for tool in tools.TOOLS}
+    assert [tools.TOOLS[tool] for tool in console.TOOLS] == [f"experiments.{tool}" for tool in console.TOOLS]
+
+
+def test_the_tool_table_imports_nothing():
+    """setup.py executes experiments/tools.py before any dependency may be installed."""
+    with open(os.path.join(ROOT, "experiments", "tools.py"), encoding="utf-8") as f:
+        tree = ast.parse(f.read())
+    assert not [node for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))]
 
 
 @pytest.mark.parametrize("tool", ["plot", "bisect"])
