@@ -322,27 +322,29 @@ def test_on_saved_hears_each_last_checkpoint_once_it_is_on_disk(tmp_path):
                      (2, 2, ["last-2.data-00000-of-00001", "last-2.index", "last.json"])]
 
 
-def test_of_run_is_the_run_folders_store_and_words_an_unusable_index_for_the_commands(tmp_path):
+def test_of_run_is_the_run_folders_store(tmp_path):
     from experiments.checkpoints import of_run
 
     checkpoints = of_run(str(tmp_path), Config(checkpoint_every=3, keep_checkpoints=4))
     assert (checkpoints.directory, checkpoints.every, checkpoints.keep) == (str(tmp_path / "checkpoints"), 3, 4)
     assert (of_run(str(tmp_path)).every, of_run(str(tmp_path)).keep) == (1, 2)
+
+
+@pytest.mark.parametrize("content, commands_end, plain_end", [
+    ("{broken", "(char 1)); pass --checkpoint with a checkpoint path instead", "line 1 column 2 (char 1))"),
+    ("[]", "; it is not used (pass --checkpoint with a checkpoint path instead)",
+     "expected a JSON object, got list; it is not used"),
+])
+def test_an_unusable_index_says_what_to_do_instead_only_to_the_commands(tmp_path, content, commands_end, plain_end):
+    from experiments.checkpoints import of_run
+
     (tmp_path / "checkpoints").mkdir()
-    (tmp_path / "checkpoints" / "last.json").write_text("{broken")
-    with pytest.raises(CheckpointError) as caught:
-        checkpoints.latest("last")
-    assert str(caught.value).endswith("); pass --checkpoint with a checkpoint path instead")
-    with pytest.raises(CheckpointError) as caught:
-        Checkpoints(str(tmp_path / "checkpoints"), instead=None).latest("last")
-    assert "unreadable (JSONDecodeError: " in str(caught.value) and str(caught.value).endswith(")")
-    (tmp_path / "checkpoints" / "last.json").write_text("[]")
-    with pytest.raises(CheckpointError) as caught:
-        checkpoints.latest("last")
-    assert str(caught.value).endswith("; it is not used (pass --checkpoint with a checkpoint path instead)")
-    with pytest.raises(CheckpointError) as caught:
-        Checkpoints(str(tmp_path / "checkpoints"), instead=None).latest("last")
-    assert str(caught.value).endswith("expected a JSON object, got list; it is not used")
+    (tmp_path / "checkpoints" / "last.json").write_text(content)
+    for checkpoints, end in ((of_run(str(tmp_path)), commands_end),
+                             (Checkpoints(str(tmp_path / "checkpoints"), instead=None), plain_end)):
+        with pytest.raises(CheckpointError) as caught:
+            checkpoints.latest("last")
+        assert str(caught.value).endswith(end), str(caught.value)
 
 
 def test_after_a_nan_stop_an_unreadable_last_is_not_called_good(tmp_path):
