@@ -18,8 +18,8 @@ import re
 import shutil
 from typing import Callable
 
-from agents.checkpoint_index import (CHECKPOINT_NAME, INT64_MAX, KINDS, CheckpointInfo,  # noqa: F401
-                                     index_path, index_problem, info_of, kept_names, read_index, write_index)
+from agents.checkpoint_index import (KINDS, CheckpointInfo,  # noqa: F401 - CheckpointInfo is part of this API
+                                     index_path, info_of, kept_names, read_index, write_index)
 from blocs.errors import CheckpointError, WriteError
 from blocs.tf1 import tf, tf1
 
@@ -29,9 +29,6 @@ TEMPORARY_INDEX = re.compile(r"(last|best)\.json\.tmp([0-9]+)")
 """What :func:`blocs.files.write_atomic` leaves of an index when its process is killed mid-write."""
 NUMBER_NEUTRAL_FIELDS = ("name", "epochs", "checkpoint_every", "keep_checkpoints", "histogram_every")
 """Config fields that may change between the checkpoint and a resume without changing any number."""
-UNCHANGED_INSTEAD = "pass --checkpoint with a checkpoint path instead"
-"""The default of :class:`Checkpoints`' ``instead``, so that stores built before ``instead`` existed word their
-errors as they did; the commands build theirs with ``experiments.checkpoints.of_run``, which passes its own."""
 
 
 class Checkpoints:
@@ -46,7 +43,7 @@ class Checkpoints:
     """
 
     def __init__(self, directory: str, every: int = 1, keep: int = 2, *,
-                 on_saved: Callable[[int], object] | None = None, instead: str | None = UNCHANGED_INSTEAD):
+                 on_saved: Callable[[int], object] | None = None, instead: str | None = None):
         self.directory = directory
         self.every = every
         self.keep = keep
@@ -239,20 +236,6 @@ def numerics_verdict(checkpoints: Checkpoints, exc) -> tuple[CheckpointInfo | No
                              or (str(exc.tensor).startswith("policy/") and last.epochs_done == exc.epoch)):
         return last, False, best if best is not None and _finite_checkpoint(best.prefix) else None
     return last, last is not None, None
-
-
-def after_numerics(checkpoints: Checkpoints, exc, show=str) -> str:
-    """What is left to use after a NaN/Inf stop, as a clause (``show`` formats a path); the commands word it
-    with ``experiments.checkpoints.after_numerics``, this one stays for callers written before it."""
-    last, good, best = numerics_verdict(checkpoints, exc)
-    if last is None:
-        return "no checkpoint was saved yet"
-    if good:
-        return f"the last good checkpoint is {show(last.prefix)} (after {last.epochs_done} epochs)"
-    text = f"the last checkpoint {show(last.prefix)} holds the parameters that produced it, so it is not good"
-    if best is not None:
-        text += f"; the best checkpoint {show(best.prefix)} (after {best.epochs_done} epochs) is"
-    return text
 
 
 def _finite_checkpoint(prefix: str) -> bool:

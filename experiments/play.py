@@ -258,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from agents import ReinforceAgent
         from blocs.envs import make_vector_env
-        from experiments.checkpoints import of_run
+        from experiments.runs.checkpoints import of_run
 
         prefix = of_run(args.run_dir).resolve(args.checkpoint)
         if env is None:

@@ -161,14 +161,14 @@ def resume(args) -> int:
 def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
     """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
     files that cannot be written (a full disk...), each with what is kept and how to go on."""
-    from agents.checkpoints import after_numerics
+    from experiments.runs import after_numerics
     from blocs.errors import NumericsError, WriteError
     from experiments import runs
 
     config = trainer.config
     shown = display_path(run_dir)
     if checkpoints is None:
-        checkpoints = runs.run_checkpoints(run_dir, config)
+        checkpoints = runs.of_run(run_dir, config)
     reporting = runs.Reporting(hparams=run_hparams(config), trial_id=os.path.relpath(
         os.path.abspath(run_dir), os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))
     interrupted = False

@@ -13,7 +13,7 @@ from blocs.config import Config
 from blocs.errors import CheckpointError, NumericsError
 from blocs.tf1 import tf1
 from experiments import runs
-from experiments.checkpoints import of_run
+from experiments.runs.checkpoints import of_run
 
 TIMING = ("seconds", "time_sampling", "time_weights", "time_update")
 OBS = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)

@@ -323,7 +323,7 @@ def test_on_saved_hears_each_last_checkpoint_once_it_is_on_disk(tmp_path):
 
 
 def test_of_run_is_the_run_folders_store(tmp_path):
-    from experiments.checkpoints import of_run
+    from experiments.runs.checkpoints import of_run
 
     checkpoints = of_run(str(tmp_path), Config(checkpoint_every=3, keep_checkpoints=4))
     assert (checkpoints.directory, checkpoints.every, checkpoints.keep) == (str(tmp_path / "checkpoints"), 3, 4)
@@ -336,7 +336,7 @@ def test_of_run_is_the_run_folders_store(tmp_path):
      "expected a JSON object, got list; it is not used"),
 ])
 def test_an_unusable_index_says_what_to_do_instead_only_to_the_commands(tmp_path, content, commands_end, plain_end):
-    from experiments.checkpoints import of_run
+    from experiments.runs.checkpoints import of_run
 
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "last.json").write_text(content)
@@ -348,9 +348,8 @@ def test_an_unusable_index_says_what_to_do_instead_only_to_the_commands(tmp_path
 
 
 def test_after_a_nan_stop_an_unreadable_last_is_not_called_good(tmp_path):
-    from agents import checkpoints as store
     from blocs.errors import NumericsError
-    from experiments.checkpoints import after_numerics
+    from experiments.runs.checkpoints import after_numerics
 
     folder = tmp_path / "checkpoints"
     exc = NumericsError(3, "loss/pseudo_loss")
@@ -358,6 +357,5 @@ def test_after_a_nan_stop_an_unreadable_last_is_not_called_good(tmp_path):
     train_epochs(Checkpoints(str(folder)), 2)  # FakeAgent's files are no checkpoint TensorFlow can read
     expected = f"the last checkpoint {folder / 'last-2'} holds the parameters that produced it, so it is not good"
     assert after_numerics(Checkpoints(str(folder)), exc) == expected
-    assert store.after_numerics(Checkpoints(str(folder)), exc) == expected
     (folder / "last.json").write_text("{broken")
     assert after_numerics(Checkpoints(str(folder)), exc) == "no checkpoint was saved yet"

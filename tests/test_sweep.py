@@ -56,8 +56,8 @@ def test_grid_values_take_the_field_types():
 # --- a local sweep -------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory):
-    """A sweep of 2 lr values x 2 seeds on the local backend (each run in a process of its own), made once for
-    every test of the run: do not change it."""
+    """A sweep of 2 lr values x 2 seeds on the local backend (its worker pool), made once for every test of the
+    run: do not change it."""
     def make(logdir):
         result = run_cli("experiments.sweep", *SMALL, "--seeds", "0-1", "--grid", "lr=0.01,0.02",
                          "--logdir", logdir, "--name", "grid", "--workers", "2")
@@ -94,6 +94,25 @@ def test_a_sweep_run_is_the_same_as_a_training_run(local_sweep, tmp_path):
     assert result.returncode == 0, result.stderr
     assert without_timing(progress(tmp_path / "essay-cartpole" / "r")) == \
         without_timing(progress(root / "lr=0.02" / "seed-1"))
+
+
+@pytest.mark.slow  # three training processes beside the sweep
+def test_three_runs_on_one_worker_are_bit_identical_to_three_train_commands(tmp_path):
+    """One worker trains the three runs one after another in one process (each in its own graph and
+    session); each run still has every number of ``python -m experiments.train`` of its config and seed, run
+    in a process of its own, to the last bit (one machine)."""
+    from tests.helpers import run_module
+
+    epochs = ("--epochs", "4")
+    result = run_cli("experiments.sweep", "--config", "essay-cartpole", *epochs, "--seeds", "0-2", "--workers",
+                     "1", "--logdir", tmp_path, "--name", "one-worker")
+    assert result.returncode == 0, result.stdout + result.stderr
+    for seed in (0, 1, 2):
+        alone = run_module("experiments.train", "--config", "essay-cartpole", *epochs, "--seed", str(seed),
+                           "--logdir", str(tmp_path / "alone"), "--run-name", f"seed{seed}")
+        assert alone.returncode == 0, alone.stderr
+        rows = without_timing(progress(tmp_path / "one-worker" / "base" / f"seed-{seed}"))
+        assert len(rows) == 4 and rows == without_timing(progress(tmp_path / "alone" / "essay-cartpole" / f"seed{seed}"))
 
 
 def test_the_summary_of_the_sweep_matches_its_runs(local_sweep, tmp_path):

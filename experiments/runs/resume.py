@@ -17,7 +17,8 @@ from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs.layout import CONFIG_FILE, check_writable, write_config
 from experiments.runs.progress import check_progress, keep_progress_rows
-from experiments.runs.training import announce_env_module, build_trainer, progress_columns, run_checkpoints
+from experiments.runs.checkpoints import of_run
+from experiments.runs.training import announce_env_module, build_trainer, progress_columns
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,7 +40,7 @@ def resume_trainer(run_dir: str, config: Config, epochs: int | None = None, on_s
     installed package is imported. The caller holds the folder's :class:`~experiments.runs.RunLock`."""
     total = config.epochs if epochs is None else epochs
     resumed = config.replace(epochs=total)  # validates the total
-    checkpoints = run_checkpoints(run_dir, config, on_saved)
+    checkpoints = of_run(run_dir, config, on_saved)
     last = checkpoints.latest("last")
     if last is None:
         raise UsageError(f"{run_dir!r} has no checkpoint to resume from (checkpoints/last.json is missing)")

@@ -5,7 +5,8 @@ import dataclasses
 import os
 
 from blocs.config import Config
-from experiments.runs.layout import CHECKPOINT_DIR, PROGRESS_FILE, write_config
+from experiments.runs.checkpoints import of_run
+from experiments.runs.layout import PROGRESS_FILE, write_config
 from experiments.runs.lock import RunLock
 from experiments.runs.progress import progress_numbers
 
@@ -103,7 +104,7 @@ def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = 
     it). Every call appends one session to the folder's ``run.json`` (:mod:`experiments.provenance`).
     """
     if checkpoints is None:
-        checkpoints = run_checkpoints(run_dir, trainer.config)
+        checkpoints = of_run(run_dir, trainer.config)
     try:
         lock = RunLock(run_dir)  # this process may hold it already: then it counts up
     except BaseException:
@@ -115,16 +116,6 @@ def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = 
                              session)
     finally:
         lock.release()
-
-
-def run_checkpoints(run_dir: str, config: Config, on_saved=None):
-    """The checkpoint store of a run folder (``checkpoints/``), with the config's schedule."""
-    from agents.checkpoints import Checkpoints
-
-    store = Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), config.checkpoint_every, config.keep_checkpoints)
-    if on_saved is not None:
-        store.on_saved = on_saved
-    return store
 
 
 def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting) -> tuple:

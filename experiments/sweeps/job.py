@@ -74,7 +74,7 @@ def _train(spec: RunSpec, run_dir: str, resume: bool, on_saved, started: float) 
             print(f"continued after epoch {resumed.epochs_done - 1}", flush=True)
         else:
             trainer = runs.build_trainer(config)
-            checkpoints = runs.run_checkpoints(run_dir, config, on_saved)
+            checkpoints = runs.of_run(run_dir, config, on_saved)
         outcome = runs.train_in_folder(trainer, run_dir, checkpoints=checkpoints, resumed=resume, reporting=(
             runs.Reporting(stream=sys.stdout, progress_bar=False, hparams=spec.hparams, trial_id=spec.key,
                            command=spec.command or None, provenance_extra={

@@ -10,7 +10,7 @@ from typing import NamedTuple
 from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.cli import display_path
-from experiments.runs import CHECKPOINT_DIR, run_checkpoints
+from experiments.runs import CHECKPOINT_DIR, of_run
 from experiments.sweeps.grid import RunSpec, parse_grid
 
 SWEEP_FILE = "sweep.json"
@@ -38,7 +38,7 @@ def run_state(spec: RunSpec) -> RunState:
     checkpoints = os.path.join(spec.run_dir, CHECKPOINT_DIR)
     if not os.path.isdir(spec.run_dir) or not os.path.exists(os.path.join(checkpoints, "last.json")):
         return RunState("missing")
-    last = run_checkpoints(spec.run_dir, Config.from_dict(spec.config)).latest("last")
+    last = of_run(spec.run_dir, Config.from_dict(spec.config)).latest("last")
     epochs = spec.config["epochs"]
     kind = "finished" if last.epochs_done >= epochs else "partial"
     return RunState(kind, last.epochs_done, last.env_steps)

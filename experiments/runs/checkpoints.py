@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 
-from experiments.runs import CHECKPOINT_DIR
+from experiments.runs.layout import CHECKPOINT_DIR
 
 INSTEAD = "pass --checkpoint with a checkpoint path instead"
 """What a message about an index that cannot be used tells the reader to do instead."""
