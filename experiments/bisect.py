@@ -23,17 +23,13 @@ import sys
 import time
 from typing import Callable, NamedTuple, Sequence
 
+from agents.reference_names import PART_NAMES, REFERENCE_FIELDS
 from blocs.errors import UsageError
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_main_interruptible
 
 PROG = "python -m experiments.bisect"
-
-# The names are repeated from agents.reference so that --help and bad flags answer without importing TF.
-PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
-REFERENCE_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "hidden_sizes", "lr", "gamma")
-"""The Config fields the reference takes (``agents.reference.config_fields()``), plus ``check_numerics``."""
 
 EXIT_PASS, EXIT_SUSPECT, EXIT_REFERENCE_FAILS = 0, 1, 3  # bad usage: 2, from experiments.cli.run_main
 

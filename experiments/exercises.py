@@ -98,14 +98,14 @@ def check_returns(fn: Callable, report: Report) -> None:
 # --- batching -----------------------------------------------------------------------------------------------
 
 def check_batching(fn: Callable, report: Report) -> None:
-    from agents.reference import PartError, Trajectory, _check_batch
+    from agents.reference import PartError, Trajectory, check_batch
 
     t0 = Trajectory(np.array([[1, 1], [2, 2], [3, 3]], np.float32), np.array([1, 0, 1], np.int32),
                     np.array([1.0, 2.0, 3.0]), True, False)
     t1 = Trajectory(np.array([[9, 9]], np.float32), np.array([1], np.int32), np.array([5.0]), False, True)
     batch = _call(report, "batching(trajectories, obs_dim=2)", fn, [t0, t1], 2)
     try:
-        _check_batch(batch, 2, 2)
+        check_batch(batch, 2, 2)
     except PartError as exc:
         raise ContractFailure(str(exc).replace("part 'batching': ", "batching: ")) from None
     report.passed.append("obs [N, T, D] float32, act [N, T] int, rew [N, T] float, mask [N, T] float32")
@@ -172,7 +172,7 @@ def check_loss(fn: Callable, report: Report) -> None:
 # --- placeholders -------------------------------------------------------------------------------------------
 
 def check_placeholders(fn: Callable, report: Report) -> None:
-    from agents.reference import PartError, _check_placeholders
+    from agents.reference import PartError, check_placeholders
     from blocs.tf1 import tf
 
     obs_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
@@ -180,7 +180,7 @@ def check_placeholders(fn: Callable, report: Report) -> None:
     with graph.as_default():
         ph = _call(report, "placeholders(observation_space, action_space)", fn, obs_space, gym.spaces.Discrete(2))
         try:
-            _check_placeholders(ph, 4)
+            check_placeholders(ph, 4)
         except PartError as exc:
             raise ContractFailure(str(exc).replace("part 'placeholders': ", "")) from None
         report.passed.append("obs [N, T, 4] float32, act [N, T] int32, q_values and mask [N, T] float32")
@@ -225,7 +225,7 @@ def check_optimizer(fn: Callable, report: Report) -> None:
 # --- policy -------------------------------------------------------------------------------------------------
 
 def check_policy(fn: Callable, report: Report) -> None:
-    from agents.reference import PartError, _check_policy, placeholders
+    from agents.reference import PartError, check_policy, placeholders
     from blocs.tf1 import tf, tf1
 
     num_actions, draws = 3, 6000
@@ -236,7 +236,7 @@ def check_policy(fn: Callable, report: Report) -> None:
         pi = _call(report, "policy(obs, act, num_actions=3, hidden_sizes=(8,))", fn, ph.obs, ph.act, num_actions,
                    (8,))
         try:
-            _check_policy(pi)
+            check_policy(pi)
         except PartError as exc:
             raise ContractFailure(str(exc).replace("part 'policy': ", "")) from None
         report.passed.append("logp [N, T] float32, action [N, T] int32 and a list of variables")

@@ -6,15 +6,18 @@ import hashlib
 import io
 import os
 import pickle
+import subprocess
+import sys
 import textwrap
 
 import pytest
 
 from agents import reference
 from agents.injected_bugs import BUGS
+from agents.reference_names import PART_NAMES
 from experiments import bisect
 from experiments.cli import run_main
-from tests.helpers import made_once, run_cli, run_module
+from tests.helpers import ROOT, made_once, run_cli, run_module
 
 SEEDS = (0, 1)
 """Seeds of the slow tests: fixed, and every one must pass (or fail) for the check to pass (or fail)."""
@@ -26,10 +29,25 @@ def result(passed, seed=0, epoch=20, best=196.0):
     return reference.Result(seed, passed, epoch if passed else None, best, [], 1.0)
 
 
-def test_the_command_knows_the_references_parts():
-    assert bisect.PART_NAMES == reference.PART_NAMES
-    assert bisect.REFERENCE_FIELDS == reference.config_fields()
-    assert set(reference.PART_NAMES) == {f.name for f in dataclasses.fields(reference.Parts)}
+def test_the_part_names_are_the_fields_of_parts():
+    assert PART_NAMES == tuple(f.name for f in dataclasses.fields(reference.Parts))
+
+
+WITHOUT_TENSORFLOW = ("import runpy, sys; sys.modules['tensorflow'] = None; sys.argv[0] = 'bisect'; "
+                      "runpy.run_module('experiments.bisect', run_name='__main__')")
+"""The command with TensorFlow made unimportable: any import of it fails with a traceback."""
+
+
+@pytest.mark.parametrize("args, code, text", [
+    (("--help",), 0, "--order PARTS"),
+    (("--order", "policy,nope"), 2, "unknown part(s) nope; parts: placeholders, policy, loss"),
+])
+def test_help_and_bad_flags_answer_without_importing_tensorflow(args, code, text):
+    out = subprocess.run([sys.executable, "-c", WITHOUT_TENSORFLOW, *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == code, out.stderr
+    assert "Traceback" not in out.stderr
+    assert text in out.stdout + out.stderr
 
 
 def test_plans_of_both_modes():
@@ -255,7 +273,7 @@ def run_bisect(pool, cache, order, one_at_a_time, inject=None):
 
 @pytest.mark.slow
 def test_the_default_bisect_on_the_projects_parts_passes(pool, cache):
-    code, results, text = run_bisect(pool, cache, bisect.PART_NAMES, one_at_a_time=False)
+    code, results, text = run_bisect(pool, cache, PART_NAMES, one_at_a_time=False)
     assert [r.passed for r in results] == [True] * 8, text
     assert code == 0 and "verdict: all parts pass." in text
 
@@ -264,10 +282,10 @@ def test_the_default_bisect_on_the_projects_parts_passes(pool, cache):
 @pytest.mark.parametrize("bug", sorted(BUGS))
 def test_cumulative_bisect_names_the_part_holding_the_bug(pool, cache, bug):
     part = BUGS[bug].part
-    code, results, text = run_bisect(pool, cache, bisect.PART_NAMES, one_at_a_time=False, inject=bug)
+    code, results, text = run_bisect(pool, cache, PART_NAMES, one_at_a_time=False, inject=bug)
     assert code == 1, text
     # the honest parts before it pass, and the check fails exactly when the broken part goes in
-    assert [r.passed for r in results] == [True] * (bisect.PART_NAMES.index(part) + 1) + [False], text
+    assert [r.passed for r in results] == [True] * (PART_NAMES.index(part) + 1) + [False], text
     assert results[-1].check.inserted == (part,)
     assert f"verdict: suspect: {part} " in text
 

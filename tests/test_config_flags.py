@@ -161,10 +161,10 @@ def test_targets_and_bisect_use_the_criterion():
 
 
 def test_the_reference_takes_its_fields_from_config():
-    from agents import reference
-    assert set(reference.config_fields()) <= set(field_names())
-    assert [f.name for f in dataclasses.fields(reference.Settings)
-            if f.name not in reference.config_fields()] == ["criterion", "checks"]
+    from agents.reference import Settings
+    from agents.reference_names import REFERENCE_FIELDS
+    assert set(REFERENCE_FIELDS) <= set(field_names())
+    assert [f.name for f in dataclasses.fields(Settings) if f.name not in REFERENCE_FIELDS] == ["criterion", "checks"]
 
 
 def test_the_training_page_documents_every_fields_flag():

@@ -8,6 +8,7 @@ from agents import injected_bugs, project_parts, reference
 from blocs import checks
 from blocs.config import Config
 from blocs.criterion import Criterion
+from blocs.envs import make_vector_env
 from blocs.tf1 import tf, tf1
 from tests.envs import reward_of
 
@@ -15,7 +16,7 @@ RNG = np.random.default_rng(0)
 
 
 def counter_env(num_envs=3):
-    return reference.make_env("Counter-v0", num_envs)
+    return make_vector_env("Counter-v0", num_envs)
 
 
 def random_act(obs):
