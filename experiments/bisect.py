@@ -13,322 +13,20 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as futures
-import dataclasses
-import importlib
 import math
-import multiprocessing
 import os
-import signal
 import sys
-import time
-from typing import Callable, NamedTuple, Sequence
 
 from agents.reference_names import PART_NAMES, REFERENCE_FIELDS
-from blocs.errors import UsageError
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
+from blocs.errors import UsageError
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_main_interruptible
+from experiments.debugging import engine
+from experiments.debugging.plan import candidate_sources, plan_checks
+from experiments.debugging.report import EXIT_PASS
 
 PROG = "python -m experiments.bisect"
-
-EXIT_PASS, EXIT_SUSPECT, EXIT_REFERENCE_FAILS = 0, 1, 3  # bad usage: 2, from experiments.cli.run_main
-
-
-class Source(NamedTuple):
-    """Where the implementation of a part comes from; plain strings, so it travels to worker processes."""
-
-    kind: str
-    """``reference``, ``project``, ``user`` or ``bug``."""
-    spec: str = ""
-    """``module:factory`` for a user part, the bug's name for an injected one."""
-
-    def label(self) -> str:
-        return {"reference": "reference", "project": "project", "user": f"user {self.spec}",
-                "bug": f"project with bug {self.spec}"}[self.kind]
-
-
-@dataclasses.dataclass(frozen=True)
-class Check:
-    """One run of the criterion: which parts replace the reference's, over every seed."""
-
-    label: str
-    """What this check inserted, e.g. ``+ collector``."""
-    inserted: tuple
-    """Names of the parts inserted at this check (for the verdict)."""
-    assignment: tuple
-    """``(part, Source)`` pairs for the parts that are not the reference's."""
-
-
-@dataclasses.dataclass
-class CheckResult:
-    check: Check
-    results: list
-    """One ``agents.reference.Result`` per seed (or a dict with an ``error`` for a broken part)."""
-    seconds: float
-    """Wall-clock from the end of the previous check (for check 0: from the start) to the end of this one:
-    how long the bisect waited for it. Runs queued ahead overlap earlier checks, so this is not a run's
-    duration, but the column adds up to the time of the whole bisect."""
-
-    @property
-    def passed(self) -> bool:
-        return all(getattr(r, "passed", False) for r in self.results)
-
-
-# --- the plan ---------------------------------------------------------------------------------------------
-
-def plan_checks(order: Sequence[str], candidates: dict, one_at_a_time: bool) -> list[Check]:
-    """Check 0 is the reference alone; then the parts of ``order``, cumulatively or each one alone."""
-    checks = [Check("reference alone", (), ())]
-    inserted: list = []
-    for name in order:
-        if one_at_a_time:
-            checks.append(Check(f"{name} alone", (name,), ((name, candidates[name]),)))
-        else:
-            inserted.append((name, candidates[name]))
-            checks.append(Check(f"+ {name}", (name,), tuple(inserted)))
-    return checks
-
-
-def candidate_sources(parts: dict[str, str], inject: str | None) -> dict[str, Source]:
-    """Part -> the implementation under test: the project's, unless ``--part`` or ``--inject`` says otherwise."""
-    candidates = {name: Source("project") for name in PART_NAMES}
-    if inject is not None:
-        from agents.injected_bugs import BUGS
-        candidates[BUGS[inject].part] = Source("bug", inject)
-    for name, spec in parts.items():
-        candidates[name] = Source("user", spec)
-    return candidates
-
-
-# --- resolving sources to implementations (in the worker processes) ---------------------------------------
-
-def load_factory(spec: str) -> Callable:
-    """``package.module:factory`` -> the callable; UsageError naming what is wrong."""
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise UsageError(f"expected module:factory such as mypkg.parts:my_collector, got {spec!r}")
-    try:
-        module = importlib.import_module(module_name)
-    except Exception as exc:  # the user's module failing at import is a usage problem, reported on one line
-        raise UsageError(f"cannot import module {module_name!r} ({type(exc).__name__}: {exc}); check that it is "
-                         f"importable from the current directory") from None
-    target = module
-    for piece in attr.split("."):
-        if not hasattr(target, piece):
-            raise UsageError(f"module {module_name!r} has no attribute {attr!r}")
-        target = getattr(target, piece)
-    if not callable(target):
-        raise UsageError(f"{spec!r} is not callable (it is a {type(target).__name__} value); name a function or a "
-                         f"class")
-    return target
-
-
-def resolve(name: str, source: Source, check_numerics: bool) -> Callable:
-    if source.kind == "project":
-        from agents import project_parts
-        return project_parts.parts(check_numerics)[name]
-    if source.kind == "bug":
-        from agents.injected_bugs import BUGS
-        return BUGS[source.spec].make(check_numerics)
-    if source.kind == "user":
-        return load_factory(source.spec)
-    raise ValueError(f"unknown source {source}")
-
-
-def run_one(assignment: tuple, settings, seed: int) -> dict:
-    """Worker: build the parts of ``assignment`` into the reference and run the criterion on one seed."""
-    from agents import reference
-
-    start = time.time()
-    hint = "" if settings.checks else " (checks are off: without --no-checks the part at fault is named)"
-    try:
-        parts = reference.Parts(**{name: resolve(name, source, settings.checks) for name, source in assignment})
-        result = reference.train(parts, settings, seed)
-    except reference.PartError as exc:
-        sources = dict(assignment)
-        where = f" ({sources[exc.part].label()})" if exc.part in sources else ""
-        return {"seed": seed, "error": f"{exc}{where}{hint}", "start": start, "end": time.time()}
-    except UsageError as exc:
-        return {"seed": seed, "error": str(exc), "start": start, "end": time.time()}
-    except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
-        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        return {"seed": seed, "error": f"a run failed with {type(exc).__name__}: {text}{hint}", "start": start,
-                "end": time.time()}
-    return {"seed": seed, "result": result, "start": start, "end": time.time()}
-
-
-def _warm_up() -> None:
-    # Ctrl-C reaches the whole process group; the bisect itself answers it and ends the workers.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import blocs.tf1  # noqa: F401  (pay TensorFlow's import once per worker, before the first check)
-
-
-def make_pool(workers: int) -> futures.ProcessPoolExecutor:
-    """Worker processes (spawned: TensorFlow does not survive a fork), each importing TF once."""
-    return futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_warm_up)
-
-
-def end_workers(pool: futures.ProcessPoolExecutor) -> None:
-    """Stop the workers now (they ignore Ctrl-C), without waiting for the runs they are in."""
-    for process in list(getattr(pool, "_processes", {}).values()):
-        process.terminate()
-
-
-# --- running the plan -------------------------------------------------------------------------------------
-
-class BrokenPart(Exception):
-    """A part broke its signature: the bisect stops, the message names the part."""
-
-
-def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.Executor,
-               stop_at_first_failure: bool, printer: "Printer", cache: dict | None = None,
-               workers: int = 2) -> list[CheckResult]:
-    """Run every check of ``plan`` on every seed; a failing check ends a cumulative plan.
-
-    Checks that do not depend on each other (each part alone) are all queued at once. Cumulative checks are
-    queued one ahead only when the seeds leave a worker idle (3 seeds on 2 workers), so little work is
-    thrown away when a check fails. Runs are deterministic (one TF thread, seeded graph and env), so
-    ``cache`` may carry results between calls: a run with the same parts, seed and settings is not repeated.
-    """
-    cache = {} if cache is None else cache
-    ahead = len(plan) if not stop_at_first_failure else (1 if len(seeds) % workers else 0)
-    queued: list[dict] = []
-
-    def key(check, seed):
-        return tuple(sorted(check.assignment)), seed, settings
-
-    def queue_until(index):
-        while len(queued) <= min(index, len(plan) - 1):
-            check = plan[len(queued)]
-            queued.append({seed: cache.get(key(check, seed)) or pool.submit(run_one, check.assignment, settings, seed)
-                           for seed in seeds})
-
-    done: list[CheckResult] = []
-    since = time.perf_counter()
-    try:
-        for index, check in enumerate(plan):
-            queue_until(index + ahead)
-            tasks = queued[index]
-            printer.start(index, len(plan), check, seeds)
-            outcomes = {}
-            pending = {task: seed for seed, task in tasks.items() if isinstance(task, futures.Future)}
-            for seed, task in tasks.items():
-                if not isinstance(task, futures.Future):
-                    outcomes[seed] = task
-                    printer.seed_done(seed, task)
-            for task in futures.as_completed(pending):
-                seed = pending[task]
-                outcomes[seed] = task.result()
-                printer.seed_done(seed, outcomes[seed])
-            errors = [o for o in outcomes.values() if "error" in o]
-            now = time.perf_counter()
-            result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds], now - since)
-            since = now
-            if not errors:
-                for seed in seeds:
-                    cache[key(check, seed)] = outcomes[seed]
-            printer.end(index, len(plan), result)
-            done.append(result)
-            if errors:
-                raise BrokenPart(errors[0]["error"])
-            if not result.passed and (index == 0 or stop_at_first_failure):
-                break
-    finally:
-        for tasks in queued:
-            for task in tasks.values():
-                if isinstance(task, futures.Future):
-                    task.cancel()
-    return done
-
-
-# --- output -----------------------------------------------------------------------------------------------
-
-def seed_cell(outcome) -> str:
-    if isinstance(outcome, dict):  # the worker's raw outcome
-        outcome = outcome.get("result", outcome)
-    if isinstance(outcome, dict):
-        return "error"
-    if outcome.passed:
-        return f"pass@{outcome.epoch}"
-    best = outcome.best_average
-    return f"fail {best:.1f}" if math.isfinite(best) else "fail"
-
-
-class Printer:
-    """One progress line per check (rewritten in place on a terminal while its seeds run), then a table."""
-
-    def __init__(self, stream=None):
-        self.stream = stream if stream is not None else sys.stdout
-        self.live = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self._cells: dict = {}
-        self._head = ""
-
-    def start(self, index: int, total: int, check: Check, seeds: Sequence[int]) -> None:
-        self._head = f"[{index}/{total - 1}] {check.label:<22}"
-        self._cells = {seed: "..." for seed in seeds}
-        self._write_live()
-
-    def seed_done(self, seed: int, outcome) -> None:
-        self._cells[seed] = seed_cell(outcome)
-        self._write_live()
-
-    def _line(self) -> str:
-        return self._head + "  ".join(f"seed {s} {c:<10}" for s, c in self._cells.items())
-
-    def _write_live(self) -> None:
-        if self.live:
-            self.stream.write("\r\033[K" + self._line())
-            self.stream.flush()
-
-    def end(self, index: int, total: int, result: CheckResult) -> None:
-        verdict = "PASS" if result.passed else "FAIL"
-        line = f"{self._line()}{result.seconds:6.1f} s  {verdict}"
-        self.stream.write(("\r\033[K" if self.live else "") + line + "\n")
-        self.stream.flush()
-
-
-def table(results: list[CheckResult], seeds: Sequence[int]) -> str:
-    head = ["check", "part inserted", "implementation"] + [f"seed {s}" for s in seeds] + ["seconds", "result"]
-    rows = []
-    for index, r in enumerate(results):
-        sources = dict(r.check.assignment)
-        impl = ", ".join(sources[name].label() for name in r.check.inserted) or "reference"
-        rows.append([str(index), r.check.label, impl] + [seed_cell(o) for o in r.results]
-                    + [f"{r.seconds:.1f}", "pass" if r.passed else "FAIL"])
-    widths = [max(len(x) for x in col) for col in zip(head, *rows)]
-    fmt = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()  # noqa: E731
-    return "\n".join([fmt(head), "-" * len(fmt(head))] + [fmt(row) for row in rows])
-
-
-def verdict(results: list[CheckResult], plan: list[Check], settings, one_at_a_time: bool) -> tuple[int, str]:
-    """(exit code, the sentence that ends the report)."""
-    reference = results[0]
-    if not reference.passed:
-        failing = [o for o in reference.results if not o.passed]
-        best = ", ".join(f"seed {o.seed}: best {o.best_average:.1f}" for o in failing)
-        return EXIT_REFERENCE_FAILS, (
-            f"verdict: the reference alone fails the criterion (a {settings.criterion.window}-epoch average of "
-            f"{settings.criterion.goal:g} within {settings.epochs} epochs; {best}). The environment, the budget or the goal "
-            f"is wrong, not the parts: nothing else was run.")
-    failed = [r for r in results[1:] if not r.passed]
-    if not failed:
-        return EXIT_PASS, "verdict: all parts pass."
-    if one_at_a_time:
-        names = [r.check.inserted[0] for r in failed]
-        passing = [r.check.inserted[0] for r in results[1:] if r.passed]
-        tail = f"; {', '.join(passing)} pass alone" if passing else ""
-        return EXIT_SUSPECT, (f"verdict: suspect{'s' if len(names) > 1 else ''}: {', '.join(names)} "
-                              f"(fail{'s' if len(names) == 1 else ''} alone in the reference){tail}.")
-    last = failed[0]
-    suspect = last.check.inserted[0]
-    before = [r.check.inserted[0] for r in results[1:] if r.passed]
-    untried = [c.inserted[0] for c in plan[len(results):]]
-    text = f"verdict: suspect: {suspect} (the check fails once it is inserted"
-    text += f", after {', '.join(before)} passed)" if before else ")"
-    if untried:
-        text += f". Not tried: {', '.join(untried)}"
-    return EXIT_SUSPECT, text + "."
 
 
 def bug_list() -> str:
@@ -337,7 +35,6 @@ def bug_list() -> str:
     return "\n".join(f"{name:<{width}}  {bug.part:<10}  {bug.summary}" for name, bug in BUGS.items())
 
 
-# --- command line -----------------------------------------------------------------------------------------
 
 def part_assignment(text: str) -> tuple[str, str]:
     name, sep, spec = text.partition("=")
@@ -378,7 +75,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--one-at-a-time", action="store_true",
                    help="try each part alone in the reference instead of inserting them cumulatively")
     p.add_argument("--part", type=part_assignment, action="append", default=[], metavar="NAME=module:factory",
-                   help="use your own implementation of a part (repeatable); see agents/reference.py for the "
+                   help="use your own implementation of a part (repeatable); see agents/reference/parts.py for the "
                         "signatures")
     p.add_argument("--inject", metavar="BUG", help="insert a known-broken project part; --inject list lists them")
     p.add_argument("--exercise", type=part_assignment, metavar="PART=module:function",
@@ -420,12 +117,32 @@ def default_settings():
 
 
 def main(argv: list[str] | None = None, pool: futures.Executor | None = None, cache: dict | None = None) -> int:
-    """The command; ``pool`` (worker processes) and ``cache`` (see :func:`run_checks`) may be shared by callers."""
+    """The command; ``pool`` (worker processes) and ``cache`` (see :func:`experiments.debugging.engine.run_checks`)
+    may be shared by callers."""
     args = build_parser().parse_args(argv)
     if args.inject == "list":
         print(bug_list())
         return EXIT_PASS
-    from agents.injected_bugs import BUGS  # numpy only, no TensorFlow
+    seeds, settings, user_parts = checked_args(args)
+    workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
+    if args.exercise is not None:
+        from experiments.debugging import exercises
+
+        part, spec = args.exercise
+        return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=pool)
+    candidates = candidate_sources(user_parts, args.inject)
+    plan = plan_checks(args.order, candidates, args.one_at_a_time)
+    mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
+    print(f"bisect on {settings.env_id}: {mode}; pass = {settings.criterion.describe()} within "
+          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
+    code, _ = engine.bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=pool,
+                            cache=cache)  # Ctrl-C: see entry()
+    return code
+
+
+def checked_args(args) -> tuple:
+    """(seeds, the reference's settings, part -> module:factory) from the flags; UsageError for what cannot run."""
+    from agents.injected_bugs import BUGS
 
     if args.inject is not None and args.inject not in BUGS:
         raise UsageError(f"unknown bug {args.inject!r}; choose one of {', '.join(BUGS)} (or list)")
@@ -449,58 +166,15 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     action_space = env.single_action_space
     env.close()
     if not isinstance(action_space, gym.spaces.Discrete):
-        raise UsageError(f"{settings.env_id}: action space {action_space} is not supported by the bisect; its reference "
-                         f"is the essay's categorical policy, for Discrete action spaces")
+        raise UsageError(f"{settings.env_id}: action space {action_space} is not supported by the bisect; its "
+                         f"reference is the essay's categorical policy, for Discrete action spaces")
     if args.exercise is not None and (user_parts or args.inject is not None or args.one_at_a_time
                                       or args.order != PART_NAMES):
         raise UsageError("--exercise checks one part alone: it cannot be combined with --part, --inject, --order "
                          "or --one-at-a-time")
     for spec in user_parts.values():
-        load_factory(spec)  # fails now, on one line, rather than in every worker
-    workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
-    if args.exercise is not None:
-        from experiments import exercises
-
-        part, spec = args.exercise
-        return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=pool)
-    candidates = candidate_sources(user_parts, args.inject)
-    plan = plan_checks(args.order, candidates, args.one_at_a_time)
-    mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
-    print(f"bisect on {settings.env_id}: {mode}; pass = {settings.criterion.describe()} within "
-          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
-    code, _ = bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=pool,
-                     cache=cache)  # Ctrl-C: see entry()
-    return code
-
-
-def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, one_at_a_time: bool = False,
-           pool: futures.Executor | None = None, stream=None, cache: dict | None = None) -> tuple[int, list]:
-    """Run the plan, print the progress lines, the table and the verdict; (exit code, results)."""
-    stream = stream if stream is not None else sys.stdout
-    own_pool = pool is None
-    pool = make_pool(workers) if own_pool else pool
-    start = time.perf_counter()
-    try:
-        try:
-            results = run_checks(plan, settings, seeds, pool, stop_at_first_failure=not one_at_a_time,
-                                 printer=Printer(stream), cache=cache, workers=workers)
-        except BrokenPart as exc:
-            raise UsageError(str(exc)) from None
-        # The report comes before the pool's shutdown, which waits for any run already started for a check
-        # that a failure made moot; the time is that of the checks, the sum of the seconds column.
-        code, sentence = verdict(results, plan, settings, one_at_a_time)
-        print("", file=stream)
-        print(table(results, seeds), file=stream)
-        print(f"\n{sentence}", file=stream)
-        print(f"{len(results)} check(s) in {time.perf_counter() - start:.0f} s", file=stream, flush=True)
-    except KeyboardInterrupt:
-        if own_pool:
-            end_workers(pool)
-        raise
-    finally:
-        if own_pool:
-            pool.shutdown(wait=True, cancel_futures=True)
-    return code, results
+        engine.load_factory(spec)  # fails now, on one line, rather than in every worker
+    return seeds, settings, user_parts
 
 
 def entry(argv: list[str] | None = None) -> int:

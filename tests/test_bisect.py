@@ -16,6 +16,8 @@ from agents import reference
 from agents.injected_bugs import BUGS
 from agents.reference_names import PART_NAMES
 from experiments import bisect
+from experiments.debugging import engine, report
+from experiments.debugging.plan import CheckResult, Source, candidate_sources, plan_checks
 from experiments.cli import run_main
 from tests.helpers import ROOT, made_once, run_cli, run_module
 
@@ -51,39 +53,39 @@ def test_help_and_bad_flags_answer_without_importing_tensorflow(args, code, text
 
 
 def test_plans_of_both_modes():
-    candidates = bisect.candidate_sources({"loss": "mine:loss"}, "next-obs")
-    assert candidates["collector"] == bisect.Source("bug", "next-obs")
-    assert candidates["loss"] == bisect.Source("user", "mine:loss")
-    assert candidates["policy"] == bisect.Source("project")
-    cumulative = bisect.plan_checks(("policy", "loss", "collector"), candidates, one_at_a_time=False)
+    candidates = candidate_sources({"loss": "mine:loss"}, "next-obs")
+    assert candidates["collector"] == Source("bug", "next-obs")
+    assert candidates["loss"] == Source("user", "mine:loss")
+    assert candidates["policy"] == Source("project")
+    cumulative = plan_checks(("policy", "loss", "collector"), candidates, one_at_a_time=False)
     assert [c.label for c in cumulative] == ["reference alone", "+ policy", "+ loss", "+ collector"]
     assert [dict(c.assignment) for c in cumulative][-1] == {
-        "policy": bisect.Source("project"), "loss": bisect.Source("user", "mine:loss"),
-        "collector": bisect.Source("bug", "next-obs")}
-    alone = bisect.plan_checks(("policy", "loss"), candidates, one_at_a_time=True)
-    assert [dict(c.assignment) for c in alone] == [{}, {"policy": bisect.Source("project")},
-                                                  {"loss": bisect.Source("user", "mine:loss")}]
+        "policy": Source("project"), "loss": Source("user", "mine:loss"),
+        "collector": Source("bug", "next-obs")}
+    alone = plan_checks(("policy", "loss"), candidates, one_at_a_time=True)
+    assert [dict(c.assignment) for c in alone] == [{}, {"policy": Source("project")},
+                                                  {"loss": Source("user", "mine:loss")}]
 
 
 def checked(plan, outcomes):
-    return [bisect.CheckResult(check, [result(p, seed=s) for s, p in enumerate(row)], 1.0)
+    return [CheckResult(check, [result(p, seed=s) for s, p in enumerate(row)], 1.0)
             for check, row in zip(plan, outcomes)]
 
 
 def test_verdicts():
     settings = bisect.default_settings()
-    candidates = bisect.candidate_sources({}, None)
-    plan = bisect.plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=False)
-    code, text = bisect.verdict(checked(plan, [[True, True]] * 4), plan, settings, False)
+    candidates = candidate_sources({}, None)
+    plan = plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=False)
+    code, text = report.verdict(checked(plan, [[True, True]] * 4), plan, settings, False)
     assert (code, text) == (0, "verdict: all parts pass.")
-    code, text = bisect.verdict(checked(plan, [[True, True], [True, True], [True, False]]), plan, settings, False)
+    code, text = report.verdict(checked(plan, [[True, True], [True, True], [True, False]]), plan, settings, False)
     assert code == 1
     assert text == ("verdict: suspect: loss (the check fails once it is inserted, after policy passed). "
                     "Not tried: returns.")
-    code, text = bisect.verdict(checked(plan, [[True, False]]), plan, settings, False)
+    code, text = report.verdict(checked(plan, [[True, False]]), plan, settings, False)
     assert code == 3 and "the reference alone fails the criterion" in text and "seed 1: best 196.0" in text
-    alone = bisect.plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=True)
-    code, text = bisect.verdict(checked(alone, [[True] * 2, [False, True], [True] * 2, [False] * 2]), alone,
+    alone = plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=True)
+    code, text = report.verdict(checked(alone, [[True] * 2, [False, True], [True] * 2, [False] * 2]), alone,
                                 settings, True)
     assert code == 1
     assert text == "verdict: suspects: policy, returns (fail alone in the reference); loss pass alone."
@@ -131,9 +133,8 @@ def test_a_users_part_from_the_working_directory_is_used(user_folder):
 
 @pytest.fixture(scope="module")
 def pool():
-    executor = bisect.make_pool(2)
-    yield executor
-    executor.shutdown(wait=True, cancel_futures=True)
+    with engine.worker_pool(2) as executor:
+        yield executor
 
 
 class SharedCache(collections.abc.MutableMapping):
@@ -264,9 +265,9 @@ def test_bad_input_through_the_real_command_line():
 # --- the essay's procedure, for real (slow) ---------------------------------------------------------------
 
 def run_bisect(pool, cache, order, one_at_a_time, inject=None):
-    plan = bisect.plan_checks(order, bisect.candidate_sources({}, inject), one_at_a_time)
+    plan = plan_checks(order, candidate_sources({}, inject), one_at_a_time)
     stream = io.StringIO()
-    code, results = bisect.bisect(plan, bisect.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
+    code, results = engine.bisect(plan, bisect.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
                                   stream=stream, cache=cache)
     return code, results, stream.getvalue()
 

@@ -8,6 +8,8 @@ import pytest
 
 from agents import reference
 from experiments import bisect
+from experiments.debugging import engine, report
+from experiments.debugging.plan import candidate_sources, plan_checks
 
 
 def test_the_seconds_column_adds_up_to_the_bisect(monkeypatch):
@@ -17,12 +19,12 @@ def test_the_seconds_column_adds_up_to_the_bisect(monkeypatch):
         time.sleep(0.3)
         return {"seed": seed, "result": reference.Result(seed, True, 20, 196.0, [], 0.3), "start": 0, "end": 0.3}
 
-    monkeypatch.setattr(bisect, "run_one", fake_run)
-    plan = bisect.plan_checks(("policy", "loss"), bisect.candidate_sources({}, None), one_at_a_time=False)
+    monkeypatch.setattr(engine, "run_one", fake_run)
+    plan = plan_checks(("policy", "loss"), candidate_sources({}, None), one_at_a_time=False)
     start = time.perf_counter()
     with futures.ThreadPoolExecutor(2) as pool:
-        results = bisect.run_checks(plan, bisect.default_settings(), (0, 1, 2), pool, stop_at_first_failure=True,
-                                    printer=bisect.Printer(io.StringIO()), workers=2)
+        results = engine.run_checks(plan, bisect.default_settings(), (0, 1, 2), pool, stop_at_first_failure=True,
+                                    printer=report.Printer(io.StringIO()), workers=2)
     elapsed = time.perf_counter() - start
     seconds = [r.seconds for r in results]
     assert len(seconds) == 3 and all(s >= 0 for s in seconds)

@@ -8,7 +8,9 @@ import os
 
 import pytest
 
-from experiments import bisect, exercises
+from agents.reference_names import PART_NAMES
+from experiments import bisect
+from experiments.debugging import contracts, exercises
 from experiments.cli import run_main
 from tests import exercise_solutions as solutions
 from tests.helpers import ROOT
@@ -29,7 +31,7 @@ QUICK = ("--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200", 
 
 
 def test_every_part_is_an_exercise_with_a_stub():
-    assert sorted(exercises.ORDER) == sorted(bisect.PART_NAMES) == sorted(CASES) == sorted(exercises.CHECKS)
+    assert sorted(exercises.ORDER) == sorted(PART_NAMES) == sorted(CASES) == sorted(contracts.CHECKS)
     for part in exercises.ORDER:
         assert os.path.isfile(os.path.join(ROOT, "docs", "exercises", f"{part}.py")), part
 
@@ -37,10 +39,10 @@ def test_every_part_is_an_exercise_with_a_stub():
 @pytest.mark.parametrize("part", list(CASES))
 def test_a_correct_solution_honours_the_contract_and_a_wrong_one_is_named(part):
     good, bad, message = CASES[part]
-    report = exercises.check_contract(part, getattr(solutions, good))
+    report = contracts.check_contract(part, getattr(solutions, good))
     assert len(report.passed) >= 2, report.passed
-    with pytest.raises(exercises.ContractFailure) as failure:
-        exercises.check_contract(part, getattr(solutions, bad))
+    with pytest.raises(contracts.ContractFailure) as failure:
+        contracts.check_contract(part, getattr(solutions, bad))
     assert message in str(failure.value)
 
 
@@ -50,8 +52,8 @@ def test_the_reference_and_project_parts_honour_the_contracts(part):
     from agents import project_parts, reference
 
     ours = {"collector": reference.Collector, **{p: getattr(reference, p) for p in CASES if p != "collector"}}
-    exercises.check_contract(part, ours[part])
-    exercises.check_contract(part, project_parts.parts()[part])
+    contracts.check_contract(part, ours[part])
+    contracts.check_contract(part, project_parts.parts()[part])
 
 
 @pytest.mark.parametrize("part", list(CASES))
@@ -60,8 +62,8 @@ def test_the_stub_says_it_is_not_filled_in(part):
     stub = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(stub)
     factory = getattr(stub, CASES[part][0])
-    with pytest.raises(exercises.ContractFailure, match="raised NotImplementedError .*: fill in the stub first"):
-        exercises.check_contract(part, factory)
+    with pytest.raises(contracts.ContractFailure, match="raised NotImplementedError .*: fill in the stub first"):
+        contracts.check_contract(part, factory)
 
 
 def run_exercise(capsys, *args):

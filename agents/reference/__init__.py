@@ -2,27 +2,9 @@
 
 It does not use the blocs it is compared with: every part is written here again, as plainly as possible.
 The loop in :func:`~agents.reference.harness.train` is assembled from seven named parts
-(:data:`~agents.reference_names.PART_NAMES`), each behind the signature documented on its reference
-version in :mod:`agents.reference.parts`. ``experiments.bisect`` swaps parts for the project's own
-(``agents.project_parts``), for a user's (``--part NAME=module:factory``) or for a known-broken one
-(``agents.injected_bugs``), and re-runs the essay's integration test after each swap.
-
-The seven signatures (N trajectories, T the longest, D the observation size, A the number of actions):
-
-==============  ===================================================================================
-placeholders    ``(observation_space, action_space) -> obj`` with tensors ``obs`` [N, T, D] float32,
-                ``act`` [N, T] int32, ``q_values`` [N, T] float32, ``mask`` [N, T] float32
-policy          ``(obs, act, num_actions, hidden_sizes) -> obj`` with ``logp`` [N, T] float32
-                (log pi(act|obs)), ``action`` [N, T] int32 (a_t ~ pi(.|obs), sampled in the graph) and
-                ``variables`` (the list of trainable variables)
-loss            ``(logp, q_values, mask) -> scalar float32 tensor`` (the pseudo-loss to minimise)
-optimizer       ``(loss, variables, lr) -> op`` that takes one gradient step when run
-collector       ``(env, seed) -> obj`` with ``collect(act, batch_size) -> list of trajectories``, each a
-                tuple ``(obs [L, D], act [L], rew [L], terminated, truncated)``; ``act(obs [n, D]) -> [n]``
-returns         ``(rew [N, T], mask [N, T], gamma) -> weights [N, T]`` float (the reward-to-go)
-batching        ``(trajectories, obs_dim) -> obj`` with numpy ``obs`` [N, T, D] float32, ``act`` [N, T]
-                int, ``rew`` [N, T] float and ``mask`` [N, T] float32 (1 on real steps, 0 on padding)
-==============  ===================================================================================
+(:data:`~agents.reference_names.PART_NAMES`), each behind a signature listed in :mod:`agents.reference.parts`
+with its reference version. ``experiments.bisect`` swaps parts for the project's own (``agents.project_parts``),
+for a user's (``--part NAME=module:factory``) or for a known-broken one (``agents.injected_bugs``), and re-runs the essay's integration test after each swap.
 
 The pass criterion is the essay's integration test made robust (:class:`blocs.criterion.Criterion`): the
 moving average of the batch mean return over a window of epochs (5 in the presets' targets) reaches the goal

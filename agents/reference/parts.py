@@ -2,8 +2,24 @@
 returns (:func:`check_placeholders`, :func:`check_policy`, :func:`check_batch`), which the harness runs on
 every part it is given and the exercises run on a learner's.
 
-The signatures are listed in :mod:`agents.reference`; the names of the parts in
-:data:`agents.reference_names.PART_NAMES`.
+The seven signatures (N trajectories, T the longest, D the observation size, A the number of actions):
+
+==============  ===================================================================================
+placeholders    ``(observation_space, action_space) -> obj`` with tensors ``obs`` [N, T, D] float32,
+                ``act`` [N, T] int32, ``q_values`` [N, T] float32, ``mask`` [N, T] float32
+policy          ``(obs, act, num_actions, hidden_sizes) -> obj`` with ``logp`` [N, T] float32
+                (log pi(act|obs)), ``action`` [N, T] int32 (a_t ~ pi(.|obs), sampled in the graph) and
+                ``variables`` (the list of trainable variables)
+loss            ``(logp, q_values, mask) -> scalar float32 tensor`` (the pseudo-loss to minimise)
+optimizer       ``(loss, variables, lr) -> op`` that takes one gradient step when run
+collector       ``(env, seed) -> obj`` with ``collect(act, batch_size) -> list of trajectories``, each a
+                tuple ``(obs [L, D], act [L], rew [L], terminated, truncated)``; ``act(obs [n, D]) -> [n]``
+returns         ``(rew [N, T], mask [N, T], gamma) -> weights [N, T]`` float (the reward-to-go)
+batching        ``(trajectories, obs_dim) -> obj`` with numpy ``obs`` [N, T, D] float32, ``act`` [N, T]
+                int, ``rew`` [N, T] float and ``mask`` [N, T] float32 (1 on real steps, 0 on padding)
+==============  ===================================================================================
+
+The names of the parts, in the bisect's default order, are :data:`agents.reference_names.PART_NAMES`.
 """
 from __future__ import annotations
 

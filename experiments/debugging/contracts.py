@@ -1,32 +1,17 @@
-"""The bisect's seven parts as exercises: ``python -m experiments.bisect --exercise returns=my_returns:returns``.
-
-A solution is checked in two stages, and the report speaks of the exercise, not of the harness:
-
-1. **Contract checks**, in this process, on small hand-made inputs whose answers are known: the shapes and
-   dtypes of the signature, and what the part must compute (the reward-to-go of ``[1, 0, 2]`` at gamma 0.5
-   is ``[1.5, 1, 2]``; the loss's gradient is ``-mask * q / sum(mask)``; the collector records s_t with
-   a_t...). The first failed check ends the exercise with what was expected and what came.
-2. **The learning check**: the part alone in the reference (:mod:`agents.reference`), on every seed (0, 1, 2
-   by default), must reach the bisect's criterion. If it does not, the reference alone runs on the same
-   seeds, to tell a part that does not learn from a criterion that cannot be met.
-
-The stubs to start from are ``docs/exercises/<part>.py``; the page ``docs/exercises.md`` lists them, easiest
-first, with hints. Solutions are not shipped.
-"""
+"""The exercises' contract checks: each part's signature and what it must compute, on small hand-made inputs
+whose answers are known (:func:`check_contract`). The first failed check raises :class:`ContractFailure` with
+what was expected and what came."""
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from typing import Callable
 
 import gymnasium as gym
 import numpy as np
 
-from experiments import bisect
-
-ORDER = ("returns", "batching", "loss", "placeholders", "optimizer", "policy", "collector")
-"""The exercises, easiest first (the order of the docs page)."""
-
-EXIT_PASS, EXIT_FAIL, EXIT_REFERENCE_FAILS = 0, 1, 3
+from agents.reference import parts as reference
+from blocs import checks
+from blocs.tf1 import tf, tf1
 
 
 class ContractFailure(Exception):
@@ -98,15 +83,14 @@ def check_returns(fn: Callable, report: Report) -> None:
 # --- batching -----------------------------------------------------------------------------------------------
 
 def check_batching(fn: Callable, report: Report) -> None:
-    from agents.reference import PartError, Trajectory, check_batch
-
-    t0 = Trajectory(np.array([[1, 1], [2, 2], [3, 3]], np.float32), np.array([1, 0, 1], np.int32),
+    t0 = reference.Trajectory(np.array([[1, 1], [2, 2], [3, 3]], np.float32), np.array([1, 0, 1], np.int32),
                     np.array([1.0, 2.0, 3.0]), True, False)
-    t1 = Trajectory(np.array([[9, 9]], np.float32), np.array([1], np.int32), np.array([5.0]), False, True)
+    t1 = reference.Trajectory(np.array([[9, 9]], np.float32), np.array([1], np.int32), np.array([5.0]), False,
+                              True)
     batch = _call(report, "batching(trajectories, obs_dim=2)", fn, [t0, t1], 2)
     try:
-        check_batch(batch, 2, 2)
-    except PartError as exc:
+        reference.check_batch(batch, 2, 2)
+    except reference.PartError as exc:
         raise ContractFailure(str(exc).replace("part 'batching': ", "batching: ")) from None
     report.passed.append("obs [N, T, D] float32, act [N, T] int, rew [N, T] float, mask [N, T] float32")
     _expect(_close(batch.mask, [[1, 1, 1], [1, 0, 0]]),
@@ -124,8 +108,6 @@ def check_batching(fn: Callable, report: Report) -> None:
 # --- loss ---------------------------------------------------------------------------------------------------
 
 def check_loss(fn: Callable, report: Report) -> None:
-    from blocs.tf1 import tf, tf1
-
     logp0 = np.array([[-0.5, -1.0, -2.0], [-0.3, -4.0, -4.0]], np.float32)
     q = np.array([[2.0, 1.0, 7.0], [3.0, 9.0, 9.0]], np.float32)  # 7, 9 and 9 on padding
     mask = np.array([[1, 1, 0], [1, 0, 0]], np.float32)
@@ -172,16 +154,13 @@ def check_loss(fn: Callable, report: Report) -> None:
 # --- placeholders -------------------------------------------------------------------------------------------
 
 def check_placeholders(fn: Callable, report: Report) -> None:
-    from agents.reference import PartError, check_placeholders
-    from blocs.tf1 import tf
-
     obs_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
     graph = tf.Graph()
     with graph.as_default():
         ph = _call(report, "placeholders(observation_space, action_space)", fn, obs_space, gym.spaces.Discrete(2))
         try:
-            check_placeholders(ph, 4)
-        except PartError as exc:
+            reference.check_placeholders(ph, 4)
+        except reference.PartError as exc:
             raise ContractFailure(str(exc).replace("part 'placeholders': ", "")) from None
         report.passed.append("obs [N, T, 4] float32, act [N, T] int32, q_values and mask [N, T] float32")
         for name in ("obs", "act", "q_values", "mask"):
@@ -199,8 +178,6 @@ def check_placeholders(fn: Callable, report: Report) -> None:
 # --- optimizer ----------------------------------------------------------------------------------------------
 
 def check_optimizer(fn: Callable, report: Report) -> None:
-    from blocs.tf1 import tf, tf1
-
     graph = tf.Graph()
     with graph.as_default():
         theta = tf1.Variable([1.0, -2.0], name="theta")
@@ -225,19 +202,17 @@ def check_optimizer(fn: Callable, report: Report) -> None:
 # --- policy -------------------------------------------------------------------------------------------------
 
 def check_policy(fn: Callable, report: Report) -> None:
-    from agents.reference import PartError, check_policy, placeholders
-    from blocs.tf1 import tf, tf1
-
     num_actions, draws = 3, 6000
     graph = tf.Graph()
     with graph.as_default():
         tf1.set_random_seed(0)
-        ph = placeholders(gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32), gym.spaces.Discrete(num_actions))
+        ph = reference.placeholders(gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32),
+                                    gym.spaces.Discrete(num_actions))
         pi = _call(report, "policy(obs, act, num_actions=3, hidden_sizes=(8,))", fn, ph.obs, ph.act, num_actions,
                    (8,))
         try:
-            check_policy(pi)
-        except PartError as exc:
+            reference.check_policy(pi)
+        except reference.PartError as exc:
             raise ContractFailure(str(exc).replace("part 'policy': ", "")) from None
         report.passed.append("logp [N, T] float32, action [N, T] int32 and a list of variables")
         grads = tf.gradients(pi.logp, list(pi.variables))
@@ -296,9 +271,6 @@ class CounterEnv(gym.Env):
 
 
 def check_collector(fn: Callable, report: Report) -> None:
-    from agents.reference import as_trajectories
-    from blocs import checks
-
     env = gym.vector.SyncVectorEnv([CounterEnv for _ in range(3)])
     calls = []
 
@@ -314,8 +286,8 @@ def check_collector(fn: Callable, report: Report) -> None:
         _expect(callable(getattr(collector, "collect", None)), "collector: expected an object with a method "
                                                                 "collect(act, batch_size)")
         for call in (1, 2):
-            items = as_trajectories(_call(report, f"collect(act, batch_size=40), call {call}", collector.collect,
-                                          act, 40))
+            items = reference.as_trajectories(_call(report, f"collect(act, batch_size=40), call {call}",
+                                                    collector.collect, act, 40))
             try:
                 checks.trajectories(items, 2, where=f"collect() call {call}")
             except checks.CheckError as exc:
@@ -325,29 +297,34 @@ def check_collector(fn: Callable, report: Report) -> None:
             _expect(sum(len(tr.act) for tr in items) >= 40,
                     f"collector: expected at least batch_size = 40 steps, got {sum(len(tr.act) for tr in items)}")
             for i, tr in enumerate(items):
-                obs = np.asarray(tr.obs)
-                where = f"collector: call {call}, trajectory {i}"
-                if np.array_equal(obs[:, 0], np.arange(1, len(obs) + 1)):
-                    raise ContractFailure(f"{where}: obs[t] must be s_t, the observation a_t was chosen from; "
-                                          f"got s_(t+1), the one that came after it")
-                _expect(obs[0, 0] == 0, f"{where} starts at step {obs[0, 0]:g} of an episode: every trajectory "
-                                        f"must start at a reset observation (no episode carried over or cut)")
-                _expect(np.array_equal(obs[:, 0], np.arange(len(obs))),
-                        f"{where}: expected the steps 0..{len(obs) - 1} of one episode in order, got observations "
-                        f"of steps {obs[:, 0].astype(int).tolist()}")
-                length = int(obs[0, 1])
-                _expect(len(obs) == length, f"{where} has {len(obs)} steps, its episode had {length}: record every "
-                                            f"step from the reset to the end, and only those")
-                _expect(np.array_equal(np.asarray(tr.act), (obs[:, 0].astype(int) + 1) % 2),
-                        f"{where}: act[t] must be the action act() returned for obs[t]")
-                _expect(_close(tr.rew, 100.0 * obs[:, 0] + np.asarray(tr.act) + 1.0),
-                        f"{where}: rew[t] must be the reward of the step that took act[t] from obs[t]")
-                _expect(bool(tr.truncated) == (length == 7) and bool(tr.terminated) == (length != 7),
-                        f"{where}: terminated and truncated must be the env's flags at the episode's last step")
+                _check_episode(tr, f"collector: call {call}, trajectory {i}")
         report.passed.append("complete trajectories from a reset, s_t with a_t and the reward that followed")
         report.passed.append("no autoreset step recorded, no episode carried over between calls")
     finally:
         env.close()
+
+
+def _check_episode(tr, where: str) -> None:
+    """One trajectory of a CounterEnv: a whole episode from its reset, s_t with a_t, the reward that followed
+    and the env's flags."""
+    obs = np.asarray(tr.obs)
+    if np.array_equal(obs[:, 0], np.arange(1, len(obs) + 1)):
+        raise ContractFailure(f"{where}: obs[t] must be s_t, the observation a_t was chosen from; "
+                              f"got s_(t+1), the one that came after it")
+    _expect(obs[0, 0] == 0, f"{where} starts at step {obs[0, 0]:g} of an episode: every trajectory "
+                            f"must start at a reset observation (no episode carried over or cut)")
+    _expect(np.array_equal(obs[:, 0], np.arange(len(obs))),
+            f"{where}: expected the steps 0..{len(obs) - 1} of one episode in order, got observations "
+            f"of steps {obs[:, 0].astype(int).tolist()}")
+    length = int(obs[0, 1])
+    _expect(len(obs) == length, f"{where} has {len(obs)} steps, its episode had {length}: record every "
+                                f"step from the reset to the end, and only those")
+    _expect(np.array_equal(np.asarray(tr.act), (obs[:, 0].astype(int) + 1) % 2),
+            f"{where}: act[t] must be the action act() returned for obs[t]")
+    _expect(_close(tr.rew, 100.0 * obs[:, 0] + np.asarray(tr.act) + 1.0),
+            f"{where}: rew[t] must be the reward of the step that took act[t] from obs[t]")
+    _expect(bool(tr.truncated) == (length == 7) and bool(tr.terminated) == (length != 7),
+            f"{where}: terminated and truncated must be the env's flags at the episode's last step")
 
 
 CHECKS = {"returns": check_returns, "batching": check_batching, "loss": check_loss,
@@ -360,57 +337,3 @@ def check_contract(part: str, fn: Callable) -> Report:
     report = Report(part)
     CHECKS[part](fn, report)
     return report
-
-
-class _Printer(bisect.Printer):
-    """The bisect's progress line of a check, without the bisect's check numbers."""
-
-    def start(self, index: int, total: int, check, seeds) -> None:
-        super().start(index, total, check, seeds)
-        self._head = f"learning: {check.label:<20}"
-
-
-def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool=None) -> int:
-    """The exercise command: contract checks, then the learning check; prints the report, returns the code."""
-    fn = bisect.load_factory(spec)
-    print(f"exercise {part} ({spec})", file=stream)
-    try:
-        report = check_contract(part, fn)
-    except ContractFailure as exc:
-        print(f"contract: FAIL: {exc}", file=stream)
-        print(f"\nverdict: your {part} does not honour its contract yet; fix what the line above says and run the "
-              f"same command again.", file=stream)
-        return EXIT_FAIL
-    for name in report.passed:
-        print(f"contract: ok    {name}", file=stream)
-    print(f"learning: your {part} alone in the reference; pass = {settings.criterion.describe()} within "
-          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}", file=stream)
-    check = bisect.Check(f"your {part}", (part,), ((part, bisect.Source("user", spec)),))
-    reference_check = bisect.Check("reference alone", (), ())
-    own_pool = pool is None
-    pool = bisect.make_pool(workers) if own_pool else pool
-    try:
-        (result,) = bisect.run_checks([check], settings, seeds, pool, stop_at_first_failure=True,
-                                      printer=_Printer(stream), workers=workers)
-        if result.passed:
-            print(f"\nverdict: PASS. Your {part} honours its contract and the reference learns with it on every "
-                  f"seed.", file=stream)
-            return EXIT_PASS
-        (alone,) = bisect.run_checks([reference_check], settings, seeds, pool, stop_at_first_failure=True,
-                                     printer=_Printer(stream), workers=workers)
-    except bisect.BrokenPart as exc:
-        print(f"learning: FAIL: {exc}", file=stream)
-        return EXIT_FAIL
-    finally:
-        if own_pool:
-            pool.shutdown(wait=True, cancel_futures=True)
-    if not alone.passed:
-        print(f"\nverdict: the reference alone does not meet this criterion either, so it says nothing about your "
-              f"{part}: use the default --epochs, --goal and sizes.", file=stream)
-        return EXIT_REFERENCE_FAILS
-    failing = [r for r in result.results if not getattr(r, "passed", False)]
-    best = ", ".join(f"seed {r.seed}: best average {r.best_average:.1f}" for r in failing)
-    print(f"\nverdict: FAIL. Your {part} passes every contract check, but the reference does not learn with it "
-          f"({best}; the reference alone passes): it computes something subtly different. Compare it with the "
-          f"contract in its stub, step by step, on a batch of your own.", file=stream)
-    return EXIT_FAIL
