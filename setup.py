@@ -19,7 +19,7 @@ setup(
     description="REINFORCE (basic policy gradient) as tf.compat.v1 graphs on gymnasium environments",
     long_description=(HERE / "README.md").read_text(encoding="utf-8"),
     long_description_content_type="text/markdown",
-    packages=["blocs", "agents", "experiments"],
+    packages=["blocs", "agents", "agents.reference", "experiments", "experiments.debugging"],
     # reinforce-<tool> on the environment's PATH: the same as python -m experiments.<tool>.
     entry_points={"console_scripts": [
         f"reinforce-{tool}=experiments.console:{tool}"

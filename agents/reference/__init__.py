@@ -4,7 +4,8 @@ It does not use the blocs it is compared with: every part is written here again,
 The loop in :func:`~agents.reference.harness.train` is assembled from seven named parts
 (:data:`~agents.reference_names.PART_NAMES`), each behind a signature listed in :mod:`agents.reference.parts`
 with its reference version. ``experiments.bisect`` swaps parts for the project's own (``agents.project_parts``),
-for a user's (``--part NAME=module:factory``) or for a known-broken one (``agents.injected_bugs``), and re-runs the essay's integration test after each swap.
+for a user's (``--part NAME=module:factory``) or for a known-broken one (``agents.injected_bugs``), and re-runs
+the essay's integration test after each swap.
 
 The pass criterion is the essay's integration test made robust (:class:`blocs.criterion.Criterion`): the
 moving average of the batch mean return over a window of epochs (5 in the presets' targets) reaches the goal
