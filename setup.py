@@ -1,7 +1,7 @@
 """Packaging for reinforce-blocs: REINFORCE as TF1-style graphs on gymnasium."""
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 HERE = Path(__file__).resolve().parent
 
@@ -29,7 +29,7 @@ setup(
     description="REINFORCE (basic policy gradient) as tf.compat.v1 graphs on gymnasium environments",
     long_description=(HERE / "README.md").read_text(encoding="utf-8"),
     long_description_content_type="text/markdown",
-    packages=["blocs", "agents", "experiments"],
+    packages=find_packages(include=["blocs", "blocs.*", "agents", "agents.*", "experiments", "experiments.*"]),
     # reinforce-<tool> on the environment's PATH: the same as python -m experiments.<tool>.
     entry_points={"console_scripts": console_scripts()},
     python_requires=">=3.10",

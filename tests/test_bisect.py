@@ -6,15 +6,20 @@ import hashlib
 import io
 import os
 import pickle
+import subprocess
+import sys
 import textwrap
 
 import pytest
 
 from agents import reference
 from agents.injected_bugs import BUGS
+from agents.reference_names import PART_NAMES
 from experiments import bisect
+from experiments.debugging import engine, report
+from experiments.debugging.plan import CheckResult, Source, candidate_sources, plan_checks
 from experiments.cli import run_main
-from tests.helpers import made_once, run_cli, run_module
+from tests.helpers import ROOT, made_once, run_cli, run_module
 
 SEEDS = (0, 1)
 """Seeds of the slow tests: fixed, and every one must pass (or fail) for the check to pass (or fail)."""
@@ -26,46 +31,61 @@ def result(passed, seed=0, epoch=20, best=196.0):
     return reference.Result(seed, passed, epoch if passed else None, best, [], 1.0)
 
 
-def test_the_command_knows_the_references_parts():
-    assert bisect.PART_NAMES == reference.PART_NAMES
-    assert bisect.REFERENCE_FIELDS == reference.config_fields()
-    assert set(reference.PART_NAMES) == {f.name for f in dataclasses.fields(reference.Parts)}
+def test_the_part_names_are_the_fields_of_parts():
+    assert PART_NAMES == tuple(f.name for f in dataclasses.fields(reference.Parts))
+
+
+WITHOUT_TENSORFLOW = ("import runpy, sys; sys.modules['tensorflow'] = None; sys.argv[0] = 'bisect'; "
+                      "runpy.run_module('experiments.bisect', run_name='__main__')")
+"""The command with TensorFlow made unimportable: any import of it fails with a traceback."""
+
+
+@pytest.mark.parametrize("args, code, text", [
+    (("--help",), 0, "--order PARTS"),
+    (("--order", "policy,nope"), 2, "unknown part(s) nope; parts: placeholders, policy, loss"),
+])
+def test_help_and_bad_flags_answer_without_importing_tensorflow(args, code, text):
+    out = subprocess.run([sys.executable, "-c", WITHOUT_TENSORFLOW, *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == code, out.stderr
+    assert "Traceback" not in out.stderr
+    assert text in out.stdout + out.stderr
 
 
 def test_plans_of_both_modes():
-    candidates = bisect.candidate_sources({"loss": "mine:loss"}, "next-obs")
-    assert candidates["collector"] == bisect.Source("bug", "next-obs")
-    assert candidates["loss"] == bisect.Source("user", "mine:loss")
-    assert candidates["policy"] == bisect.Source("project")
-    cumulative = bisect.plan_checks(("policy", "loss", "collector"), candidates, one_at_a_time=False)
+    candidates = candidate_sources({"loss": "mine:loss"}, "next-obs")
+    assert candidates["collector"] == Source("bug", "next-obs")
+    assert candidates["loss"] == Source("user", "mine:loss")
+    assert candidates["policy"] == Source("project")
+    cumulative = plan_checks(("policy", "loss", "collector"), candidates, one_at_a_time=False)
     assert [c.label for c in cumulative] == ["reference alone", "+ policy", "+ loss", "+ collector"]
     assert [dict(c.assignment) for c in cumulative][-1] == {
-        "policy": bisect.Source("project"), "loss": bisect.Source("user", "mine:loss"),
-        "collector": bisect.Source("bug", "next-obs")}
-    alone = bisect.plan_checks(("policy", "loss"), candidates, one_at_a_time=True)
-    assert [dict(c.assignment) for c in alone] == [{}, {"policy": bisect.Source("project")},
-                                                  {"loss": bisect.Source("user", "mine:loss")}]
+        "policy": Source("project"), "loss": Source("user", "mine:loss"),
+        "collector": Source("bug", "next-obs")}
+    alone = plan_checks(("policy", "loss"), candidates, one_at_a_time=True)
+    assert [dict(c.assignment) for c in alone] == [{}, {"policy": Source("project")},
+                                                  {"loss": Source("user", "mine:loss")}]
 
 
 def checked(plan, outcomes):
-    return [bisect.CheckResult(check, [result(p, seed=s) for s, p in enumerate(row)], 1.0)
+    return [CheckResult(check, [result(p, seed=s) for s, p in enumerate(row)], 1.0)
             for check, row in zip(plan, outcomes)]
 
 
 def test_verdicts():
     settings = bisect.default_settings()
-    candidates = bisect.candidate_sources({}, None)
-    plan = bisect.plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=False)
-    code, text = bisect.verdict(checked(plan, [[True, True]] * 4), plan, settings, False)
+    candidates = candidate_sources({}, None)
+    plan = plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=False)
+    code, text = report.verdict(checked(plan, [[True, True]] * 4), plan, settings, False)
     assert (code, text) == (0, "verdict: all parts pass.")
-    code, text = bisect.verdict(checked(plan, [[True, True], [True, True], [True, False]]), plan, settings, False)
+    code, text = report.verdict(checked(plan, [[True, True], [True, True], [True, False]]), plan, settings, False)
     assert code == 1
     assert text == ("verdict: suspect: loss (the check fails once it is inserted, after policy passed). "
                     "Not tried: returns.")
-    code, text = bisect.verdict(checked(plan, [[True, False]]), plan, settings, False)
+    code, text = report.verdict(checked(plan, [[True, False]]), plan, settings, False)
     assert code == 3 and "the reference alone fails the criterion" in text and "seed 1: best 196.0" in text
-    alone = bisect.plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=True)
-    code, text = bisect.verdict(checked(alone, [[True] * 2, [False, True], [True] * 2, [False] * 2]), alone,
+    alone = plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=True)
+    code, text = report.verdict(checked(alone, [[True] * 2, [False, True], [True] * 2, [False] * 2]), alone,
                                 settings, True)
     assert code == 1
     assert text == "verdict: suspects: policy, returns (fail alone in the reference); loss pass alone."
@@ -113,9 +133,8 @@ def test_a_users_part_from_the_working_directory_is_used(user_folder):
 
 @pytest.fixture(scope="module")
 def pool():
-    executor = bisect.make_pool(2)
-    yield executor
-    executor.shutdown(wait=True, cancel_futures=True)
+    with engine.worker_pool(2) as executor:
+        yield executor
 
 
 class SharedCache(collections.abc.MutableMapping):
@@ -246,16 +265,16 @@ def test_bad_input_through_the_real_command_line():
 # --- the essay's procedure, for real (slow) ---------------------------------------------------------------
 
 def run_bisect(pool, cache, order, one_at_a_time, inject=None):
-    plan = bisect.plan_checks(order, bisect.candidate_sources({}, inject), one_at_a_time)
+    plan = plan_checks(order, candidate_sources({}, inject), one_at_a_time)
     stream = io.StringIO()
-    code, results = bisect.bisect(plan, bisect.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
+    code, results = engine.bisect(plan, bisect.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
                                   stream=stream, cache=cache)
     return code, results, stream.getvalue()
 
 
 @pytest.mark.slow
 def test_the_default_bisect_on_the_projects_parts_passes(pool, cache):
-    code, results, text = run_bisect(pool, cache, bisect.PART_NAMES, one_at_a_time=False)
+    code, results, text = run_bisect(pool, cache, PART_NAMES, one_at_a_time=False)
     assert [r.passed for r in results] == [True] * 8, text
     assert code == 0 and "verdict: all parts pass." in text
 
@@ -264,10 +283,10 @@ def test_the_default_bisect_on_the_projects_parts_passes(pool, cache):
 @pytest.mark.parametrize("bug", sorted(BUGS))
 def test_cumulative_bisect_names_the_part_holding_the_bug(pool, cache, bug):
     part = BUGS[bug].part
-    code, results, text = run_bisect(pool, cache, bisect.PART_NAMES, one_at_a_time=False, inject=bug)
+    code, results, text = run_bisect(pool, cache, PART_NAMES, one_at_a_time=False, inject=bug)
     assert code == 1, text
     # the honest parts before it pass, and the check fails exactly when the broken part goes in
-    assert [r.passed for r in results] == [True] * (bisect.PART_NAMES.index(part) + 1) + [False], text
+    assert [r.passed for r in results] == [True] * (PART_NAMES.index(part) + 1) + [False], text
     assert results[-1].check.inserted == (part,)
     assert f"verdict: suspect: {part} " in text
 

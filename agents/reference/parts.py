@@ -1,10 +1,6 @@
-"""A plain REINFORCE with reward-to-go, written to be read next to the essay's Algorithm 2.
-
-It does not use the blocs it is compared with: every part is written here again, as plainly as possible.
-The loop in :func:`train` is assembled from seven named parts (:data:`PART_NAMES`), each behind the
-signature documented on its reference version below. ``experiments.bisect`` swaps parts for the project's
-own (``agents.project_parts``), for a user's (``--part NAME=module:factory``) or for a known-broken one
-(``agents.injected_bugs``), and re-runs the essay's integration test after each swap.
+"""The seven parts of the reference, each the plainest version of its signature, and the checks of what a part
+returns (:func:`check_placeholders`, :func:`check_policy`, :func:`check_batch`), which the harness runs on
+every part it is given and the exercises run on a learner's.
 
 The seven signatures (N trajectories, T the longest, D the observation size, A the number of actions):
 
@@ -23,31 +19,18 @@ batching        ``(trajectories, obs_dim) -> obj`` with numpy ``obs`` [N, T, D] 
                 int, ``rew`` [N, T] float and ``mask`` [N, T] float32 (1 on real steps, 0 on padding)
 ==============  ===================================================================================
 
-The pass criterion is the essay's integration test made robust (:class:`blocs.criterion.Criterion`): the
-moving average of the batch mean return over a window of epochs (5 in the presets' targets) reaches the goal
-(195 on CartPole-v0) within the epoch budget. The returns it is measured on
-are counted by the harness on the environment itself (:class:`EpisodeReturns`), not by any part, so a broken
-collector or batching cannot fool it. Training stops as soon as the criterion holds.
+The names of the parts, in the bisect's default order, are :data:`agents.reference_names.PART_NAMES`.
 """
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import importlib
-import time
-import warnings
 from typing import Callable, NamedTuple, Sequence
 
 import gymnasium as gym
 import numpy as np
 
 from blocs import checks
-from blocs.config import Config
-from blocs.criterion import Criterion
 from blocs.tf1 import tf, tf1
-
-PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
-"""The parts of the reference, in the order the essay's procedure inserts them by default."""
 
 
 # --- the data that flows between parts --------------------------------------------------------------------
@@ -225,78 +208,7 @@ def batching(trajectories: Sequence[Trajectory], obs_dim: int) -> Batch:
         obs[i, :length], act[i, :length], rew[i, :length], mask[i, :length] = o, a, r, 1.0
     return Batch(obs, act, rew, mask)
 
-
-# --- assembling the parts ---------------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class Parts:
-    """One implementation per part; the defaults are the reference's own."""
-
-    placeholders: Callable = placeholders
-    policy: Callable = policy
-    loss: Callable = loss
-    optimizer: Callable = optimizer
-    collector: Callable = Collector
-    returns: Callable = returns
-    batching: Callable = batching
-
-
-ALGORITHM = {"reward_to_go": True, "activation": "tanh", "normalize_obs": False, "baseline": "none",
-             "normalize_advantages": False}
-"""The Config values that are the reference's algorithm: it has no part for any other."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Settings:
-    """The integration test: what the reference takes from a :class:`blocs.config.Config`, and the pass
-    criterion. ``experiments.bisect`` builds it from a preset and the preset's learning target."""
-
-    env_id: str
-    """gymnasium id, or ``package.module:EnvName-v0`` to import a module first."""
-    epochs: int
-    """Epoch budget of the criterion."""
-    criterion: Criterion
-    """The moving average of the batch mean return over ``criterion.window`` epochs must reach its goal."""
-    batch_size: int
-    """Minimum env steps per batch (complete trajectories)."""
-    num_envs: int
-    """Sub-environments of the vector env."""
-    hidden_sizes: tuple
-    """Hidden layers of the policy MLP."""
-    lr: float
-    """Adam learning rate."""
-    gamma: float
-    """Discount of the reward-to-go (1: undiscounted, as in the essay)."""
-    checks: bool = True
-    """Check every part's outputs each epoch (shapes, dtypes, mask, finiteness) with blocs.checks."""
-
-    @classmethod
-    def from_config(cls, config: Config, criterion: Criterion) -> "Settings":
-        """The reference's settings from ``config`` (``check_numerics`` gives ``checks``)."""
-        return cls(**{name: getattr(config, name) for name in config_fields()}, criterion=criterion,
-                   checks=config.check_numerics)
-
-
-def config_fields() -> tuple[str, ...]:
-    """The Config fields the reference takes (the Settings fields that are Config fields)."""
-    names = {f.name for f in dataclasses.fields(Config)}
-    return tuple(f.name for f in dataclasses.fields(Settings) if f.name in names)
-
-
-@dataclasses.dataclass
-class Result:
-    """What one seed of the integration test gave."""
-
-    seed: int
-    passed: bool
-    epoch: int | None
-    """The epoch at which the moving average first reached the goal (0-based), or None."""
-    best_average: float
-    """The best moving average seen (over the epochs run)."""
-    returns: list
-    """Batch mean return of each epoch run."""
-    seconds: float
-
+# --- honouring the signatures -----------------------------------------------------------------------------
 
 class PartError(Exception):
     """A part does not honour its signature; the message names the part and what was wrong."""
@@ -306,115 +218,14 @@ class PartError(Exception):
         self.part = part
 
 
-class EpisodeReturns(gym.vector.VectorWrapper):
-    """Counts the return of every episode that ends, on the env itself, for the pass criterion."""
-
-    def __init__(self, env: gym.vector.VectorEnv):
-        super().__init__(env)
-        self.completed: list[float] = []
-        self._running = np.zeros(env.num_envs)
-
-    def reset(self, **kwargs):
-        self._running[:] = 0.0
-        return self.env.reset(**kwargs)
-
-    def step(self, actions):
-        obs, rew, terminated, truncated, info = self.env.step(actions)
-        self._running += rew  # the autoreset step pays 0, so it changes nothing
-        for i in np.nonzero(terminated | truncated)[0]:
-            self.completed.append(float(self._running[i]))
-            self._running[i] = 0.0
-        return obs, rew, terminated, truncated, info
-
-    def take(self) -> list[float]:
-        out, self.completed = self.completed, []
-        return out
-
-
-def make_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
-    if ":" in env_id:
-        module, env_id = env_id.split(":", 1)
-        importlib.import_module(module)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # CartPole-v0 is flagged as out of date
-        return gym.make_vec(env_id, num_envs=num_envs)
-
-
-def train(parts: Parts, settings: Settings, seed: int,
-          on_epoch: Callable[[int, float], None] | None = None) -> Result:
-    """The essay's Algorithm 2 (REINFORCE with reward-to-go), stopping as soon as the criterion holds."""
-    start = time.perf_counter()
-    env = EpisodeReturns(make_env(settings.env_id, settings.num_envs))
-    obs_space, act_space = env.single_observation_space, env.single_action_space
-    obs_dim, num_actions = int(np.prod(obs_space.shape)), int(act_space.n)
-    graph = tf.Graph()
-    with graph.as_default():
-        tf1.set_random_seed(seed)
-        ph = _call("placeholders", parts.placeholders, obs_space, act_space)
-        _check_placeholders(ph, obs_dim)
-        # 1. Initialise pi_theta.
-        pi = _call("policy", parts.policy, ph.obs, ph.act, num_actions, tuple(settings.hidden_sizes))
-        _check_policy(pi)
-        objective = _call("loss", parts.loss, pi.logp, ph.q_values, ph.mask)
-        with _blame("loss"):
-            checks.tensor("loss", objective, shape=(), dtype=tf.float32)
-        try:
-            step = _call("optimizer", parts.optimizer, objective, list(pi.variables), settings.lr)
-        except PartError:
-            _blame_missing_gradient(objective, pi)  # a loss or policy without a gradient path, not the optimizer
-            raise
-        if not isinstance(step, (tf.Operation, tf.Tensor)):
-            raise PartError("optimizer", f"expected a graph op that takes a gradient step, got {type(step).__name__}")
-        init = tf1.global_variables_initializer()
-    # One thread for large ops; every op in the calling thread (-1), which keeps a call short.
-    session = tf1.Session(graph=graph, config=tf1.ConfigProto(intra_op_parallelism_threads=1,
-                                                               inter_op_parallelism_threads=-1))
-    session.run(init)
-    sample = session.make_callable(pi.action, [ph.obs])
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        return sample(obs[:, None, :])[:, 0]
-
-    collector = _call("collector", parts.collector, env, seed)
-    with _blame("collector"):
-        checks.attributes("collector", collector, (), ("collect",))
-    history: list[float] = []
-    best = -np.inf
+@contextlib.contextmanager
+def blame(part: str):
+    """A CheckError raised on a part's output becomes a PartError naming the part."""
     try:
-        for epoch in range(settings.epochs):
-            # 2. Sample {tau_i} by running pi_theta.
-            trajectories = as_trajectories(_call("collector", collector.collect, act, settings.batch_size))
-            if settings.checks:
-                with _blame("collector"):
-                    checks.trajectories(trajectories, obs_dim, where="collect()")
-            batch = _call("batching", parts.batching, trajectories, obs_dim)
-            if settings.checks:
-                _check_batch(batch, len(trajectories), obs_dim)
-            # 3. The reward-to-go of every step.
-            weights = _call("returns", parts.returns, batch.rew, batch.mask, settings.gamma)
-            if settings.checks:
-                with _blame("returns"):
-                    checks.weights(weights, batch.mask, where="weights")
-            # 4-5. grad J ~ mean over steps of grad log pi(a_t|s_t) Q_t; theta <- theta + alpha grad J.
-            session.run(step, {ph.obs: batch.obs, ph.act: batch.act, ph.q_values: weights, ph.mask: batch.mask})
-            episodes = env.take()
-            history.append(float(np.mean(episodes)) if episodes else float("nan"))
-            if on_epoch is not None:
-                on_epoch(epoch, history[-1])
-            window = settings.criterion.window
-            if len(history) >= window:
-                average = float(np.mean(history[-window:]))
-                best = max(best, average) if np.isfinite(average) else best
-                if average >= settings.criterion.goal:
-                    return Result(seed, True, epoch, average, history, time.perf_counter() - start)
-    finally:
-        session.close()
-        env.close()
-    return Result(seed, False, None, float(best) if np.isfinite(best) else float("nan"), history,
-                  time.perf_counter() - start)
+        yield
+    except checks.CheckError as exc:
+        raise PartError(part, str(exc)) from None
 
-
-# --- honouring the signatures -----------------------------------------------------------------------------
 
 def as_trajectories(items) -> list:
     """A collector's output as a list; each 5-item sequence (tuple, list, ...) as a :class:`Trajectory`.
@@ -427,54 +238,20 @@ def as_trajectories(items) -> list:
     return out
 
 
-def _blame_missing_gradient(objective, pi) -> None:
-    """When no gradient reaches the policy variables, say which part cut the path (called only after the
-    optimizer part failed, so a working graph gets no extra ops)."""
-    variables = list(pi.variables)
-    try:
-        from_logp = tf.gradients(pi.logp, variables)
-        from_loss = tf.gradients(objective, variables)
-    except (LookupError, TypeError, ValueError):  # not differentiable at all: the optimizer's message stands
-        return
-    if all(g is None for g in from_logp):
-        raise PartError("policy", "no gradient flows from policy.logp to policy.variables (is log pi computed "
-                                  "from the variables, without tf.stop_gradient?)")
-    if all(g is None for g in from_loss):
-        raise PartError("loss", "no gradient reaches the policy variables: the loss must depend on logp "
-                                "(stop_gradient belongs on the weights q_values, not on logp)")
-
-def _call(part: str, fn: Callable, *args):
-    """Call a part; an exception raised inside it names the part (a broken signature, not a TF trace)."""
-    try:
-        return fn(*args)
-    except PartError:
-        raise
-    except checks.CheckError as exc:
-        raise PartError(part, str(exc)) from None
-    except Exception as exc:  # any failure inside a user's part is reported against that part
-        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise PartError(part, f"raised {type(exc).__name__}: {text}") from None
-
-
-@contextlib.contextmanager
-def _blame(part: str):
-    """A CheckError raised on a part's output becomes a PartError naming the part."""
-    try:
-        yield
-    except checks.CheckError as exc:
-        raise PartError(part, str(exc)) from None
-
-
-def _check_placeholders(ph, obs_dim: int) -> None:
-    with _blame("placeholders"):
+def check_placeholders(ph, obs_dim: int) -> None:
+    """The placeholders part's output: ``obs`` [N, T, obs_dim] float32, ``act`` [N, T] int32, ``q_values`` and
+    ``mask`` [N, T] float32; PartError otherwise."""
+    with blame("placeholders"):
         checks.attributes("placeholders", ph, ("obs", "act", "q_values", "mask"))
         for name, shape, dtype in (("obs", (None, None, obs_dim), tf.float32), ("act", (None, None), tf.int32),
                                    ("q_values", (None, None), tf.float32), ("mask", (None, None), tf.float32)):
             checks.tensor(f"placeholders.{name}", getattr(ph, name), shape=shape, dtype=dtype)
 
 
-def _check_policy(pi) -> None:
-    with _blame("policy"):
+def check_policy(pi) -> None:
+    """The policy part's output: ``logp`` [N, T] float32, ``action`` [N, T] int32 and a non-empty list of
+    ``variables``; PartError otherwise."""
+    with blame("policy"):
         checks.attributes("policy", pi, ("logp", "action", "variables"))
         checks.tensor("policy.logp", pi.logp, shape=(None, None), dtype=tf.float32)
         checks.tensor("policy.action", pi.action, shape=(None, None), dtype=tf.int32)
@@ -483,8 +260,10 @@ def _check_policy(pi) -> None:
                                   f"{[type(v).__name__ for v in pi.variables]}")
 
 
-def _check_batch(batch, num_trajectories: int, obs_dim: int) -> None:
-    with _blame("batching"):
+def check_batch(batch, num_trajectories: int, obs_dim: int) -> None:
+    """The batching part's output for ``num_trajectories``: numpy ``obs`` [N, T, obs_dim] float32, ``act``
+    [N, T] int, ``rew`` [N, T] float (0 on padding) and ``mask`` [N, T] float32; PartError otherwise."""
+    with blame("batching"):
         checks.attributes("batch", batch, ("obs", "act", "rew", "mask"))
         checks.mask("batch.mask", batch.mask)
         n, t = batch.mask.shape
