@@ -11,6 +11,7 @@ import numpy as np
 
 from agents.reference import parts as reference
 from blocs import checks
+from blocs.errors import message_line
 from blocs.tf1 import tf, tf1
 
 
@@ -41,7 +42,7 @@ def _call(report: Report, what: str, fn: Callable, *args):
         raise ContractFailure(f"{what} raised NotImplementedError{text}: fill in the stub first (its docstring "
                               f"says what it must do)") from None
     except Exception as exc:
-        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        text = message_line(exc, empty="")
         raise ContractFailure(f"{what} raised {type(exc).__name__}: {text}") from None
 
 

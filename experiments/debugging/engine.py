@@ -6,15 +6,14 @@ from __future__ import annotations
 import concurrent.futures as futures
 import contextlib
 import importlib
-import multiprocessing
-import signal
 import sys
 import time
 from typing import Callable, Iterator, Sequence
 
-from blocs.errors import UsageError
+from blocs.errors import UsageError, message_line
 from experiments.debugging.plan import Check, CheckResult, Source
 from experiments.debugging.report import Printer, table, verdict
+from experiments.workers import WorkerDied, WorkerPool
 
 
 def load_factory(spec: str) -> Callable:
@@ -66,42 +65,25 @@ def run_one(assignment: tuple, settings, seed: int) -> dict:
     except UsageError as exc:
         return {"seed": seed, "error": str(exc), "start": start, "end": time.time()}
     except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
-        text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        text = message_line(exc, empty="")
         return {"seed": seed, "error": f"a run failed with {type(exc).__name__}: {text}{hint}", "start": start,
                 "end": time.time()}
     return {"seed": seed, "result": result, "start": start, "end": time.time()}
 
 
-def _warm_up() -> None:
-    # Ctrl-C reaches the whole process group; the bisect itself answers it and ends the workers.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import blocs.tf1  # noqa: F401  (pay TensorFlow's import once per worker, before the first check)
-
-
-def _make_pool(workers: int) -> futures.ProcessPoolExecutor:
-    """Worker processes (spawned: TensorFlow does not survive a fork), each importing TF once."""
-    return futures.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_warm_up)
-
-
-def _end_workers(pool: futures.ProcessPoolExecutor) -> None:
-    """Stop the workers now (they ignore Ctrl-C), without waiting for the runs they are in."""
-    for process in list(getattr(pool, "_processes", {}).values()):
-        process.terminate()
-
-
 @contextlib.contextmanager
 def worker_pool(workers: int, pool: futures.Executor | None = None) -> Iterator[futures.Executor]:
     """The processes the runs go to: ``pool`` when the caller shares one (it stays open), else ``workers``
-    processes of their own, shut down on leaving and ended at once on Ctrl-C."""
+    workers of :class:`experiments.workers.WorkerPool` of their own, shut down on leaving and ended at once on
+    Ctrl-C."""
     if pool is not None:
         yield pool
         return
-    own = _make_pool(workers)
+    own = WorkerPool(workers)
     try:
         yield own
     except KeyboardInterrupt:
-        _end_workers(own)
+        own.terminate()
         raise
     finally:
         own.shutdown(wait=True, cancel_futures=True)
@@ -175,7 +157,10 @@ def _wait_for(tasks: dict, printer: Printer) -> dict:
             printer.seed_done(seed, task)
     for task in futures.as_completed(pending):
         seed = pending[task]
-        outcomes[seed] = task.result()
+        try:
+            outcomes[seed] = task.result()
+        except WorkerDied as exc:  # killed, out of memory, a crash in native code: the pool has replaced it
+            outcomes[seed] = {"seed": seed, "error": f"seed {seed}'s run ended: {exc}"}
         printer.seed_done(seed, outcomes[seed])
     return outcomes
 
