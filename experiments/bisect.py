@@ -21,7 +21,8 @@ from agents.reference_names import PART_NAMES, REFERENCE_FIELDS
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
 from blocs.errors import UsageError
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_main_interruptible
+from experiments import stopping
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list
 from experiments.debugging import engine
 from experiments.debugging.plan import candidate_sources, plan_checks
 from experiments.debugging.report import EXIT_PASS
@@ -179,7 +180,7 @@ def checked_args(args) -> tuple:
 
 def entry(argv: list[str] | None = None) -> int:
     """The command, with Ctrl-C ending it in one line (exit 130) and its worker processes with it."""
-    return run_main_interruptible(main, argv, PROG, "no verdict (the checks finished so far are above)")
+    return stopping.entry(main, argv, PROG, "interrupted; no verdict (the checks finished so far are above)")
 
 
 if __name__ == "__main__":

@@ -16,13 +16,9 @@ TOOLS = tuple(tools.TOOLS)
 
 
 def _run(tool: str) -> int:
-    from experiments.cli import run_main
-
     module = importlib.import_module(tools.TOOLS[tool])
     module.PROG = tools.script(tool)  # usage lines and errors name the command that was typed
-    if hasattr(module, "entry"):
-        return module.entry()
-    return run_main(module.main, prog=module.PROG)
+    return module.entry()
 
 
 def _entry(tool: str):

@@ -12,9 +12,11 @@ import os
 import sys
 
 from blocs.config import SEED_LIMIT
-from experiments.cli import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path, \
-    run_main
+from experiments import stopping
+from experiments.cli import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path
 
+STOPPED = "interrupted"
+"""What a stop by signal says."""
 PROG = "python -m experiments.play"
 PLAY_FIELDS = ("check_numerics", "tf_threads")
 """The config fields play may change: the others shape the graph or the training, fixed by the checkpoint."""
@@ -291,5 +293,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    return stopping.entry(main, argv, PROG, STOPPED)
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(main, prog=PROG))
+    sys.exit(entry())

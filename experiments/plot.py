@@ -33,9 +33,12 @@ from blocs.commands import python_module
 from blocs.criterion import WINDOW, Criterion
 from blocs.errors import UsageError
 from blocs.files import write_via_temporary
-from experiments.cli import ArgumentParser, display_path, run_main
+from experiments import stopping
+from experiments.cli import ArgumentParser, display_path
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE, read_rows
 
+STOPPED = "interrupted; nothing was written"
+"""What a stop by signal says."""
 PROG = "python -m experiments.plot"
 GRID_POINTS = 200
 MIN_SEED_FRACTION = 0.5
@@ -388,5 +391,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    return stopping.entry(main, argv, PROG, STOPPED)
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(main, prog=PROG))
+    sys.exit(entry())

@@ -19,8 +19,11 @@ import numpy as np
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
 from blocs.errors import UsageError
-from experiments.cli import ArgumentParser, display_path, int_list, run_main
+from experiments import stopping
+from experiments.cli import ArgumentParser, display_path, int_list
 
+STOPPED = "stopped by {signal}; the completed epochs are kept: the same command continues"
+"""What a stop by signal says."""
 PROG = "python -m experiments.reproduce"
 DEFAULT_SEEDS = (0, 1, 2)
 
@@ -238,5 +241,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    return stopping.entry(main, argv, PROG, STOPPED)
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(main, prog=PROG))
+    sys.exit(entry())

@@ -29,8 +29,11 @@ import urllib.error
 import urllib.request
 
 from blocs.errors import UsageError
-from experiments.cli import ArgumentParser, display_path, run_main
+from experiments import stopping
+from experiments.cli import ArgumentParser, display_path
 
+STOPPED = "interrupted; the pictures written so far are kept"
+"""What a stop by signal says."""
 PROG = "python -m experiments.screenshots"
 
 PAGES = {
@@ -302,5 +305,10 @@ def shoot_scopes(chromium: str, scopes: list[str], tmp: str, out_dir: str, budge
     return 0
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    return stopping.entry(main, argv, PROG, STOPPED)
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(main, prog=PROG))
+    sys.exit(entry())

@@ -18,8 +18,9 @@ import time
 
 from blocs.config import Config
 from blocs.errors import UsageError
+from experiments import stopping
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    folder_path, run_main
+    folder_path
 from experiments.sweeps.backends import BACKENDS
 from experiments.sweeps.display import Progress, clock
 from experiments.sweeps.grid import NOT_IN_GRID, RunSpec, check_run_count, expand, parse_grid, parse_seeds
@@ -27,6 +28,7 @@ from experiments.sweeps.job import CONSOLE_FILE
 from experiments.sweeps.state import SWEEP_FILE, Job, plan, read_sweep, recorded_grid
 
 PROG = "python -m experiments.sweep"
+STOPPED = "stopped by {signal} before any run started"
 RESUME_FLAGS = ("backend", "workers", *(flag for backend in BACKENDS.values() for flag in backend.flags))
 """The flags ``--resume`` takes (where and how to run); everything else comes from the sweep's sweep.json."""
 
@@ -197,9 +199,15 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str)
     return 1 if failed else 0
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command, ending in one line when a signal stops it before any run started (once runs train, the
+    backend stops them and reports)."""
+    return stopping.entry(main, argv, PROG, STOPPED)
+
+
 if __name__ == "__main__":
     # Run the imported module's main, so that what is sent to other processes is experiments.sweep's
     # (importable there), not this __main__'s.
     from experiments import sweep
 
-    sys.exit(run_main(sweep.main, prog=PROG))
+    sys.exit(sweep.entry())

@@ -6,11 +6,12 @@ Every flag overrides the chosen preset. The run goes to ``<logdir>/<experiment>/
 from __future__ import annotations
 
 import os
-import signal
 import sys
 
+from experiments import stopping
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    folder_path, run_main
+    folder_path
+from experiments.stopping import StopSignals
 
 PROG = "python -m experiments.train"
 
@@ -18,8 +19,9 @@ USAGE_EXIT = 2
 NUMERICS_EXIT = 3
 """Exit code when a NaN or Inf stopped training."""
 
-STOP_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
-"""Exit codes after a stop by signal: 128 + the signal number, as a shell reports it."""
+STOPPED = "stopped by {signal} before training started; nothing was trained"
+"""What a stop before training says (once training runs, it stops after its last completed epoch)."""
+
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Train REINFORCE (basic policy gradient) as a TF1 graph.")
@@ -69,51 +71,6 @@ def resume_command(run_dir: str) -> str:
     return f"{shell_path(sys.executable)} -m experiments.train --resume {shell_path(run_dir)}"
 
 
-class StopSignals:
-    """While active, SIGINT and SIGTERM ask training to stop after the last completed epoch; a second one
-    stops at once (KeyboardInterrupt), but only while training runs (``armed``): during the report after it,
-    further signals change nothing. Any signal after the second is ignored, so a burst of them ends the
-    same way as two. Called with no argument, it answers whether a stop was asked."""
-
-    ignore_after_stop = False
-    """Set by the command (:func:`entry`): once a stop was asked, further signals are ignored until the
-    process has exited, instead of the default handlers coming back (a late Ctrl-C would end the exit with a
-    traceback or kill it by signal)."""
-
-    def __init__(self):
-        self.signum: int | None = None
-        self.armed = False
-        self._raised = False
-        self._previous = {}
-
-    def _handle(self, signum, frame) -> None:
-        if self.signum is None:
-            self.signum = signum
-        elif self.armed and not self._raised:
-            self._raised = True
-            raise KeyboardInterrupt
-
-    def __call__(self) -> bool:
-        return self.signum is not None
-
-    def __enter__(self) -> "StopSignals":
-        for signum in STOP_EXIT:
-            self._previous[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for signum, handler in self._previous.items():
-            signal.signal(signum, signal.SIG_IGN if self.signum is not None and self.ignore_after_stop else handler)
-
-    @property
-    def name(self) -> str:
-        return signal.Signals(self.signum).name if self.signum is not None else "SIGINT"
-
-    @property
-    def exit_code(self) -> int:
-        return STOP_EXIT.get(self.signum, 130)
-
-
 def check_resume_flags(parser: ArgumentParser, args) -> None:
     """With --resume the run's own config.json rules: only --epochs may be given."""
     from blocs.errors import UsageError
@@ -161,7 +118,6 @@ def resume(args) -> int:
 def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
     """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
     files that cannot be written (a full disk...), each with what is kept and how to go on."""
-    from experiments.runs import after_numerics
     from blocs.errors import NumericsError, WriteError
     from experiments import runs
 
@@ -181,7 +137,7 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) ->
             interrupted = True
         except NumericsError as exc:
             stop.armed = False
-            print(f"{PROG}: error: {exc}; training stopped, {after_numerics(checkpoints, exc, display_path)}; "
+            print(f"{PROG}: error: {exc}; training stopped, {runs.after_numerics(checkpoints, exc, display_path)}; "
                   f"lower --lr or check the env's rewards", file=sys.stderr)
             return NUMERICS_EXIT
         except (WriteError, OSError) as exc:
@@ -226,29 +182,8 @@ def write_failure(exc: OSError, checkpoints, shown: str) -> str:
             f"{resume_command(shown)}")
 
 
-class _TerminatedEarly(KeyboardInterrupt):
-    """SIGTERM before training has taken the signals over."""
-
-
-def _terminate_early(signum, frame) -> None:
-    raise _TerminatedEarly
-
-
 def entry(argv: list[str] | None = None) -> int:
-    ignoring, StopSignals.ignore_after_stop = StopSignals.ignore_after_stop, True
-    previous = signal.signal(signal.SIGTERM, _terminate_early)
-    try:
-        return run_main(main, argv, prog=PROG)
-    except KeyboardInterrupt as exc:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C cannot interrupt this message
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        name = "SIGTERM" if isinstance(exc, _TerminatedEarly) else "SIGINT"
-        print(f"\n{PROG}: stopped by {name} before training started; nothing was trained", file=sys.stderr)
-        return STOP_EXIT[signal.SIGTERM if name == "SIGTERM" else signal.SIGINT]
-    finally:
-        StopSignals.ignore_after_stop = ignoring  # for this command only, not for later callers in this process
-        if signal.getsignal(signal.SIGTERM) is _terminate_early:  # not a stop's SIG_IGN
-            signal.signal(signal.SIGTERM, previous)
+    return stopping.entry(main, argv, PROG, STOPPED)
 
 
 if __name__ == "__main__":

@@ -126,6 +126,8 @@ def collect(checkpoint, run_dir: str) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+REUSE_ACTORS = False
+"""Whether a trial's worker process trains the next trial too (Tune's ``reuse_actors``)."""
 NODE_DEATH_SECONDS = 15.0
 """How long a failed trial's node is watched for being declared dead before the failure is put on its worker."""
 
@@ -184,21 +186,55 @@ def connect_ray(workers: int | None, address: str | None):
 
 
 def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> bool:
-    """Ray Tune: one trial per run (its own worker process, no actor reuse), on the Ray connected by
-    :func:`connect_ray`. Each trial trains in its own trial directory on its node and reports the run folder
-    to Tune's ``storage`` after every checkpoint; the sweep copies it from there into its sweep folder.
-    Returns False if interrupted."""
+    """Ray Tune: one trial per run, on the Ray connected by :func:`connect_ray`. Each trial trains in its own
+    trial directory on its node and reports the run folder to Tune's ``storage`` after every checkpoint; the
+    sweep copies it from there into its sweep folder. Returns False if interrupted."""
+    import logging
     import shutil
     import tempfile
 
-    import logging
-
     import ray
-    from ray import tune
 
     logging.getLogger("ray.tune").setLevel(logging.CRITICAL)  # failed trials are reported here, in one line
-    specs = [spec for spec, _ in jobs]
-    blobs = {i: pack_folder(spec.run_dir) for i, (spec, resume) in enumerate(jobs) if resume}
+    specs = [job.spec for job in jobs]
+    made_storage = storage is None
+    storage = storage or tempfile.mkdtemp(prefix="sweep-ray-")
+    try:
+        concurrent = workers or int(ray.cluster_resources().get("CPU", 1))
+        _tuner(jobs, concurrent, storage, _report_callback(specs, progress, storage)).fit()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if made_storage:
+            shutil.rmtree(storage, ignore_errors=True)
+    from experiments import provenance
+
+    for spec in specs:  # trials that Tune stopped when the sweep was interrupted
+        if spec.key not in progress.results and os.path.isdir(spec.run_dir):
+            provenance.close_open_session(spec.run_dir, "stopped", "the sweep was interrupted; its trial was "
+                                                                    "stopped by Ray")
+    return all(spec.key in progress.results for spec in specs)
+
+
+def _tuner(jobs: list, concurrent: int, storage: str, callback):
+    """One trial per job (``config["index"]``), ``concurrent`` at a time, one CPU each."""
+    from ray import tune
+
+    blobs = {i: pack_folder(job.spec.run_dir) for i, job in enumerate(jobs) if job.resume}
+    trainable = tune.with_resources(tune.with_parameters(_ray_trial, jobs=jobs, blobs=blobs), {"cpu": 1})
+    return tune.Tuner(
+        trainable, param_space={"index": tune.grid_search(list(range(len(jobs))))},
+        tune_config=tune.TuneConfig(max_concurrent_trials=concurrent, reuse_actors=REUSE_ACTORS),
+        run_config=tune.RunConfig(
+            name=f"{os.path.basename(jobs[0].spec.root)}-{os.getpid()}-{int(time.time())}", storage_path=storage,
+            verbose=0, callbacks=[callback], failure_config=tune.FailureConfig(max_failures=0),
+            checkpoint_config=tune.CheckpointConfig(num_to_keep=1)))
+
+
+def _report_callback(specs: list, progress, storage: str):
+    """A Tune callback that tells the sweep's ``progress`` of each trial, and collects each checkpoint."""
+    from ray import tune
+
     problems: dict[str, str] = {}
 
     class Report(tune.Callback):
@@ -210,7 +246,7 @@ def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> b
             try:
                 collect(checkpoint, spec.run_dir)
             except Exception as exc:  # not visible from here: a storage that is not shared
-                problems[spec.key] = (f"cannot copy the run folder from the storage {storage_shown} "
+                problems[spec.key] = (f"cannot copy the run folder from the storage {storage} "
                                       f"({type(exc).__name__}: {exc}); on a cluster, pass --storage on a filesystem "
                                       f"every node mounts, or an object store URI")
 
@@ -231,32 +267,7 @@ def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> b
             progress.finished({"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0,
                                "lost": True, "error": error})
 
-    made_storage = storage is None
-    storage = storage or tempfile.mkdtemp(prefix="sweep-ray-")
-    storage_shown = storage
-    try:
-        concurrent = workers or int(ray.cluster_resources().get("CPU", 1))
-        trainable = tune.with_resources(tune.with_parameters(_ray_trial, jobs=jobs, blobs=blobs), {"cpu": 1})
-        tuner = tune.Tuner(
-            trainable, param_space={"index": tune.grid_search(list(range(len(jobs))))},
-            tune_config=tune.TuneConfig(max_concurrent_trials=concurrent, reuse_actors=False),
-            run_config=tune.RunConfig(
-                name=f"{os.path.basename(specs[0].root)}-{os.getpid()}-{int(time.time())}", storage_path=storage,
-                verbose=0, callbacks=[Report()], failure_config=tune.FailureConfig(max_failures=0),
-                checkpoint_config=tune.CheckpointConfig(num_to_keep=1)))
-        tuner.fit()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if made_storage:
-            shutil.rmtree(storage, ignore_errors=True)
-    from experiments import provenance
-
-    for spec in specs:  # trials that Tune stopped when the sweep was interrupted
-        if spec.key not in progress.results and os.path.isdir(spec.run_dir):
-            provenance.close_open_session(spec.run_dir, "stopped", "the sweep was interrupted; its trial was "
-                                                                    "stopped by Ray")
-    return all(spec.key in progress.results for spec in specs)
+    return Report()
 
 
 def _has_ray_tune() -> bool:
