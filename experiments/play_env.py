@@ -249,23 +249,10 @@ def serve(conn, env_id: str, render_mode: str, scale: float) -> None:
                 return
             if kind == "close":
                 return
-            doing = "resetting the env" if kind == "reset" else "stepping the env"
-            try:
-                if kind == "reset":
-                    obs, _ = env.reset(seed=argument)
-                    reply = (obs,)
-                else:
-                    obs, reward, terminated, truncated, _ = env.step(argument)
-                    reply = (obs, float(reward), bool(terminated), bool(truncated))
-                if render_mode == "rgb_array":
-                    doing = "rendering a frame"
-                    frame = scale_frame(env.render(), scale)
-                else:
-                    frame = None  # "human" draws its window inside reset and step
-            except Exception as exc:
-                conn.send(("error", failure_message(env_id, render_mode, doing, exc)))
+            reply = _answer(env, env_id, render_mode, scale, kind, argument)
+            conn.send(reply)
+            if reply[0] == "error":
                 return
-            conn.send(("ok", reply + (frame,)))
     except OSError:  # the pipe broke: the parent is gone
         return
     finally:
@@ -277,16 +264,36 @@ def serve(conn, env_id: str, render_mode: str, scale: float) -> None:
         conn.close()
 
 
+def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argument) -> tuple:
+    """One reset or step of the child's env, and its frame: ``("ok", (obs, ..., frame))`` or ``("error", line)``."""
+    doing = "resetting the env" if kind == "reset" else "stepping the env"
+    try:
+        if kind == "reset":
+            obs, _ = env.reset(seed=argument)
+            reply = (obs,)
+        else:
+            obs, reward, terminated, truncated, _ = env.step(argument)
+            reply = (obs, float(reward), bool(terminated), bool(truncated))
+        if render_mode == "rgb_array":
+            doing = "rendering a frame"
+            frame = scale_frame(env.render(), scale)
+        else:
+            frame = None  # "human" draws its window inside reset and step
+    except Exception as exc:
+        return "error", failure_message(env_id, render_mode, doing, exc)
+    return "ok", reply + (frame,)
+
+
 def failure_message(env_id: str, render_mode: str | None, doing: str, exc: Exception) -> str:
     """One line for a failure in the child: a UsageError's own text, otherwise what failed and a fix."""
     from blocs.envs import gl_backend_message, is_mujoco
-    from blocs.errors import UsageError
+    from blocs.errors import UsageError, message_line
 
     if isinstance(exc, UsageError):
         return str(exc)
     name = env_id.split(":", 1)[-1]
     if (doing == "rendering a frame" or render_mode == "human") and is_mujoco(env_id):
         return gl_backend_message(name, exc)
-    detail = (str(exc).strip().splitlines() or [""])[0]
+    detail = message_line(exc, empty="")
     return (f"env {name!r} failed while {doing} with render mode {render_mode!r} "
             f"({type(exc).__name__}: {detail}); play without --record/--render, or fix the env's renderer")

@@ -115,6 +115,17 @@ class _Worker:
         self.job = job
         self.connection.send((job[1], job[2]))
 
+    def reply(self) -> tuple:
+        """What the job ended with: ``("ok", result)``, ``("interrupted", None)``, ``("error", exception)``, or
+        ``("died", WorkerDied)`` when the process ended without a reply."""
+        try:
+            return self.connection.recv()
+        except (EOFError, OSError):
+            self.process.join()
+            return "died", WorkerDied(self.process.exitcode)
+        except Exception as exc:  # noqa: BLE001 - a result that does not unpickle here
+            return "error", RuntimeError(f"the job's result could not be read ({type(exc).__name__}: {exc})")
+
 
 class WorkerPool(concurrent.futures.Executor):
     """``workers`` spawned processes (TensorFlow does not survive a fork) that run submitted jobs one after
@@ -236,22 +247,14 @@ class WorkerPool(concurrent.futures.Executor):
     def _collect(self, worker: _Worker) -> None:
         """The result of ``worker``'s job, or its death: the future is settled, the worker freed or replaced."""
         future = worker.job[0]
-        try:
-            kind, value = worker.connection.recv()
-        except (EOFError, OSError):
-            worker.process.join()
+        kind, value = worker.reply()
+        if kind == "died":
             self._replace(worker)
-            future.set_exception(WorkerDied(worker.process.exitcode))
-            return
-        except Exception as exc:  # noqa: BLE001 - a result that does not unpickle here
-            kind, value = "error", RuntimeError(f"the job's result could not be read ({type(exc).__name__}: {exc})")
         worker.job = None
         if kind == "ok":
             future.set_result(value)
-        elif kind == "interrupted":
-            future.set_exception(JobInterrupted("the job was stopped by Ctrl-C"))
         else:
-            future.set_exception(value)
+            future.set_exception(JobInterrupted("the job was stopped by Ctrl-C") if kind == "interrupted" else value)
 
     def _replace(self, worker: _Worker) -> None:
         worker.job = None
