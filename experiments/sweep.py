@@ -149,7 +149,7 @@ def run_sweep(args, backend, specs, root, seeds, grid, workers) -> int:
         complete = backend.run(jobs, workers, progress) if jobs else True
     finally:
         progress.close()
-    return report(specs, progress, complete, shown)
+    return report(specs, progress, complete, shown, workers)
 
 
 def write_sweep_file(args, specs, root, seeds, grid, backend: str, workers) -> None:
@@ -167,14 +167,13 @@ def write_sweep_file(args, specs, root, seeds, grid, backend: str, workers) -> N
         f.write("\n")
 
 
-def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str) -> int:
+def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str, workers: int | None = None) -> int:
     results = progress.results
     failed = [results[s.key] for s in specs if s.key in results and results[s.key]["status"] == "failed"]
     interrupted = [s.key for s in specs if s.key in results and results[s.key]["status"] == "interrupted"]
     stopped = [s.key for s in specs if s.key not in results and s.key in progress.running]
     missing = [s.key for s in specs if s.key not in results and s.key not in progress.running]
-    print(f"sweep finished: {progress.status().split(';')[0]}; {clock(time.monotonic() - progress.start)} "
-          f"elapsed")
+    print(f"sweep finished: {progress.status().split(';')[0]}; {_time_spent(progress, workers)}")
     if interrupted or stopped:
         print(f"interrupted ({len(interrupted) + len(stopped)}), completed epochs kept: "
               f"{', '.join(interrupted + stopped)}")
@@ -203,6 +202,17 @@ def entry(argv: list[str] | None = None) -> int:
     """The command, ending in one line when a signal stops it before any run started (once runs train, the
     backend stops them and reports)."""
     return stopping.entry(main, argv, PROG, STOPPED)
+
+
+def _time_spent(progress: Progress, workers: int | None) -> str:
+    """Elapsed time, and how much of the workers' time went into training: the runs' training seconds
+    (those trained by this invocation) / workers / elapsed."""
+    elapsed = time.monotonic() - progress.start
+    text = f"{clock(elapsed)} elapsed"
+    trained = sum(result.get("train_seconds") or 0.0 for result in progress.results.values())
+    if trained and workers and elapsed > 0:
+        text += f", {trained:.1f} s of training on {workers} worker(s) (efficiency {trained / workers / elapsed:.2f})"
+    return text
 
 
 if __name__ == "__main__":
