@@ -7,7 +7,9 @@ import tests.envs  # noqa: F401  (registers ConstantChain-v0)
 from agents import Trainer
 from blocs.config import Config
 from blocs.tf1 import tf, tf1
-from experiments.variance import GradientLab, lab_rows, parse_estimators
+from experiments.variance_lab.estimators import parse_estimators
+from experiments.variance_lab.lab import GradientLab
+from experiments.variance_lab.statistics import lab_rows
 from tests.envs import chain_logit_gradient
 
 N = 16          # trajectories per batch (16 sub-envs, one 3-step episode each)

@@ -8,7 +8,8 @@ import pytest
 
 from blocs.config import Config
 from experiments.runs import CONFIG_FILE
-from experiments.variance import DEFAULT_ESTIMATORS, bias_statistics, parse_estimators, variance_statistics
+from experiments.variance_lab.estimators import DEFAULT_ESTIMATORS, parse_estimators
+from experiments.variance_lab.statistics import bias_statistics, variance_statistics
 from tests.helpers import assert_usage_error, run_cli, run_module
 
 SHORT = ("--train-epochs", "0,1", "--batches", "4", "--batch-size", "200", "--num-envs", "4", "--value-warmup", "1")
