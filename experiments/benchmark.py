@@ -26,7 +26,8 @@ import sys
 
 from blocs.errors import UsageError
 from experiments.bench.suite import SCALING_EPOCHS, run
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_main
+from experiments import stopping
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list
 
 PROG = "python -m experiments.benchmark"
 DEFAULT_NUM_ENVS = (1, 16, 25, 32, 64)
@@ -174,5 +175,10 @@ def main(argv=None) -> int:
     return 0
 
 
+def entry(argv: list[str] | None = None) -> int:
+    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    return stopping.entry(main, argv, PROG, "interrupted; nothing was written")
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(main, prog=PROG))
+    sys.exit(entry())

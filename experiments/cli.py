@@ -67,20 +67,6 @@ def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = N
         return 1
 
 
-def run_main_interruptible(main: Callable[[list[str] | None], int], argv: list[str] | None, prog: str,
-                           interrupted: str) -> int:
-    """:func:`run_main`, with Ctrl-C ending the command in one line (``<prog>: interrupted; <interrupted>``) and
-    exit code 130; a second Ctrl-C cannot cut that line short."""
-    import signal
-
-    try:
-        return run_main(main, argv, prog=prog)
-    except KeyboardInterrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        print(f"\n{prog}: interrupted; {interrupted}", file=sys.stderr)
-        return INTERRUPTED_EXIT
-
-
 def int_list(text: str) -> tuple[int, ...]:
     """``"32,32"`` -> ``(32, 32)`` for argparse; ``""`` -> ``()``; an empty element (``"64,"``) is refused."""
     if not text.strip():

@@ -19,8 +19,8 @@ import sys
 from typing import Sequence
 
 from blocs.errors import UsageError
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
-    run_main_interruptible
+from experiments import stopping
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list
 from experiments.variance_lab.estimators import DEFAULT_ESTIMATORS, parse_estimators
 from experiments.variance_lab.lab import GradientLab, measure_at
 from experiments.variance_lab.output import format_table, write_results
@@ -160,7 +160,7 @@ def report(args, rows, lab, estimators, out_dir) -> None:
 
 def entry(argv: list[str] | None = None) -> int:
     """The command, with Ctrl-C before the results are written ending it in one line (exit 130)."""
-    return run_main_interruptible(main, argv, PROG, "nothing was written")
+    return stopping.entry(main, argv, PROG, "interrupted; nothing was written")
 
 
 if __name__ == "__main__":
