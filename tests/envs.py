@@ -134,6 +134,20 @@ if "NanReward-v0" not in gym.registry:
     gym.register("NanReward-v0", entry_point=NanRewardEnv)
 
 
+class KillsItsProcessEnv(CounterEnv):
+    """Counter-v0 whose first step kills the process it runs in (SIGKILL), as a crash in native code would."""
+
+    def step(self, action):
+        import os
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+if "KillsItsProcess-v0" not in gym.registry:
+    gym.register("KillsItsProcess-v0", entry_point=KillsItsProcessEnv)
+
+
 class TensorFlowProbeEnv(gym.Env):
     """``TensorFlowProbe-v0``: tells whether TensorFlow is loaded in the process the env runs in. Each step
     pays -1 if it is and +1 if not, so a played episode's return shows where the env lived; episodes last

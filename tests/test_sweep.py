@@ -173,6 +173,21 @@ def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
     assert "1 done, 0 running, 1 failed of 2" in result.stdout
 
 
+def test_a_run_whose_process_is_killed_fails_alone_and_its_worker_is_replaced(tmp_path):
+    """On one worker: the killed run's worker is replaced, and the runs after it train there."""
+    result = run_cli("experiments.sweep", *SMALL, "--seeds", "0-1", "--workers", "1", "--grid",
+                     "env=tests.envs:KillsItsProcess-v0,CartPole-v0", "--logdir", str(tmp_path), "--name", "killed")
+    assert result.returncode == 1, result.stdout + result.stderr
+    for seed in (0, 1):
+        assert_complete_run(tmp_path / "killed" / "env_id=CartPole-v0" / f"seed-{seed}", epochs=2)
+        assert (f"FAILED env_id=tests.envs:KillsItsProcess-v0/seed-{seed}: the run's process ended with exit code -9"
+                in result.stderr)
+        killed = json.loads((tmp_path / "killed" / "env_id=tests.envs:KillsItsProcess-v0" / f"seed-{seed}" /
+                             "run.json").read_text())["sessions"][-1]
+        assert (killed["status"], killed["reason"]) == ("failed", "the run's process ended with exit code -9")
+    assert "2 done, 0 running, 2 failed of 4" in result.stdout
+
+
 @pytest.mark.parametrize("args, message", [
     (("--grid", "seed=1,2"), "seed cannot be swept; give the seeds with --seeds"),
     (("--grid", "lr=0,0.1"), "invalid lr=0.0: must be > 0"),

@@ -34,6 +34,7 @@ def _run_on(pool, jobs: list, workers: int, progress) -> bool:
     """At most ``workers`` jobs submitted at once (so "running" means running). The first Ctrl-C stops
     submitting and stops the running runs, which keep their completed epochs; a second ends them at once.
     Returns False if interrupted."""
+    from experiments import provenance
     from experiments.workers import JobInterrupted, WorkerDied
 
     pending = list(reversed(jobs))
@@ -56,6 +57,8 @@ def _run_on(pool, jobs: list, workers: int, progress) -> bool:
                               "error": "interrupted before the first epoch"}
                 except WorkerDied as exc:  # killed, out of memory...: the pool has replaced the worker
                     result = {"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0, "error": str(exc)}
+                    if os.path.isdir(spec.run_dir):  # its run.json still says running: it is not
+                        provenance.close_open_session(spec.run_dir, "failed", str(exc))
                 except Exception as exc:  # noqa: BLE001 - execute reports its own errors; this is the pool's
                     result = {"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0,
                               "error": f"{type(exc).__name__}: {exc}"}
