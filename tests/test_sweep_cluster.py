@@ -1,6 +1,7 @@
 """Sweeps beyond one process: Ctrl-C and --resume (local and Ray: the same layout and numbers as a local sweep
 run through), a two-node Ray cluster on loopback with a storage folder apart from the log dir, a node lost
 mid-run, and every Ray server on 127.0.0.1."""
+import collections
 import csv
 import json
 import os
@@ -240,22 +241,24 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, u
                             "--ray-address", address, "--storage", str(storage), "--logdir", str(logdir),
                             "--name", "four", env=env, timeout=600)
         assert result.returncode == 0, result.stdout + result.stderr
-        used = set()
+        used = collections.Counter()
         for seed in range(4):
             run = logdir / "four" / "base" / f"seed-{seed}"
             assert rows_done(run) == 3
             assert json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"] == 3
             (session,) = sessions(run)
             assert session["status"] == "finished" and session["ray_node_id"] in nodes
-            used.add(session["ray_node_id"])
-        assert used == nodes, "the runs did not use both nodes"
+            used[session["ray_node_id"]] += 1
+        assert set(used) == nodes, "the runs did not use both nodes"
         assert any(name.startswith("checkpoint_") for _, _, names in os.walk(storage) for name in names) or \
             any(d.startswith("checkpoint_") for _, dirs, _ in os.walk(storage) for d in dirs)
         assert sorted(os.listdir(logdir)) == ["four"]  # nothing of Tune's in the log dir
         plot = run_cli("experiments.plot", logdir / "four", "--where", "--out", tmp_path / "p.png")
         assert plot.returncode == 0, plot.stderr
         row = [line for line in plot.stdout.splitlines() if line.startswith("| base |")][0]
-        assert all(f"(Ray node {node[:8]}) x2" in row for node in nodes), row
+        # How many runs each node took depends on when its reused worker process came free: the table must
+        # say what the runs' own run.json say.
+        assert all(f"(Ray node {node[:8]}) x{count}" in row for node, count in used.items()), row
         assert "ran_on" in (tmp_path / "p.csv").read_text().splitlines()[0]
 
         # --ray-address auto; the added node is lost while a run trains on it.

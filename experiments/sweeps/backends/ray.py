@@ -126,8 +126,10 @@ def collect(checkpoint, run_dir: str) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-REUSE_ACTORS = False
-"""Whether a trial's worker process trains the next trial too (Tune's ``reuse_actors``)."""
+REUSE_ACTORS = True
+"""A trial's worker process trains the next trial too (Tune's ``reuse_actors``), so each worker process
+pays TensorFlow's import once, not each run. Each run still builds its own graph and session, and has the
+numbers of the same run on the local backend."""
 NODE_DEATH_SECONDS = 15.0
 """How long a failed trial's node is watched for being declared dead before the failure is put on its worker."""
 
@@ -186,7 +188,8 @@ def connect_ray(workers: int | None, address: str | None):
 
 
 def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> bool:
-    """Ray Tune: one trial per run, on the Ray connected by :func:`connect_ray`. Each trial trains in its own
+    """Ray Tune: one trial per run, on the Ray connected by :func:`connect_ray` (worker processes reused from
+    one trial to the next: :data:`REUSE_ACTORS`). Each trial trains in its own
     trial directory on its node and reports the run folder to Tune's ``storage`` after every checkpoint; the
     sweep copies it from there into its sweep folder. Returns False if interrupted."""
     import logging
@@ -284,6 +287,9 @@ def _ray_trial(config: dict, jobs: list, blobs: dict) -> None:
     got (Tune gives each trial its own, and changes into it); only what it reports reaches the storage."""
     from ray import tune
 
+    from experiments.workers import first_session_as_a_command
+
+    first_session_as_a_command()  # in a new worker process, TensorFlow's thread pool is sized as a command's
     index = config["index"]
     spec, resume = jobs[index]
     run_dir = os.path.join(os.getcwd(), "run")
