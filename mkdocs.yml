@@ -38,11 +38,15 @@ markdown_extensions:
   - pymdownx.inlinehilite
   - pymdownx.superfences
 
-# MathJax renders the math that arithmatex marks up (loaded by the reader's browser, not at build time).
+# The math that arithmatex marks up is rendered to MathML when the site is built (docs_hooks/math.py): the
+# pages load no math script, from the project or from anywhere else. The source listings of the project's
+# own versions of the exercises' parts are folded and labelled as their solutions (docs_hooks/solutions.py).
+hooks:
+  - docs_hooks/math.py
+  - docs_hooks/solutions.py
+
 extra_javascript:
-  - javascripts/mathjax.js
   - javascripts/essay-source.js
-  - https://cdnjs.cloudflare.com/ajax/libs/mathjax/3.2.2/es5/tex-mml-chtml.js
 
 plugins:
   - search

@@ -21,6 +21,9 @@ DOCS = [
     "mkdocstrings[python]>=0.26",
     "mkdocs-autorefs>=1.2",  # resolve_closest: a function rendered on two pages is linked on its own page
     "pymdown-extensions>=10",
+    # KaTeX's command-line program ships inside this wheel: docs_hooks/math.py renders the pages' math to
+    # MathML when the site is built, with nothing fetched then and no math script in the pages.
+    "markdown-katex>=202406",
 ]
 
 setup(

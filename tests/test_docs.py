@@ -1,10 +1,15 @@
-"""The documentation: the site builds strictly (broken links, anchors and references fail), and README.md
-stays the short front door whose links all lead somewhere."""
+"""The documentation: the site builds strictly (broken links, anchors and references fail), its math is
+rendered when it is built (a reader needs no network), it shows no answer to an exercise outside a folded,
+labelled block, and README.md stays the short front door whose links all lead somewhere."""
+import ast
+import glob
+import html
 import os
 import re
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from tests.helpers import ROOT
@@ -18,13 +23,43 @@ def build(config_file, site_dir):
                           capture_output=True, text=True, timeout=300, env=ENV)
 
 
-def test_the_site_builds_strictly(tmp_path):
-    result = build(os.path.join(ROOT, "mkdocs.yml"), tmp_path / "site")
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    """The project's site, built once for the tests of this module that read it."""
+    site_dir = tmp_path_factory.mktemp("docs") / "site"
+    result = build(os.path.join(ROOT, "mkdocs.yml"), site_dir)
     assert result.returncode == 0, result.stderr
-    assert (tmp_path / "site" / "index.html").is_file()
+    return site_dir
+
+
+def pages(site_dir):
+    return sorted(glob.glob(os.path.join(str(site_dir), "**", "*.html"), recursive=True))
+
+
+def read(path):
+    with open(path, encoding="utf-8") as f:
+        return f.read()
+
+
+def test_the_site_builds_strictly(site):
+    assert (site / "index.html").is_file()
     # The API reference was rendered from the docstrings, not left as a bare directive.
-    api = (tmp_path / "site" / "api" / "index.html").read_text(encoding="utf-8")
+    api = read(site / "api" / "index.html")
     assert "reward_to_go" in api and ":::" not in api
+
+
+def test_the_essay_page_math_is_rendered_when_the_site_is_built(site):
+    """Every formula of the essay page is MathML in the built HTML: a browser with no network, or with
+    scripts off, draws it. No raw TeX delimiter is left, and no page loads a script from elsewhere."""
+    essay = read(site / "essay" / "index.html")
+    body = essay.split("<body", 1)[1]
+    text = re.sub(r"<annotation[^>]*>.*?</annotation>", "", body, flags=re.S)  # MathML keeps the TeX here
+    assert essay.count("<math") > 50, "the essay page has lost its formulas"
+    for raw in ("\\(", "\\)", "\\[", "\\]", "$$", "arithmatex"):
+        assert raw not in text, f"the essay page still holds {raw!r}, which a browser would show as it is"
+    for path in pages(site):
+        for src in re.findall(r'<script[^>]+src="([^"]+)"', read(path)):
+            assert not re.match(r"([a-z]+:)?//", src), f"{path} loads {src} from the network"
 
 
 def test_a_broken_anchor_fails_the_build(tmp_path):
@@ -32,6 +67,7 @@ def test_a_broken_anchor_fails_the_build(tmp_path):
     with open(os.path.join(ROOT, "mkdocs.yml"), encoding="utf-8") as f:
         config = yaml.safe_load(f)
     config.pop("not_in_nav", None)
+    config.pop("hooks", None)  # the math and solution hooks are not what this test is about
     config["plugins"] = ["search"]
     config["nav"] = ["index.md", "other.md"]
     docs = tmp_path / "docs"
@@ -72,3 +108,61 @@ def test_screenshots_without_chromium_is_one_line(tmp_path):
     result = run_module("experiments.screenshots", "--out", str(tmp_path / "images"), env=env)
     assert_usage_error(result, "no Chromium found on the PATH")
     assert not (tmp_path / "images").exists()
+
+
+def body_lines(path, qualname):
+    """The lines of a function's body (its docstring left out) that are long enough to be its own: the code a
+    page must not show openly."""
+    with open(os.path.join(ROOT, path), encoding="utf-8") as f:
+        source = f.read()
+    node = ast.parse(source)
+    for name in qualname.split("."):
+        node = next(n for n in ast.iter_child_nodes(node)
+                    if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and n.name == name)
+    body = node.body[1:] if isinstance(node.body[0], ast.Expr) and isinstance(
+        getattr(node.body[0], "value", None), ast.Constant) else node.body
+    lines = source.splitlines()[body[0].lineno - 1:body[-1].end_lineno]
+    code = [line.split("  #")[0].strip() for line in lines]
+    return [line for line in code if len(line) >= 30 and not line.startswith("#")]
+
+
+def visible_text(page_html, hidden_class):
+    """The text of a page with its folded blocks of ``hidden_class`` left out and its tags dropped."""
+    page_html = re.sub(r'<details class="%s">.*?</details>' % hidden_class, "", page_html, flags=re.S)
+    return html.unescape(re.sub(r"<[^>]+>", "", page_html))
+
+
+def test_no_page_shows_an_exercise_solution_outside_a_folded_labelled_block(site):
+    from docs_hooks.solutions import EXERCISES, SOLUTIONS
+
+    bodies = {}
+    for dotted, number in SOLUTIONS.items():
+        parts = dotted.split(".")
+        for cut in range(len(parts) - 1, 0, -1):
+            path = os.path.join(*parts[:cut]) + ".py"
+            if os.path.exists(os.path.join(ROOT, path)):
+                lines = body_lines(path, ".".join(parts[cut:]))
+                assert lines, dotted
+                bodies[dotted] = (number, lines)
+                break
+    assert sorted({number for number, _ in bodies.values()}) == sorted(EXERCISES)
+    shown = set()
+    for path in pages(site):
+        page_html = read(path)
+        for block in re.findall(r'<details class="solution"[^>]*>.*?</details>', page_html, flags=re.S):
+            assert re.match(r'<details class="solution">', block), f"{path}: a solution block is open"
+            number = int(re.search(r"Solution to exercise (\d+) \(\w+\): open it after you have tried",
+                                   block).group(1))
+            text = html.unescape(re.sub(r"<[^>]+>", "", block))
+            for dotted, (owner, lines) in bodies.items():
+                if any(line in text for line in lines):
+                    assert owner == number, f"{path}: {dotted} is labelled exercise {number}"
+                    shown.add(dotted)
+        text = visible_text(page_html, "solution")
+        for dotted, (number, lines) in bodies.items():
+            for line in lines:
+                assert line not in text, f"{path} shows {dotted} (exercise {number}) openly: {line!r}"
+    # The check is not vacuous: the essay page does show these listings, folded.
+    assert {"blocs.returns.reward_to_go", "blocs.loss.pseudo_loss"} <= shown
+    with open(os.path.join(ROOT, "docs", "javascripts", "essay-source.js"), encoding="utf-8") as f:
+        assert "details.solution" not in f.read()

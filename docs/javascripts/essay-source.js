@@ -1,5 +1,6 @@
 // The essay page shows each formula beside the code that computes it: open the source listings that
-// mkdocstrings folds away, on that page only (the API reference keeps them folded).
+// mkdocstrings folds away, on that page only (the API reference keeps them folded). A listing that answers an
+// exercise has the class "solution" instead (docs_hooks/solutions.py) and stays folded.
 document$.subscribe(() => {
   if (!document.getElementById("the-essay-in-code")) return;
   document.querySelectorAll("details.mkdocstrings-source").forEach((listing) => { listing.open = true; });

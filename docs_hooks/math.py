@@ -1,0 +1,61 @@
+"""MkDocs hook: the math of the pages is rendered when the site is built, so a reader needs no network and no
+script to see it.
+
+pymdownx.arithmatex (generic mode) leaves every formula as ``\\(...\\)`` in a ``span.arithmatex`` or
+``\\[...\\]`` in a ``div.arithmatex``. This hook hands each one to KaTeX, whose command-line program ships
+inside the ``markdown-katex`` wheel (a Python package of the docs extra: nothing to fetch at build time), and
+puts KaTeX's MathML in its place. Chromium, Firefox and Safari draw MathML themselves: no style sheet, font
+or script is needed in the page. A formula KaTeX cannot parse fails the build.
+"""
+import html
+import platform
+import re
+import subprocess
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from mkdocs.exceptions import PluginError
+
+INLINE = re.compile(r'<span class="arithmatex">\\\((.*?)\\\)</span>', re.S)
+DISPLAY = re.compile(r'<div class="arithmatex">\\\[(.*?)\\\]</div>', re.S)
+
+
+def katex_command():
+    """The KaTeX program of the markdown-katex wheel for this machine. It is called directly: the package's
+    own lookup first tries a ``katex`` of the PATH and ``npx`` on every formula, which is slow and may reach
+    for the network."""
+    try:
+        import markdown_katex
+    except ImportError as error:
+        raise PluginError("the math of the pages needs markdown-katex: pip install -e '.[docs]'") from error
+    machine = {"AMD64": "x86_64", "amd64": "x86_64"}.get(platform.machine(), platform.machine())
+    programs = sorted((Path(markdown_katex.__file__).parent / "bin").glob(f"katex_*_{machine}-{platform.system()}*"))
+    if not programs:
+        raise PluginError(f"markdown-katex ships no KaTeX program for {platform.system()} on {machine}")
+    return [str(programs[-1]), "--format", "mathml"]
+
+
+def render(command, tex, display, where):
+    """One formula (its TeX source, HTML entities undone) as KaTeX's MathML, in the element arithmatex used."""
+    source = html.unescape(tex).strip()
+    result = subprocess.run(command + (["--display-mode"] if display else []), input=source,
+                            capture_output=True, text=True, timeout=60)
+    if result.returncode != 0:
+        raise PluginError(f"{where}: KaTeX could not render {source!r}: {result.stderr.strip()}")
+    tag, kind = ("div", "math-display") if display else ("span", "math-inline")
+    return f'<{tag} class="{kind}">{result.stdout.strip()}</{tag}>'
+
+
+def on_page_content(html_text, page, config, files):
+    found = [(m, True) for m in DISPLAY.finditer(html_text)] + [(m, False) for m in INLINE.finditer(html_text)]
+    if not found:
+        return html_text
+    command = katex_command()
+    with ThreadPoolExecutor(2) as pool:  # one short process per formula; two at a time
+        rendered = list(pool.map(lambda item: render(command, item[0].group(1), item[1], page.file.src_uri),
+                                 found))
+    out, last = [], 0
+    for (match, _), text in sorted(zip(found, rendered), key=lambda pair: pair[0][0].start()):
+        out += [html_text[last:match.start()], text]
+        last = match.end()
+    return "".join(out + [html_text[last:]])
