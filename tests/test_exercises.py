@@ -2,6 +2,7 @@
 parts, a correct solution passes and one with a typical mistake fails, in the exercise's words; the stubs
 say they are not filled in yet. The contract checks run in this process; the learning check runs on a
 trivial criterion here, and on the real one in the slow tests."""
+import ast
 import concurrent.futures as futures
 import importlib.util
 import os
@@ -26,6 +27,55 @@ CASES = {
     "collector": ("Collector", "CollectorNextObs", "obs[t] must be s_t, the observation a_t was chosen from"),
 }
 
+WRONG = [
+    # (part, wrong solution, what its message must say): one wrong part for every contract check
+    ("returns", "returns_one_column", "expected weights of shape [2, 3] like rew"),
+    ("returns", "returns_integers", "expected float weights"),
+    ("returns", "returns_unmasked", "expected 0 on padding (where mask is 0): for rew [3, 7, 7] and mask [1, 0, 0]"),
+    ("returns", "returns_full", "not the whole trajectory's return: for rew [1, 0, 2] and mask [1, 1, 1] (row 0)"),
+    ("returns", "returns_padding_leaks", "padding leaked into a real step: for rew [3, 7, 7] and mask [1, 0, 0]"),
+    ("returns", "returns_forward", "at gamma 0.5 expected Q = [1.5, 1, 2]"),
+    ("returns", "returns_fixed_gamma", "the answer at gamma 0.5: use the gamma argument"),
+    ("batching", "batching_float_actions", "batch.act"),
+    ("batching", "batching_no_mask", "expected mask [[1, 1, 1], [1, 0, 0]]"),
+    ("batching", "batching_front_padded", "each row's steps in order from its start"),
+    ("loss", "loss_numpy", "expected a graph tensor"),
+    ("loss", "loss_per_step", "expected a scalar (rank 0)"),
+    ("loss", "loss_stop_gradient_on_logp", "no gradient reaches logp"),
+    ("loss", "loss_unmasked", "changing log pi on the padding changed the loss"),
+    ("loss", "loss_exp_logp", "with log pi set to 123 on the padding (where mask is 0) it came back"),
+    ("loss", "loss_gradient_on_padding", "the gradient with respect to logp on the padding steps"),
+    ("loss", "loss_ascending", "its gradient points the wrong way"),
+    ("loss", "loss_unweighted", "proportional to -mask * q_values"),
+    ("loss", "loss_mean_over_all_steps", "divide by sum(mask)"),
+    ("placeholders", "placeholders_float_actions", "placeholders.act: expected dtype int32"),
+    ("placeholders", "placeholders_identity",
+     "placeholders.obs: expected a tf.compat.v1.placeholder (fed each update), got the output of an op of type"),
+    ("placeholders", "placeholders_one_trajectory", "placeholders.mask: expected unknown N and T"),
+    ("optimizer", "optimizer_none", "expected a graph op that takes one step when run, got NoneType"),
+    ("optimizer", "optimizer_ascending", "one step must lower the loss"),
+    ("optimizer", "optimizer_every_variable", "expected not_in_the_list to stay [0.5]"),
+    ("policy", "policy_no_variables", "policy.variables: expected a non-empty list of tf.Variable"),
+    ("policy", "policy_unused_variable", "expected a gradient for every one, got none for ['my_policy_extra/unused"),
+    ("policy", "policy_logits_as_logp", "a log-probability, so it must be <= 0"),
+    ("policy", "policy_shifted_logp", "summed over the 3 actions must be 1 in every state"),
+    ("policy", "policy_actions_out_of_range", "sampled actions must lie in 0..2"),
+    ("policy", "policy_greedy", "the sampled actions must follow pi(.|s)"),
+    ("collector", "CollectorOneEnvAtATime", "act() takes the observations of all sub-envs, [3, 2] here"),
+    ("collector", "CollectorNoCollect", "expected an object with a method collect(act, batch_size)"),
+    ("collector", "CollectorFloatActions", "integer actions"),
+    ("collector", "CollectorShort", "expected at least batch_size = 40 steps"),
+    ("collector", "CollectorNextObs", "obs[t] must be s_t, the observation a_t was chosen from"),
+    ("collector", "CollectorLastSteps", "every trajectory must start at a reset observation, step 0"),
+    ("collector", "CollectorSwapped", "of one episode in order, got observations of steps [0, 2, 1"),
+    ("collector", "CollectorDropsLast", "record every step from the reset to the end"),
+    ("collector", "CollectorOtherAction", "act[t] must be the action act() returned for obs[t]"),
+    ("collector", "CollectorNoReward", "rew[t] must be the reward of the step that took act[t] from obs[t]"),
+    ("collector", "CollectorSwappedFlags", "terminated and truncated must be the env's flags"),
+]
+"""Every ``_expect`` and ``raise ContractFailure`` of experiments/debugging/contracts.py that compares an
+answer has a wrong part here that reaches it."""
+
 QUICK = ("--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200", "--num-envs", "4")
 """A trivial learning criterion (any return passes once 5 epochs are averaged): it runs the part for real."""
 
@@ -44,6 +94,44 @@ def test_a_correct_solution_honours_the_contract_and_a_wrong_one_is_named(part):
     with pytest.raises(contracts.ContractFailure) as failure:
         contracts.check_contract(part, getattr(solutions, bad))
     assert message in str(failure.value)
+
+
+@pytest.mark.parametrize("part, wrong, message", WRONG, ids=[wrong for _, wrong, _ in WRONG])
+def test_a_wrong_part_is_told_what_was_expected_and_what_came_and_they_differ(part, wrong, message):
+    with pytest.raises(contracts.ContractFailure) as failure:
+        contracts.check_contract(part, getattr(solutions, wrong))
+    text, expected, got = str(failure.value), failure.value.expected, failure.value.got
+    assert message in text, text
+    assert expected is not None and got is not None, text
+    assert expected != got, text
+    assert expected in text and got in text, (expected, got, text)
+
+
+def test_every_check_of_the_contracts_has_a_wrong_part_that_reaches_it():
+    """The lines of experiments/debugging/contracts.py that fail a part (an ``_expect`` or a ``raise``) are
+    exactly the lines that the wrong parts of WRONG reach: a new check needs a wrong part, and its test."""
+    path = contracts.__file__
+    with open(path, encoding="utf-8") as f:
+        tree = ast.parse(f.read())
+    checks = set()
+    for function in ast.walk(tree):
+        if not isinstance(function, ast.FunctionDef) or function.name in ("_call", "_expect"):
+            continue
+        for node in ast.walk(function):
+            failing = (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "_expect") or (
+                isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call)
+                and getattr(node.exc.func, "id", None) in ("ContractFailure", "_from_part_error"))
+            if failing:
+                checks.add((node.lineno, node.end_lineno))
+    reached = {}
+    for part, wrong, _ in WRONG:
+        with pytest.raises(contracts.ContractFailure) as failure:
+            contracts.check_contract(part, getattr(solutions, wrong))
+        lines = [entry.lineno + 1 for entry in failure.traceback if str(entry.path) == path]
+        line = next(n for n in reversed(lines) if any(a <= n <= b for a, b in checks))
+        reached[next((a, b) for a, b in checks if a <= line <= b)] = wrong
+    missing = sorted(checks - set(reached))
+    assert not missing, f"checks of contracts.py no wrong part reaches (lines): {missing}"
 
 
 @pytest.mark.parametrize("part", list(CASES))

@@ -211,11 +211,12 @@ def batching(trajectories: Sequence[Trajectory], obs_dim: int) -> Batch:
 # --- honouring the signatures -----------------------------------------------------------------------------
 
 class PartError(Exception):
-    """A part does not honour its signature; the message names the part and what was wrong."""
+    """A part does not honour its signature; the message names the part and what was wrong, and ``expected``
+    and ``got`` (when known) say what should have come and what did."""
 
-    def __init__(self, part: str, message: str):
+    def __init__(self, part: str, message: str, expected: str | None = None, got: str | None = None):
         super().__init__(f"part {part!r}: {message}")
-        self.part = part
+        self.part, self.expected, self.got = part, expected, got
 
 
 @contextlib.contextmanager
@@ -224,7 +225,7 @@ def blame(part: str):
     try:
         yield
     except checks.CheckError as exc:
-        raise PartError(part, str(exc)) from None
+        raise PartError(part, str(exc), exc.expected, exc.got) from None
 
 
 def as_trajectories(items) -> list:
@@ -256,8 +257,9 @@ def check_policy(pi) -> None:
         checks.tensor("policy.logp", pi.logp, shape=(None, None), dtype=tf.float32)
         checks.tensor("policy.action", pi.action, shape=(None, None), dtype=tf.int32)
     if not list(pi.variables) or not all(isinstance(v, tf.Variable) for v in pi.variables):
-        raise PartError("policy", f"policy.variables: expected a non-empty list of tf.Variable, got "
-                                  f"{[type(v).__name__ for v in pi.variables]}")
+        got = str([type(v).__name__ for v in pi.variables])
+        raise PartError("policy", f"policy.variables: expected a non-empty list of tf.Variable, got {got}",
+                        "a non-empty list of tf.Variable", got)
 
 
 def check_batch(batch, num_trajectories: int, obs_dim: int) -> None:
