@@ -100,6 +100,23 @@ def test_readme_is_the_front_door():
         assert os.path.exists(os.path.join(ROOT, target)), f"README links to {target}, which does not exist"
 
 
+ESSAY_REFERENCE = ("Deep Reinforcement Learning - Basic Policy gradient", "IFT-7014: Directed reading",
+                   "version 1.1", "https://github.com/RedLeader962/LectureDirigeDRLimplementation")
+
+
+def test_the_essay_is_referenced_in_full_on_readme_and_home_and_each_essay_heading_names_its_section():
+    for page in ("README.md", os.path.join("docs", "index.md")):
+        text = read(os.path.join(ROOT, page)).replace("\n", " ")
+        for part in ESSAY_REFERENCE:
+            assert part in text, f"{page} lacks {part!r}"
+        assert text.count("IFT-7014") == 1, f"{page}: the reference is given once"
+    lines = read(os.path.join(ROOT, "docs", "essay.md")).splitlines()
+    headings = [i for i, line in enumerate(lines) if re.match(r"#{2,3} ", line)]
+    assert len(headings) >= 10
+    for i in headings:
+        assert re.match(r'\*In the essay: 0\.\d(\.\d)?, ".+"', lines[i + 2]), f"{lines[i]!r} names no essay section"
+
+
 def test_screenshots_without_chromium_is_one_line(tmp_path):
     """The screenshot tool is for developers with a Chromium; without one it says so and writes nothing."""
     from tests.helpers import assert_usage_error, run_module
