@@ -44,6 +44,7 @@ markdown_extensions:
 hooks:
   - docs_hooks/math.py
   - docs_hooks/solutions.py
+  - docs_hooks/roles.py
 
 extra_javascript:
   - javascripts/essay-source.js

@@ -4,7 +4,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
 import sys
+import textwrap
 from typing import Callable
 
 from blocs.errors import UsageError
@@ -14,12 +16,43 @@ INTERRUPTED_EXIT = 130
 """Ctrl-C: 128 + SIGINT, as the shell reports it."""
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's help, wrapped between words only: a name such as ``cartpole-rtg`` or a list such as
+    ``placeholders,policy,loss`` is never cut, even where it runs past the width. In a description or an
+    epilog, a line that starts with two spaces (an example command) is kept as it is written."""
+
+    @staticmethod
+    def _wrap(text: str, width: int, indent: str = "") -> list[str]:
+        text = re.sub(r"\s+", " ", text).strip()
+        return textwrap.wrap(text, max(width, 11), initial_indent=indent, subsequent_indent=indent,
+                             break_long_words=False, break_on_hyphens=False) or [indent]
+
+    def _split_lines(self, text, width):
+        return self._wrap(text, width)
+
+    def _fill_text(self, text, width, indent):
+        out, paragraph = [], []
+        for line in text.splitlines():
+            if line.startswith("  ") or not line.strip():
+                if paragraph:
+                    out += self._wrap(" ".join(paragraph), width, indent)
+                    paragraph = []
+                out.append(indent + line if line.strip() else "")
+            else:
+                paragraph.append(line)
+        if paragraph:
+            out += self._wrap(" ".join(paragraph), width, indent)
+        return "\n".join(out)
+
+
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse with its errors on one line (``<prog>: error: ...``) and exit code 2, and a record of its
-    flags (:meth:`given_flags`) kept through argparse's public ``add_argument``."""
+    """argparse with its errors on one line (``<prog>: error: ...``) and exit code 2, help wrapped between
+    words only (:class:`HelpFormatter`), and a record of its flags (:meth:`given_flags`) kept through
+    argparse's public ``add_argument``."""
 
     def __init__(self, *args, **kwargs):
         self.flag_actions: list[argparse.Action] = []
+        kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
 
     def add_argument(self, *args, **kwargs) -> argparse.Action:

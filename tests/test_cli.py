@@ -92,3 +92,34 @@ def test_help_documents_every_flag():
     for flag in ("--config", "--env", "--epochs", "--batch-size", "--num-envs", "--seed", "--lr", "--gamma",
                  "--hidden", "--full-return", "--logdir", "--run-name"):
         assert flag in result.stdout
+
+
+@pytest.mark.parametrize("module", ["experiments.train", "experiments.bisect", "experiments.sweep"])
+@pytest.mark.parametrize("columns", [60, 80])
+def test_help_is_wrapped_between_words_only(module, columns, monkeypatch):
+    """Every preset's name (which --config's help lists) and the bisect's list of parts stay whole, at any
+    width: never cut at a hyphen or in the middle."""
+    import importlib
+
+    from agents.reference_names import PART_NAMES
+    from experiments.configs import PRESETS
+
+    monkeypatch.setenv("COLUMNS", str(columns))
+    text = importlib.import_module(module).build_parser().format_help()
+    tokens = {token.strip(",.():;") for token in text.split()}
+    for name in PRESETS:
+        assert name in tokens, f"{name!r} is cut in {module} --help at {columns} columns:\n{text}"
+    if module == "experiments.bisect":
+        assert ",".join(PART_NAMES) in tokens, text
+
+
+def test_train_help_ends_with_three_examples_that_parse():
+    from experiments import train
+
+    parser = train.build_parser()
+    text = parser.format_help()
+    examples = [line.strip() for line in text.split("examples:", 1)[1].splitlines()
+                if line.startswith("  " + train.PROG)]
+    assert len(examples) == 3, text
+    for example in examples:
+        parser.parse_args(example[len(train.PROG):].split())

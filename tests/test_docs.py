@@ -48,6 +48,16 @@ def test_the_site_builds_strictly(site):
     assert "reward_to_go" in api and ":::" not in api
 
 
+def test_no_page_shows_a_sphinx_role(site):
+    """``:func:`name``` in a docstring becomes a link to the object (or plain code), not the role's text."""
+    for path in pages(site):
+        page = read(path)
+        role = re.search(r":(mod|func|class|data|meth|attr|exc|obj):<code>[^<]*</code>", page)
+        assert role is None, f"{path} shows {role.group(0)}"
+    links = "".join(read(path) for path in pages(site / "api"))
+    assert re.search(r'class="autorefs autorefs-internal" href="[^"]*#blocs\.fast_paths"', links)
+
+
 def test_the_essay_page_math_is_rendered_when_the_site_is_built(site):
     """Every formula of the essay page is MathML in the built HTML: a browser with no network, or with
     scripts off, draws it. No raw TeX delimiter is left, and no page loads a script from elsewhere."""

@@ -154,6 +154,20 @@ def test_the_stub_says_it_is_not_filled_in(part):
         contracts.check_contract(part, factory)
 
 
+def test_a_learners_solution_files_are_ignored_by_git():
+    """docs/exercises.md has the learner create my_<part>.py at the root: git status does not list them."""
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not os.path.isdir(os.path.join(ROOT, ".git")) and not os.path.isfile(
+            os.path.join(ROOT, ".git")):
+        pytest.skip("not a git checkout, or no git on the PATH")
+    result = subprocess.run(["git", "check-ignore", "--no-index", "my_returns.py", "my_collector.py"], cwd=ROOT,
+                            capture_output=True, text=True)
+    assert result.stdout.split() == ["my_returns.py", "my_collector.py"], result
+    assert subprocess.run(["git", "check-ignore", "--no-index", "docs/exercises/returns.py"], cwd=ROOT).returncode == 1
+
+
 def run_exercise(capsys, *args):
     """The command in this process, its seeds on a thread: (exit code, stdout, stderr lines)."""
     with futures.ThreadPoolExecutor(1) as pool:
