@@ -89,5 +89,13 @@ nav:
       - How it is built: how-it-is-built.md
       - Design: design.md
       - The essay in code: essay.md
-      - API reference: api.md
+      - API reference:
+          - api/index.md
+          - The configuration: api/config.md
+          - Blocs, the graph: api/blocs-graph.md
+          - Blocs, the data: api/blocs-data.md
+          - Baselines: api/baselines.md
+          - Agents: api/agents.md
+          - The reference: api/reference.md
+          - Experiments: api/experiments.md
       - Tests: tests.md

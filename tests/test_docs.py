@@ -43,9 +43,10 @@ def read(path):
 
 def test_the_site_builds_strictly(site):
     assert (site / "index.html").is_file()
-    # The API reference was rendered from the docstrings, not left as a bare directive.
-    api = read(site / "api" / "index.html")
-    assert "reward_to_go" in api and ":::" not in api
+    # The API reference was rendered from the docstrings, not left as a bare directive, on every page of it.
+    api = {os.path.relpath(path, str(site)): read(path) for path in pages(site / "api")}
+    assert len(api) >= 5 and not [path for path, page in api.items() if ":::" in page]
+    assert "reward_to_go" in api[os.path.join("api", "blocs-data", "index.html")]
 
 
 def test_no_page_shows_a_sphinx_role(site):
