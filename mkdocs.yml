@@ -34,7 +34,8 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
   - pymdownx.details
-  - pymdownx.highlight
+  - pymdownx.highlight:
+      linenums_style: pymdownx-inline
   - pymdownx.inlinehilite
   - pymdownx.superfences
 
@@ -48,6 +49,9 @@ hooks:
 
 extra_javascript:
   - javascripts/essay-source.js
+
+extra_css:
+  - stylesheets/extra.css
 
 plugins:
   - search

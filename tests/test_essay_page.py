@@ -66,6 +66,14 @@ def test_the_page_shows_every_scope_the_tool_draws_and_the_pictures_are_small():
         assert f"scope `{scope}`" in text, f"the page never names the scope {scope!r} it pictures"
 
 
+def test_every_picture_of_a_scope_opens_at_full_size_on_click():
+    with open(PAGE, encoding="utf-8") as f:
+        text = f.read()
+    linked = re.findall(r'\[!\[[^\]]*\]\(images/graph-(\w+)\.png\)\{ width="\d+" \}\]\(images/graph-(\w+)\.png\)'
+                        r'\{ \.full-size', text)
+    assert sorted(inner for inner, outer in linked if inner == outer) == sorted(screenshots.SCOPES)
+
+
 @pytest.mark.parametrize("scope", list(screenshots.SCOPES))
 def test_every_drawn_scope_is_in_the_graph_its_config_builds(small_config, scope):
     from agents.reinforce import ReinforceAgent
