@@ -92,7 +92,9 @@ nav:
   - The code:
       - How it is built: how-it-is-built.md
       - Design: design.md
-      - The essay in code: essay.md
+      - The essay in code:
+          - The gradient, step by step: essay.md
+          - Baselines and silent errors: essay-baselines.md
       - API reference:
           - api/index.md
           - The configuration: api/config.md

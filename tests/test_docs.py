@@ -62,12 +62,13 @@ def test_no_page_shows_a_sphinx_role(site):
 def test_the_essay_page_math_is_rendered_when_the_site_is_built(site):
     """Every formula of the essay page is MathML in the built HTML: a browser with no network, or with
     scripts off, draws it. No raw TeX delimiter is left, and no page loads a script from elsewhere."""
-    essay = read(site / "essay" / "index.html")
-    body = essay.split("<body", 1)[1]
-    text = re.sub(r"<annotation[^>]*>.*?</annotation>", "", body, flags=re.S)  # MathML keeps the TeX here
-    assert essay.count("<math") > 50, "the essay page has lost its formulas"
-    for raw in ("\\(", "\\)", "\\[", "\\]", "$$", "arithmatex"):
-        assert raw not in text, f"the essay page still holds {raw!r}, which a browser would show as it is"
+    for page, formulas in (("essay", 50), ("essay-baselines", 30)):
+        essay = read(site / page / "index.html")
+        body = essay.split("<body", 1)[1]
+        text = re.sub(r"<annotation[^>]*>.*?</annotation>", "", body, flags=re.S)  # MathML keeps the TeX here
+        assert essay.count("<math") > formulas, f"the page {page} has lost its formulas"
+        for raw in ("\\(", "\\)", "\\[", "\\]", "$$", "arithmatex"):
+            assert raw not in text, f"the page {page} still holds {raw!r}, which a browser would show as it is"
     for path in pages(site):
         for src in re.findall(r'<script[^>]+src="([^"]+)"', read(path)):
             assert not re.match(r"([a-z]+:)?//", src), f"{path} loads {src} from the network"
@@ -121,11 +122,15 @@ def test_the_essay_is_referenced_in_full_on_readme_and_home_and_each_essay_headi
         for part in ESSAY_REFERENCE:
             assert part in text, f"{page} lacks {part!r}"
         assert text.count("IFT-7014") == 1, f"{page}: the reference is given once"
-    lines = read(os.path.join(ROOT, "docs", "essay.md")).splitlines()
-    headings = [i for i, line in enumerate(lines) if re.match(r"#{2,3} ", line)]
-    assert len(headings) >= 10
-    for i in headings:
-        assert re.match(r'\*In the essay: 0\.\d(\.\d)?, ".+"', lines[i + 2]), f"{lines[i]!r} names no essay section"
+    count = 0
+    for page in ("essay.md", "essay-baselines.md"):
+        lines = read(os.path.join(ROOT, "docs", page)).splitlines()
+        headings = [i for i, line in enumerate(lines) if re.match(r"#{2,3} ", line)]
+        count += len(headings)
+        for i in headings:
+            note = lines[i + 2]
+            assert re.match(r'\*In the essay: 0\.\d(\.\d)?, ".+"', note), f"{page}: {lines[i]!r} names no section"
+    assert count >= 10
 
 
 def test_screenshots_without_chromium_is_one_line(tmp_path):
@@ -194,3 +199,77 @@ def test_no_page_shows_an_exercise_solution_outside_a_folded_labelled_block(site
     assert {"blocs.returns.reward_to_go", "blocs.loss.pseudo_loss"} <= shown
     with open(os.path.join(ROOT, "docs", "javascripts", "essay-source.js"), encoding="utf-8") as f:
         assert "details.solution" not in f.read()
+
+
+PROBE = """<script>window.__errors = [];
+window.addEventListener("error", (e) => window.__errors.push(String(e.message)));
+window.addEventListener("load", () => setTimeout(() => {
+  const maths = [...document.querySelectorAll("math")];
+  const text = document.body.innerText;
+  document.body.setAttribute("data-probe", JSON.stringify({
+    math: maths.length, drawn: maths.filter((m) => m.getBoundingClientRect().width > 0).length,
+    raw: text.includes("\\\\(") || text.includes("\\\\["), errors: window.__errors,
+    height: document.documentElement.scrollHeight}));
+}, 300));</script>"""
+
+
+def chromium():
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    pytest.skip("no Chromium on the PATH (apt-get install chromium); the built HTML is checked without one above")
+
+
+@pytest.mark.slow
+def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throws(site, tmp_path):
+    """The built site served on loopback only, each page loaded in headless Chromium with a probe: the math
+    elements are laid out (not left as TeX), no script raises, and no page is taller than 10,000 px at
+    1280 px wide."""
+    import json
+    import shutil
+    import socket
+
+    browser = chromium()
+    served = tmp_path / "served"
+    shutil.copytree(site, served)
+    names = ["index.html", "essay/index.html", "essay-baselines/index.html", "api/index.html",
+             "api/blocs-graph/index.html", "exercises/index.html"]
+    for name in names:
+        path = served / name
+        path.write_text(read(path).replace("<head>", "<head>" + PROBE, 1), encoding="utf-8")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = subprocess.Popen([sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1",
+                               "--directory", str(served)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        import time
+        import urllib.request
+
+        for _ in range(50):
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1)
+                break
+            except OSError:
+                time.sleep(0.1)
+        for name in names:
+            profile = tmp_path / ("profile-" + name.replace("/", "-"))
+            out = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu",
+                                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                                  "--no-first-run", f"--user-data-dir={profile}", "--window-size=1280,900",
+                                  "--virtual-time-budget=5000", "--dump-dom", f"http://127.0.0.1:{port}/{name}"],
+                                 capture_output=True, text=True, timeout=180).stdout
+            found = re.search(r'data-probe="([^"]*)"', out)
+            assert found, f"{name}: the probe did not report"
+            probe = json.loads(html.unescape(found.group(1)))
+            assert probe["errors"] == [], (name, probe)
+            assert not probe["raw"], f"{name} shows raw TeX"
+            assert probe["drawn"] == probe["math"], (name, probe)
+            assert probe["height"] <= 10_000, (name, probe)
+            if name.startswith("essay"):
+                assert probe["math"] > 30, (name, probe)
+    finally:
+        server.terminate()
+        server.wait(timeout=10)

@@ -1,4 +1,4 @@
-"""The page that puts the essay next to the code: its pictures of graph scopes, and how they are cut out."""
+"""The pages that put the essay next to the code: their pictures of graph scopes, and how they are cut out."""
 import os
 import re
 
@@ -8,7 +8,16 @@ from PIL import Image
 from experiments import screenshots
 from tests.helpers import ROOT, assert_usage_error, run_module
 
-PAGE = os.path.join(ROOT, "docs", "essay.md")
+PAGES = [os.path.join(ROOT, "docs", name) for name in ("essay.md", "essay-baselines.md")]
+"""The essay in code, in two pages: the gradient step by step, then baselines and the silent errors."""
+
+
+def essay_text():
+    text = ""
+    for page in PAGES:
+        with open(page, encoding="utf-8") as f:
+            text += f.read()
+    return text
 MAX_PICTURE_BYTES = 200_000
 
 
@@ -52,8 +61,7 @@ def test_a_missing_scope_or_a_name_clash_stops_the_tool():
 
 
 def test_the_page_shows_every_scope_the_tool_draws_and_the_pictures_are_small():
-    with open(PAGE, encoding="utf-8") as f:
-        text = f.read()
+    text = essay_text()
     pictured = dict(re.findall(r"\(images/graph-(\w+)\.png\)\{ width=\"(\d+)\" \}", text))
     assert sorted(pictured) == sorted(screenshots.SCOPES), "every picture with its width, every scope pictured"
     for scope, width in pictured.items():
@@ -67,8 +75,7 @@ def test_the_page_shows_every_scope_the_tool_draws_and_the_pictures_are_small():
 
 
 def test_every_picture_of_a_scope_opens_at_full_size_on_click():
-    with open(PAGE, encoding="utf-8") as f:
-        text = f.read()
+    text = essay_text()
     linked = re.findall(r'\[!\[[^\]]*\]\(images/graph-(\w+)\.png\)\{ width="\d+" \}\]\(images/graph-(\w+)\.png\)'
                         r'\{ \.full-size', text)
     assert sorted(inner for inner, outer in linked if inner == outer) == sorted(screenshots.SCOPES)
