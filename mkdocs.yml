@@ -7,6 +7,8 @@ strict: true
 
 theme:
   name: material
+  # The system's fonts: the theme would otherwise fetch Roboto from a font service on every page.
+  font: false
   features:
     - navigation.sections
     - navigation.top

@@ -17,6 +17,7 @@ from pathlib import Path
 from mkdocs.exceptions import PluginError
 
 INLINE = re.compile(r'<span class="arithmatex">\\\((.*?)\\\)</span>', re.S)
+ANNOTATION = re.compile(r'<annotation encoding="application/x-tex">.*?</annotation>', re.S)
 DISPLAY = re.compile(r'<div class="arithmatex">\\\[(.*?)\\\]</div>', re.S)
 
 
@@ -43,7 +44,9 @@ def render(command, tex, display, where):
     if result.returncode != 0:
         raise PluginError(f"{where}: KaTeX could not render {source!r}: {result.stderr.strip()}")
     tag, kind = ("div", "math-display") if display else ("span", "math-inline")
-    return f'<{tag} class="{kind}">{result.stdout.strip()}</{tag}>'
+    # KaTeX keeps the TeX source in an annotation; the site's search would index it, and show it, as text.
+    mathml = ANNOTATION.sub("", result.stdout.strip())
+    return f'<{tag} class="{kind}">{mathml}</{tag}>'
 
 
 def on_page_content(html_text, page, config, files):

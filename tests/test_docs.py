@@ -61,7 +61,8 @@ def test_no_page_shows_a_sphinx_role(site):
 
 def test_the_essay_page_math_is_rendered_when_the_site_is_built(site):
     """Every formula of the essay page is MathML in the built HTML: a browser with no network, or with
-    scripts off, draws it. No raw TeX delimiter is left, and no page loads a script from elsewhere."""
+    scripts off, draws it. No raw TeX delimiter is left, and no page loads a script, a style sheet or a font
+    from elsewhere."""
     for page, formulas in (("essay", 50), ("essay-baselines", 30)):
         essay = read(site / page / "index.html")
         body = essay.split("<body", 1)[1]
@@ -70,8 +71,11 @@ def test_the_essay_page_math_is_rendered_when_the_site_is_built(site):
         for raw in ("\\(", "\\)", "\\[", "\\]", "$$", "arithmatex"):
             assert raw not in text, f"the page {page} still holds {raw!r}, which a browser would show as it is"
     for path in pages(site):
-        for src in re.findall(r'<script[^>]+src="([^"]+)"', read(path)):
-            assert not re.match(r"([a-z]+:)?//", src), f"{path} loads {src} from the network"
+        page = read(path)
+        for src in re.findall(r'<script[^>]+src="([^"]+)"', page) + re.findall(r'<link[^>]+href="([^"]+)"', page):
+            # a canonical link names the page, it loads nothing
+            if not re.search(r'<link[^>]+rel="canonical"[^>]+href="%s"' % re.escape(src), page):
+                assert not re.match(r"([a-z]+:)?//", src), f"{path} loads {src} from the network"
 
 
 def test_a_broken_anchor_fails_the_build(tmp_path):
