@@ -4,7 +4,7 @@ kept folded, under a summary that says which exercise it solves.
 mkdocstrings renders a function's source in a ``details.mkdocstrings-source`` block after the function's
 heading. For the functions of :data:`SOLUTIONS`, this hook gives the block the class ``solution`` in place
 of ``mkdocstrings-source`` (the essay page's script opens only the latter), drops any ``open`` attribute and
-names the exercise in the summary. tests/test_docs.py checks the built site: no line of these functions'
+names the exercise in the summary; the site's search does not index it. tests/test_docs.py checks the built site: no line of these functions'
 bodies is shown anywhere outside such a block.
 """
 import re
@@ -51,6 +51,7 @@ def on_page_content(html_text, page, config, files):
         number = SOLUTIONS.get(owner)
         if number is None:
             return match.group(0)
-        return f'<details class="solution"><summary>{summary(number, match.group(1))}</summary>'
+        # data-search-exclude: the theme's search leaves the block out of its index (and so of its results).
+        return f'<details class="solution" data-search-exclude><summary>{summary(number, match.group(1))}</summary>'
 
     return LISTING.sub(relabel, html_text)

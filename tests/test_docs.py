@@ -165,7 +165,7 @@ def body_lines(path, qualname):
 
 def visible_text(page_html, hidden_class):
     """The text of a page with its folded blocks of ``hidden_class`` left out and its tags dropped."""
-    page_html = re.sub(r'<details class="%s">.*?</details>' % hidden_class, "", page_html, flags=re.S)
+    page_html = re.sub(r'<details class="%s"[^>]*>.*?</details>' % hidden_class, "", page_html, flags=re.S)
     return html.unescape(re.sub(r"<[^>]+>", "", page_html))
 
 
@@ -187,7 +187,8 @@ def test_no_page_shows_an_exercise_solution_outside_a_folded_labelled_block(site
     for path in pages(site):
         page_html = read(path)
         for block in re.findall(r'<details class="solution"[^>]*>.*?</details>', page_html, flags=re.S):
-            assert re.match(r'<details class="solution">', block), f"{path}: a solution block is open"
+            opening = block.split(">", 1)[0]
+            assert opening == '<details class="solution" data-search-exclude', f"{path}: {opening}> (open, or searched)"
             number = int(re.search(r"Solution to exercise (\d+) \(\w+\): open it after you have tried",
                                    block).group(1))
             text = html.unescape(re.sub(r"<[^>]+>", "", block))
@@ -199,6 +200,10 @@ def test_no_page_shows_an_exercise_solution_outside_a_folded_labelled_block(site
         for dotted, (number, lines) in bodies.items():
             for line in lines:
                 assert line not in text, f"{path} shows {dotted} (exercise {number}) openly: {line!r}"
+    search = read(site / "search" / "search_index.json").replace("\\n", "\n").replace('\\"', '"')
+    for dotted, (number, lines) in bodies.items():
+        for line in lines:
+            assert line not in search, f"the site's search finds {dotted} (exercise {number}): {line!r}"
     # The check is not vacuous: the essay page does show these listings, folded.
     assert {"blocs.returns.reward_to_go", "blocs.loss.pseudo_loss"} <= shown
     with open(os.path.join(ROOT, "docs", "javascripts", "essay-source.js"), encoding="utf-8") as f:
