@@ -4,7 +4,8 @@ to the API reference, or plain code where the name is not on the site.
 mkdocstrings reads the docstrings as Google style, which has no roles, so ``:mod:`blocs.policy``` arrives
 as the text ``:mod:`` before a code span. This hook drops the role and hands the name to autorefs (as an
 optional reference: resolved to a link when the object is rendered somewhere, left as code otherwise). A
-``~`` before the name shows its last part only, as in Sphinx. A name without dots is looked up among the objects of the same page, nearest first.
+``~`` before the name shows its last part only, as in Sphinx. A name without dots is looked up among the
+objects of the same page, nearest first.
 """
 import re
 
