@@ -7,6 +7,8 @@ strict: true
 
 theme:
   name: material
+  # The system's fonts: the theme would otherwise fetch Roboto from a font service on every page.
+  font: false
   features:
     - navigation.sections
     - navigation.top
@@ -34,15 +36,24 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
   - pymdownx.details
-  - pymdownx.highlight
+  - pymdownx.highlight:
+      linenums_style: pymdownx-inline
   - pymdownx.inlinehilite
   - pymdownx.superfences
 
-# MathJax renders the math that arithmatex marks up (loaded by the reader's browser, not at build time).
+# The math that arithmatex marks up is rendered to MathML when the site is built (docs_hooks/math.py): the
+# pages load no math script, from the project or from anywhere else. The source listings of the project's
+# own versions of the exercises' parts are folded and labelled as their solutions (docs_hooks/solutions.py).
+hooks:
+  - docs_hooks/math.py
+  - docs_hooks/solutions.py
+  - docs_hooks/roles.py
+
 extra_javascript:
-  - javascripts/mathjax.js
   - javascripts/essay-source.js
-  - https://cdnjs.cloudflare.com/ajax/libs/mathjax/3.2.2/es5/tex-mml-chtml.js
+
+extra_css:
+  - stylesheets/extra.css
 
 plugins:
   - search
@@ -83,6 +94,16 @@ nav:
   - The code:
       - How it is built: how-it-is-built.md
       - Design: design.md
-      - The essay in code: essay.md
-      - API reference: api.md
+      - The essay in code:
+          - The gradient, step by step: essay.md
+          - Baselines and silent errors: essay-baselines.md
+      - API reference:
+          - api/index.md
+          - The configuration: api/config.md
+          - Blocs, the graph: api/blocs-graph.md
+          - Blocs, the data: api/blocs-data.md
+          - Baselines: api/baselines.md
+          - Agents: api/agents.md
+          - The reference: api/reference.md
+          - Experiments: api/experiments.md
       - Tests: tests.md

@@ -1,10 +1,15 @@
-"""The documentation: the site builds strictly (broken links, anchors and references fail), and README.md
-stays the short front door whose links all lead somewhere."""
+"""The documentation: the site builds strictly (broken links, anchors and references fail), its math is
+rendered when it is built (a reader needs no network), it shows no answer to an exercise outside a folded,
+labelled block, and README.md stays the short front door whose links all lead somewhere."""
+import ast
+import glob
+import html
 import os
 import re
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from tests.helpers import ROOT
@@ -18,13 +23,59 @@ def build(config_file, site_dir):
                           capture_output=True, text=True, timeout=300, env=ENV)
 
 
-def test_the_site_builds_strictly(tmp_path):
-    result = build(os.path.join(ROOT, "mkdocs.yml"), tmp_path / "site")
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    """The project's site, built once for the tests of this module that read it."""
+    site_dir = tmp_path_factory.mktemp("docs") / "site"
+    result = build(os.path.join(ROOT, "mkdocs.yml"), site_dir)
     assert result.returncode == 0, result.stderr
-    assert (tmp_path / "site" / "index.html").is_file()
-    # The API reference was rendered from the docstrings, not left as a bare directive.
-    api = (tmp_path / "site" / "api" / "index.html").read_text(encoding="utf-8")
-    assert "reward_to_go" in api and ":::" not in api
+    return site_dir
+
+
+def pages(site_dir):
+    return sorted(glob.glob(os.path.join(str(site_dir), "**", "*.html"), recursive=True))
+
+
+def read(path):
+    with open(path, encoding="utf-8") as f:
+        return f.read()
+
+
+def test_the_site_builds_strictly(site):
+    assert (site / "index.html").is_file()
+    # The API reference was rendered from the docstrings, not left as a bare directive, on every page of it.
+    api = {os.path.relpath(path, str(site)): read(path) for path in pages(site / "api")}
+    assert len(api) >= 5 and not [path for path, page in api.items() if ":::" in page]
+    assert "reward_to_go" in api[os.path.join("api", "blocs-data", "index.html")]
+
+
+def test_no_page_shows_a_sphinx_role(site):
+    """``:func:`name``` in a docstring becomes a link to the object (or plain code), not the role's text."""
+    for path in pages(site):
+        page = read(path)
+        role = re.search(r":(mod|func|class|data|meth|attr|exc|obj):<code>[^<]*</code>", page)
+        assert role is None, f"{path} shows {role.group(0)}"
+    links = "".join(read(path) for path in pages(site / "api"))
+    assert re.search(r'class="autorefs autorefs-internal" href="[^"]*#blocs\.fast_paths"', links)
+
+
+def test_the_essay_page_math_is_rendered_when_the_site_is_built(site):
+    """Every formula of the essay page is MathML in the built HTML: a browser with no network, or with
+    scripts off, draws it. No raw TeX delimiter is left, and no page loads a script, a style sheet or a font
+    from elsewhere."""
+    for page, formulas in (("essay", 50), ("essay-baselines", 30)):
+        essay = read(site / page / "index.html")
+        body = essay.split("<body", 1)[1]
+        text = re.sub(r"<annotation[^>]*>.*?</annotation>", "", body, flags=re.S)  # MathML keeps the TeX here
+        assert essay.count("<math") > formulas, f"the page {page} has lost its formulas"
+        for raw in ("\\(", "\\)", "\\[", "\\]", "$$", "arithmatex"):
+            assert raw not in text, f"the page {page} still holds {raw!r}, which a browser would show as it is"
+    for path in pages(site):
+        page = read(path)
+        for src in re.findall(r'<script[^>]+src="([^"]+)"', page) + re.findall(r'<link[^>]+href="([^"]+)"', page):
+            # a canonical link names the page, it loads nothing
+            if not re.search(r'<link[^>]+rel="canonical"[^>]+href="%s"' % re.escape(src), page):
+                assert not re.match(r"([a-z]+:)?//", src), f"{path} loads {src} from the network"
 
 
 def test_a_broken_anchor_fails_the_build(tmp_path):
@@ -32,6 +83,7 @@ def test_a_broken_anchor_fails_the_build(tmp_path):
     with open(os.path.join(ROOT, "mkdocs.yml"), encoding="utf-8") as f:
         config = yaml.safe_load(f)
     config.pop("not_in_nav", None)
+    config.pop("hooks", None)  # the math and solution hooks are not what this test is about
     config["plugins"] = ["search"]
     config["nav"] = ["index.md", "other.md"]
     docs = tmp_path / "docs"
@@ -64,6 +116,27 @@ def test_readme_is_the_front_door():
         assert os.path.exists(os.path.join(ROOT, target)), f"README links to {target}, which does not exist"
 
 
+ESSAY_REFERENCE = ("Deep Reinforcement Learning - Basic Policy gradient", "IFT-7014: Directed reading",
+                   "version 1.1", "https://github.com/RedLeader962/LectureDirigeDRLimplementation")
+
+
+def test_the_essay_is_referenced_in_full_on_readme_and_home_and_each_essay_heading_names_its_section():
+    for page in ("README.md", os.path.join("docs", "index.md")):
+        text = read(os.path.join(ROOT, page)).replace("\n", " ")
+        for part in ESSAY_REFERENCE:
+            assert part in text, f"{page} lacks {part!r}"
+        assert text.count("IFT-7014") == 1, f"{page}: the reference is given once"
+    count = 0
+    for page in ("essay.md", "essay-baselines.md"):
+        lines = read(os.path.join(ROOT, "docs", page)).splitlines()
+        headings = [i for i, line in enumerate(lines) if re.match(r"#{2,3} ", line)]
+        count += len(headings)
+        for i in headings:
+            note = lines[i + 2]
+            assert re.match(r'\*In the essay: 0\.\d(\.\d)?, ".+"', note), f"{page}: {lines[i]!r} names no section"
+    assert count >= 10
+
+
 def test_screenshots_without_chromium_is_one_line(tmp_path):
     """The screenshot tool is for developers with a Chromium; without one it says so and writes nothing."""
     from tests.helpers import assert_usage_error, run_module
@@ -72,3 +145,140 @@ def test_screenshots_without_chromium_is_one_line(tmp_path):
     result = run_module("experiments.screenshots", "--out", str(tmp_path / "images"), env=env)
     assert_usage_error(result, "no Chromium found on the PATH")
     assert not (tmp_path / "images").exists()
+
+
+def body_lines(path, qualname):
+    """The lines of a function's body (its docstring left out) that are long enough to be its own: the code a
+    page must not show openly."""
+    with open(os.path.join(ROOT, path), encoding="utf-8") as f:
+        source = f.read()
+    node = ast.parse(source)
+    for name in qualname.split("."):
+        node = next(n for n in ast.iter_child_nodes(node)
+                    if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and n.name == name)
+    body = node.body[1:] if isinstance(node.body[0], ast.Expr) and isinstance(
+        getattr(node.body[0], "value", None), ast.Constant) else node.body
+    lines = source.splitlines()[body[0].lineno - 1:body[-1].end_lineno]
+    code = [line.split("  #")[0].strip() for line in lines]
+    return [line for line in code if len(line) >= 30 and not line.startswith("#")]
+
+
+def visible_text(page_html, hidden_class):
+    """The text of a page with its folded blocks of ``hidden_class`` left out and its tags dropped."""
+    page_html = re.sub(r'<details class="%s"[^>]*>.*?</details>' % hidden_class, "", page_html, flags=re.S)
+    return html.unescape(re.sub(r"<[^>]+>", "", page_html))
+
+
+def test_no_page_shows_an_exercise_solution_outside_a_folded_labelled_block(site):
+    from docs_hooks.solutions import EXERCISES, SOLUTIONS
+
+    bodies = {}
+    for dotted, number in SOLUTIONS.items():
+        parts = dotted.split(".")
+        for cut in range(len(parts) - 1, 0, -1):
+            path = os.path.join(*parts[:cut]) + ".py"
+            if os.path.exists(os.path.join(ROOT, path)):
+                lines = body_lines(path, ".".join(parts[cut:]))
+                assert lines, dotted
+                bodies[dotted] = (number, lines)
+                break
+    assert sorted({number for number, _ in bodies.values()}) == sorted(EXERCISES)
+    shown = set()
+    for path in pages(site):
+        page_html = read(path)
+        for block in re.findall(r'<details class="solution"[^>]*>.*?</details>', page_html, flags=re.S):
+            opening = block.split(">", 1)[0]
+            assert opening == '<details class="solution" data-search-exclude', f"{path}: {opening}> (open, or searched)"
+            number = int(re.search(r"Solution to exercise (\d+) \(\w+\): open it after you have tried",
+                                   block).group(1))
+            text = html.unescape(re.sub(r"<[^>]+>", "", block))
+            for dotted, (owner, lines) in bodies.items():
+                if any(line in text for line in lines):
+                    assert owner == number, f"{path}: {dotted} is labelled exercise {number}"
+                    shown.add(dotted)
+        text = visible_text(page_html, "solution")
+        for dotted, (number, lines) in bodies.items():
+            for line in lines:
+                assert line not in text, f"{path} shows {dotted} (exercise {number}) openly: {line!r}"
+    search = read(site / "search" / "search_index.json").replace("\\n", "\n").replace('\\"', '"')
+    for dotted, (number, lines) in bodies.items():
+        for line in lines:
+            assert line not in search, f"the site's search finds {dotted} (exercise {number}): {line!r}"
+    # The check is not vacuous: the essay page does show these listings, folded.
+    assert {"blocs.returns.reward_to_go", "blocs.loss.pseudo_loss"} <= shown
+    with open(os.path.join(ROOT, "docs", "javascripts", "essay-source.js"), encoding="utf-8") as f:
+        assert "details.solution" not in f.read()
+
+
+PROBE = """<script>window.__errors = [];
+window.addEventListener("error", (e) => window.__errors.push(String(e.message)));
+window.addEventListener("load", () => setTimeout(() => {
+  const maths = [...document.querySelectorAll("math")];
+  const text = document.body.innerText;
+  document.body.setAttribute("data-probe", JSON.stringify({
+    math: maths.length, drawn: maths.filter((m) => m.getBoundingClientRect().width > 0).length,
+    raw: text.includes("\\\\(") || text.includes("\\\\["), errors: window.__errors,
+    height: document.documentElement.scrollHeight}));
+}, 300));</script>"""
+
+
+def chromium():
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    pytest.skip("no Chromium on the PATH (apt-get install chromium); the built HTML is checked without one above")
+
+
+@pytest.mark.slow
+def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throws(site, tmp_path):
+    """The built site served on loopback only, each page loaded in headless Chromium with a probe: the math
+    elements are laid out (not left as TeX), no script raises, and no page is taller than 10,000 px at
+    1280 px wide."""
+    import json
+    import shutil
+    import socket
+
+    browser = chromium()
+    served = tmp_path / "served"
+    shutil.copytree(site, served)
+    names = ["index.html", "essay/index.html", "essay-baselines/index.html", "api/index.html",
+             "api/blocs-graph/index.html", "exercises/index.html"]
+    for name in names:
+        path = served / name
+        path.write_text(read(path).replace("<head>", "<head>" + PROBE, 1), encoding="utf-8")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = subprocess.Popen([sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1",
+                               "--directory", str(served)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        import time
+        import urllib.request
+
+        for _ in range(50):
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1)
+                break
+            except OSError:
+                time.sleep(0.1)
+        for name in names:
+            profile = tmp_path / ("profile-" + name.replace("/", "-"))
+            out = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu",
+                                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                                  "--no-first-run", f"--user-data-dir={profile}", "--window-size=1280,900",
+                                  "--virtual-time-budget=5000", "--dump-dom", f"http://127.0.0.1:{port}/{name}"],
+                                 capture_output=True, text=True, timeout=180).stdout
+            found = re.search(r'data-probe="([^"]*)"', out)
+            assert found, f"{name}: the probe did not report"
+            probe = json.loads(html.unescape(found.group(1)))
+            assert probe["errors"] == [], (name, probe)
+            assert not probe["raw"], f"{name} shows raw TeX"
+            assert probe["drawn"] == probe["math"], (name, probe)
+            assert probe["height"] <= 10_000, (name, probe)
+            if name.startswith("essay"):
+                assert probe["math"] > 30, (name, probe)
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
