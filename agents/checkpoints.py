@@ -27,7 +27,8 @@ CHECKPOINT_FILE = re.compile(r"((?:last|best)-(?:0|[1-9][0-9]*))(?:\.index|\.dat
 """A file (or a ``Saver``'s temporary folder) belonging to one checkpoint; group 1 is its name."""
 TEMPORARY_INDEX = re.compile(r"(last|best)\.json\.tmp([0-9]+)")
 """What :func:`blocs.files.write_atomic` leaves of an index when its process is killed mid-write."""
-NUMBER_NEUTRAL_FIELDS = ("name", "epochs", "checkpoint_every", "keep_checkpoints", "histogram_every")
+NUMBER_NEUTRAL_FIELDS = ("name", "epochs", "checkpoint_every", "keep_checkpoints", "histogram_every", "record_every",
+                         "record_deterministic", "render_training")
 """Config fields that may change between the checkpoint and a resume without changing any number."""
 
 

@@ -74,6 +74,12 @@ class Config:
     """How many ``last`` and how many ``best`` checkpoints are kept on disk (older ones are deleted); >= 1."""
     fast_paths: bool = True
     """Run the update on the real steps only and use the faster gradient of narrowing layers (blocs.fast_paths); the same numbers up to float rounding."""
+    record_every: int = 0
+    """After epochs 0, K, 2K, ... and the last, play one episode of the current policy and record it (videos/ in the run folder, TensorBoard's Images); 0: off; >= 0. No training number changes."""
+    record_deterministic: bool = False
+    """Recorded episodes take the most probable action instead of sampling as the policy learns."""
+    render_training: bool = False
+    """Also show each recorded episode in a window (needs a display and record_every >= 1)."""
 
     def __post_init__(self) -> None:
         for name in ("hidden_sizes", "value_hidden_sizes"):
@@ -114,6 +120,9 @@ class Config:
         _require(self, "tf_threads", self.tf_threads >= 1, ">= 1")
         _require(self, "checkpoint_every", self.checkpoint_every >= 1, ">= 1")
         _require(self, "keep_checkpoints", self.keep_checkpoints >= 1, ">= 1")
+        _require(self, "record_every", self.record_every >= 0, ">= 0 (0: no recording)")
+        _require(self, "render_training", not self.render_training or self.record_every >= 1,
+                 "False unless record_every >= 1 (it shows the recorded episodes)")
         _check_int_range(self)  # after the fields' own ranges, which say more
 
     def replace(self, **changes: Any) -> "Config":
@@ -171,7 +180,7 @@ class Config:
         return "\n".join(lines)
 
 
-ADDED_FIELDS = ("fast_paths",)
+ADDED_FIELDS = ("fast_paths", "record_every", "record_deterministic", "render_training")
 """Fields added after config.json files were first written: a file without them gets the default, which is
 how those runs ran."""
 

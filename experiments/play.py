@@ -13,6 +13,7 @@ import sys
 
 from blocs.config import SEED_LIMIT
 from experiments import stopping
+from experiments.play_env import CAPTION_HEIGHT  # noqa: F401 - the caption strip of every recorded frame
 from experiments.cli import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path
 
 STOPPED = "interrupted"
@@ -25,8 +26,6 @@ RECORD_FORMATS = (".gif", ".mp4")
 DEFAULT_FPS = 30
 """Frames per second of a recording when the env's metadata gives no ``render_fps``."""
 """Exit code after Ctrl-C (128 + SIGINT), as the shell reports it."""
-CAPTION_HEIGHT = 14
-"""Pixels of the caption strip (episode, step, return) added above each recorded frame."""
 
 
 def build_parser() -> ArgumentParser:
@@ -113,16 +112,9 @@ class FrameRecorder:
         self.frames = []
 
     def add(self, frame, caption: str) -> None:
-        import numpy as np
-        from PIL import Image, ImageDraw
+        from experiments.play_env import caption_frame
 
-        image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
-        # Even sides: H.264 in yuv420p refuses odd ones.
-        width, height = image.width + image.width % 2, image.height + CAPTION_HEIGHT
-        canvas = Image.new("RGB", (width, height + height % 2), (255, 255, 255))
-        canvas.paste(image, (0, CAPTION_HEIGHT))
-        ImageDraw.Draw(canvas).text((3, 1), caption, fill=(0, 0, 0))
-        self.frames.append(np.asarray(canvas))
+        self.frames.append(caption_frame(frame, caption))
 
     def write(self) -> int:
         """Write the frames (through a temporary file and a rename); returns the number written."""
@@ -131,11 +123,10 @@ class FrameRecorder:
         tmp = os.path.join(folder, f".{base}.tmp{os.getpid()}{ext}")
         try:
             if ext == ".gif":
-                import imageio.v3 as iio
-                import numpy as np
+                from experiments.play_env import gif_bytes
 
-                iio.imwrite(tmp, np.stack(self.frames), extension=".gif", duration=round(1000 / self.fps),
-                            loop=0)
+                with open(tmp, "wb") as f:
+                    f.write(gif_bytes(self.frames, self.fps))
             else:
                 try:
                     from moviepy import ImageSequenceClip  # moviepy >= 2

@@ -43,6 +43,31 @@ def scale_frame(frame, scale: float):
     return np.asarray(image.resize(size, Image.BILINEAR))
 
 
+CAPTION_HEIGHT = 14
+"""Pixels of the caption strip added above each recorded frame."""
+
+
+def caption_frame(frame, caption: str):
+    """``frame`` under a white strip holding ``caption``, with even sides (H.264 in yuv420p refuses odd ones)."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
+    width, height = image.width + image.width % 2, image.height + CAPTION_HEIGHT
+    canvas = Image.new("RGB", (width, height + height % 2), (255, 255, 255))
+    canvas.paste(image, (0, CAPTION_HEIGHT))
+    ImageDraw.Draw(canvas).text((3, 1), caption, fill=(0, 0, 0))
+    return np.asarray(canvas)
+
+
+def gif_bytes(frames, fps: float) -> bytes:
+    """``frames`` (uint8 arrays of one size) as an animated GIF that loops, at ``fps`` frames per second."""
+    import imageio.v3 as iio
+    import numpy as np
+
+    return iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=round(1000 / fps), loop=0)
+
+
 def make_render_env(env_id: str, render_mode: str | None):
     """One gymnasium env of ``env_id``, rendering in ``render_mode``; headless-safe for ``rgb_array``."""
     import warnings
@@ -200,6 +225,21 @@ class ChildProcessEnv:
                    "osmesa), or play without --record")
         return f"env {name!r}: its rendering process ended while {doing} ({how}); {fix}"
 
+    def send_film(self, seed: int, actions, title: str) -> None:
+        """Ask the child to replay ``actions`` from ``reset(seed)`` and film it (:func:`film`); returns at once.
+        The films come back in order through :meth:`receive_film`."""
+        self.wait_ready()
+        try:
+            self._conn.send(("film", (seed, actions, title)))
+        except OSError:  # the child is gone; receive_film reports why
+            pass
+
+    def receive_film(self, block: bool = True):
+        """The next film asked for (:func:`film`'s payload), or None when ``block`` is False and it is not ready."""
+        if not block and not self._conn.poll():
+            return None
+        return self._receive("filming an episode")
+
     def close(self) -> None:
         """Ask the child to close its env and exit; terminate it if it has not within ``JOIN_SECONDS``.
 
@@ -266,8 +306,10 @@ def serve(conn, env_id: str, render_mode: str, scale: float) -> None:
 
 def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argument) -> tuple:
     """One reset or step of the child's env, and its frame: ``("ok", (obs, ..., frame))`` or ``("error", line)``."""
-    doing = "resetting the env" if kind == "reset" else "stepping the env"
+    doing = {"reset": "resetting the env", "film": "filming an episode"}.get(kind, "stepping the env")
     try:
+        if kind == "film":
+            return "ok", film(env, render_mode, scale, *argument)
         if kind == "reset":
             obs, _ = env.reset(seed=argument)
             reply = (obs,)
@@ -282,6 +324,31 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
     except Exception as exc:
         return "error", failure_message(env_id, render_mode, doing, exc)
     return "ok", reply + (frame,)
+
+
+def film(env, render_mode: str, scale: float, seed: int, actions, title: str):
+    """Replay ``actions`` from ``env.reset(seed)``: the env is deterministic given its seed, so this is the
+    episode the parent played. ``human`` shows it (None back); ``rgb_array`` returns ``{"gif": bytes, "width",
+    "height", "frames"}``, each frame captioned with ``title``, the step and the return so far."""
+    env.reset(seed=seed)
+    fps = env.metadata.get("render_fps") or 30
+    frames, total = [], 0.0
+
+    def shoot(step: int) -> None:
+        if render_mode == "rgb_array":
+            frames.append(caption_frame(scale_frame(env.render(), scale), f"{title}  step {step}  return {total:g}"))
+
+    shoot(0)
+    for step, action in enumerate(actions, start=1):
+        _, reward, terminated, truncated, _ = env.step(action.item() if action.ndim == 0 else action)
+        total += float(reward)
+        shoot(step)
+        if terminated or truncated:
+            break
+    if render_mode != "rgb_array":
+        return None
+    height, width = frames[0].shape[:2]
+    return {"gif": gif_bytes(frames, fps), "width": width, "height": height, "frames": len(frames)}
 
 
 def failure_message(env_id: str, render_mode: str | None, doing: str, exc: Exception) -> str:
