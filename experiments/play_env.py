@@ -328,13 +328,14 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
 
 def film(env, render_mode: str, scale: float, seed: int, actions, title: str):
     """Replay ``actions`` from ``env.reset(seed)``: the env is deterministic given its seed, so this is the
-    episode the parent played. ``human`` shows it (None back); ``rgb_array`` returns ``{"gif": bytes, "width",
-    "height", "frames"}``, each frame captioned with ``title``, the step and the return so far."""
+    episode the parent played. ``human`` shows it and returns ``{"frames"}``; ``rgb_array`` returns ``{"gif":
+    bytes, "width", "height", "frames"}``, each frame captioned with ``title``, the step and the return so far."""
     env.reset(seed=seed)
     fps = env.metadata.get("render_fps") or 30
-    frames, total = [], 0.0
+    frames, total, shown = [], 0.0, [0]
 
     def shoot(step: int) -> None:
+        shown[0] += 1
         if render_mode == "rgb_array":
             frames.append(caption_frame(scale_frame(env.render(), scale), f"{title}  step {step}  return {total:g}"))
 
@@ -346,7 +347,7 @@ def film(env, render_mode: str, scale: float, seed: int, actions, title: str):
         if terminated or truncated:
             break
     if render_mode != "rgb_array":
-        return None
+        return {"frames": shown[0]}
     height, width = frames[0].shape[:2]
     return {"gif": gif_bytes(frames, fps), "width": width, "height": height, "frames": len(frames)}
 

@@ -91,12 +91,23 @@ def main(argv: list[str] | None = None) -> int:
 
     from experiments import runs
 
-    trainer = runs.build_trainer(config)  # env id and spaces checked before TF loads
-    run_dir = runs.create_run_dir(args.logdir, experiment_name(config, args.config),
-                                  args.run_name or runs.default_run_name(config))
-    with runs.RunLock(run_dir):  # from its first moment: a --resume of it is refused while it trains
-        print(f"run folder: {display_path(run_dir)}")
-        return train_run(trainer, run_dir)
+    watcher = runs.start_watcher(config)  # its rendering child starts while TensorFlow loads here
+    try:
+        trainer = runs.build_trainer(config)  # env id and spaces checked before TF loads
+        try:
+            if watcher is not None:
+                watcher.wait_ready()  # an env that cannot render: one line, before the run folder exists
+            run_dir = runs.create_run_dir(args.logdir, experiment_name(config, args.config),
+                                          args.run_name or runs.default_run_name(config))
+        except BaseException:
+            trainer.close()
+            raise
+        with runs.RunLock(run_dir):  # from its first moment: a --resume of it is refused while it trains
+            print(f"run folder: {display_path(run_dir)}")
+            return train_run(trainer, run_dir, watcher=watcher)
+    finally:
+        if watcher is not None:
+            watcher.close()  # closing again does nothing
 
 
 def resume(args) -> int:
@@ -115,7 +126,7 @@ def resume(args) -> int:
         return train_run(resumed.trainer, run_dir, checkpoints=resumed.checkpoints, resumed=True)
 
 
-def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
+def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, watcher=None) -> int:
     """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
     files that cannot be written (a full disk...), each with what is kept and how to go on."""
     from blocs.errors import NumericsError, WriteError
@@ -132,7 +143,8 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) ->
         stop.armed = True
         try:
             interrupted = runs.train_in_folder(trainer, run_dir, checkpoints=checkpoints, resumed=resumed,
-                                               should_stop=stop, reporting=reporting).interrupted
+                                               should_stop=stop, reporting=reporting,
+                                               watcher=watcher).interrupted
         except KeyboardInterrupt:  # a second signal, during the clean-up after training
             interrupted = True
         except NumericsError as exc:

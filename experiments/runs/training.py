@@ -89,7 +89,7 @@ class Reporting:
 
 
 def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = False, should_stop=None,
-                    reporting: Reporting = Reporting()) -> RunOutcome:
+                    reporting: Reporting = Reporting(), watcher=None) -> RunOutcome:
     """One run of ``trainer`` (an ``agents.trainer.Trainer``) into the existing folder ``run_dir``, to
     ``trainer.config.epochs``, with every file of the contract.
 
@@ -102,6 +102,9 @@ def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = 
     them) propagate after the same clean-up; the trainer is closed in every case. The folder's
     :class:`RunLock` is held throughout (UsageError, before anything is written, when another process holds
     it). Every call appends one session to the folder's ``run.json`` (:mod:`experiments.provenance`).
+    With ``record_every`` on, the recorded episodes go to ``videos/`` and the event file
+    (:mod:`experiments.runs.watch`); ``watcher`` is one started earlier (default: started here), and an env
+    that cannot render is refused (UsageError) before the first epoch.
     """
     if checkpoints is None:
         checkpoints = of_run(run_dir, trainer.config)
@@ -111,22 +114,29 @@ def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = 
         trainer.close()
         raise
     try:
-        loggers, board, session = _open_loggers(trainer, run_dir, resumed, reporting)
+        loggers, board, session = _open_loggers(trainer, run_dir, resumed, reporting, watcher)
         return _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting, loggers, board,
                              session)
     finally:
         lock.release()
 
 
-def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting) -> tuple:
+def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, watcher) -> tuple:
     """The run's session of ``run.json``, ``config.json`` (a new run), and its loggers: the console table,
-    ``progress.csv``, the event file. Closes the trainer and what was opened when one of them fails."""
+    ``progress.csv``, the recorder of episodes (if on; closed before the event file it writes to), the event
+    file. Closes the trainer and what was opened when one of them fails."""
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
     from experiments import provenance
+    from experiments.runs.watch import start_watcher
 
     config = trainer.config
     loggers = []
     try:
+        if watcher is None:
+            watcher = start_watcher(config)
+        if watcher is not None:
+            loggers.append(watcher)
+            watcher.wait_ready()  # an env that cannot render: one line, before anything is written
         session = provenance.Session(run_dir, reporting.command, **(reporting.provenance_extra or {}))
         if not resumed:
             write_config(run_dir, config)
@@ -135,7 +145,9 @@ def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting) ->
                                   resume_step=trainer.epoch if resumed else None)
         loggers = [ConsolePrinter(config.epochs, first_epoch=trainer.epoch, stream=reporting.stream,
                                   progress_bar=reporting.progress_bar),
-                   ProgressCsv(os.path.join(run_dir, PROGRESS_FILE), progress_columns(trainer)), board]
+                   ProgressCsv(os.path.join(run_dir, PROGRESS_FILE), progress_columns(trainer))] + loggers + [board]
+        if watcher is not None:
+            watcher.attach(trainer, run_dir, board.writer)
     except BaseException:
         _close_all(loggers + [trainer], failing=True)
         raise
