@@ -3,7 +3,8 @@
 Rebuilds the agent from the run's ``config.json``, restores a checkpoint, plays episodes on one env, and
 prints one row per episode and a summary. ``--record OUT.gif`` (or ``OUT.mp4`` where moviepy is installed)
 writes the rendered frames, headless; the env then runs in a child process without TensorFlow
-(see :mod:`experiments.play_env`).
+(see :mod:`experiments.play_env`). ``--film-strip OUT.png`` draws the episodes a run recorded while it trained
+(:mod:`experiments.film_strip`).
 """
 from __future__ import annotations
 
@@ -44,6 +45,10 @@ def build_parser() -> ArgumentParser:
                    help="write the rendered frames to a GIF, or an MP4 (needs moviepy: the 'video' extra)")
     p.add_argument("--scale", type=float, default=0.5, metavar="X",
                    help="size of the recorded frames relative to the env's (default 0.5)")
+    p.add_argument("--film-strip", metavar="OUT.png",
+                   help="draw the run's recorded episodes (trained with --record-every K) into a PNG: one row per "
+                        "recorded epoch, a few frames across, labelled with the epoch and the return; plays "
+                        "nothing")
     add_config_arguments(p, only=PLAY_FIELDS, preset=False)
     return p
 
@@ -239,6 +244,12 @@ def main(argv: list[str] | None = None) -> int:
     from experiments.play_env import ChildProcessEnv, InProcessEnv
 
     config = config_from_run(runs.read_config(args.run_dir), args)  # a missing or bad config.json: UsageError
+    if args.film_strip:
+        from experiments.film_strip import write_film_strip
+
+        rows = write_film_strip(args.run_dir, args.film_strip)
+        print(f"drew {rows} recorded epoch(s) to {display_path(args.film_strip)}")
+        return 0
     check_args(args)
     if args.record:
         check_record_path(args.record)
