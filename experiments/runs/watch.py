@@ -77,7 +77,7 @@ class Watcher:
         self.film_env = ChildProcessEnv(config.env_id, "rgb_array", SCALE)
         self.window_env = ChildProcessEnv(config.env_id, "human") if config.render_training else None
         self._pending: collections.deque = collections.deque()  # (epoch, seed, return, length) being filmed
-        self._window_busy = False
+        self._window_busy = self._closed = False
         self.env = self.trainer = self.run_dir = self.writer = None
 
     def wait_ready(self) -> None:
@@ -156,7 +156,11 @@ class Watcher:
             self.writer.add_summary(_image(IMAGE_TAG, film), epoch)
 
     def close(self) -> None:
-        """Collect the films asked for (unless a child failed), then end the children and the env."""
+        """Collect the films asked for (unless a child failed), then end the children and the env; closing again
+        does nothing."""
+        if self._closed:
+            return
+        self._closed = True
         try:
             if self.writer is not None:
                 self._collect(block=True)

@@ -1,0 +1,175 @@
+"""Watching a run learn (``--record-every K``): the same numbers with and without recording, the episodes in
+``videos/`` and the event file at the scheduled epochs (after a resume too), an env that cannot render refused
+before training, the film strip, and ``--render-training``."""
+import csv
+import glob
+import json
+import os
+import shutil
+import subprocess
+import time
+
+import pytest
+
+from tests.helpers import run_cli
+
+SMALL = ("--batch-size", "300", "--num-envs", "2", "--hidden", "8")
+TIME_COLUMNS = ("seconds", "time_sampling", "time_weights", "time_update")
+
+
+def train(logdir, name, *flags):
+    result = run_cli("experiments.train", *SMALL, "--logdir", str(logdir), "--run-name", name, *flags)
+    assert result.returncode == 0, result.stderr
+    return logdir / "essay-cartpole" / name
+
+
+def progress_without_time(run_dir):
+    with open(os.path.join(run_dir, "progress.csv"), newline="") as f:
+        return [{k: v for k, v in row.items() if k not in TIME_COLUMNS} for row in csv.DictReader(f)]
+
+
+def watch_events(run_dir):
+    """(tag, step) -> value of the watch/ tags over every event file, keeping each occurrence (in a list)."""
+    from blocs.tf1 import tf1
+
+    events = {}
+    for path in sorted(glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))):
+        for event in tf1.train.summary_iterator(path):
+            for value in event.summary.value:
+                if value.tag.startswith("watch/"):
+                    events.setdefault((value.tag, event.step), []).append(value)
+    return events
+
+
+def recorded_steps(events, tag="watch/episode"):
+    return sorted(step for (t, step), values in events.items() if t == tag for _ in values)
+
+
+def test_the_schedule_and_the_episode_seeds():
+    from experiments.runs.watch import episode_seed, is_recorded
+
+    assert [e for e in range(12) if is_recorded(e, 5, 12)] == [0, 5, 10, 11]
+    assert [e for e in range(10) if is_recorded(e, 5, 10)] == [0, 5, 9]
+    assert not any(is_recorded(e, 0, 10) for e in range(10))
+    seeds = {episode_seed(0, e) for e in range(100)} | {episode_seed(1, e) for e in range(100)}
+    assert len(seeds) == 200 and all(0 <= s < 2 ** 63 for s in seeds)
+    assert episode_seed(3, 7) == episode_seed(3, 7)
+
+
+def test_recording_changes_no_training_number_and_writes_the_scheduled_episodes(tmp_path):
+    plain = train(tmp_path, "plain", "--epochs", "6")
+    watched = train(tmp_path, "watched", "--epochs", "6", "--record-every", "5")
+    assert progress_without_time(watched) == progress_without_time(plain)
+    assert not os.path.exists(plain / "videos")
+    assert sorted(os.listdir(watched / "videos")) == ["epoch-00000.gif", "epoch-00000.json", "epoch-00005.gif",
+                                                      "epoch-00005.json"]
+    events = watch_events(watched)
+    assert recorded_steps(events) == [0, 5]
+    for epoch in (0, 5):
+        with open(watched / "videos" / f"epoch-{epoch:05d}.json") as f:
+            record = json.load(f)
+        gif = (watched / "videos" / f"epoch-{epoch:05d}.gif").read_bytes()
+        image = events[("watch/episode", epoch)][0].image
+        assert image.encoded_image_string == gif and gif.startswith(b"GIF8")
+        assert events[("watch/return", epoch)][0].simple_value == record["return"]
+        assert events[("watch/length", epoch)][0].simple_value == record["length"] == record["frames"] - 1
+        assert record["return"] == record["length"]  # CartPole: 1 per step
+
+
+def test_resume_continues_the_schedule(tmp_path):
+    run = train(tmp_path, "r", "--epochs", "3", "--record-every", "2")
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "6")
+    assert result.returncode == 0, result.stderr
+    assert recorded_steps(watch_events(run)) == [0, 2, 4, 5]  # none twice, none missing
+    assert sorted(f for f in os.listdir(run / "videos") if f.endswith(".gif")) == [
+        f"epoch-{e:05d}.gif" for e in (0, 2, 4, 5)]
+
+
+def test_an_env_that_cannot_render_is_refused_before_training(tmp_path):
+    result = run_cli("experiments.train", *SMALL, "--env", "tests.envs:BoxEcho-v0", "--record-every", "2",
+                     "--epochs", "2", "--logdir", str(tmp_path))
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "python -m experiments.train: error: env 'BoxEcho-v0' cannot render 'rgb_array' (its render modes: none)"]
+    assert "epoch" not in result.stdout and os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("flags, message", [
+    (("--record-every", "-1"), "invalid record_every=-1: must be >= 0 (0: no recording)"),
+    (("--render-training",), "invalid render_training=True: must be False unless record_every >= 1"),
+])
+def test_bad_recording_flags_are_one_line(tmp_path, flags, message):
+    result = run_cli("experiments.train", *SMALL, *flags, "--logdir", str(tmp_path))
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_the_film_strip_has_one_row_per_recorded_epoch(tmp_path):
+    from PIL import Image
+
+    from experiments import film_strip
+
+    run = train(tmp_path, "f", "--epochs", "4", "--record-every", "2")
+    out = tmp_path / "strip.png"
+    result = run_cli("experiments.play", str(run), "--film-strip", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "drew 3 recorded epoch(s)" in result.stdout  # epochs 0, 2, 3
+    image = Image.open(out)
+    row_height = (image.height - film_strip.GAP) / 3
+    assert row_height == int(row_height) and row_height > film_strip.GAP
+    assert image.width == film_strip.LABEL_WIDTH + film_strip.FRAMES_ACROSS * (film_strip.FRAME_WIDTH + film_strip.GAP)
+    empty = run_cli("experiments.play", str(train(tmp_path, "none", "--epochs", "1")), "--film-strip", str(out))
+    assert empty.returncode == 2 and "has no recorded episodes" in empty.stderr
+    assert len(empty.stderr.strip().splitlines()) == 1
+
+
+def test_render_training_without_a_display_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = run_cli("experiments.train", *SMALL, "--record-every", "1", "--render-training", "--epochs", "1",
+                     "--logdir", str(tmp_path))
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "python -m experiments.train: error: --render-training needs a display and none is set (DISPLAY); "
+        "record headless with --record-every K alone and look at the run folder's videos/"]
+    assert os.listdir(tmp_path) == []
+
+
+def free_display() -> int:
+    """A display number whose X socket and lock file are free."""
+    for number in range(99, 200):
+        if not os.path.exists(f"/tmp/.X11-unix/X{number}") and not os.path.exists(f"/tmp/.X{number}-lock"):
+            return number
+    pytest.skip("no free X display number between 99 and 199")
+
+
+@pytest.fixture
+def virtual_display(monkeypatch):
+    """A started Xvfb (skipped with the reason when it cannot be started), as DISPLAY; stopped after."""
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed (Debian: apt-get install xvfb)")
+    number = free_display()
+    process = subprocess.Popen(["Xvfb", f":{number}", "-nolisten", "tcp", "-screen", "0", "800x600x24"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        for _ in range(100):
+            if os.path.exists(f"/tmp/.X11-unix/X{number}"):
+                break
+            if process.poll() is not None:
+                pytest.skip(f"Xvfb could not be started: {process.stderr.read().decode(errors='replace')[-200:]}")
+            time.sleep(0.05)
+        else:
+            pytest.skip("Xvfb started but its display did not appear within 5 s")
+        monkeypatch.setenv("DISPLAY", f":{number}")
+        yield number
+    finally:
+        process.terminate()
+        process.wait(10)
+
+
+def test_render_training_shows_the_episodes_in_a_window(tmp_path, virtual_display):
+    run = train(tmp_path, "w", "--epochs", "2", "--record-every", "1", "--render-training")
+    assert sorted(f for f in os.listdir(run / "videos") if f.endswith(".gif")) == ["epoch-00000.gif",
+                                                                                  "epoch-00001.gif"]
+
