@@ -15,6 +15,8 @@ FRAME_WIDTH = 150
 """Pixels of each frame's width in the strip (the recorded frames are scaled to it)."""
 LABEL_WIDTH = 96
 GAP = 4
+STEP_HEIGHT = 13
+"""Pixels of the line under each frame that says its step."""
 VIDEO_NAME = re.compile(r"epoch-([0-9]+)\.json")
 
 
@@ -35,27 +37,35 @@ def recorded_epochs(run_dir: str) -> list[dict]:
     return sorted(records, key=lambda record: record["epoch"])
 
 
-def pick_frames(frames, count: int = FRAMES_ACROSS) -> list:
-    """``count`` frames spread evenly from the first to the last (all of them when there are fewer)."""
+def pick_steps(count: int, across: int = FRAMES_ACROSS) -> list[int]:
+    """``across`` frame indices of ``count`` frames, spread evenly from the first to the last (all of them when
+    there are fewer)."""
     import numpy as np
 
-    if len(frames) <= count:
-        return list(frames)
-    return [frames[i] for i in np.linspace(0, len(frames) - 1, count).round().astype(int)]
+    if count <= across:
+        return list(range(count))
+    return [int(i) for i in np.linspace(0, count - 1, across).round()]
 
 
 def row_image(record: dict, caption_height: int):
-    """One row: the label (epoch, return, length), then the frames without their caption strip."""
+    """One row: the label (epoch, return, length), then the frames without their caption strip, each with its
+    step under it."""
     import imageio.v3 as iio
     from PIL import Image, ImageDraw
 
-    frames = [Image.fromarray(f[caption_height:]).convert("RGB") for f in pick_frames(iio.imread(record["gif"]))]
-    height = max(1, round(frames[0].height * FRAME_WIDTH / frames[0].width))
-    row = Image.new("RGB", (LABEL_WIDTH + FRAMES_ACROSS * (FRAME_WIDTH + GAP), height + GAP), (255, 255, 255))
+    frames = iio.imread(record["gif"])
+    steps = pick_steps(len(frames))
+    pictures = [Image.fromarray(frames[i][caption_height:]).convert("RGB") for i in steps]
+    height = max(1, round(pictures[0].height * FRAME_WIDTH / pictures[0].width))
+    row = Image.new("RGB", (LABEL_WIDTH + FRAMES_ACROSS * (FRAME_WIDTH + GAP), height + STEP_HEIGHT + GAP),
+                    (255, 255, 255))
+    draw = ImageDraw.Draw(row)
     label = f"epoch {record['epoch']}\nreturn {record['return']:g}\nlength {record['length']}"
-    ImageDraw.Draw(row).multiline_text((4, max(0, height // 2 - 20)), label, fill=(0, 0, 0), spacing=4)
-    for i, frame in enumerate(frames):
-        row.paste(frame.resize((FRAME_WIDTH, height), Image.BILINEAR), (LABEL_WIDTH + i * (FRAME_WIDTH + GAP), 0))
+    draw.multiline_text((4, max(0, height // 2 - 20)), label, fill=(0, 0, 0), spacing=4)
+    for i, (step, picture) in enumerate(zip(steps, pictures)):
+        left = LABEL_WIDTH + i * (FRAME_WIDTH + GAP)
+        row.paste(picture.resize((FRAME_WIDTH, height), Image.BILINEAR), (left, 0))
+        draw.text((left + 2, height + 1), f"step {step}", fill=(110, 110, 110))
     return row
 
 

@@ -3,7 +3,9 @@
 A developer's tool, not part of the test suite: it needs a Chromium (``chromium`` or ``chromium-browser``
 on the PATH, or ``--chromium PATH``). It trains ``make train``'s run (preset ``essay-cartpole``, seed 0) into
 a temporary log folder, or takes ``--run RUN_DIR``, serves it with TensorBoard on 127.0.0.1 at a free port,
-has headless Chromium render the Scalars and Graphs dashboards into PNGs, and stops both.
+has headless Chromium render the Scalars, Graphs and Images dashboards into PNGs, and stops both; it also
+draws the run's film strip (:mod:`experiments.film_strip`). The run it trains records its episodes
+(``--record-every 10``), which changes none of its numbers.
 
 With ``--scopes`` it draws one picture per graph scope instead, for the page that puts the essay next to the
 code. TensorBoard's Graphs dashboard cannot be told by its URL to open one scope (the URL selects a run, no
@@ -40,8 +42,14 @@ PAGES = {
     # file name -> the dashboard's URL fragment
     "tensorboard-scalars.png": "#scalars&tagFilter=returns%2Faverage%7Closs%2Fpseudo_loss%7Cpolicy%2Fentropy%7Cepisodes%2Flength_average&_smoothingWeight=0",
     "tensorboard-graph.png": "#graphs",
+    "tensorboard-images.png": "#images",
 }
-"""What is shot: the scalars (the Time Series dashboard, TensorBoard's default) and the graph."""
+"""What is shot: the scalars (the Time Series dashboard, TensorBoard's default), the graph and the recorded
+episodes (the Images dashboard; a run without recordings is not shot there)."""
+RECORD_EVERY = "10"
+"""The trained run records an episode every this many epochs (the same numbers as without)."""
+FILM_STRIP = "film-strip-essay-cartpole.png"
+"""The film strip of the run's recorded episodes (``python -m experiments.play RUN --film-strip``)."""
 
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars")
@@ -202,7 +210,7 @@ def free_port() -> int:
 def train_run(logdir: str) -> str:
     """``make train``'s run into ``logdir``; returns its folder."""
     cmd = [sys.executable, "-m", "experiments.train", "--config", "essay-cartpole", "--seed", "0",
-           "--logdir", logdir, "--run-name", "seed0"]
+           "--record-every", RECORD_EVERY, "--logdir", logdir, "--run-name", "seed0"]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
         raise SystemExit(f"{PROG}: training failed:\n{result.stderr[-2000:]}")
@@ -275,15 +283,23 @@ def main(argv: list[str] | None = None) -> int:
             experiment = os.path.basename(os.path.dirname(os.path.abspath(run))) or "run"
             shutil.copytree(run, os.path.join(logdir, experiment, os.path.basename(os.path.abspath(run))),
                             ignore=shutil.ignore_patterns("checkpoints", "*.gif", "*.mp4"))
+        from experiments.film_strip import recorded_epochs, write_film_strip
+
+        recorded = bool(recorded_epochs(run))
         port = free_port()
         proc = serve(logdir, port)
         try:
             for name, fragment in PAGES.items():
+                if name == "tensorboard-images.png" and not recorded:
+                    continue
                 out = os.path.join(args.out, name)
                 shoot(chromium, f"http://127.0.0.1:{port}/{fragment}", out, args.size, args.budget)
                 print(f"wrote {display_path(out)}")
         finally:
             stop(proc)
+        if recorded:
+            write_film_strip(run, os.path.join(args.out, FILM_STRIP))
+            print(f"wrote {display_path(os.path.join(args.out, FILM_STRIP))}")
     return 0
 
 
