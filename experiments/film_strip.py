@@ -76,7 +76,7 @@ def write_film_strip(run_dir: str, out: str) -> int:
 
     from blocs.errors import UsageError
     from blocs.files import write_via_temporary
-    from experiments.play_env import CAPTION_HEIGHT
+    from experiments.frames import CAPTION_HEIGHT
 
     check_out_path(out)
     records = recorded_epochs(run_dir)

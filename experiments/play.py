@@ -14,7 +14,7 @@ import sys
 
 from blocs.config import SEED_LIMIT
 from experiments import stopping
-from experiments.play_env import CAPTION_HEIGHT  # noqa: F401 - the caption strip of every recorded frame
+from experiments.frames import CAPTION_HEIGHT  # noqa: F401 - the caption strip of every recorded frame
 from experiments.cli import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path
 
 STOPPED = "interrupted"
@@ -117,7 +117,7 @@ class FrameRecorder:
         self.frames = []
 
     def add(self, frame, caption: str) -> None:
-        from experiments.play_env import caption_frame
+        from experiments.frames import caption_frame
 
         self.frames.append(caption_frame(frame, caption))
 
@@ -128,7 +128,7 @@ class FrameRecorder:
         tmp = os.path.join(folder, f".{base}.tmp{os.getpid()}{ext}")
         try:
             if ext == ".gif":
-                from experiments.play_env import gif_bytes
+                from experiments.frames import gif_bytes
 
                 with open(tmp, "wb") as f:
                     f.write(gif_bytes(self.frames, self.fps))

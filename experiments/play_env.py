@@ -43,31 +43,6 @@ def scale_frame(frame, scale: float):
     return np.asarray(image.resize(size, Image.BILINEAR))
 
 
-CAPTION_HEIGHT = 14
-"""Pixels of the caption strip added above each recorded frame."""
-
-
-def caption_frame(frame, caption: str):
-    """``frame`` under a white strip holding ``caption``, with even sides (H.264 in yuv420p refuses odd ones)."""
-    import numpy as np
-    from PIL import Image, ImageDraw
-
-    image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
-    width, height = image.width + image.width % 2, image.height + CAPTION_HEIGHT
-    canvas = Image.new("RGB", (width, height + height % 2), (255, 255, 255))
-    canvas.paste(image, (0, CAPTION_HEIGHT))
-    ImageDraw.Draw(canvas).text((3, 1), caption, fill=(0, 0, 0))
-    return np.asarray(canvas)
-
-
-def gif_bytes(frames, fps: float) -> bytes:
-    """``frames`` (uint8 arrays of one size) as an animated GIF that loops, at ``fps`` frames per second."""
-    import imageio.v3 as iio
-    import numpy as np
-
-    return iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=round(1000 / fps), loop=0)
-
-
 def make_render_env(env_id: str, render_mode: str | None):
     """One gymnasium env of ``env_id``, rendering in ``render_mode``; headless-safe for ``rgb_array``."""
     import warnings
@@ -148,7 +123,9 @@ class ChildProcessEnv:
     ``JOIN_SECONDS``, then terminates it.
     """
 
-    def __init__(self, env_id: str, render_mode: str, scale: float = 1.0):
+    def __init__(self, env_id: str, render_mode: str, scale: float = 1.0, niceness: int = 0):
+        """``niceness`` is added to the child's (``os.nice``): a child that films while training goes on
+        yields the CPU to the training."""
         import multiprocessing
 
         self.env_id = env_id
@@ -157,7 +134,7 @@ class ChildProcessEnv:
         self.action_space = None
         context = multiprocessing.get_context("spawn")
         self._conn, child_conn = context.Pipe()
-        self._process = context.Process(target=serve, args=(child_conn, env_id, render_mode, scale),
+        self._process = context.Process(target=serve, args=(child_conn, env_id, render_mode, scale, niceness),
                                         name="play-render-env", daemon=True)
         # The child starts with SIGINT ignored (the disposition survives exec, and Python then installs no
         # KeyboardInterrupt handler): Ctrl-C reaches the whole process group, and only the parent handles it.
@@ -165,9 +142,14 @@ class ChildProcessEnv:
         # start of serve().)
         main_thread = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+        # A daemonic process (a sweep's worker) may not start children; this one ends with its parent anyway
+        # (its pipe reads EOF, and a daemonic child is terminated when its parent exits), so it is allowed.
+        current = multiprocessing.current_process()
+        daemonic, current.daemon = current.daemon, False
         try:
             self._process.start()
         finally:
+            current.daemon = daemonic
             if main_thread:
                 signal.signal(signal.SIGINT, previous)
         child_conn.close()  # the child's end lives in the child only, so its death reads as EOF here
@@ -262,12 +244,14 @@ class ChildProcessEnv:
             self._process.join()
 
 
-def serve(conn, env_id: str, render_mode: str, scale: float) -> None:
+def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) -> None:
     """The child's loop: make the env, then answer reset/step/close from the parent until it closes.
 
     Every failure goes back to the parent as ``("error", one-line message)``; nothing is printed here.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it then closes us
+    if niceness:
+        os.nice(niceness)
     # A renderer that failed half-way can raise again in its finalizer ("Exception ignored in __del__"):
     # the parent already has the message, so those are not printed.
     sys.unraisablehook = lambda unraisable: None
@@ -309,6 +293,8 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
     doing = {"reset": "resetting the env", "film": "filming an episode"}.get(kind, "stepping the env")
     try:
         if kind == "film":
+            from experiments.frames import film
+
             return "ok", film(env, render_mode, scale, *argument)
         if kind == "reset":
             obs, _ = env.reset(seed=argument)
@@ -324,32 +310,6 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
     except Exception as exc:
         return "error", failure_message(env_id, render_mode, doing, exc)
     return "ok", reply + (frame,)
-
-
-def film(env, render_mode: str, scale: float, seed: int, actions, title: str):
-    """Replay ``actions`` from ``env.reset(seed)``: the env is deterministic given its seed, so this is the
-    episode the parent played. ``human`` shows it and returns ``{"frames"}``; ``rgb_array`` returns ``{"gif":
-    bytes, "width", "height", "frames"}``, each frame captioned with ``title``, the step and the return so far."""
-    env.reset(seed=seed)
-    fps = env.metadata.get("render_fps") or 30
-    frames, total, shown = [], 0.0, [0]
-
-    def shoot(step: int) -> None:
-        shown[0] += 1
-        if render_mode == "rgb_array":
-            frames.append(caption_frame(scale_frame(env.render(), scale), f"{title}  step {step}  return {total:g}"))
-
-    shoot(0)
-    for step, action in enumerate(actions, start=1):
-        _, reward, terminated, truncated, _ = env.step(action.item() if action.ndim == 0 else action)
-        total += float(reward)
-        shoot(step)
-        if terminated or truncated:
-            break
-    if render_mode != "rgb_array":
-        return {"frames": shown[0]}
-    height, width = frames[0].shape[:2]
-    return {"gif": gif_bytes(frames, fps), "width": width, "height": height, "frames": len(frames)}
 
 
 def failure_message(env_id: str, render_mode: str | None, doing: str, exc: Exception) -> str:

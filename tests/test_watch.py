@@ -173,3 +173,15 @@ def test_render_training_shows_the_episodes_in_a_window(tmp_path, virtual_displa
     assert sorted(f for f in os.listdir(run / "videos") if f.endswith(".gif")) == ["epoch-00000.gif",
                                                                                   "epoch-00001.gif"]
 
+
+
+def test_a_sweep_records_in_every_run(tmp_path):
+    """Its runs train in daemonic worker processes, which start their own rendering child."""
+    result = run_cli("experiments.sweep", *SMALL, "--epochs", "3", "--record-every", "2", "--seeds", "0-1",
+                     "--workers", "2", "--logdir", str(tmp_path), "--name", "s")
+    assert result.returncode == 0, result.stdout + result.stderr
+    for seed in (0, 1):
+        run = tmp_path / "s" / "base" / f"seed-{seed}"
+        assert sorted(f for f in os.listdir(run / "videos") if f.endswith(".gif")) == ["epoch-00000.gif",
+                                                                                      "epoch-00002.gif"]
+        assert recorded_steps(watch_events(run)) == [0, 2]

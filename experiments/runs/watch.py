@@ -29,6 +29,8 @@ RETURN_TAG = "watch/return"
 LENGTH_TAG = "watch/length"
 SCALE = 0.5
 """Size of the recorded frames relative to the env's, as ``play --record``'s default."""
+NICENESS = 10
+"""The filming child's ``os.nice``: it films while the next epochs train, and yields the CPU to them."""
 _STREAM_TAG = 0x7761746368
 """Mixed into the episode seeds ("watch"), so that they are not the training's."""
 
@@ -74,7 +76,7 @@ class Watcher:
         self.config = config
         if config.render_training:
             check_display()
-        self.film_env = ChildProcessEnv(config.env_id, "rgb_array", SCALE)
+        self.film_env = ChildProcessEnv(config.env_id, "rgb_array", SCALE, niceness=NICENESS)
         self.window_env = ChildProcessEnv(config.env_id, "human") if config.render_training else None
         self._pending: collections.deque = collections.deque()  # (epoch, seed, return, length) being filmed
         self._window_busy = self._closed = False
