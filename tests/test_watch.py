@@ -110,7 +110,9 @@ def test_the_film_strip_has_one_row_per_recorded_epoch(tmp_path):
 
     from experiments import film_strip
 
-    run = train(tmp_path, "f", "--epochs", "4", "--record-every", "2")
+    run = train(tmp_path, "f", "--epochs", "4", "--record-every", "2", "--record-deterministic")
+    with open(run / "videos" / "epoch-00002.json") as f:
+        assert json.load(f)["deterministic"] is True
     out = tmp_path / "strip.png"
     result = run_cli("experiments.play", str(run), "--film-strip", str(out))
     assert result.returncode == 0, result.stderr

@@ -140,12 +140,13 @@ class Watcher:
 
     def _collect(self, block: bool) -> None:
         """Write the films that are ready (all of them when ``block``)."""
+        from blocs.files import write_atomic, write_via_temporary
+
         while self._pending:
             film = self.film_env.receive_film(block)
             if film is None:
                 return
             epoch, seed, total, length = self._pending.popleft()
-            from blocs.files import write_atomic, write_via_temporary
 
             def write(tmp: str) -> None:
                 with open(tmp, "wb") as f:
