@@ -187,3 +187,21 @@ def test_a_sweep_records_in_every_run(tmp_path):
         assert sorted(f for f in os.listdir(run / "videos") if f.endswith(".gif")) == ["epoch-00000.gif",
                                                                                       "epoch-00002.gif"]
         assert recorded_steps(watch_events(run)) == [0, 2]
+
+
+def test_a_mujoco_env_records_headless_next_to_tensorflow(tmp_path):
+    """MuJoCo renders in the rendering process, away from TensorFlow: no crash, and the film is the episode
+    played in training's process (the same number of steps)."""
+    import imageio.v3 as iio
+
+    pytest.importorskip("mujoco")
+    result = run_cli("experiments.train", "--config", "inverted-pendulum", "--epochs", "1", "--batch-size", "100",
+                     "--num-envs", "2", "--hidden", "8", "--record-every", "1", "--logdir", str(tmp_path),
+                     "--run-name", "ip")
+    assert result.returncode == 0, result.stderr
+    videos = tmp_path / "inverted-pendulum" / "ip" / "videos"
+    with open(videos / "epoch-00000.json") as f:
+        record = json.load(f)
+    frames = iio.imread(videos / "epoch-00000.gif")
+    assert len(frames) == record["frames"] == record["length"] + 1
+    assert frames[:, 20:].std() > 0  # a scene was drawn, not a blank
