@@ -10,9 +10,9 @@ from experiments.runs.layout import (CHECKPOINT_DIR, CONFIG_FILE, PROGRESS_FILE,
 from experiments.runs.lock import RunLock
 from experiments.runs.progress import check_progress, keep_progress_rows, progress_numbers, read_rows
 from experiments.runs.resume import Resumed, resume_trainer
-from experiments.runs.watch import Watcher, start_watcher
 from experiments.runs.training import (Reporting, RunOutcome, announce_env_module, build_trainer, check_env,
                                        progress_columns, train_in_folder, train_rows)
+from experiments.runs.watch import Watcher, start_watcher
 
 __all__ = ["CHECKPOINT_DIR", "CONFIG_FILE", "PROGRESS_FILE", "Reporting", "Resumed", "RunLock", "RunOutcome",
            "after_numerics", "announce_env_module", "build_trainer", "check_env", "check_progress", "check_writable",
