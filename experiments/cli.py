@@ -121,7 +121,8 @@ BOOL_ALIASES = {
 }
 """Documented spellings of boolean fields: (flags that set it True, flags that set it False)."""
 
-METAVARS = {"env_id": "ID", "seed": "S", "batch_size": "STEPS", "hidden_sizes": "32,32", "value_hidden_sizes": "64"}
+METAVARS = {"env_id": "ID", "seed": "S", "batch_size": "STEPS", "hidden_sizes": "32,32", "value_hidden_sizes": "64",
+            "record_every": "K"}
 _TYPE_METAVARS = {"int": "N", "float": "X", "str": "NAME", "tuple[int, ...]": "N,N"}
 
 CONFIG_FIELDS = "config_fields"
