@@ -3,7 +3,8 @@
 Rebuilds the agent from the run's ``config.json``, restores a checkpoint, plays episodes on one env, and
 prints one row per episode and a summary. ``--record OUT.gif`` (or ``OUT.mp4`` where moviepy is installed)
 writes the rendered frames, headless; the env then runs in a child process without TensorFlow
-(see :mod:`experiments.play_env`).
+(see :mod:`experiments.play_env`). ``--film-strip OUT.png`` draws the episodes a run recorded while it trained
+(:mod:`experiments.film_strip`).
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import sys
 
 from blocs.config import SEED_LIMIT
 from experiments import stopping
+from experiments.frames import CAPTION_HEIGHT  # noqa: F401 - the caption strip of every recorded frame
 from experiments.cli import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path
 
 STOPPED = "interrupted"
@@ -25,8 +27,6 @@ RECORD_FORMATS = (".gif", ".mp4")
 DEFAULT_FPS = 30
 """Frames per second of a recording when the env's metadata gives no ``render_fps``."""
 """Exit code after Ctrl-C (128 + SIGINT), as the shell reports it."""
-CAPTION_HEIGHT = 14
-"""Pixels of the caption strip (episode, step, return) added above each recorded frame."""
 
 
 def build_parser() -> ArgumentParser:
@@ -45,6 +45,10 @@ def build_parser() -> ArgumentParser:
                    help="write the rendered frames to a GIF, or an MP4 (needs moviepy: the 'video' extra)")
     p.add_argument("--scale", type=float, default=0.5, metavar="X",
                    help="size of the recorded frames relative to the env's (default 0.5)")
+    p.add_argument("--film-strip", metavar="OUT.png",
+                   help="draw the run's recorded episodes (trained with --record-every K) into a PNG: one row per "
+                        "recorded epoch, a few frames across, labelled with the epoch and the return; plays "
+                        "nothing")
     add_config_arguments(p, only=PLAY_FIELDS, preset=False)
     return p
 
@@ -113,16 +117,9 @@ class FrameRecorder:
         self.frames = []
 
     def add(self, frame, caption: str) -> None:
-        import numpy as np
-        from PIL import Image, ImageDraw
+        from experiments.frames import caption_frame
 
-        image = Image.fromarray(np.asarray(frame, dtype=np.uint8))
-        # Even sides: H.264 in yuv420p refuses odd ones.
-        width, height = image.width + image.width % 2, image.height + CAPTION_HEIGHT
-        canvas = Image.new("RGB", (width, height + height % 2), (255, 255, 255))
-        canvas.paste(image, (0, CAPTION_HEIGHT))
-        ImageDraw.Draw(canvas).text((3, 1), caption, fill=(0, 0, 0))
-        self.frames.append(np.asarray(canvas))
+        self.frames.append(caption_frame(frame, caption))
 
     def write(self) -> int:
         """Write the frames (through a temporary file and a rename); returns the number written."""
@@ -131,11 +128,10 @@ class FrameRecorder:
         tmp = os.path.join(folder, f".{base}.tmp{os.getpid()}{ext}")
         try:
             if ext == ".gif":
-                import imageio.v3 as iio
-                import numpy as np
+                from experiments.frames import gif_bytes
 
-                iio.imwrite(tmp, np.stack(self.frames), extension=".gif", duration=round(1000 / self.fps),
-                            loop=0)
+                with open(tmp, "wb") as f:
+                    f.write(gif_bytes(self.frames, self.fps))
             else:
                 try:
                     from moviepy import ImageSequenceClip  # moviepy >= 2
@@ -248,6 +244,12 @@ def main(argv: list[str] | None = None) -> int:
     from experiments.play_env import ChildProcessEnv, InProcessEnv
 
     config = config_from_run(runs.read_config(args.run_dir), args)  # a missing or bad config.json: UsageError
+    if args.film_strip:
+        from experiments.film_strip import write_film_strip
+
+        rows = write_film_strip(args.run_dir, args.film_strip)
+        print(f"drew {rows} recorded epoch(s) to {display_path(args.film_strip)}")
+        return 0
     check_args(args)
     if args.record:
         check_record_path(args.record)

@@ -123,7 +123,9 @@ class ChildProcessEnv:
     ``JOIN_SECONDS``, then terminates it.
     """
 
-    def __init__(self, env_id: str, render_mode: str, scale: float = 1.0):
+    def __init__(self, env_id: str, render_mode: str, scale: float = 1.0, niceness: int = 0):
+        """``niceness`` is added to the child's (``os.nice``): a child that films while training goes on
+        yields the CPU to the training."""
         import multiprocessing
 
         self.env_id = env_id
@@ -132,7 +134,7 @@ class ChildProcessEnv:
         self.action_space = None
         context = multiprocessing.get_context("spawn")
         self._conn, child_conn = context.Pipe()
-        self._process = context.Process(target=serve, args=(child_conn, env_id, render_mode, scale),
+        self._process = context.Process(target=serve, args=(child_conn, env_id, render_mode, scale, niceness),
                                         name="play-render-env", daemon=True)
         # The child starts with SIGINT ignored (the disposition survives exec, and Python then installs no
         # KeyboardInterrupt handler): Ctrl-C reaches the whole process group, and only the parent handles it.
@@ -140,9 +142,14 @@ class ChildProcessEnv:
         # start of serve().)
         main_thread = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+        # A daemonic process (a sweep's worker) may not start children; this one ends with its parent anyway
+        # (its pipe reads EOF, and a daemonic child is terminated when its parent exits), so it is allowed.
+        current = multiprocessing.current_process()
+        daemonic, current.daemon = current.daemon, False
         try:
             self._process.start()
         finally:
+            current.daemon = daemonic
             if main_thread:
                 signal.signal(signal.SIGINT, previous)
         child_conn.close()  # the child's end lives in the child only, so its death reads as EOF here
@@ -200,6 +207,21 @@ class ChildProcessEnv:
                    "osmesa), or play without --record")
         return f"env {name!r}: its rendering process ended while {doing} ({how}); {fix}"
 
+    def send_film(self, seed: int, actions, title: str) -> None:
+        """Ask the child to replay ``actions`` from ``reset(seed)`` and film it (:func:`film`); returns at once.
+        The films come back in order through :meth:`receive_film`."""
+        self.wait_ready()
+        try:
+            self._conn.send(("film", (seed, actions, title)))
+        except OSError:  # the child is gone; receive_film reports why
+            pass
+
+    def receive_film(self, block: bool = True):
+        """The next film asked for (:func:`film`'s payload), or None when ``block`` is False and it is not ready."""
+        if not block and not self._conn.poll():
+            return None
+        return self._receive("filming an episode")
+
     def close(self) -> None:
         """Ask the child to close its env and exit; terminate it if it has not within ``JOIN_SECONDS``.
 
@@ -222,12 +244,14 @@ class ChildProcessEnv:
             self._process.join()
 
 
-def serve(conn, env_id: str, render_mode: str, scale: float) -> None:
+def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) -> None:
     """The child's loop: make the env, then answer reset/step/close from the parent until it closes.
 
     Every failure goes back to the parent as ``("error", one-line message)``; nothing is printed here.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it then closes us
+    if niceness:
+        os.nice(niceness)
     # A renderer that failed half-way can raise again in its finalizer ("Exception ignored in __del__"):
     # the parent already has the message, so those are not printed.
     sys.unraisablehook = lambda unraisable: None
@@ -266,8 +290,12 @@ def serve(conn, env_id: str, render_mode: str, scale: float) -> None:
 
 def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argument) -> tuple:
     """One reset or step of the child's env, and its frame: ``("ok", (obs, ..., frame))`` or ``("error", line)``."""
-    doing = "resetting the env" if kind == "reset" else "stepping the env"
+    doing = {"reset": "resetting the env", "film": "filming an episode"}.get(kind, "stepping the env")
     try:
+        if kind == "film":
+            from experiments.frames import film
+
+            return "ok", film(env, render_mode, scale, *argument)
         if kind == "reset":
             obs, _ = env.reset(seed=argument)
             reply = (obs,)
