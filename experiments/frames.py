@@ -9,6 +9,20 @@ CAPTION_HEIGHT = 14
 """Pixels of the caption strip added above each recorded frame."""
 
 
+def scale_frame(frame, scale: float):
+    """An ``rgb_array`` frame resized by ``scale`` (bilinear), as a uint8 array; unchanged for scale 1."""
+    import numpy as np
+
+    frame = np.asarray(frame, dtype=np.uint8)
+    if scale == 1:
+        return frame
+    from PIL import Image
+
+    image = Image.fromarray(frame)
+    size = (max(1, round(image.width * scale)), max(1, round(image.height * scale)))
+    return np.asarray(image.resize(size, Image.BILINEAR))
+
+
 def caption_frame(frame, caption: str):
     """``frame`` under a white strip holding ``caption``, with even sides (H.264 in yuv420p refuses odd ones)."""
     import numpy as np
@@ -54,8 +68,6 @@ def shrink_frame(frame, scale: float):
     factor = 1 / scale
     if factor == int(factor) and factor > 1:
         return np.asarray(Image.fromarray(np.asarray(frame, dtype=np.uint8)).reduce(int(factor)))
-    from experiments.play_env import scale_frame
-
     return scale_frame(frame, scale)
 
 

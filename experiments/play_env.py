@@ -25,22 +25,10 @@ import signal
 import sys
 import threading
 
+from experiments import frames
+
 JOIN_SECONDS = 5.0
 """Seconds the parent gives the child to close its env and exit before it is terminated."""
-
-
-def scale_frame(frame, scale: float):
-    """An ``rgb_array`` frame resized by ``scale`` (bilinear), as a uint8 array; unchanged for scale 1."""
-    import numpy as np
-
-    frame = np.asarray(frame, dtype=np.uint8)
-    if scale == 1:
-        return frame
-    from PIL import Image
-
-    image = Image.fromarray(frame)
-    size = (max(1, round(image.width * scale)), max(1, round(image.height * scale)))
-    return np.asarray(image.resize(size, Image.BILINEAR))
 
 
 def make_render_env(env_id: str, render_mode: str | None):
@@ -293,9 +281,7 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
     doing = {"reset": "resetting the env", "film": "filming an episode"}.get(kind, "stepping the env")
     try:
         if kind == "film":
-            from experiments.frames import film
-
-            return "ok", film(env, render_mode, scale, *argument)
+            return "ok", frames.film(env, render_mode, scale, *argument)
         if kind == "reset":
             obs, _ = env.reset(seed=argument)
             reply = (obs,)
@@ -304,7 +290,7 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
             reply = (obs, float(reward), bool(terminated), bool(truncated))
         if render_mode == "rgb_array":
             doing = "rendering a frame"
-            frame = scale_frame(env.render(), scale)
+            frame = frames.scale_frame(env.render(), scale)
         else:
             frame = None  # "human" draws its window inside reset and step
     except Exception as exc:
