@@ -49,6 +49,8 @@ class ReinforceGraph(NamedTuple):
     """{Metric: tensor}: what the update fetches (loss, entropy, gradient norm, the baseline's)."""
     summaries: Summaries
     """Scope ``summaries``: the scalar and histogram summary ops."""
+    lean_acting: fast_paths.LeanActing | None
+    """``sample_action/lean`` (:mod:`blocs.fast_paths`, ``config.fast_paths``), else None."""
 
 
 def build_graph(config: Config, observation_space: gym.Space, action_space: gym.Space, baseline: Baseline,
@@ -69,8 +71,10 @@ def build_graph(config: Config, observation_space: gym.Space, action_space: gym.
                **baseline.graph_metrics()}
     summaries = build_summaries(metrics, baseline.fed_metrics, policy.variables, inputs.act, inputs.q_values,
                                 inputs.mask, baseline.histograms())
+    lean = fast_paths.lean_acting(policy, normalizer, observation_space.dtype, config.activation, inputs.sample_seed,
+                                  check_numerics) if config.fast_paths else None  # last: no earlier op moves
     return ReinforceGraph(inputs, normalizer, observations, policy, rows, actions, loss, optimizer, baseline,
-                          metrics, summaries)
+                          metrics, summaries, lean)
 
 
 def _policy(config: Config, observations: tf.Tensor, inputs: Inputs, action_space: gym.Space,

@@ -70,8 +70,13 @@ class ReinforceAgent:
     def _build_calls(self) -> None:
         """The session calls of acting and learning, prepared once (:class:`blocs.callables.SessionCallable`)."""
         net = self.net
-        self._sample = SessionCallable(self.session, [net.inputs.obs, net.inputs.sample_seed],
-                                       {"action": net.actions.sampled})
+        if net.lean_acting is None:
+            self._sample = SessionCallable(self.session, [net.inputs.obs, net.inputs.sample_seed],
+                                           {"action": net.actions.sampled})
+        else:
+            self._lean = SessionCallable(self.session, [net.lean_acting.obs, net.inputs.sample_seed],
+                                         {"action": net.lean_acting.sampled})
+            self._lean_dtype = net.lean_acting.obs.dtype.as_numpy_dtype
         self._update_feeds = [net.inputs.obs, net.inputs.act, net.inputs.q_values, net.inputs.mask,
                               *net.summaries.fed.values(), *self.baseline.feed_placeholders()]
         fetches = {**{m.key: tensor for m, tensor in net.metrics.items()}, "scalars": net.summaries.scalars}
@@ -87,6 +92,9 @@ class ReinforceAgent:
         """One action per row of ``obs_batch`` [n, obs_dim], sampled in the graph with one ``sess.run``."""
         seed = np.array([self._sample_seed, self._sample_calls], np.int64)
         self._sample_calls += 1
+        if self.net.lean_acting is not None:  # blocs.fast_paths: [n, D] in the env's dtype, the same draws
+            action = self._lean(np.asarray(obs_batch, self._lean_dtype), seed)[0]
+            return action[:, 0] if self.discrete else action
         # The C++ callable wants the placeholder's dtype; some envs (MuJoCo) return float64 observations.
         return self._sample(np.asarray(obs_batch, np.float32)[:, None, :], seed)[0][:, 0]
 

@@ -1,4 +1,4 @@
-"""Speed, kept apart from the math: two ways of computing the same numbers faster, applied by the graph builder.
+"""Speed, kept apart from the math: three ways of computing the same numbers faster, applied by the graph builder.
 
 The blocs a learner reads (:mod:`blocs.policy`, :mod:`blocs.networks`, :mod:`blocs.loss`) show the plain
 computation. With ``Config.fast_paths`` on (the default), :func:`agents.graph.build_graph` builds the policy
@@ -15,14 +15,23 @@ two side by side).
    3x slower than its transpose dy^T x (measured with 6700 rows of CartPole's [64, 2] output layer). The
    gradient registered here forms (dy^T x)^T instead: the same sums in another order. Every other matmul
    gets TF's own gradient, op for op.
+3. **Lean acting.** ``sample_action/action`` runs on the [N, T, D] observations placeholder the update is fed
+   (the agent feeds [n, 1, D]), with the reshapes of the padded layout around the MLP. ``sample_action/lean``
+   applies the same variables to an [n, D] placeholder of the env's own observation dtype (a float64 env's
+   observations are cast in the graph, not in numpy) and samples from the [n, num_actions] logits directly:
+   the ops acting needs and no others. Row for row it is the same computation as ``sample_action/action``
+   (same shapes into every matmul, the same stateless seed), so it draws the same actions.
 """
 from __future__ import annotations
 
 import contextlib
 from typing import NamedTuple, Sequence
 
+import numpy as np
+
 from blocs import policy as plain
-from blocs.networks import mlp
+from blocs.networks import ACTIVATION_FNS, mlp
+from blocs.normalizer import ObsNormalizer, normalize
 from blocs.tf1 import tf, tf1
 
 NARROWING_MATMUL_GRADIENT = "NarrowingMatMul"
@@ -110,3 +119,45 @@ def gaussian_policy(obs: tf.Tensor, act: tf.Tensor, mask: tf.Tensor, act_dim: in
         entropy = plain.gaussian_entropy(log_std, tf.shape(obs)[:2])
         variables = plain.trainable_variables(scope)
     return RealStepsPolicy(plain.GaussianPolicy(mean, log_std, logp, entropy, variables, tuple(layers)), rows)
+
+
+class LeanActing(NamedTuple):
+    """``sample_action/lean``: the acting subgraph on [n, D] observations."""
+
+    obs: tf.Tensor
+    """[n, obs_dim] placeholder, of the env's observation dtype (float32, or float64)."""
+    sampled: tf.Tensor
+    """[n, 1] int32 (Discrete) or [n, act_dim] float32 (Box): the actions ``sample_action/action`` draws."""
+
+
+def lean_acting(policy: plain.CategoricalPolicy | plain.GaussianPolicy, normalizer: ObsNormalizer | None,
+                obs_dtype: np.dtype, activation: str, seed: tf.Tensor, check_numerics: bool) -> LeanActing:
+    """The acting subgraph: (normaliser,) the policy's MLP on its variables, (check,) stateless sampling.
+
+    Built after everything else, so no op created before it (the initialisers' seeds) moves.
+    """
+    with tf1.name_scope("sample_action/lean/"):
+        dtype = tf.float64 if np.dtype(obs_dtype) == np.float64 else tf.float32
+        obs = tf1.placeholder(dtype, [None, policy.layers[0].kernel.shape[0]], name="obs")
+        x = tf.cast(obs, tf.float32) if dtype != tf.float32 else obs
+        if normalizer is not None:
+            x = normalize(x, normalizer.mean, normalizer.var, name="normalized")
+        out = _apply_layers(x, policy.layers, activation)
+        if isinstance(policy, plain.CategoricalPolicy):
+            logits = plain.checked(out, "policy/logits") if check_numerics else out
+            sampled = tf.random.stateless_categorical(logits, 1, seed=seed, dtype=tf.int32, name="action")
+        else:
+            mean = plain.checked(out, "policy/mean") if check_numerics else out
+            noise = tf.random.stateless_normal(tf.shape(mean), seed=seed, dtype=tf.float32)
+            sampled = tf.add(mean, tf.exp(policy.log_std) * noise, name="action")
+    return LeanActing(obs, sampled)
+
+
+def _apply_layers(x: tf.Tensor, layers: Sequence, activation: str) -> tf.Tensor:
+    """``x`` through the policy's dense layers (their variables, the ops :func:`blocs.networks.dense` makes)."""
+    fn = ACTIVATION_FNS[activation]
+    for i, layer in enumerate(layers):
+        x = tf.matmul(x, layer.kernel) + layer.bias
+        if i < len(layers) - 1:
+            x = fn(x)
+    return x

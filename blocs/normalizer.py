@@ -37,8 +37,7 @@ def observation_normalizer(obs: tf.Tensor, mask: tf.Tensor) -> ObsNormalizer:
         mean = tf1.get_variable("mean", [obs_dim], initializer=tf1.zeros_initializer(), **kw)
         var = tf1.get_variable("var", [obs_dim], initializer=tf1.ones_initializer(), **kw)
         count = tf1.get_variable("count", [], initializer=tf1.zeros_initializer(), **kw)
-        std = tf.sqrt(tf.cast(var, tf.float32) + VAR_EPSILON)
-        normalized = tf.clip_by_value((obs - tf.cast(mean, tf.float32)) / std, -CLIP, CLIP, name="normalized")
+        normalized = normalize(obs, mean, var, name="normalized")
 
         real = tf.cast(tf.boolean_mask(obs, mask > 0), tf.float64)
         batch_count = tf.cast(tf.shape(real)[0], tf.float64)
@@ -51,3 +50,9 @@ def observation_normalizer(obs: tf.Tensor, mask: tf.Tensor) -> ObsNormalizer:
             update = tf.group(tf1.assign(mean, new_mean), tf1.assign(var, new_var), tf1.assign(count, total),
                               name="update")
     return ObsNormalizer(normalized, update, mean, var, count)
+
+
+def normalize(obs: tf.Tensor, mean: tf.Variable, var: tf.Variable, name: str) -> tf.Tensor:
+    """``clip((obs - mean) / sqrt(var + eps), -CLIP, CLIP)``, the statistics cast to float32."""
+    std = tf.sqrt(tf.cast(var, tf.float32) + VAR_EPSILON)
+    return tf.clip_by_value((obs - tf.cast(mean, tf.float32)) / std, -CLIP, CLIP, name=name)
