@@ -83,47 +83,30 @@ class Collector:
         """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight."""
         obs, _ = self.env.reset(seed=self._seed)
         self._seed = None  # seed once; later resets continue the env's own random stream
-        n = self.num_envs
-        recording = np.ones(n, bool)       # this sub-env's current obs belongs to a recorded trajectory
-        first = np.zeros(n, np.int64)      # the vector step its current trajectory started at
-        pending_reset = np.zeros(n, bool)  # its next step is the autoreset transition
-        ends = []  # per vector step that ended trajectories: (sub-envs, first steps, end step, terminated, truncated)
-        recorded = 0                       # steps recorded: the completed trajectories' and those in flight
-        in_flight = n                      # sub-envs recording
-        v = 0                              # vector steps taken
-        # Once the budget is met no trajectory starts again, so the loop ends when the last one in flight does.
-        # Until then a sub-env that just ended an episode restarts after its autoreset step.
-        while in_flight or recorded < batch_size:
+        book = Trajectories(self.num_envs, batch_size)
+        v = 0  # vector steps taken
+        while book.more():
             if v == self._obs.shape[0]:
                 self._grow()
             actions = act_fn(obs)
             self._obs[v] = obs      # s_t, for every sub-env; rows of sub-envs not recording are never read
             self._act[v] = actions  # a_t, the raw sample
-            try:
-                obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
-            except Exception:
-                self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
-                raise
+            obs, rew, terminated, truncated = self.step(self.env, actions)
             self._rew[v] = rew      # r_{t+1}
             self._after_step(v, obs)
             v += 1
-            recorded += in_flight
-            done = terminated | truncated
-            finished = recording & done
-            if finished.any():
-                which = np.flatnonzero(finished)
-                ends.append((which, first[which], v, terminated[which], truncated[which]))
-                in_flight -= len(which)
-                recording &= ~done
-            # Sub-envs whose previous step ended an episode just took the autoreset step: obs is a reset
-            # observation now. They start a new trajectory while the batch still needs steps.
-            if recorded < batch_size and pending_reset.any():
-                recording |= pending_reset
-                first[pending_reset] = v
-                in_flight += int(np.count_nonzero(pending_reset))
-            pending_reset = done
+            book.stepped(v, terminated, truncated)
         self.total_vector_steps += v
-        return self._gather(ends, vector_steps=v, idle_steps=v * n - recorded)
+        return self._gather(book.ends, vector_steps=v, idle_steps=v * self.num_envs - book.recorded)
+
+    def step(self, env: gym.vector.VectorEnv, actions: np.ndarray) -> tuple:
+        """(s_{t+1}, r_{t+1}, terminated, truncated) of one step of ``env`` with ``actions`` as the env gets them."""
+        try:
+            obs, rew, terminated, truncated, _ = env.step(self.to_env(actions))
+        except Exception:
+            self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
+            raise
+        return obs, rew, terminated, truncated
 
     def _after_step(self, v: int, next_obs: np.ndarray) -> None:
         """Called with s_{t+1} once vector step ``v`` is recorded. The collector keeps nothing of it (s_{t+1}
@@ -176,6 +159,48 @@ class Collector:
         if self._num_actions is not None and actions.size and (actions.min() < 0
                                                                or actions.max() >= self._num_actions):
             _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
+
+
+class Trajectories:
+    """The collector's bookkeeping: which sub-envs record, where their trajectories started, which ended.
+
+    A trajectory starts only at a reset observation, and only while the steps recorded (those of the
+    completed trajectories and of those in flight) are below the budget; once it is met no trajectory
+    starts again, so collection ends when the last one in flight does. A sub-env whose step ended an
+    episode takes the autoreset step next (never data), then starts a new trajectory if the budget allows.
+    """
+
+    def __init__(self, num_envs: int, batch_size: int):
+        self.batch_size = batch_size
+        self.recording = np.ones(num_envs, bool)       # this sub-env's current obs belongs to a recorded trajectory
+        self.first = np.zeros(num_envs, np.int64)      # the vector step its current trajectory started at
+        self.pending_reset = np.zeros(num_envs, bool)  # its next step is the autoreset transition
+        self.ends = []  # per vector step that ended trajectories: (sub-envs, first steps, end step, terminated, truncated)
+        self.recorded = 0  # steps recorded: the completed trajectories' and those in flight
+        self.in_flight = num_envs  # sub-envs recording
+
+    def more(self) -> bool:
+        """Whether another vector step is needed: a trajectory is in flight, or the budget is not met."""
+        return bool(self.in_flight) or self.recorded < self.batch_size
+
+    def stepped(self, v: int, terminated: np.ndarray, truncated: np.ndarray) -> None:
+        """Vector step ``v - 1`` was taken (``v`` steps so far) and ended these sub-envs' episodes."""
+        self.recorded += self.in_flight
+        done = terminated | truncated
+        finished = self.recording & done
+        if finished.any():
+            which = np.flatnonzero(finished)
+            self.ends.append((which, self.first[which], v, terminated[which], truncated[which]))
+            self.in_flight -= len(which)
+            self.recording &= ~done
+        # Sub-envs whose previous step ended an episode just took the autoreset step: their obs is a reset
+        # observation now. They start a new trajectory while the batch still needs steps.
+        pending = self.pending_reset
+        if self.recorded < self.batch_size and pending.any():
+            self.recording |= pending
+            self.first[pending] = v
+            self.in_flight += int(np.count_nonzero(pending))
+        self.pending_reset = done
 
 
 def _invalid_actions(actions: np.ndarray, what: str) -> None:
