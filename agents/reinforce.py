@@ -90,13 +90,24 @@ class ReinforceAgent:
     # --- acting -------------------------------------------------------------------------------------------
     def act(self, obs_batch: np.ndarray) -> np.ndarray:
         """One action per row of ``obs_batch`` [n, obs_dim], sampled in the graph with one ``sess.run``."""
-        seed = np.array([self._sample_seed, self._sample_calls], np.int64)
+        actions = self.draw(obs_batch, 0)
         self._sample_calls += 1
+        return actions
+
+    def draw(self, obs_batch: np.ndarray, ahead: int) -> np.ndarray:
+        """What the ``act`` call ``ahead`` calls from now draws for ``obs_batch``, without moving the sampling
+        stream (:meth:`advance` does). Row i's action depends only on row i, the seed and i, so a caller may
+        feed rows it does not use. Safe to call from another thread: the session call releases the GIL."""
+        seed = np.array([self._sample_seed, self._sample_calls + ahead], np.int64)
         if self.net.lean_acting is not None:  # blocs.fast_paths: [n, D] in the env's dtype, the same draws
             action = self._lean(np.asarray(obs_batch, self._lean_dtype), seed)[0]
             return action[:, 0] if self.discrete else action
         # The C++ callable wants the placeholder's dtype; some envs (MuJoCo) return float64 observations.
         return self._sample(np.asarray(obs_batch, np.float32)[:, None, :], seed)[0][:, 0]
+
+    def advance(self, calls: int) -> None:
+        """Move the sampling stream on by ``calls`` ``act`` calls (after :meth:`draw` used them)."""
+        self._sample_calls += calls
 
     def act_deterministic(self, obs_batch: np.ndarray) -> np.ndarray:
         """The most probable action per row."""

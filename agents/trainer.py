@@ -17,6 +17,7 @@ from agents.reinforce import ReinforceAgent
 from blocs import checks
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector
+from blocs.overlapped import OverlappedCollector
 from blocs.config import Config
 from blocs.envs import make_vector_env
 from blocs.errors import NumericsError, numerics_tensor
@@ -29,6 +30,23 @@ EpochCallback = Callable[[dict, list], None]
 
 class _StopRequested(Exception):
     """Raised inside collection when the caller asked to stop; the unfinished epoch is dropped."""
+
+
+class Acting:
+    """The agent's ``act`` for the collector, ``stop`` polled at every vector step; ``draw``, ``advance`` and
+    ``poll`` let :class:`blocs.overlapped.OverlappedCollector` call the sampling stream out of order."""
+
+    def __init__(self, agent: ReinforceAgent, stop: Callable[[], bool]):
+        self.agent, self.stop = agent, stop
+        self.draw, self.advance = agent.draw, agent.advance
+
+    def poll(self) -> None:
+        if self.stop():
+            raise _StopRequested
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        self.poll()
+        return self.agent.act(obs)
 
 
 class Trainer:
@@ -48,7 +66,8 @@ class Trainer:
             self.env.close()
             raise
         self.config = self.agent.config
-        self.collector = Collector(self.env, seed=config.seed)
+        collector = OverlappedCollector if self.config.fast_paths else Collector
+        self.collector = collector(self.env, seed=config.seed)
         self.epoch, self.env_steps, self.train_seconds = 0, 0, 0.0
         self.completed_state = self.random_state()
         """:meth:`random_state` right after the last completed epoch (a dropped epoch is not in it)."""
@@ -90,7 +109,7 @@ class Trainer:
         """One epoch of the essay's algorithm; returns its progress row and summaries."""
         t0 = time.perf_counter()
         with self._numerics_guard():
-            batch = self.collector.collect(self._acting(stop), self.config.batch_size)  # N trajectories of pi
+            batch = self.collector.collect(self.acting(stop), self.config.batch_size)  # N trajectories of pi
         t1 = time.perf_counter()
         with self._numerics_guard():
             weights = self.agent.weights(batch)  # reward-to-go (or return) minus the baseline
@@ -110,13 +129,9 @@ class Trainer:
         timings = dict(time_sampling=t1 - t0, time_weights=t2 - t1, time_update=t4 - t3)
         return self._row(batch, recorded, timings), update.summaries
 
-    def _acting(self, stop: Callable[[], bool]) -> Callable[[np.ndarray], np.ndarray]:
-        """The agent's ``act``, polling ``stop`` first at every vector step."""
-        def act(obs: np.ndarray) -> np.ndarray:
-            if stop():
-                raise _StopRequested
-            return self.agent.act(obs)
-        return act
+    def acting(self, stop: Callable[[], bool] | None = None) -> "Acting":
+        """What the collector calls: the agent's ``act``, polling ``stop`` first at every vector step."""
+        return Acting(self.agent, stop if stop is not None else (lambda: False))
 
     def _row(self, batch: PaddedBatch, recorded: dict, timings: dict) -> dict:
         """One progress row: the epoch's counters, its metrics by key, the batch's steps and the timings."""

@@ -1,16 +1,53 @@
-"""The collector against Counter-v0, whose observation is its own step counter."""
+"""The collector against Counter-v0, whose observation is its own step counter; every rule is checked on the
+plain loop and on the double-buffered one (blocs.overlapped, forced to overlap)."""
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers the counter envs)
 from blocs.collector import Collector
+from blocs.overlapped import OverlappedCollector
 from tests.envs import reward_of
 
 
 def parity_policy(obs: np.ndarray) -> np.ndarray:
     """Action = step counter mod 2: proves each action was chosen from the s_t stored with it."""
     return (obs[:, 0].astype(np.int64) % 2).astype(np.int32)
+
+
+class OutOfOrder:
+    """A policy as both collectors call it: ``policy(obs)`` (one call per vector step, in order) or
+    ``draw(obs, ahead)``/``advance`` (the overlapped loop). ``fn(obs, call)`` may use the call's number."""
+
+    def __init__(self, fn):
+        self.fn, self.calls = fn, 0
+
+    def __call__(self, obs):
+        self.calls += 1
+        return self.fn(obs, self.calls - 1)
+
+    def draw(self, obs, ahead):
+        return self.fn(obs, self.calls + ahead)
+
+    def advance(self, calls):
+        self.calls += calls
+
+    def poll(self):
+        pass
+
+
+def overlapped(env, seed=None):
+    collector = OverlappedCollector(env, seed=seed)
+    collector.timed = False  # overlap every batch
+    return collector
+
+
+@pytest.fixture(params=["plain", "overlapped"])
+def new_collector(request):
+    return Collector if request.param == "plain" else overlapped
+
+
+POLICY = OutOfOrder(lambda obs, call: parity_policy(obs))
 
 
 def make(env_id="Counter-v0", n=4):
@@ -31,39 +68,39 @@ def check_alignment(batch):
 
 
 @pytest.mark.parametrize("n", [1, 3, 8])
-def test_alignment_and_completeness(n):
-    collector = Collector(make(n=n), seed=123)
+def test_alignment_and_completeness(n, new_collector):
+    collector = new_collector(make(n=n), seed=123)
     for batch_size in (1, 17, 200):
-        batch = collector.collect(parity_policy, batch_size)
+        batch = collector.collect(POLICY, batch_size)
         check_alignment(batch)
         assert batch.env_steps >= batch_size
         assert batch.terminated.all() and not batch.truncated.any()
         np.testing.assert_array_equal(batch.returns, batch.rew.sum(axis=1))
 
 
-def test_single_env_stops_as_soon_as_the_budget_is_met():
-    collector = Collector(make(n=1), seed=5)
+def test_single_env_stops_as_soon_as_the_budget_is_met(new_collector):
+    collector = new_collector(make(n=1), seed=5)
     for batch_size in (10, 50, 333):
-        batch = collector.collect(parity_policy, batch_size)
+        batch = collector.collect(POLICY, batch_size)
         steps = batch.lengths
         # A new trajectory starts only while fewer than batch_size steps are done, so the batch is the
         # shortest prefix of episodes reaching the budget.
         assert steps.sum() >= batch_size > steps[:-1].sum()
 
 
-def test_no_trajectory_starts_once_the_budget_is_met():
+def test_no_trajectory_starts_once_the_budget_is_met(new_collector):
     n, batch_size = 8, 40
-    collector = Collector(make(n=n), seed=9)
-    batch = collector.collect(parity_policy, batch_size)
+    collector = new_collector(make(n=n), seed=9)
+    batch = collector.collect(POLICY, batch_size)
     # Every sub-env starts one trajectory at the reset; all other starts need the budget unmet, so
     # the overshoot is below what the trajectories in flight can add.
     assert batch.env_steps < batch_size + n * tests.envs.MAX_LENGTH
     assert batch.num_trajectories >= n
 
 
-def test_truncation_is_kept_apart_from_termination():
-    collector = Collector(make("CounterTruncated-v0", n=4), seed=0)
-    batch = collector.collect(parity_policy, 300)
+def test_truncation_is_kept_apart_from_termination(new_collector):
+    collector = new_collector(make("CounterTruncated-v0", n=4), seed=0)
+    batch = collector.collect(POLICY, 300)
     assert batch.lengths.max() <= 4
     assert batch.truncated.any() and batch.terminated.any()
     drawn = batch.obs[:, 0, 1]
@@ -76,11 +113,11 @@ def test_truncation_is_kept_apart_from_termination():
         np.testing.assert_array_equal(batch.obs[i, :length, 0], np.arange(length))
 
 
-def test_consecutive_batches_never_start_mid_episode():
+def test_consecutive_batches_never_start_mid_episode(new_collector):
     # Many sub-envs and a small budget leave episodes in flight in idle sub-envs at the end of a batch.
-    collector = Collector(make(n=16), seed=1)
+    collector = new_collector(make(n=16), seed=1)
     for _ in range(5):
-        check_alignment(collector.collect(parity_policy, 5))
+        check_alignment(collector.collect(POLICY, 5))
 
 
 def test_one_policy_call_per_vector_step_with_all_observations():
@@ -97,29 +134,68 @@ def test_one_policy_call_per_vector_step_with_all_observations():
     assert batch.idle_steps == 5 * batch.vector_steps - batch.env_steps
 
 
-def test_same_seed_same_batch():
-    a = Collector(make(n=3), seed=42).collect(parity_policy, 100)
-    b = Collector(make(n=3), seed=42).collect(parity_policy, 100)
+def test_same_seed_same_batch(new_collector):
+    a = new_collector(make(n=3), seed=42).collect(POLICY, 100)
+    b = new_collector(make(n=3), seed=42).collect(POLICY, 100)
     np.testing.assert_array_equal(a.lengths, b.lengths)
     np.testing.assert_array_equal(a.obs, b.obs)
 
 
-def test_buffers_grow_past_initial_capacity():
+def test_buffers_grow_past_initial_capacity(new_collector):
     env = gym.make_vec("Counter-v0", num_envs=2, vectorization_mode="sync", max_length=700)
-    batch = Collector(env, seed=3).collect(parity_policy, 2000)
+    batch = new_collector(env, seed=3).collect(POLICY, 2000)
     check_alignment(batch)
     assert batch.lengths.max() > 256
 
 
-def test_random_state_round_trip_repeats_the_next_batch():
-    collector = Collector(make(n=3), seed=11)
-    collector.collect(parity_policy, 30)
+def test_random_state_round_trip_repeats_the_next_batch(new_collector):
+    collector = new_collector(make(n=3), seed=11)
+    collector.collect(POLICY, 30)
     state = collector.random_state()
     import json
     state = json.loads(json.dumps(state))  # as it is saved with a checkpoint
-    first = collector.collect(parity_policy, 30)
-    other = Collector(make(n=3), seed=99)
+    first = collector.collect(POLICY, 30)
+    other = new_collector(make(n=3), seed=99)
     other.set_random_state(state)
-    again = other.collect(parity_policy, 30)
+    again = other.collect(POLICY, 30)
     np.testing.assert_array_equal(first.lengths, again.lengths)
     np.testing.assert_array_equal(first.obs, again.obs)
+
+
+def step_dependent_policy(obs, call):
+    """Depends on the observation and on the call's number: a draw for the wrong vector step shows."""
+    return ((obs[:, 0].astype(np.int64) + call * np.arange(1, len(obs) + 1)) % 2).astype(np.int32)
+
+
+@pytest.mark.parametrize("n", [2, 5, 8])
+def test_the_overlapped_loop_gives_the_plain_batch(n):
+    plain, fast = OutOfOrder(step_dependent_policy), OutOfOrder(step_dependent_policy)
+    a, b = Collector(make(n=n), seed=4), overlapped(make(n=n), seed=4)
+    for batch_size in (7, 90, 90):
+        x, y = a.collect(plain, batch_size), b.collect(fast, batch_size)
+        for field in ("obs", "act", "rew", "mask", "lengths", "terminated", "truncated"):
+            np.testing.assert_array_equal(getattr(x, field), getattr(y, field))
+        assert (x.vector_steps, x.idle_steps) == (y.vector_steps, y.idle_steps)
+        assert plain.calls == fast.calls  # the stream moved on by one call per vector step
+
+
+def test_the_overlapped_loop_stores_raw_box_samples_and_clips_what_the_env_gets():
+    env = gym.make_vec("BoxEcho-v0", num_envs=4, vectorization_mode="sync")
+    wild = OutOfOrder(lambda obs, call: np.tile(np.array([[5.0, -3.0]], np.float32) * (call + 1), (len(obs), 1)))
+    batch = overlapped(env, seed=0).collect(wild, 20)
+    np.testing.assert_array_equal(batch.act[0, :2], [[5.0, -3.0], [10.0, -6.0]])  # the raw samples
+    received = np.concatenate([sub.unwrapped.received for sub in env.envs])
+    assert received[:, 0].max() <= 1.0 and received[:, 1].min() >= 0.0  # clipped copies reached the env
+
+
+def test_the_overlapped_collector_times_both_loops_and_gives_the_same_batches():
+    plain, fast = OutOfOrder(step_dependent_policy), OutOfOrder(step_dependent_policy)
+    a, b = Collector(make(n=6), seed=8), OverlappedCollector(make(n=6), seed=8)
+    for _ in range(3):
+        np.testing.assert_array_equal(a.collect(plain, 50).obs, b.collect(fast, 50).obs)
+    assert None not in b.seconds_per_step.values()  # the first batch plain, the second overlapped
+
+
+def test_a_plain_act_function_gets_the_plain_loop():
+    collector = overlapped(make(n=4), seed=2)
+    check_alignment(collector.collect(parity_policy, 40))

@@ -78,3 +78,33 @@ def test_the_narrowing_gradient_is_only_on_narrowing_layers(tmp_path):
                    for name, op in fast_ops.items())
         assert not any(op.type == "Transpose" for op in plain.graph.get_operations()
                        if op.name.startswith("optimizer/gradients"))
+
+
+@pytest.mark.parametrize("env_id, changes", [("CartPole-v0", {}), ("CartPole-v0", {"normalize_obs": True}),
+                                             ("InvertedPendulum-v5", {"log_std_init": -0.5})])
+def test_lean_acting_draws_the_plain_actions(tmp_path, env_id, changes):
+    fast, plain = agents_on_and_off(Config(env_id=env_id, hidden_sizes=(16,), seed=5).replace(**changes), tmp_path)
+    assert fast.net.lean_acting is not None and plain.net.lean_acting is None
+    obs = np.random.default_rng(0).normal(size=(7, int(fast.net.inputs.obs.shape[-1])))
+    obs = obs.astype(fast.net.lean_acting.obs.dtype.as_numpy_dtype)  # float64 for MuJoCo, fed as it comes
+    for _ in range(5):
+        np.testing.assert_array_equal(fast.act(obs), plain.act(obs))
+    np.testing.assert_array_equal(fast.draw(obs, 3), plain.draw(obs, 3))
+    assert fast.random_state() == plain.random_state() == {"sample_calls": 5}
+
+
+def test_fast_paths_off_is_the_plain_collector_and_the_same_batches():
+    from agents import Trainer
+    from blocs.collector import Collector
+    from blocs.overlapped import OverlappedCollector
+
+    config = Config(env_id="CartPole-v0", hidden_sizes=(16,), seed=2, num_envs=6, batch_size=300)
+    with Trainer(config) as fast, Trainer(config.replace(fast_paths=False)) as plain:
+        assert isinstance(fast.collector, OverlappedCollector)
+        assert type(plain.collector) is Collector
+        fast.collector.timed = False  # overlap every batch
+        for _ in range(2):
+            a, b = fast.collector.collect(fast.acting(), 300), plain.collector.collect(plain.acting(), 300)
+            np.testing.assert_array_equal(a.obs, b.obs)
+            np.testing.assert_array_equal(a.act, b.act)
+        assert fast.random_state() == plain.random_state()

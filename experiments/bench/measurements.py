@@ -70,7 +70,7 @@ def bench_collect(config, epochs: int) -> dict:
         steps = idle = vector = 0
         start = time.perf_counter()
         for _ in range(epochs):
-            batch = trainer.collector.collect(agent.act, config.batch_size)
+            batch = trainer.collector.collect(trainer.acting(), config.batch_size)
             steps += batch.env_steps
             idle += batch.idle_steps
             vector += batch.vector_steps
