@@ -73,7 +73,7 @@ class Config:
     keep_checkpoints: int = 2
     """How many ``last`` and how many ``best`` checkpoints are kept on disk (older ones are deleted); >= 1."""
     fast_paths: bool = True
-    """Run the update on the real steps only and use the faster gradient of narrowing layers (blocs.fast_paths); the same numbers up to float rounding."""
+    """Run the update on the real steps only, use the faster gradient of narrowing layers and the lean acting subgraph (blocs.fast_paths), and overlap the env with the policy (blocs.overlapped); the same numbers up to float rounding."""
 
     def __post_init__(self) -> None:
         for name in ("hidden_sizes", "value_hidden_sizes"):
