@@ -18,12 +18,16 @@ array for array. The recording and its rules are the plain collector's (:class:`
 
 It needs an ``act_fn`` that can draw out of order (``draw``, ``advance`` and ``poll``, as
 :class:`agents.trainer.Trainer` gives it) and a ``SyncVectorEnv`` of at least two sub-envs with next-step
-autoreset; otherwise it is the plain collector.
+autoreset; otherwise it is the plain collector. CartPole's own vector env (``CartPoleVectorEnv``) is not
+one: it steps every sub-env in one numpy call and draws every reset from one generator, so splitting it
+would change the numbers and pay the call's fixed cost twice; it always gets the plain loop.
 
 Whether the overlap pays depends on the machine: it needs a free core, and it makes two policy calls per
 vector step instead of one. With a slow env (MuJoCo's InvertedPendulum: about 1 ms a vector step against
-35 us for the policy) there is little to gain, and on a loaded machine the hand-offs cost more than they
-win. Since both loops give the same batch, the collector times them: the first batch runs the plain loop,
+35 us for the policy) there is little to gain, and on a loaded machine the hand-offs (two thread wake-ups
+per vector step, and the policy thread waiting for the GIL to hand its result back) cost more than they
+win: measured on a shared 2-core VM, the overlapped loop ran at 0.77x the plain one on Acrobot-v1 and
+0.81x on InvertedPendulum-v5 (16 sub-envs), see ``docs/performance.md``. Since both loops give the same batch, the collector times them: the first batch runs the plain loop,
 the second the overlapped one, then each batch the one with fewer seconds per vector step so far, with the
 other re-timed every :data:`RETIME_EVERY` batches.
 """
@@ -40,8 +44,9 @@ from gymnasium.vector import AutoresetMode
 from blocs.batch import PaddedBatch
 from blocs.collector import Collector, Trajectories
 
-RETIME_EVERY = 8
-"""Every this many batches the loop not in use runs once, so a change of load is noticed."""
+RETIME_EVERY = 32
+"""Every this many batches the loop not in use runs once, so a change of load is noticed (at most 1 batch in
+32 on the slower loop)."""
 
 
 class OverlappedCollector(Collector):

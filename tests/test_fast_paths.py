@@ -98,11 +98,11 @@ def test_fast_paths_off_is_the_plain_collector_and_the_same_batches():
     from blocs.collector import Collector
     from blocs.overlapped import OverlappedCollector
 
-    config = Config(env_id="CartPole-v0", hidden_sizes=(16,), seed=2, num_envs=6, batch_size=300)
+    config = Config(env_id="Acrobot-v1", hidden_sizes=(16,), seed=2, num_envs=6, batch_size=300)
     with Trainer(config) as fast, Trainer(config.replace(fast_paths=False)) as plain:
-        assert isinstance(fast.collector, OverlappedCollector)
+        assert isinstance(fast.collector, OverlappedCollector) and fast.collector.half == 3
         assert type(plain.collector) is Collector
-        fast.collector.timed = False  # overlap every batch
+        fast.collector.timed = False  # overlap every batch (Acrobot's vector env is a SyncVectorEnv)
         for _ in range(2):
             a, b = fast.collector.collect(fast.acting(), 300), plain.collector.collect(plain.acting(), 300)
             np.testing.assert_array_equal(a.obs, b.obs)
