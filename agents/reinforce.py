@@ -70,13 +70,7 @@ class ReinforceAgent:
     def _build_calls(self) -> None:
         """The session calls of acting and learning, prepared once (:class:`blocs.callables.SessionCallable`)."""
         net = self.net
-        if net.lean_acting is None:
-            self._sample = SessionCallable(self.session, [net.inputs.obs, net.inputs.sample_seed],
-                                           {"action": net.actions.sampled})
-        else:
-            self._lean = SessionCallable(self.session, [net.lean_acting.obs, net.inputs.sample_seed],
-                                         {"action": net.lean_acting.sampled})
-            self._lean_dtype = net.lean_acting.obs.dtype.as_numpy_dtype
+        self._sample = _sampler(self.session, net, self.discrete)
         self._update_feeds = [net.inputs.obs, net.inputs.act, net.inputs.q_values, net.inputs.mask,
                               *net.summaries.fed.values(), *self.baseline.feed_placeholders()]
         fetches = {**{m.key: tensor for m, tensor in net.metrics.items()}, "scalars": net.summaries.scalars}
@@ -98,12 +92,7 @@ class ReinforceAgent:
         """What the ``act`` call ``ahead`` calls from now draws for ``obs_batch``, without moving the sampling
         stream (:meth:`advance` does). Row i's action depends only on row i, the seed and i, so a caller may
         feed rows it does not use. Safe to call from another thread: the session call releases the GIL."""
-        seed = np.array([self._sample_seed, self._sample_calls + ahead], np.int64)
-        if self.net.lean_acting is not None:  # blocs.fast_paths: [n, D] in the env's dtype, the same draws
-            action = self._lean(np.asarray(obs_batch, self._lean_dtype), seed)[0]
-            return action[:, 0] if self.discrete else action
-        # The C++ callable wants the placeholder's dtype; some envs (MuJoCo) return float64 observations.
-        return self._sample(np.asarray(obs_batch, np.float32)[:, None, :], seed)[0][:, 0]
+        return self._sample(obs_batch, np.array([self._sample_seed, self._sample_calls + ahead], np.int64))
 
     def advance(self, calls: int) -> None:
         """Move the sampling stream on by ``calls`` ``act`` calls (after :meth:`draw` used them)."""
@@ -191,3 +180,18 @@ class ReinforceAgent:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _sampler(session: tf1.Session, net: ReinforceGraph, discrete: bool):
+    """``(obs [n, D], seed) -> actions``: through ``sample_action/lean`` ([n, D] in the env's dtype, the same
+    draws; :mod:`blocs.fast_paths`), else ``sample_action/action`` on [n, 1, D]."""
+    lean = net.lean_acting
+    if lean is None:
+        plain = SessionCallable(session, [net.inputs.obs, net.inputs.sample_seed], {"action": net.actions.sampled})
+        # The C++ callable wants the placeholder's dtype; some envs (MuJoCo) return float64 observations.
+        return lambda obs, seed: plain(np.asarray(obs, np.float32)[:, None, :], seed)[0][:, 0]
+    call, dtype = SessionCallable(session, [lean.obs, net.inputs.sample_seed], {"action": lean.sampled}), \
+        lean.obs.dtype.as_numpy_dtype
+    if discrete:
+        return lambda obs, seed: call(np.asarray(obs, dtype), seed)[0][:, 0]
+    return lambda obs, seed: call(np.asarray(obs, dtype), seed)[0]
