@@ -11,7 +11,7 @@ import pytest
 
 from agents.reference_names import PART_NAMES
 from experiments import bisect
-from experiments.debugging import contracts, exercises
+from experiments.debugging import collector_contract, contracts, exercises
 from experiments.cli import run_main
 from tests import exercise_solutions as solutions
 from tests.helpers import ROOT
@@ -73,8 +73,8 @@ WRONG = [
     ("collector", "CollectorNoReward", "rew[t] must be the reward of the step that took act[t] from obs[t]"),
     ("collector", "CollectorSwappedFlags", "terminated and truncated must be the env's flags"),
 ]
-"""Every ``_expect`` and ``raise ContractFailure`` of experiments/debugging/contracts.py that compares an
-answer has a wrong part here that reaches it."""
+"""Every ``expect`` and ``raise ContractFailure`` of the contract modules that compares an answer has a wrong
+part here that reaches it."""
 
 QUICK = ("--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200", "--num-envs", "4")
 """A trivial learning criterion (any return passes once 5 epochs are averaged): it runs the part for real."""
@@ -108,30 +108,31 @@ def test_a_wrong_part_is_told_what_was_expected_and_what_came_and_they_differ(pa
 
 
 def test_every_check_of_the_contracts_has_a_wrong_part_that_reaches_it():
-    """The lines of experiments/debugging/contracts.py that fail a part (an ``_expect`` or a ``raise``) are
-    exactly the lines that the wrong parts of WRONG reach: a new check needs a wrong part, and its test."""
-    path = contracts.__file__
-    with open(path, encoding="utf-8") as f:
-        tree = ast.parse(f.read())
+    """The lines of the contract modules (experiments/debugging/contracts.py, collector_contract.py) that fail
+    a part (an ``expect`` or a ``raise``) are exactly the lines that the wrong parts of WRONG reach: a new check
+    needs a wrong part, and its test."""
     checks = set()
-    for function in ast.walk(tree):
-        if not isinstance(function, ast.FunctionDef) or function.name in ("_call", "_expect"):
-            continue
-        for node in ast.walk(function):
-            failing = (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "_expect") or (
-                isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call)
-                and getattr(node.exc.func, "id", None) in ("ContractFailure", "_from_part_error"))
-            if failing:
-                checks.add((node.lineno, node.end_lineno))
+    for path in (contracts.__file__, collector_contract.__file__):
+        with open(path, encoding="utf-8") as f:
+            tree = ast.parse(f.read())
+        for function in ast.walk(tree):
+            if not isinstance(function, ast.FunctionDef):
+                continue
+            for node in ast.walk(function):
+                failing = (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "expect") or (
+                    isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call)
+                    and getattr(node.exc.func, "id", None) in ("ContractFailure", "from_part_error"))
+                if failing:
+                    checks.add((path, node.lineno, node.end_lineno))
     reached = {}
     for part, wrong, _ in WRONG:
         with pytest.raises(contracts.ContractFailure) as failure:
             contracts.check_contract(part, getattr(solutions, wrong))
-        lines = [entry.lineno + 1 for entry in failure.traceback if str(entry.path) == path]
-        line = next(n for n in reversed(lines) if any(a <= n <= b for a, b in checks))
-        reached[next((a, b) for a, b in checks if a <= line <= b)] = wrong
+        lines = [(str(entry.path), entry.lineno + 1) for entry in failure.traceback]
+        where = next(w for w in reversed(lines) if any(p == w[0] and a <= w[1] <= b for p, a, b in checks))
+        reached[next(c for c in checks if c[0] == where[0] and c[1] <= where[1] <= c[2])] = wrong
     missing = sorted(checks - set(reached))
-    assert not missing, f"checks of contracts.py no wrong part reaches (lines): {missing}"
+    assert not missing, f"checks of the contracts no wrong part reaches (file, lines): {missing}"
 
 
 @pytest.mark.parametrize("part", list(CASES))

@@ -4,83 +4,20 @@ message shows the input that failed (the row of a batch, with its rewards and ma
 what came, which always differ, and names the mistake where the answer shows which one it is."""
 from __future__ import annotations
 
-import dataclasses
 from typing import Callable
 
 import gymnasium as gym
 import numpy as np
 
 from agents.reference import parts as reference
-from blocs import checks
-from blocs.errors import message_line
 from blocs.tf1 import tf, tf1
-
-
-class ContractFailure(Exception):
-    """A solution does not do what its exercise asks. ``expected`` and ``got`` are the two texts the message
-    sets side by side (None for a failure that is not a comparison: the part raised, or is still a stub)."""
-
-    def __init__(self, message: str, expected: str | None = None, got: str | None = None):
-        super().__init__(message)
-        self.expected, self.got = expected, got
-
-
-@dataclasses.dataclass
-class Report:
-    part: str
-    passed: list = dataclasses.field(default_factory=list)
-    """Names of the contract checks passed, in order."""
-
-
-def _expect(ok: bool, message: str, expected: str, got: str) -> None:
-    if not ok:
-        raise ContractFailure(message, expected, got)
-
-
-def _from_part_error(exc: reference.PartError, prefix: str, replacement: str) -> ContractFailure:
-    return ContractFailure(str(exc).replace(prefix, replacement), exc.expected, exc.got)
-
-
-def _call(report: Report, what: str, fn: Callable, *args):
-    """Call the learner's code; its exceptions become a failure in the exercise's words."""
-    try:
-        return fn(*args)
-    except ContractFailure:
-        raise
-    except NotImplementedError as exc:
-        text = f" ({exc})" if str(exc) else ""
-        raise ContractFailure(f"{what} raised NotImplementedError{text}: fill in the stub first (its docstring "
-                              f"says what it must do)") from None
-    except Exception as exc:
-        text = message_line(exc, empty="")
-        raise ContractFailure(f"{what} raised {type(exc).__name__}: {text}") from None
-
-
-def _close(got, want, atol=1e-5) -> bool:
-    got = np.asarray(got, dtype=np.float64)
-    return got.shape == np.shape(want) and bool(np.allclose(got, want, atol=atol, rtol=1e-5))
-
-
-def _fmt(values, digits: int = 4) -> str:
-    """Numbers as a reader writes them: [1.5, 1, 2], not [1.5, 1.0, 2.0]; nested lists kept."""
-    values = np.asarray(values)
-    if values.ndim == 0:
-        value = values.item()
-        return f"{value + 0.0:.{digits}g}" if isinstance(value, float) else str(value)  # + 0.0: no -0
-    return "[" + ", ".join(_fmt(v, digits) for v in values) + "]"
-
-
-def _pair(want, got) -> tuple[str, str]:
-    """``want`` and ``got`` written with as many digits as it takes for the two texts to differ."""
-    for digits in (4, 6, 9, 17):
-        a, b = _fmt(want, digits), _fmt(got, digits)
-        if a != b:
-            break
-    return a, b
+from experiments.debugging.collector_contract import check_collector
+from experiments.debugging.contract_base import (ContractFailure, Report, call_part, close, expect, fmt,
+                                                 from_part_error, pair)
 
 
 def _first_wrong_row(got: np.ndarray, want: np.ndarray) -> int:
-    return next(i for i in range(len(want)) if not _close(got[i], want[i]))
+    return next(i for i in range(len(want)) if not close(got[i], want[i]))
 
 
 # --- returns ------------------------------------------------------------------------------------------------
@@ -96,17 +33,17 @@ def _reward_to_go(rew: np.ndarray, mask: np.ndarray, gamma: float, mask_rewards:
 
 
 def _row_input(rew, mask, i: int) -> str:
-    return f"rew {_fmt(rew[i])} and mask {_fmt(mask[i])} (row {i})"
+    return f"rew {fmt(rew[i])} and mask {fmt(mask[i])} (row {i})"
 
 
 def _check_rtg(got, rew, mask, gamma: float, check: str) -> None:
     want = _reward_to_go(rew, mask, gamma)
-    if _close(got, want):
+    if close(got, want):
         return
     i = _first_wrong_row(got, want)
-    expected, came = _pair(want[i], got[i])
+    expected, came = pair(want[i], got[i])
     leaked = _reward_to_go(rew, mask, gamma, mask_rewards=False)
-    if _close(got[i], leaked[i]) and not _close(leaked[i], want[i]):
+    if close(got[i], leaked[i]) and not close(leaked[i], want[i]):
         raise ContractFailure(f"returns: padding leaked into a real step: for {_row_input(rew, mask, i)} at gamma "
                               f"{gamma:g} expected {expected}, got {came}, which sums the rewards of the padding "
                               f"(where mask is 0) into the real steps: multiply the rewards by the mask before "
@@ -116,7 +53,7 @@ def _check_rtg(got, rew, mask, gamma: float, check: str) -> None:
         raise ContractFailure(f"returns: step t must be weighted by the rewards from t on (the reward-to-go), "
                               f"not the whole trajectory's return: for {_row_input(rew, mask, i)} at gamma "
                               f"{gamma:g} expected {expected}, got {came}", expected, came)
-    if check == "gamma" and _close(got, _reward_to_go(rew, mask, 0.5)):
+    if check == "gamma" and close(got, _reward_to_go(rew, mask, 0.5)):
         raise ContractFailure(f"returns: at gamma {gamma:g}, for {_row_input(rew, mask, i)} expected {expected}, "
                               f"got {came}, the answer at gamma 0.5: use the gamma argument, do not fix it",
                               expected, came)
@@ -127,22 +64,22 @@ def _check_rtg(got, rew, mask, gamma: float, check: str) -> None:
 def check_returns(fn: Callable, report: Report) -> None:
     rew = np.array([[1.0, 0.0, 2.0], [3.0, 7.0, 7.0]])  # row 1 has one real step; 7s on its padding
     mask = np.array([[1, 1, 1], [1, 0, 0]], np.float32)
-    got = _call(report, "returns(rew, mask, gamma=0.5)", fn, rew.copy(), mask.copy(), 0.5)
+    got = call_part(report, "returns(rew, mask, gamma=0.5)", fn, rew.copy(), mask.copy(), 0.5)
     got = np.asarray(got)
-    _expect(got.shape == rew.shape, f"returns: expected weights of shape {list(rew.shape)} like rew, got shape "
+    expect(got.shape == rew.shape, f"returns: expected weights of shape {list(rew.shape)} like rew, got shape "
                                     f"{list(got.shape)}", str(list(rew.shape)), str(list(got.shape)))
-    _expect(got.dtype.kind == "f", f"returns: expected float weights, got dtype {got.dtype}", "float",
+    expect(got.dtype.kind == "f", f"returns: expected float weights, got dtype {got.dtype}", "float",
             str(got.dtype))
     report.passed.append("shape [N, T] and float dtype")
     if not np.all(got[mask == 0] == 0):
         i = next(i for i in range(len(got)) if np.any(got[i][mask[i] == 0] != 0))
-        expected, came = _pair(np.where(mask[i] > 0, got[i], 0.0), got[i])
+        expected, came = pair(np.where(mask[i] > 0, got[i], 0.0), got[i])
         raise ContractFailure(f"returns: expected 0 on padding (where mask is 0): for {_row_input(rew, mask, i)} "
                               f"expected {expected}, got {came}: multiply the weights by the mask", expected, came)
     report.passed.append("zero on padding")
     _check_rtg(got, rew, mask, 0.5, "rtg")
     report.passed.append("the reward-to-go of [1, 0, 2] at gamma 0.5 is [1.5, 1, 2]")
-    got = np.asarray(_call(report, "returns(rew, mask, gamma=1)", fn, rew.copy(), mask.copy(), 1.0))
+    got = np.asarray(call_part(report, "returns(rew, mask, gamma=1)", fn, rew.copy(), mask.copy(), 1.0))
     _check_rtg(got, rew, mask, 1.0, "gamma")
     report.passed.append("gamma is the argument's: [3, 2, 2] at gamma 1")
 
@@ -154,24 +91,24 @@ def check_batching(fn: Callable, report: Report) -> None:
                     np.array([1.0, 2.0, 3.0]), True, False)
     t1 = reference.Trajectory(np.array([[9, 9]], np.float32), np.array([1], np.int32), np.array([5.0]), False,
                               True)
-    batch = _call(report, "batching(trajectories, obs_dim=2)", fn, [t0, t1], 2)
+    batch = call_part(report, "batching(trajectories, obs_dim=2)", fn, [t0, t1], 2)
     try:
         reference.check_batch(batch, 2, 2)
     except reference.PartError as exc:
-        raise _from_part_error(exc, "part 'batching': ", "batching: ") from None
+        raise from_part_error(exc, "part 'batching': ", "batching: ") from None
     report.passed.append("obs [N, T, D] float32, act [N, T] int, rew [N, T] float, mask [N, T] float32")
     want_mask = [[1, 1, 1], [1, 0, 0]]
-    expected, came = _pair(want_mask, batch.mask)
-    _expect(_close(batch.mask, want_mask),
+    expected, came = pair(want_mask, batch.mask)
+    expect(close(batch.mask, want_mask),
             f"batching: expected mask {expected} for trajectories of lengths 3 and 1 (real steps first, then "
             f"padding), got {came}", expected, came)
     report.passed.append("the mask: 1 on real steps, then 0")
     for name, want in (("obs", [[[1, 1], [2, 2], [3, 3]], [[9, 9], [0, 0], [0, 0]]]),
                        ("act", [[1, 0, 1], [1, 0, 0]]), ("rew", [[1, 2, 3], [5, 0, 0]])):
         got = np.asarray(getattr(batch, name))
-        expected, came = _pair(want, got)
-        _expect(_close(got, want), f"batching: expected {name} {expected} (each row's steps in order from its "
-                                   f"start, zeros after its end, as the mask {_fmt(want_mask)} says), got {came}",
+        expected, came = pair(want, got)
+        expect(close(got, want), f"batching: expected {name} {expected} (each row's steps in order from its "
+                                   f"start, zeros after its end, as the mask {fmt(want_mask)} says), got {came}",
                 expected, came)
     report.passed.append("every row's steps from its start, aligned with the mask, zero-padded")
 
@@ -186,20 +123,20 @@ def check_loss(fn: Callable, report: Report) -> None:
     logp0 = np.array([[-0.5, -1.0, -2.0], [-0.3, -4.0, -4.0]], np.float32)
     q = np.array([[2.0, 1.0, 7.0], [3.0, 9.0, 9.0]], np.float32)  # 7, 9 and 9 on padding
     mask = np.array([[1, 1, 0], [1, 0, 0]], np.float32)
-    inputs = f"logp {_fmt(logp0)}, q_values {_fmt(q)} and mask {_fmt(mask)}"
+    inputs = f"logp {fmt(logp0)}, q_values {fmt(q)} and mask {fmt(mask)}"
     graph = tf.Graph()
     with graph.as_default():
         logp = tf1.Variable(logp0, name="logp")
         q_ph = tf1.placeholder(tf.float32, [None, None], name="q_values")
         mask_ph = tf1.placeholder(tf.float32, [None, None], name="mask")
-        value = _call(report, "loss(logp, q_values, mask)", fn, tf.identity(logp), q_ph, mask_ph)
-        _expect(hasattr(value, "shape") and hasattr(value, "graph"),
+        value = call_part(report, "loss(logp, q_values, mask)", fn, tf.identity(logp), q_ph, mask_ph)
+        expect(hasattr(value, "shape") and hasattr(value, "graph"),
                 f"loss: expected a graph tensor, got {type(value).__name__}", "a graph tensor", type(value).__name__)
-        _expect(value.shape.rank == 0, f"loss: expected a scalar (rank 0), got shape {value.shape}",
+        expect(value.shape.rank == 0, f"loss: expected a scalar (rank 0), got shape {value.shape}",
                 "a scalar (rank 0)", f"shape {value.shape}")
         report.passed.append("a scalar tensor")
         (grad,) = tf.gradients(value, [logp])
-        _expect(grad is not None, "loss: expected a gradient with respect to logp, got None: no gradient reaches "
+        expect(grad is not None, "loss: expected a gradient with respect to logp, got None: no gradient reaches "
                                   "logp, so the loss must depend on it (stop_gradient belongs on q_values)",
                 "a gradient with respect to logp", "None")
         with tf1.Session(graph=graph) as session:
@@ -208,10 +145,15 @@ def check_loss(fn: Callable, report: Report) -> None:
             got_value, got_grad = session.run([value, grad], feed)
             session.run(logp.assign(np.where(mask > 0, logp0, PADDING_PROBE).astype(np.float32)))
             padded_value = session.run(value, feed)
+    _judge_loss(report, inputs, logp0, q, mask, got_value, got_grad, padded_value)
+
+
+def _judge_loss(report: Report, inputs: str, logp0, q, mask, got_value, got_grad, padded_value) -> None:
+    """The loss part's value and gradient on the probe, and its value with log pi changed on the padding."""
     want_value = -float(np.sum(mask * logp0 * q) / np.sum(mask))
     want_grad = -mask * q / np.sum(mask)
-    if not _close(padded_value, got_value):
-        expected, came = _pair(got_value, padded_value)
+    if not close(padded_value, got_value):
+        expected, came = pair(got_value, padded_value)
         if np.isfinite(got_value) and not np.isfinite(padded_value):
             # The probe made the part overflow: say what was done and what came back, not a guessed fix.
             raise ContractFailure(
@@ -224,22 +166,22 @@ def check_loss(fn: Callable, report: Report) -> None:
                               f"mask so that padding counts for nothing", expected, came)
     report.passed.append("padding does not count")
     if not np.all(got_grad[mask == 0] == 0):
-        expected, came = _pair(np.zeros(int(np.sum(mask == 0))), got_grad[mask == 0])
+        expected, came = pair(np.zeros(int(np.sum(mask == 0))), got_grad[mask == 0])
         raise ContractFailure(f"loss: for {inputs}, the gradient with respect to logp on the padding steps "
                               f"should be {expected}, got {came}", expected, came)
     scale = np.sum(got_grad * want_grad) / np.sum(want_grad * want_grad)
-    if scale < 0 and _close(got_grad, scale * want_grad, atol=1e-4):
-        expected, came = _pair(want_value, got_value)
+    if scale < 0 and close(got_grad, scale * want_grad, atol=1e-4):
+        expected, came = pair(want_value, got_value)
         raise ContractFailure(f"loss: its gradient points the wrong way: minimising it must raise log pi of "
                               f"actions with a positive weight (for {inputs} expected "
                               f"-sum(mask * logp * q) / sum(mask) = {expected}, got {came})", expected, came)
-    if not (scale > 0 and _close(got_grad, scale * want_grad, atol=1e-4)):
-        expected, came = _pair(want_grad, got_grad)
+    if not (scale > 0 and close(got_grad, scale * want_grad, atol=1e-4)):
+        expected, came = pair(want_grad, got_grad)
         raise ContractFailure(f"loss: for {inputs} expected a gradient with respect to logp proportional to "
                               f"-mask * q_values ({expected}), got {came}", expected, came)
     report.passed.append("its gradient is -mask * q_values / sum(mask) (up to a positive factor)")
-    expected, came = _pair(want_value, got_value)
-    _expect(_close(got_value, want_value, atol=1e-4),
+    expected, came = pair(want_value, got_value)
+    expect(close(got_value, want_value, atol=1e-4),
             f"loss: for {inputs} expected -sum(mask * logp * q_values) / sum(mask) = {expected}, got {came}"
             + (" (divide by sum(mask), the number of real steps)" if scale > 0 else ""), expected, came)
     report.passed.append("its value is -sum(mask * logp * q_values) / sum(mask)")
@@ -251,20 +193,20 @@ def check_placeholders(fn: Callable, report: Report) -> None:
     obs_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
     graph = tf.Graph()
     with graph.as_default():
-        ph = _call(report, "placeholders(observation_space, action_space)", fn, obs_space, gym.spaces.Discrete(2))
+        ph = call_part(report, "placeholders(observation_space, action_space)", fn, obs_space, gym.spaces.Discrete(2))
         try:
             reference.check_placeholders(ph, 4)
         except reference.PartError as exc:
-            raise _from_part_error(exc, "part 'placeholders': ", "") from None
+            raise from_part_error(exc, "part 'placeholders': ", "") from None
         report.passed.append("obs [N, T, 4] float32, act [N, T] int32, q_values and mask [N, T] float32")
         for name in ("obs", "act", "q_values", "mask"):
             tensor = getattr(ph, name)
-            _expect(tensor.op.type == "Placeholder",
+            expect(tensor.op.type == "Placeholder",
                     f"placeholders.{name}: expected a tf.compat.v1.placeholder (fed each update), got the output "
                     f"of an op of type {tensor.op.type}", "a tf.compat.v1.placeholder",
                     f"an op of type {tensor.op.type}")
             dims = tensor.shape.as_list()[:2]
-            _expect(dims == [None, None],
+            expect(dims == [None, None],
                     f"placeholders.{name}: expected unknown N and T ([None, None, ...]: every batch has its own "
                     f"number of trajectories and longest length), got {tensor.shape}", "[None, None, ...]",
                     str(tensor.shape))
@@ -279,8 +221,8 @@ def check_optimizer(fn: Callable, report: Report) -> None:
         theta = tf1.Variable([1.0, -2.0], name="theta")
         other = tf1.Variable([0.5], name="not_in_the_list")
         objective = tf.reduce_sum(tf.square(theta)) + tf.reduce_sum(tf.square(other))
-        step = _call(report, "optimizer(loss, [theta], lr=0.1)", fn, objective, [theta], 0.1)
-        _expect(isinstance(step, (tf.Operation, tf.Tensor)),
+        step = call_part(report, "optimizer(loss, [theta], lr=0.1)", fn, objective, [theta], 0.1)
+        expect(isinstance(step, (tf.Operation, tf.Tensor)),
                 f"optimizer: expected a graph op that takes one step when run, got {type(step).__name__}",
                 "a graph op", type(step).__name__)
         report.passed.append("a graph op")
@@ -289,13 +231,13 @@ def check_optimizer(fn: Callable, report: Report) -> None:
             before = session.run(objective)
             session.run(step)
             after, other_after = session.run([objective, other])
-    was, now = _pair(before, after)
-    _expect(after < before, f"optimizer: one step must lower the loss (minimise it): on theta = [1, -2] "
+    was, now = pair(before, after)
+    expect(after < before, f"optimizer: one step must lower the loss (minimise it): on theta = [1, -2] "
                             f"(loss = sum(theta^2) + 0.5^2 = {was}) expected a loss below {was}, got {now}",
             f"below {was}", now)
     report.passed.append("one step lowers the loss")
-    expected, came = _pair([0.5], other_after)
-    _expect(_close(other_after, [0.5]), f"optimizer: it changed a variable that was not in the list it was given: "
+    expected, came = pair([0.5], other_after)
+    expect(close(other_after, [0.5]), f"optimizer: it changed a variable that was not in the list it was given: "
                                         f"expected not_in_the_list to stay {expected}, got {came} (minimise only "
                                         f"the variables given, var_list)", expected, came)
     report.passed.append("only the variables it is given change")
@@ -310,16 +252,16 @@ def check_policy(fn: Callable, report: Report) -> None:
         tf1.set_random_seed(0)
         ph = reference.placeholders(gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32),
                                     gym.spaces.Discrete(num_actions))
-        pi = _call(report, "policy(obs, act, num_actions=3, hidden_sizes=(8,))", fn, ph.obs, ph.act, num_actions,
+        pi = call_part(report, "policy(obs, act, num_actions=3, hidden_sizes=(8,))", fn, ph.obs, ph.act, num_actions,
                    (8,))
         try:
             reference.check_policy(pi)
         except reference.PartError as exc:
-            raise _from_part_error(exc, "part 'policy': ", "") from None
+            raise from_part_error(exc, "part 'policy': ", "") from None
         report.passed.append("logp [N, T] float32, action [N, T] int32 and a list of variables")
         grads = tf.gradients(pi.logp, list(pi.variables))
         missing = [v.name for v, g in zip(pi.variables, grads) if g is None]
-        _expect(not missing, f"policy: logp must depend on every variable in policy.variables: expected a "
+        expect(not missing, f"policy: logp must depend on every variable in policy.variables: expected a "
                              f"gradient for every one, got none for {missing}", "a gradient for every one",
                 f"none for {missing}")
         report.passed.append("every variable gets a gradient from logp")
@@ -332,126 +274,28 @@ def check_policy(fn: Callable, report: Report) -> None:
             state = np.repeat(obs[:1, :1], draws, axis=1)  # one state, drawn from `draws` times
             sampled = session.run(pi.action, {ph.obs: state, ph.act: np.zeros((1, draws), np.int32)})
             state_probs = np.exp(logps[:, 0, 0])
-    largest = _fmt(logps.max(), 3)
-    _expect(np.all(logps <= 1e-6), f"policy: logp is log pi(a|s), a log-probability, so it must be <= 0; got "
+    largest = fmt(logps.max(), 3)
+    expect(np.all(logps <= 1e-6), f"policy: logp is log pi(a|s), a log-probability, so it must be <= 0; got "
                                    f"{largest}", "<= 0", largest)
     total = np.exp(logps).sum(axis=0)
     if not np.allclose(total, 1.0, atol=1e-4):
         n, t = np.argwhere(~np.isclose(total, 1.0, atol=1e-4))[0]
-        expected, came = _pair(1.0, total[n, t])
+        expected, came = pair(1.0, total[n, t])
         raise ContractFailure(f"policy: pi(a|s) summed over the {num_actions} actions must be 1 in every state: "
-                              f"in state obs[{n}, {t}] = {_fmt(obs[n, t], 3)} expected {expected}, got {came} "
+                              f"in state obs[{n}, {t}] = {fmt(obs[n, t], 3)} expected {expected}, got {came} "
                               f"(log_softmax of the logits, not the logits)", expected, came)
     report.passed.append("pi(.|s) sums to 1 over the actions")
     got_range = f"{sampled.min()}..{sampled.max()}"
-    _expect(sampled.min() >= 0 and sampled.max() < num_actions,
+    expect(sampled.min() >= 0 and sampled.max() < num_actions,
             f"policy: sampled actions must lie in 0..{num_actions - 1}, got {got_range}", f"0..{num_actions - 1}",
             got_range)
     freq = np.bincount(sampled.ravel(), minlength=num_actions) / draws
     tolerance = 5 * np.sqrt(state_probs * (1 - state_probs) / draws) + 1e-3
-    expected, came = _pair(state_probs, freq)
-    _expect(np.all(np.abs(freq - state_probs) <= tolerance),
-            f"policy: the sampled actions must follow pi(.|s): in state obs[0, 0] = {_fmt(obs[0, 0], 3)} pi gives "
+    expected, came = pair(state_probs, freq)
+    expect(np.all(np.abs(freq - state_probs) <= tolerance),
+            f"policy: the sampled actions must follow pi(.|s): in state obs[0, 0] = {fmt(obs[0, 0], 3)} pi gives "
             f"{expected}, {draws} draws gave frequencies {came}", expected, came)
     report.passed.append("actions are sampled from pi(.|s)")
-
-
-# --- collector ----------------------------------------------------------------------------------------------
-
-class CounterEnv(gym.Env):
-    """A sub-env whose observation is (step in the episode, episode length) and whose reward names the step
-    and the action: 100 t + a + 1. Episodes last 1 to 7 steps (drawn from its generator); those of 7 steps
-    end truncated, the others terminated."""
-
-    metadata = {"render_modes": []}
-    observation_space = gym.spaces.Box(0.0, 10.0, shape=(2,), dtype=np.float32)
-    action_space = gym.spaces.Discrete(2)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t, self.length = 0, int(self.np_random.integers(1, 8))
-        return np.array([self.t, self.length], np.float32), {}
-
-    def step(self, action):
-        reward = 100.0 * self.t + int(action) + 1.0
-        self.t += 1
-        end = self.t >= self.length
-        return (np.array([self.t, self.length], np.float32), reward, end and self.length != 7,
-                end and self.length == 7, {})
-
-
-def check_collector(fn: Callable, report: Report) -> None:
-    env = gym.vector.SyncVectorEnv([CounterEnv for _ in range(3)])
-    calls = []
-
-    def act(obs):
-        obs = np.asarray(obs)
-        _expect(obs.shape == (3, 2), f"collector: act() takes the observations of all sub-envs, [3, 2] here, got "
-                                     f"shape {list(obs.shape)}", "[3, 2]", str(list(obs.shape)))
-        calls.append(len(obs))
-        return (obs[:, 0].astype(np.int32) + 1) % 2  # a_t is a function of s_t, so the batch can be checked
-
-    try:
-        collector = _call(report, "the collector's constructor (env, seed=0)", fn, env, 0)
-        _expect(callable(getattr(collector, "collect", None)), f"collector: expected an object with a method "
-                                                                f"collect(act, batch_size), got a "
-                                                                f"{type(collector).__name__} without one",
-                "an object with a method collect", f"a {type(collector).__name__} without one")
-        for call in (1, 2):
-            items = reference.as_trajectories(_call(report, f"collect(act, batch_size=40), call {call}",
-                                                    collector.collect, act, 40))
-            try:
-                checks.trajectories(items, 2, where=f"collect() call {call}")
-            except checks.CheckError as exc:
-                raise ContractFailure(f"collector: {exc}", exc.expected, exc.got) from None
-            if call == 1:
-                report.passed.append("a list of (obs [L, 2], act [L], rew [L], terminated, truncated)")
-            steps = sum(len(tr.act) for tr in items)
-            _expect(steps >= 40, f"collector: call {call}: expected at least batch_size = 40 steps, got {steps}",
-                    "at least batch_size = 40 steps", str(steps))
-            for i, tr in enumerate(items):
-                _check_episode(tr, f"collector: call {call}, trajectory {i}")
-        report.passed.append("complete trajectories from a reset, s_t with a_t and the reward that followed")
-        report.passed.append("no autoreset step recorded, no episode carried over between calls")
-    finally:
-        env.close()
-
-
-def _check_episode(tr, where: str) -> None:
-    """One trajectory of a CounterEnv: a whole episode from its reset, s_t with a_t, the reward that followed
-    and the env's flags. The env's observation is (step in the episode, episode length)."""
-    obs = np.asarray(tr.obs)
-    steps = obs[:, 0].astype(int)
-    seen = f"observations of steps {_fmt(steps)} of an episode of {int(obs[0, 1])}"
-    if np.array_equal(steps, np.arange(1, len(obs) + 1)):
-        raise ContractFailure(f"{where}: obs[t] must be s_t, the observation a_t was chosen from: expected "
-                              f"{_fmt(np.arange(len(obs)))}, got {_fmt(steps)}, s_(t+1), the one that came after "
-                              f"it", _fmt(np.arange(len(obs))), _fmt(steps))
-    _expect(steps[0] == 0, f"{where} starts at step {steps[0]} of an episode ({seen}): every trajectory must start "
-                           f"at a reset observation, step 0 (no episode carried over or cut)", "step 0",
-            f"step {steps[0]}")
-    _expect(np.array_equal(steps, np.arange(len(obs))),
-            f"{where}: expected the steps {_fmt(np.arange(len(obs)))} of one episode in order, got {seen}",
-            _fmt(np.arange(len(obs))), _fmt(steps))
-    length = int(obs[0, 1])
-    _expect(len(obs) == length, f"{where}: expected {length} steps, the whole episode, got {len(obs)} steps "
-                                f"({seen}): record every step from the reset to the end, and only those",
-            f"{length} steps", f"{len(obs)} steps")
-    want_act = (steps + 1) % 2
-    expected, came = _pair(want_act, np.asarray(tr.act))
-    _expect(np.array_equal(np.asarray(tr.act), want_act),
-            f"{where}: act[t] must be the action act() returned for obs[t]: for {seen} expected act {expected}, "
-            f"got {came}", expected, came)
-    want_rew = 100.0 * steps + want_act + 1.0
-    expected, came = _pair(want_rew, np.asarray(tr.rew, dtype=np.float64))
-    _expect(_close(tr.rew, want_rew),
-            f"{where}: rew[t] must be the reward of the step that took act[t] from obs[t]: for {seen} and act "
-            f"{_fmt(want_act)} expected rew {expected}, got {came}", expected, came)
-    want_flags = f"terminated={length != 7}, truncated={length == 7}"
-    got_flags = f"terminated={bool(tr.terminated)}, truncated={bool(tr.truncated)}"
-    _expect(want_flags == got_flags, f"{where}: terminated and truncated must be the env's flags at the episode's "
-                                     f"last step (an episode of {length} steps): expected {want_flags}, got "
-                                     f"{got_flags}", want_flags, got_flags)
 
 
 CHECKS = {"returns": check_returns, "batching": check_batching, "loss": check_loss,

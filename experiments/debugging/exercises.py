@@ -18,7 +18,8 @@ from __future__ import annotations
 from typing import Sequence
 
 from experiments.debugging import engine
-from experiments.debugging.contracts import ContractFailure, check_contract
+from experiments.debugging.contract_base import ContractFailure
+from experiments.debugging.contracts import check_contract
 from experiments.debugging.plan import Check, Source
 from experiments.debugging.report import Printer
 
