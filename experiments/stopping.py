@@ -69,6 +69,12 @@ class StopSignals:
         for signum, handler in self._previous.items():
             signal.signal(signum, signal.SIG_IGN if self.signum is not None and self.ignore_after_stop else handler)
 
+    def raise_if_asked(self) -> None:
+        """End the command now if a stop was asked: the exception :func:`entry` reports in one line (for a
+        command that stops between its steps without saving anything)."""
+        if self.signum is not None:
+            raise Stopped if self.signum == signal.SIGTERM else KeyboardInterrupt
+
     @property
     def name(self) -> str:
         return signal_name(self.signum)

@@ -118,11 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     from blocs.envs import make_vector_env
 
     check_out(args.out)
-    env = make_vector_env(config.env_id, config.num_envs)
-    trainer = Trainer(config, env=env)
-    print(f"measuring {', '.join(e.name for e in estimators)} on {config.env_id}; the results are written at the "
-          f"end", flush=True)
-    rows, lab = measure(args, config, trainer, estimators)  # Ctrl-C here: see entry()
+    with stopping.StopSignals() as stop:  # a stop is polled between batches and epochs, never raised inside them
+        stop.armed = True  # a second signal stops at once
+        env = make_vector_env(config.env_id, config.num_envs)
+        trainer = Trainer(config, env=env)
+        print(f"measuring {', '.join(e.name for e in estimators)} on {config.env_id}; the results are written at "
+              f"the end", flush=True)
+        rows, lab = measure(args, config, trainer, estimators, stop)  # a stop ends it in entry()'s one line
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # the results are written whole (a few seconds)
     try:
         out_dir = output_dir(args, config)
@@ -134,18 +136,22 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def measure(args, config, trainer, estimators) -> tuple[list, GradientLab]:
-    """Train to each ``--train-epochs`` value and measure the estimators there; the rows and the lab."""
+def measure(args, config, trainer, estimators, stop: stopping.StopSignals) -> tuple[list, GradientLab]:
+    """Train to each ``--train-epochs`` value and measure the estimators there; the rows and the lab. A stop
+    asked through ``stop`` raises between two epochs or two batches (KeyboardInterrupt, or Stopped)."""
     lab = GradientLab(trainer.agent, estimators)
     rows = []
     try:
         for k in args.train_epochs:
+            stop.raise_if_asked()
             if k > trainer.epoch:
-                trained = trainer.train(epochs=k)
+                trained = trainer.train(epochs=k, should_stop=stop)
+                stop.raise_if_asked()
                 print(f"trained to epoch {k}: batch mean return {trained[-1]['return_mean']:.1f}")
-            picked = measure_at(lab, trainer, k, args.batches, args.value_warmup, config.seed)
+            picked = measure_at(lab, trainer, k, args.batches, args.value_warmup, config.seed, stop.raise_if_asked)
             rows += picked
             print_k(k, picked, lab.uses_value)  # as soon as it is measured, before training to the next K
+        stop.raise_if_asked()
     finally:
         trainer.close()
     return rows, lab

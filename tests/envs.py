@@ -179,3 +179,31 @@ class KilledOnRenderEnv(TensorFlowProbeEnv):
 if "TensorFlowProbe-v0" not in gym.registry:
     gym.register("TensorFlowProbe-v0", entry_point=TensorFlowProbeEnv)
     gym.register("KilledOnRender-v0", entry_point=KilledOnRenderEnv)
+
+
+class SignalSwallowingEnv(CounterEnv):
+    """Counter-v0 that, at its ``at``-th step, sends ``signum`` to its own process and swallows the exception
+    the signal raises there, as library code with a broad ``except`` does: a command that lets signals raise
+    inside library calls loses that stop; one that records them in its own handler does not."""
+
+    def __init__(self, at: int = 150, signum: int = 2):
+        super().__init__()
+        self.at, self.signum, self.steps_taken = at, signum, 0
+
+    def step(self, action):
+        import os
+        import time
+
+        self.steps_taken += 1
+        if self.steps_taken == self.at:
+            try:
+                os.kill(os.getpid(), self.signum)
+                time.sleep(0.05)
+            except BaseException:  # noqa: B902 - the library's broad except this env stands for
+                pass
+        return super().step(action)
+
+
+if "SwallowsSigint-v0" not in gym.registry:
+    gym.register("SwallowsSigint-v0", entry_point=SignalSwallowingEnv, kwargs={"signum": 2})
+    gym.register("SwallowsSigterm-v0", entry_point=SignalSwallowingEnv, kwargs={"signum": 15})

@@ -235,6 +235,21 @@ def test_ctrl_c_of_variance_is_one_line_and_leaves_no_out(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("env_id, code, name", [("SwallowsSigint-v0", 130, "SIGINT"),
+                                                ("SwallowsSigterm-v0", 143, "SIGTERM")])
+def test_a_stop_during_library_code_that_swallows_exceptions_still_stops_the_variance_lab(tmp_path, env_id,
+                                                                                          code, name):
+    """The env signals its own process in mid-batch and swallows what the signal raises there: the lab has
+    recorded the stop in its own handler, and stops at the next batch."""
+    out = tmp_path / "lab"
+    result = run_module("experiments.variance", "--env", f"tests.envs:{env_id}", "--train-epochs", "0", "--batches",
+                     "6", "--batch-size", "200", "--num-envs", "2", "--hidden", "8", "--estimators", "full,rtg",
+                     "--out", str(out))
+    assert result.returncode == code, result.stderr
+    assert result.stderr.strip().splitlines()[-1] == "python -m experiments.variance: interrupted; nothing was written"
+    assert not out.exists()
+
+
 @pytest.mark.slow  # a whole multi-process run: the bisect and two spawned workers each import TensorFlow
 def test_ctrl_c_of_bisect_is_one_line_and_ends_its_workers():
     proc = start("experiments.bisect", "--seeds", "0,1", "--workers", "2", "--batch-size", "2000",

@@ -1,7 +1,7 @@
 """The graph side of the lab: every estimator's policy-gradient vector on one batch, from a trained agent."""
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -131,9 +131,11 @@ class Samples(NamedTuple):
     """The value net's explained variance on each measured batch (empty without one)."""
 
 
-def draw_samples(lab: GradientLab, trainer, batches: int, warmup: int, desc: str) -> Samples:
+def draw_samples(lab: GradientLab, trainer, batches: int, warmup: int, desc: str,
+                 before_batch: Callable[[], None] = lambda: None) -> Samples:
     """Draw ``batches`` batches from the frozen policy (after ``warmup`` ones the value net alone learns from,
-    if the lab has one) and compute every estimator's gradient on each; a progress bar on stderr."""
+    if the lab has one) and compute every estimator's gradient on each; a progress bar on stderr.
+    ``before_batch`` is called before each batch (a stop request raises there, between batches)."""
     import sys
 
     from tqdm import tqdm
@@ -143,6 +145,7 @@ def draw_samples(lab: GradientLab, trainer, batches: int, warmup: int, desc: str
     total = batches + (warmup if lab.uses_value else 0)
     with tqdm(total=total, desc=desc, unit="batch", file=sys.stderr, leave=False, disable=None) as bar:
         for i in range(total):
+            before_batch()
             batch = trainer.collector.collect(agent.act, config.batch_size)
             measured = i >= total - batches
             if measured:
@@ -159,10 +162,11 @@ def draw_samples(lab: GradientLab, trainer, batches: int, warmup: int, desc: str
     return samples
 
 
-def measure_at(lab: GradientLab, trainer, k: int, batches: int, warmup: int, seed: int) -> list[dict]:
+def measure_at(lab: GradientLab, trainer, k: int, batches: int, warmup: int, seed: int,
+               before_batch: Callable[[], None] = lambda: None) -> list[dict]:
     """The rows of the frozen policy at K = ``k`` training epochs: one per estimator, with its statistics, the
     batches' mean return and trajectory count, and the value net's explained variance (NaN without one)."""
-    samples = draw_samples(lab, trainer, batches, warmup, f"K={k} sampling")
+    samples = draw_samples(lab, trainer, batches, warmup, f"K={k} sampling", before_batch)
     _, measured_rows = lab_rows({name: np.stack(v) for name, v in samples.gradients.items()}, lab.estimators,
                                 seed=seed)
     explained = samples.explained
