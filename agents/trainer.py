@@ -52,6 +52,9 @@ class Trainer:
         self.epoch, self.env_steps, self.train_seconds = 0, 0, 0.0
         self.completed_state = self.random_state()
         """:meth:`random_state` right after the last completed epoch (a dropped epoch is not in it)."""
+        self.intact = True
+        """The variables are still those after the last completed epoch: no update of a later one has begun
+        (what a stop by an error may save)."""
 
     def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = (), *,
               checkpoints=None, should_stop: Callable[[], bool] | None = None) -> list[dict]:
@@ -82,6 +85,7 @@ class Trainer:
             rows.append(row)
             self.epoch += 1
             self.completed_state = self.random_state()
+            self.intact = True
             if checkpoints is not None:
                 checkpoints.after_epoch(self, total)
         return rows
@@ -100,6 +104,7 @@ class Trainer:
         t3 = time.perf_counter()
         recorded = {**batch_metrics(batch, t1 - t0), **weights.metrics}
         histograms = self.epoch == total - 1 or self.epoch % self.config.histogram_every == 0
+        self.intact = False  # from here on the variables move
         with self._numerics_guard():
             update = self.agent.update(batch, weights, recorded, histograms)  # one gradient step
         recorded.update(update.metrics)

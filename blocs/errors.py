@@ -26,6 +26,21 @@ class WriteError(UsageError):
         super().__init__(f"cannot write {path}: {reason}")
 
 
+class UserCodeError(UsageError):
+    """Code the user handed in (a plug-in baseline, an env, a bisect part, an exercise) broke its promise: it
+    raised, exited, or returned what it must not. The message names the user's object and the promise; before
+    training it is a usage error (exit 2), during training a training failure with the completed epochs kept."""
+
+
+def user_failure(who: str, call: str, exc: BaseException) -> UserCodeError:
+    """The UserCodeError for ``who``'s ``call`` that raised ``exc`` (SystemExit included: user code must not
+    end the command)."""
+    if isinstance(exc, SystemExit):
+        return UserCodeError(f"{who}: {call} called sys.exit({exc.code!r}); user code must raise or return, "
+                             f"not exit the process")
+    return UserCodeError(f"{who}: {call} raised {type(exc).__name__}: {message_line(exc, '(no message)')}")
+
+
 class NumericsError(RuntimeError):
     """A NaN or Inf reached a guarded tensor (logits, loss or a gradient); the message names epoch and tensor."""
 

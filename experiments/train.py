@@ -17,7 +17,7 @@ PROG = "python -m experiments.train"
 
 USAGE_EXIT = 2
 NUMERICS_EXIT = 3
-"""Exit code when a NaN or Inf stopped training."""
+"""Exit code when a NaN or Inf, or the user's code (a baseline, an env), stopped training."""
 
 STOPPED = "stopped by {signal} before training started; nothing was trained"
 """What a stop before training says (once training runs, it stops after its last completed epoch)."""
@@ -118,7 +118,7 @@ def resume(args) -> int:
 def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) -> int:
     """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
     files that cannot be written (a full disk...), each with what is kept and how to go on."""
-    from blocs.errors import NumericsError, WriteError
+    from blocs.errors import NumericsError, UserCodeError, WriteError
     from experiments import runs
 
     config = trainer.config
@@ -140,6 +140,10 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) ->
             print(f"{PROG}: error: {exc}; training stopped, {runs.after_numerics(checkpoints, exc, display_path)}; "
                   f"lower --lr or check the env's rewards", file=sys.stderr)
             return NUMERICS_EXIT
+        except UserCodeError as exc:
+            stop.armed = False
+            print(f"{PROG}: error: {exc}; training stopped, {user_failure_kept(checkpoints, shown)}", file=sys.stderr)
+            return NUMERICS_EXIT
         except (WriteError, OSError) as exc:
             stop.armed = False
             print(f"{PROG}: error: {write_failure(exc, checkpoints, shown)}", file=sys.stderr)
@@ -159,6 +163,15 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False) ->
         print(f"run folder: {shown}")
         print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
         return code
+
+
+def user_failure_kept(checkpoints, shown: str) -> str:
+    """What a run stopped by the user's code keeps, and how to go on, as a clause."""
+    last = checkpoints.latest("last")
+    if last is None:
+        return "no epoch completed, so the run cannot be resumed: fix it, then start the run again"
+    return (f"{last.epochs_done} completed epoch(s) are saved in {shown}; fix it, then resume with: "
+            f"{resume_command(shown)}")
 
 
 def write_failure(exc: OSError, checkpoints, shown: str) -> str:

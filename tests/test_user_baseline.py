@@ -75,3 +75,84 @@ def test_a_bad_user_baseline_on_the_command_line_writes_nothing(tmp_path):
                      "--logdir", str(tmp_path))
     assert_usage_error(result, "has no callable 'nothing'")
     assert not any(tmp_path.rglob("config.json"))
+
+
+SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8")
+SHAPE = r"\[\d+, \d+\]"
+
+
+@pytest.mark.parametrize("factory, message", [
+    ("raising_factory", "factory(config) raised RuntimeError: factory broke"),
+    ("no_argument_factory", "factory(config) raised TypeError: "),
+    ("exiting_factory", r"factory(config) called sys.exit(3); user code must raise or return"),
+    ("raising_build", "build() raised RuntimeError: no graph"),
+    ("raising_start", "start() raised RuntimeError: no session"),
+    ("shadows_loss", "metric key 'loss' is a built-in column; give the baseline's metric another key"),
+])
+def test_a_user_baseline_failing_before_training_is_one_line_naming_it(tmp_path, factory, message):
+    result = run_cli("experiments.train", "--epochs", "2", *SMALL, "--baseline", f"tests.user_baselines:{factory}",
+                     "--logdir", str(tmp_path))
+    assert_usage_error(result, f"baseline 'tests.user_baselines:{factory}': ")
+    assert message in result.stderr
+    assert not any(tmp_path.rglob("config.json"))
+
+
+@pytest.mark.parametrize("factory, message", [
+    ("short_weights", rf"weights\(\) returned shape {SHAPE}, expected {SHAPE} \(one weight per step of the padded"),
+    ("none_weights", r"weights\(\) returned None, expected a numpy array of shape"),
+    ("list_weights", r"weights\(\) returned a list, expected a numpy array"),
+    ("scalar_weights", r"weights\(\) returned a float \(1.0\), expected a numpy array"),
+    ("raising_weights", r"weights\(\) raised ValueError: median of nothing"),
+    ("exiting_weights", r"weights\(\) called sys.exit\(0\)"),
+    ("text_metric", r"batch_metrics\(\) returned a str \('high'\) for 'baseline_value', expected a number"),
+    ("string_key_metric", r"batch_metrics\(\) returned key 'baseline_value', which is not one of its fed_metrics"),
+    ("missing_metric", r"batch_metrics\(\) did not return its declared metric\(s\) above_median"),
+])
+def test_a_user_baseline_failing_in_training_is_one_line_naming_it(tmp_path, factory, message):
+    import re
+
+    result = run_cli("experiments.train", "--epochs", "2", *SMALL, "--baseline", f"tests.user_baselines:{factory}",
+                     "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert lines[0].startswith(f"python -m experiments.train: error: baseline 'tests.user_baselines:{factory}': ")
+    assert re.search(message, lines[0]), lines[0]
+    assert "training stopped, 0 completed epoch(s) are saved in" in lines[0] and "; fix it, then resume with: " in lines[0]
+
+
+def test_a_user_baseline_failing_after_the_update_keeps_no_moved_variables(tmp_path):
+    """after_update runs once the policy has taken its step: the variables are no longer those of a completed
+    epoch, so nothing is saved from them."""
+    result = run_cli("experiments.train", "--epochs", "2", *SMALL, "--baseline",
+                     "tests.user_baselines:raising_after_update", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert "baseline 'tests.user_baselines:raising_after_update': after_update() raised RuntimeError: fit failed; " \
+           "training stopped, no epoch completed, so the run cannot be resumed" in line
+
+
+def test_a_user_baseline_failing_after_some_epochs_keeps_them_and_says_how_to_resume(tmp_path):
+    result = run_cli("experiments.train", "--epochs", "8", *SMALL, "--checkpoint-every", "5", "--baseline",
+                     "tests.user_baselines:nan_weights_at_5", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert "weights() returned NaN or Inf at" in line and "a baseline must return finite weights" in line
+    assert "4 completed epoch(s) are saved in" in line and "resume with: " in line and "--resume" in line
+    run = tmp_path / "essay-cartpole" / "r"
+    assert json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"] == 4
+    with open(run / "progress.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 4
+
+
+@pytest.mark.parametrize("source, message", [
+    ("def make(config:\n", "importing module 'broken_baseline' raised SyntaxError"),
+    ("import numpy\nundefined_name\n", "importing module 'broken_baseline' raised NameError"),
+    ("import sys\nsys.exit(0)\n", "importing module 'broken_baseline' called sys.exit(0)"),
+])
+def test_a_user_baseline_module_that_fails_at_import_is_one_line(tmp_path, source, message):
+    (tmp_path / "broken_baseline.py").write_text(source)
+    result = run_cli("experiments.train", "--epochs", "1", *SMALL, "--baseline", "broken_baseline:make",
+                     "--logdir", str(tmp_path / "logs"), cwd=tmp_path)
+    assert_usage_error(result, message)
+    assert not (tmp_path / "logs").exists()

@@ -27,3 +27,87 @@ def median(config):
 
 def not_a_baseline(config):
     return "median"
+
+
+class Broken(Median):
+    """Median with one promise broken in the hook ``hook`` (each factory below picks one); ``after`` calls of
+    that hook keep the promise first."""
+
+    def __init__(self, hook: str, result, after: int = 0):
+        self.hook, self.result, self.after, self.calls = hook, result, after, 0
+
+    def _broken(self, hook: str) -> bool:
+        if hook != self.hook:
+            return False
+        self.calls += 1
+        return self.calls > self.after
+
+    def _give(self):
+        if isinstance(self.result, BaseException):
+            raise self.result
+        return self.result(self) if callable(self.result) else self.result
+
+    def weights(self, raw, batch):
+        return self._give_for(raw) if self._broken("weights") else super().weights(raw, batch)
+
+    def _give_for(self, raw):
+        given = self._give()
+        return given(raw) if callable(given) else given
+
+    def batch_metrics(self, raw, weights, batch):
+        return self._give() if self._broken("batch_metrics") else super().batch_metrics(raw, weights, batch)
+
+    def after_update(self, batch):
+        if self._broken("after_update"):
+            self._give()
+
+    def build(self, graph):
+        if self._broken("build"):
+            self._give()
+
+    def start(self, session):
+        if self._broken("start"):
+            self._give()
+
+
+def _short(baseline):
+    return lambda raw: raw[:, :-1]
+
+
+def _nan(baseline):
+    return lambda raw: raw * np.nan
+
+
+short_weights = lambda config: Broken("weights", _short)  # noqa: E731
+none_weights = lambda config: Broken("weights", None)  # noqa: E731
+list_weights = lambda config: Broken("weights", lambda b: lambda raw: raw.tolist())  # noqa: E731
+scalar_weights = lambda config: Broken("weights", 1.0)  # noqa: E731
+raising_weights = lambda config: Broken("weights", ValueError("median of nothing"))  # noqa: E731
+exiting_weights = lambda config: Broken("weights", SystemExit(0))  # noqa: E731
+nan_weights_at_5 = lambda config: Broken("weights", _nan, after=4)  # noqa: E731
+text_metric = lambda config: Broken("batch_metrics", lambda b: {BASELINE_VALUE: "high", ABOVE_MEDIAN: 0.5})  # noqa
+string_key_metric = lambda config: Broken("batch_metrics", lambda b: {"baseline_value": 1.0})  # noqa: E731
+missing_metric = lambda config: Broken("batch_metrics", lambda b: {BASELINE_VALUE: 1.0})  # noqa: E731
+raising_after_update = lambda config: Broken("after_update", RuntimeError("fit failed"))  # noqa: E731
+raising_build = lambda config: Broken("build", RuntimeError("no graph"))  # noqa: E731
+raising_start = lambda config: Broken("start", RuntimeError("no session"))  # noqa: E731
+
+
+class ShadowsLoss(Median):
+    fed_metrics = (BASELINE_VALUE, Metric("loss", "baseline/loss", "a key the run already has"))
+
+
+def shadows_loss(config):
+    return ShadowsLoss()
+
+
+def raising_factory(config):
+    raise RuntimeError("factory broke")
+
+
+def no_argument_factory():
+    return Median()
+
+
+def exiting_factory(config):
+    raise SystemExit(3)

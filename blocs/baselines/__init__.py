@@ -10,7 +10,8 @@ import numpy as np
 
 from blocs.baselines.base import Baseline, PolicyGraph, masked_mean
 from blocs.baselines.registry import REGISTRY, factory
-from blocs.errors import UsageError
+from blocs.baselines.guard import GuardedBaseline
+from blocs.errors import UsageError, user_failure
 
 NORMALIZE_EPS = 1e-8
 """Added to the std when normalising advantages, so a batch of equal weights does not divide by zero."""
@@ -18,10 +19,18 @@ NORMALIZE_EPS = 1e-8
 
 def make_baseline(config) -> Baseline:
     """The baseline ``config.baseline`` names, checked against the config's other baseline fields."""
-    baseline = factory(config.baseline)(config)
+    made = factory(config.baseline)
+    who = f"baseline {config.baseline!r}"
+    try:
+        baseline = made(config)
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the user's factory failed: named, in one line
+        if config.baseline in REGISTRY:
+            raise
+        raise user_failure(who, "factory(config)", exc) from None
     if not isinstance(baseline, Baseline):
-        raise UsageError(f"baseline {config.baseline!r}: its factory returned {type(baseline).__name__}, "
-                         f"not a blocs.baselines.Baseline")
+        raise UsageError(f"{who}: its factory returned {type(baseline).__name__}, not a blocs.baselines.Baseline")
+    if config.baseline not in REGISTRY:
+        baseline = GuardedBaseline(baseline, who)
     if config.baseline_leave_one_out and not baseline.leave_one_out:
         raise UsageError(f"baseline {config.baseline!r} has no leave-one-out variant: "
                          f"drop baseline_leave_one_out (--leave-one-out)")

@@ -46,6 +46,10 @@ def factory(name: str) -> Callable:
     except ImportError as exc:
         raise UsageError(f"baseline {name!r}: cannot import {module_name!r} ({exc}); "
                          f"check the module name and that it is on the Python path") from None
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - any failure of the user's module at import
+        from blocs.errors import user_failure
+
+        raise user_failure(f"baseline {name!r}", f"importing module {module_name!r}", exc) from None
     made = getattr(module, attr, None)
     if not callable(made):
         raise UsageError(f"baseline {name!r}: module {module_name!r} has no callable {attr!r}")

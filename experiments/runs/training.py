@@ -166,6 +166,11 @@ def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting
         interrupted, status, failing = True, "aborted", False
     except BaseException as exc:
         reason = provenance.one_line(exc)
+        if saves_after(exc) and trainer.intact:  # as a stop by signal does: 'last' at the last completed epoch
+            try:
+                checkpoints.save_last_if_behind(trainer)
+            except Exception:  # noqa: BLE001 - the first error is the one to report
+                pass
         raise
     finally:
         # While an error propagates, a second one of the clean-up (the same full disk) must not replace it.
@@ -181,6 +186,14 @@ def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting
         _close_all(closing + loggers + [trainer], failing=failing)
     return RunOutcome(epochs=trainer.epoch, env_steps=trainer.env_steps, train_seconds=trainer.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))
+
+
+def saves_after(exc: BaseException) -> bool:
+    """Whether a run stopped by ``exc`` saves its completed epochs (when its variables are still theirs): any
+    error but a NaN/Inf (whose checkpoints :func:`after_numerics` judges) and a file that cannot be written."""
+    from blocs.errors import NumericsError, WriteError
+
+    return isinstance(exc, Exception) and not isinstance(exc, (NumericsError, WriteError, OSError))
 
 
 class _Call:
