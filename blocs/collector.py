@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from blocs.batch import PaddedBatch
-from blocs.envs import action_dtype, action_shape, observation_dim
+from blocs.envs import action_dtype, action_shape, env_failure, observation_dim
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -81,7 +81,10 @@ class Collector:
 
     def collect(self, act_fn: ActFn, batch_size: int) -> PaddedBatch:
         """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight."""
-        obs, _ = self.env.reset(seed=self._seed)
+        try:
+            obs, _ = self.env.reset(seed=self._seed)
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+            raise env_failure(self.env, "reset()", exc) from None
         self._seed = None  # seed once; later resets continue the env's own random stream
         n = self.num_envs
         recording = np.ones(n, bool)       # this sub-env's current obs belongs to a recorded trajectory
@@ -101,9 +104,9 @@ class Collector:
             self._act[v] = actions  # a_t, the raw sample
             try:
                 obs, rew, terminated, truncated, _ = self.env.step(self.to_env(actions))
-            except Exception:
+            except (Exception, SystemExit) as exc:  # noqa: BLE001
                 self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
-                raise
+                raise env_failure(self.env, "step()", exc) from None
             self._rew[v] = rew      # r_{t+1}
             self._after_step(v, obs)
             v += 1

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from blocs.errors import UsageError
+from blocs.errors import UsageError, UserCodeError, message_line
 
 if "DISPLAY" not in os.environ and "WAYLAND_DISPLAY" not in os.environ:
     # Headless: MuJoCo's default GL backend needs a window system; EGL renders off-screen (rgb_array frames).
@@ -96,6 +96,33 @@ def _make(maker, name: str, *args, **kwargs):
             return maker(name, *args, **kwargs)
         except gym.error.DependencyNotInstalled as exc:
             raise UsageError(missing_extra_message(name, exc)) from None
+        except UsageError:
+            raise
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's constructor failed: named
+            raise _constructor_failure(name, exc) from None
+
+
+def _constructor_failure(name: str, exc: BaseException) -> UsageError:
+    from blocs.errors import user_failure
+
+    if isinstance(exc, AttributeError) and "space" in str(exc):
+        return UserCodeError(f"env {name!r}: {message_line(exc)}; an env must set observation_space and "
+                             f"action_space in its constructor")
+    return user_failure(f"env {name!r}", "making it", exc)
+
+
+def env_failure(env, call: str, exc: BaseException) -> UsageError:
+    """The one-line UserCodeError for an env's ``call`` (``reset()``, ``step()``) that raised ``exc``, with what
+    to check when it is a shape the vector env could not take."""
+    from blocs.errors import user_failure
+
+    spec = getattr(env, "spec", None)
+    error = user_failure(f"env {getattr(spec, 'id', None) or type(env).__name__!r}", call, exc)
+    if isinstance(exc, ValueError) and ("broadcast" in str(exc) or "shape" in str(exc)):
+        space = getattr(env, "single_observation_space", None)
+        error = UserCodeError(f"{error}; it must return observations of its observation space's shape "
+                              f"{getattr(space, 'shape', '?')}")
+    return error
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:

@@ -207,3 +207,34 @@ class SignalSwallowingEnv(CounterEnv):
 if "SwallowsSigint-v0" not in gym.registry:
     gym.register("SwallowsSigint-v0", entry_point=SignalSwallowingEnv, kwargs={"signum": 2})
     gym.register("SwallowsSigterm-v0", entry_point=SignalSwallowingEnv, kwargs={"signum": 15})
+
+
+class BrokenEnv(CounterEnv):
+    """Counter-v0 with one promise broken: ``fail`` is where (``init``, ``reset``, ``step``, ``no-action-space``,
+    ``obs-shape``), after ``after`` steps for ``step``."""
+
+    def __init__(self, fail: str, after: int = 0):
+        if fail == "init":
+            raise RuntimeError("no such device")
+        super().__init__()
+        if fail == "no-action-space":
+            del self.action_space
+        self.fail, self.after, self.steps_taken = fail, after, 0
+
+    def reset(self, *, seed=None, options=None):
+        if self.fail == "reset":
+            raise RuntimeError("reset failed")
+        obs, info = super().reset(seed=seed)
+        return (np.zeros(3, np.float32) if self.fail == "obs-shape" else obs), info
+
+    def step(self, action):
+        self.steps_taken += 1
+        if self.fail == "step" and self.steps_taken > self.after:
+            raise RuntimeError("the simulator crashed")
+        return super().step(action)
+
+
+if "BrokenInit-v0" not in gym.registry:
+    for _fail in ("init", "reset", "step", "no-action-space", "obs-shape"):
+        gym.register(f"Broken{_fail.title().replace('-', '')}-v0", entry_point=BrokenEnv, kwargs={"fail": _fail})
+    gym.register("BrokenStepLater-v0", entry_point=BrokenEnv, kwargs={"fail": "step", "after": 600})

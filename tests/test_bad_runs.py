@@ -1,5 +1,6 @@
 """Every bad input to ``--resume`` and ``experiments.play``, through the real CLI (run in this process: the
 refusals are not about the process): one line, exit 2, no traceback, nothing written or overwritten."""
+import csv
 import glob
 import importlib.util
 import json
@@ -8,7 +9,7 @@ import shutil
 
 import pytest
 
-from tests.helpers import run_cli, run_module, snapshot
+from tests.helpers import assert_usage_error, run_cli, run_module, snapshot
 
 
 def broken_copy(finished_run, tmp_path, damage):
@@ -194,3 +195,43 @@ def test_play_records_an_mp4_where_moviepy_is_installed(finished_run, tmp_path):
     with imageio.get_reader(out) as reader:
         meta = reader.get_meta_data()
     assert abs(meta["duration"] * meta["fps"] - frames) <= 1
+
+
+@pytest.mark.parametrize("env_id, message", [
+    ("BrokenInit-v0", "making it raised RuntimeError: no such device"),
+    ("BrokenNoActionSpace-v0", "an env must set observation_space and action_space in its constructor"),
+])
+def test_an_env_that_cannot_be_made_is_one_line_before_anything_is_written(tmp_path, env_id, message):
+    result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
+                     "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path))
+    assert_usage_error(result, f"env '{env_id}': ")
+    assert message in result.stderr
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("env_id, message", [
+    ("BrokenReset-v0", "reset() raised RuntimeError: reset failed"),
+    ("BrokenStep-v0", "step() raised RuntimeError: the simulator crashed"),
+    ("BrokenObsShape-v0", "it must return observations of its observation space's shape (2,)"),
+])
+def test_an_env_failing_in_training_is_one_line_naming_it(tmp_path, env_id, message):
+    result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
+                     "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    assert "Traceback" not in result.stderr  # gymnasium's own warning on an observation outside the space may come
+    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("python -m experiments.train:")]
+    assert line.startswith(f"python -m experiments.train: error: env '{env_id}': ") and message in line, line
+
+
+def test_an_env_whose_step_raises_mid_run_keeps_the_completed_epochs_and_prints_the_resume_command(tmp_path):
+    result = run_cli("experiments.train", "--env", "tests.envs:BrokenStepLater-v0", "--epochs", "40", "--batch-size",
+                     "200", "--num-envs", "4", "--hidden", "8", "--checkpoint-every", "5", "--logdir", str(tmp_path),
+                     "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert "step() raised RuntimeError: the simulator crashed; training stopped, " in line
+    run = next(p.parent for p in tmp_path.rglob("config.json"))
+    done = json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"]
+    assert done >= 2 and f"{done} completed epoch(s) are saved in" in line and "resume with: " in line
+    with open(run / "progress.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == done
