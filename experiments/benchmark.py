@@ -67,6 +67,9 @@ def check_args(args) -> tuple:
     if args.repeats < 1:
         raise UsageError(f"invalid --repeats {args.repeats}: must be >= 1")
     single_epochs = args.single_step_epochs if args.single_step_epochs is not None else base.epochs
+    if single_epochs < 1:
+        raise UsageError(f"invalid --single-step-epochs {single_epochs}: must be >= 1 (the other designs are "
+                         f"compared with its speed)")
     from experiments.configs import get_preset
     full_epochs = args.full_run_epochs if args.full_run_epochs is not None else get_preset(args.config).epochs
     if args.json:

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from tests.helpers import run_cli, run_module
+from tests.helpers import assert_usage_error, run_cli, run_module
 
 
 @pytest.mark.slow  # a whole-tool run: 28 measurements, each with its own agent and graph
@@ -48,3 +48,20 @@ def test_bad_benchmark_input_is_one_line(tmp_path):
         result = run_module("experiments.benchmark", *args)
         assert result.returncode == 2
         assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def test_zero_single_step_epochs_is_refused_before_any_measurement():
+    result = run_cli("experiments.benchmark", "--single-step-epochs", "0", "--num-envs", "2", "--repeats", "1")
+    assert_usage_error(result, "invalid --single-step-epochs 0: must be >= 1")
+    assert "measurement" not in result.stdout + result.stderr
+
+
+def test_a_user_baseline_that_breaks_its_promise_is_one_line_in_the_benchmark():
+    result = run_cli("experiments.benchmark", "--baseline", "tests.user_baselines:short_weights", "--batch-size",
+                     "100", "--hidden", "8", "--num-envs", "2", "--single-step-epochs", "1", "--full-run-epochs",
+                     "0", "--scaling", "", "--repeats", "1")
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith(
+        "python -m experiments.benchmark: error: baseline 'tests.user_baselines:short_weights': weights() returned "
+        "shape [")

@@ -136,3 +136,12 @@ def test_the_lab_measures_a_plug_in_baseline(tmp_path):
 def test_parse_estimators_takes_plug_ins():
     (_, plug_in) = parse_estimators("rtg+tests.user_baselines:median")
     assert plug_in == ("rtg+tests.user_baselines:median", True, "tests.user_baselines:median", False)
+
+
+def test_a_user_estimator_baseline_that_breaks_its_promise_is_one_line_and_writes_nothing(tmp_path):
+    out = tmp_path / "lab"
+    result = run_cli("experiments.variance", "--train-epochs", "0", "--batches", "3", "--batch-size", "100",
+                     "--num-envs", "2", "--hidden", "8", "--estimators", "full,rtg+tests.user_baselines:nan_weights",
+                     "--out", str(out))
+    assert_usage_error(result, "baseline 'tests.user_baselines:nan_weights': weights() returned NaN or Inf at ")
+    assert not out.exists()

@@ -111,3 +111,4 @@ def no_argument_factory():
 
 def exiting_factory(config):
     raise SystemExit(3)
+nan_weights = lambda config: Broken("weights", _nan)  # noqa: E731
