@@ -180,6 +180,8 @@ def trajectories(items: Iterable, obs_dim: int, where: str = "trajectories") -> 
     """A list of ``(obs[L, obs_dim], act[L], rew[L], terminated, truncated)`` with L >= 1, lengths that agree.
 
     Each trajectory may be any sequence of those five items (a tuple, a named tuple, a list)."""
+    if not isinstance(items, collections.abc.Iterable) or isinstance(items, (str, bytes)):
+        _fail(where, "a list of trajectories", "None" if items is None else type(items).__name__)
     items = list(items) if not isinstance(items, list) else items
     if not items:
         _fail(where, "at least one trajectory", "an empty list")

@@ -206,6 +206,20 @@ def test_a_part_that_breaks_its_signature_gets_a_clear_error(capsys, pool, cache
     assert err[0].endswith(f"(user {part.split('=')[1]})")
 
 
+@pytest.mark.parametrize("part, message", [
+    ("returns=tests.user_parts:exiting_returns",
+     "user code called sys.exit(0) during the run (user tests.user_parts:exiting_returns); a part must raise or "
+     "return, not exit"),
+    ("collector=tests.user_parts:NoneCollector", "part 'collector': "),
+])
+def test_a_part_that_exits_or_returns_nothing_is_a_failure_of_that_part(capsys, pool, cache, part, message):
+    code, out, err = run_command(capsys, *QUICK, "--part", part, "--order", part.split("=")[0], pool=pool,
+                                 cache=cache)
+    assert code == 2, (out, err)
+    assert len(err) == 1 and message in err[0], err
+    assert "Traceback" not in out + " ".join(err)
+
+
 def test_an_honest_user_part_passes(capsys, pool, cache):
     code, out, err = run_command(capsys, *QUICK, "--part", "returns=tests.user_parts:float64_returns",
                                  "--order", "returns", pool=pool, cache=cache)

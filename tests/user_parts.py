@@ -34,3 +34,16 @@ def float64_returns(rew, mask, gamma):
             running = rew[i, t] * mask[i, t] + gamma * running
             out[i, t] = running
     return out
+
+
+def exiting_returns(rew, mask, gamma):
+    """Ends the process instead of returning."""
+    import sys
+    sys.exit(0)
+
+
+class NoneCollector(Collector):
+    """Returns None instead of the trajectories."""
+
+    def collect(self, act, batch_size):
+        return None

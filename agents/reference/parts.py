@@ -24,7 +24,7 @@ The names of the parts, in the bisect's default order, are :data:`agents.referen
 from __future__ import annotations
 
 import contextlib
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, Iterable, NamedTuple, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -229,7 +229,9 @@ def blame(part: str):
 
 def as_trajectories(items) -> list:
     """A collector's output as a list; each 5-item sequence (tuple, list, ...) as a :class:`Trajectory`.
-    Anything else is left for the checks to name."""
+    Anything else is left for the checks to name (what is not iterable, None included, is returned as it is)."""
+    if not isinstance(items, Iterable) or isinstance(items, (str, bytes)):
+        return items
     out = []
     for item in items:
         if isinstance(item, (list, tuple)) and len(item) == 5:

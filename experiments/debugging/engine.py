@@ -23,7 +23,7 @@ def load_factory(spec: str) -> Callable:
         raise UsageError(f"expected module:factory such as mypkg.parts:my_collector, got {spec!r}")
     try:
         module = importlib.import_module(module_name)
-    except Exception as exc:  # the user's module failing at import is a usage problem, reported on one line
+    except (Exception, SystemExit) as exc:  # the user's module failing at import: a usage problem, one line
         raise UsageError(f"cannot import module {module_name!r} ({type(exc).__name__}: {exc}); check that it is "
                          f"importable from the current directory") from None
     target = module
@@ -64,6 +64,10 @@ def run_one(assignment: tuple, settings, seed: int) -> dict:
         return {"seed": seed, "error": f"{exc}{where}{hint}", "start": start, "end": time.time()}
     except UsageError as exc:
         return {"seed": seed, "error": str(exc), "start": start, "end": time.time()}
+    except SystemExit as exc:  # a user's part ending the process is that part's failure, not a pass
+        users = ", ".join(source.label() for _, source in assignment if source.kind == "user") or "no user part"
+        return {"seed": seed, "error": f"user code called sys.exit({exc.code!r}) during the run ({users}); a part "
+                                       f"must raise or return, not exit", "start": start, "end": time.time()}
     except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
         text = message_line(exc, empty="")
         return {"seed": seed, "error": f"a run failed with {type(exc).__name__}: {text}{hint}", "start": start,
