@@ -92,6 +92,31 @@ def read(run_dir: str) -> list[dict]:
         return []
 
 
+def check_readable(run_dir: str, shown: str | None = None) -> None:
+    """UsageError when ``run_dir`` has a ``run.json`` that is not the sessions record this module writes:
+    the earlier sessions' provenance is refused rather than replaced."""
+    from blocs.errors import UsageError
+
+    path = os.path.join(run_dir, RUN_FILE)
+    if not os.path.exists(path):
+        return
+    shown = os.path.join(shown or run_dir, RUN_FILE)
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+    except ValueError as exc:
+        problem = f"is not valid JSON ({exc})"
+    except OSError as exc:
+        problem = f"cannot be read ({exc.strerror})"
+    else:
+        sessions = data.get("sessions") if isinstance(data, dict) else None
+        if isinstance(sessions, list) and all(isinstance(s, dict) for s in sessions):
+            return
+        problem = "'sessions' is not a list of sessions"
+    raise UsageError(f"{shown} {problem}; the file is damaged, so the run is not resumed: restore it, or move it "
+                     f"aside to resume without the earlier sessions' record")
+
+
 def _write(run_dir: str, sessions: list[dict]) -> None:
     write_atomic(os.path.join(run_dir, RUN_FILE), json.dumps({"sessions": sessions}, indent=2) + "\n")
 

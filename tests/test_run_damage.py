@@ -359,3 +359,25 @@ def test_after_a_nan_stop_an_unreadable_last_is_not_called_good(tmp_path):
     assert after_numerics(Checkpoints(str(folder)), exc) == expected
     (folder / "last.json").write_text("{broken")
     assert after_numerics(Checkpoints(str(folder)), exc) == "no checkpoint was saved yet"
+
+
+RUN_JSON_DAMAGES = {
+    "invalid JSON": ("{not json", "is not valid JSON"),
+    "truncated": (None, "is not valid JSON"),
+    "wrong types": ('{"sessions": 3}', "'sessions' is not a list of sessions"),
+    "not an object": ("[1, 2]", "'sessions' is not a list of sessions"),
+}
+
+
+@pytest.mark.parametrize("case", list(RUN_JSON_DAMAGES))
+def test_resume_refuses_a_damaged_run_json_and_keeps_it(finished_run, tmp_path, case):
+    text, message = RUN_JSON_DAMAGES[case]
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    intact = (run / "run.json").read_text()
+    (run / "run.json").write_text(intact[:len(intact) // 2] if text is None else text)
+    before = snapshot(run)
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
+    assert_usage_error(result, "run.json")
+    assert message in result.stderr and "the file is damaged, so the run is not resumed" in result.stderr
+    assert snapshot(run) == before
