@@ -225,3 +225,10 @@ def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     assert not (tmp_path / "stop" / "base" / "seed-1").exists()  # never started
     assert "not started (1): base/seed-1" in out
     assert "interrupted (1), completed epochs kept: base/seed-0" in out
+
+
+def test_a_grid_value_given_twice_is_one_run_as_a_seed_given_twice_is():
+    from experiments.sweeps.grid import parse_grid
+
+    assert parse_grid(["lr=0.01,0.01,0.010,0.02"]) == [("lr", [("0.01", 0.01), ("0.02", 0.02)])]
+    assert parse_grid(["hidden=8;8;16"]) == [("hidden_sizes", [("8", (8,)), ("16", (16,))])]

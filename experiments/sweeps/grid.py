@@ -125,7 +125,11 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[tuple[str, object]]]]:
                 raise UsageError(f"--grid {item!r}: bad value {text!r} for {name} ({exc}){hint}") from None
         if not parsed:
             raise UsageError(f"--grid {item!r}: no values; give them as {key}=value1,value2")
-        grid.append((name, parsed))
+        unique: list[tuple[str, object]] = []
+        for text, value in parsed:  # a value given twice (0.01,0.01 or 0.01,0.010) is one run, as seeds are
+            if all(value != kept for _, kept in unique):
+                unique.append((text, value))
+        grid.append((name, unique))
     return grid
 
 
