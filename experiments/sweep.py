@@ -111,11 +111,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.resume is None and os.path.exists(root):
         raise UsageError(f"sweep folder {display_path(root)} exists already; choose another --name")
     workers = args.workers or backend.default_workers()
-    backend.start(workers)  # a bad address stops here, before any write
+    from experiments.runs import RunLock
+
+    # One driver per sweep: a second --resume (or one while the sweep runs) is refused whole, before any write.
+    lock = RunLock(root, what="sweep folder") if args.resume is not None else None
     try:
-        return run_sweep(args, backend, specs, root, seeds, grid, workers)
+        backend.start(workers)  # a bad address stops here, before any write
+        try:
+            return run_sweep(args, backend, specs, root, seeds, grid, workers)
+        finally:
+            backend.close()
     finally:
-        backend.close()
+        if lock is not None:
+            lock.release()
 
 
 def check_envs(specs) -> None:
@@ -127,12 +135,15 @@ def check_envs(specs) -> None:
 
 
 def run_sweep(args, backend, specs, root, seeds, grid, workers) -> int:
+    from experiments.runs import RunLock
+
     shown = display_path(root)
     if args.resume is None:
         write_sweep_file(args, specs, root, seeds, grid, backend.name, workers)
+        lock = RunLock(root, what="sweep folder")  # while it runs, a --resume of it is refused
         jobs, kept = [Job(spec, False) for spec in specs], {}
     else:
-        jobs, kept = plan(specs)
+        lock, (jobs, kept) = None, plan(specs)
     where = backend.where(workers)
     if args.resume is None:
         print(f"sweep folder: {shown}: {len(specs)} runs ({len(specs) // len(seeds)} variant(s) x {len(seeds)} "
@@ -149,6 +160,8 @@ def run_sweep(args, backend, specs, root, seeds, grid, workers) -> int:
         complete = backend.run(jobs, workers, progress) if jobs else True
     finally:
         progress.close()
+        if lock is not None:
+            lock.release()
     return report(specs, progress, complete, shown, workers)
 
 

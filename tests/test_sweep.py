@@ -4,6 +4,7 @@ import csv
 import glob
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -15,7 +16,7 @@ from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
 from experiments.sweeps.grid import parse_grid, parse_seeds
-from tests.helpers import ROOT, assert_complete_run, assert_usage_error, made_once, run_cli
+from tests.helpers import ROOT, assert_complete_run, assert_usage_error, made_once, run_cli, snapshot
 
 SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 TIMING_COLUMNS = {"seconds", "time_sampling", "time_weights", "time_update"}
@@ -232,3 +233,46 @@ def test_a_grid_value_given_twice_is_one_run_as_a_seed_given_twice_is():
 
     assert parse_grid(["lr=0.01,0.01,0.010,0.02"]) == [("lr", [("0.01", 0.01), ("0.02", 0.02)])]
     assert parse_grid(["hidden=8;8;16"]) == [("hidden_sizes", [("8", (8,)), ("16", (16,))])]
+
+
+def hold_lock(folder):
+    """Another process holding ``folder``'s lock (as a running sweep driver or training does); kill it after."""
+    proc = subprocess.Popen([sys.executable, "-c", "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY);"
+                             " fcntl.flock(fd, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(300)",
+                             str(folder)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "locked"
+    return proc
+
+
+def test_a_second_resume_of_a_sweep_is_refused_whole_before_anything_is_written(local_sweep, tmp_path):
+    root = tmp_path / "grid"
+    shutil.copytree(local_sweep[0], root)
+    before = snapshot(root)
+    holder = hold_lock(root)
+    try:
+        result = run_cli("experiments.sweep", "--resume", str(root))
+    finally:
+        holder.kill()
+        holder.wait()
+    assert_usage_error(result, f"sweep folder '{root}' is being written by another process (pid {holder.pid}")
+    assert snapshot(root) == before
+
+
+def test_a_sweep_run_refused_by_its_lock_writes_nothing_into_the_run(local_sweep, tmp_path):
+    import types
+
+    from experiments.sweeps.job import execute
+
+    run = tmp_path / "seed-0"
+    shutil.copytree(local_sweep[0] / "lr=0.01" / "seed-0", run)
+    before = snapshot(run)
+    holder = hold_lock(run)
+    try:
+        spec = types.SimpleNamespace(key="lr=0.01/seed-0", command="", run_dir=str(run),
+                                     config=json.loads((run / "config.json").read_text()))
+        result = execute(spec, str(run), resume=True)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert result["status"] == "failed" and "is being written by another process" in result["error"]
+    assert snapshot(run) == before

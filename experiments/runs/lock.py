@@ -19,7 +19,7 @@ class RunLock:
     _held: dict = {}
     """realpath -> [file descriptor, count] of the folders this process holds."""
 
-    def __init__(self, run_dir: str):
+    def __init__(self, run_dir: str, what: str = "run folder"):
         import fcntl
 
         self._key = os.path.realpath(run_dir)
@@ -30,13 +30,13 @@ class RunLock:
         try:
             fd = os.open(run_dir, os.O_RDONLY)
         except OSError as exc:
-            raise UsageError(f"cannot open run folder {run_dir!r}: {exc.strerror}") from None
+            raise UsageError(f"cannot open {what} {run_dir!r}: {exc.strerror}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             holder = lock_holder(fd)
             os.close(fd)
-            raise UsageError(f"run folder {run_dir!r} is being written by another process{holder}; wait for it "
+            raise UsageError(f"{what} {run_dir!r} is being written by another process{holder}; wait for it "
                              f"to end") from None
         RunLock._held[self._key] = [fd, 1]
 

@@ -22,7 +22,7 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
 
     ``on_saved(epochs_done)`` is called after every ``last`` checkpoint (a Ray trial reports it to Tune).
     """
-    from experiments import provenance
+    from experiments import provenance, runs
 
     started = time.monotonic()
     run_dir = run_dir or spec.run_dir
@@ -30,24 +30,40 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
               "train_seconds": 0.0, "return_moving_average": None, "return_last": None,
               "host": socket.gethostname(), "ray_node_id": provenance.ray_node_id()}
     result["error"] = _folder_problem(run_dir, resume)
+    lock = None
     if result["error"] is None:
-        with open(os.path.join(run_dir, CONSOLE_FILE), "a" if resume else "w", encoding="utf-8") as log:
-            saved = _redirect_output(log)
-            try:
-                result.update(_train(spec, run_dir, resume, on_saved, started))
-            except KeyboardInterrupt:
-                result.update(status="interrupted", error="interrupted before the first epoch")
-            except Exception as exc:  # one failed run must not stop the others: report it instead
-                traceback.print_exc(file=sys.stdout)
-                result["error"] = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
-                if not provenance.read(run_dir):  # it failed before training began: say so in run.json too
-                    provenance.Session(run_dir, spec.command or None, sweep_run=spec.key).end(
-                        "failed", provenance.one_line(exc))
-            finally:
-                sys.stdout.flush()
-                _restore_output(saved)
+        try:
+            lock = runs.RunLock(run_dir)  # before console.log: a refused process writes nothing into the run
+        except UsageError as exc:
+            result["error"] = str(exc)
+    if lock is not None:
+        try:
+            _logged(spec, run_dir, resume, on_saved, started, result)
+        finally:
+            lock.release()
     result["wall_seconds"] = time.monotonic() - started
     return result
+
+
+def _logged(spec: RunSpec, run_dir: str, resume: bool, on_saved, started: float, result: dict) -> None:
+    """Train with the console in the run's ``console.log``; ``result`` updated with how it ended."""
+    from experiments import provenance
+
+    with open(os.path.join(run_dir, CONSOLE_FILE), "a" if resume else "w", encoding="utf-8") as log:
+        saved = _redirect_output(log)
+        try:
+            result.update(_train(spec, run_dir, resume, on_saved, started))
+        except KeyboardInterrupt:
+            result.update(status="interrupted", error="interrupted before the first epoch")
+        except Exception as exc:  # one failed run must not stop the others: report it instead
+            traceback.print_exc(file=sys.stdout)
+            result["error"] = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
+            if not provenance.read(run_dir):  # it failed before training began: say so in run.json too
+                provenance.Session(run_dir, spec.command or None, sweep_run=spec.key).end(
+                    "failed", provenance.one_line(exc))
+        finally:
+            sys.stdout.flush()
+            _restore_output(saved)
 
 
 def _folder_problem(run_dir: str, resume: bool) -> str | None:
