@@ -98,6 +98,7 @@ class Collector:
         # Until then a sub-env that just ended an episode restarts after its autoreset step.
         while in_flight or recorded < batch_size:
             if v == self._obs.shape[0]:
+                check_episode_lengths(self.env, v, first, recording, batch_size)
                 self._grow()
             actions = act_fn(obs)
             self._obs[v] = obs      # s_t, for every sub-env; rows of sub-envs not recording are never read
@@ -179,6 +180,29 @@ class Collector:
         if self._num_actions is not None and actions.size and (actions.min() < 0
                                                                or actions.max() >= self._num_actions):
             _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
+
+
+EPISODE_CAP_FACTOR, EPISODE_CAP_MIN = 10, 10_000
+"""A trajectory longer than max(10 x batch size, 10000) steps ends the collection: an env that never ends
+its episodes (no termination, no time limit) would otherwise fill the memory without a word."""
+
+
+def episode_step_cap(batch_size: int) -> int:
+    return max(EPISODE_CAP_FACTOR * batch_size, EPISODE_CAP_MIN)
+
+
+def check_episode_lengths(env, v: int, first: np.ndarray, recording: np.ndarray, batch_size: int) -> None:
+    """UserCodeError naming the env when a trajectory in flight at vector step ``v`` is past the cap (called
+    as the buffers grow, so a trajectory is stopped by twice the cap)."""
+    if not recording.any() or v - int(first[recording].min()) <= episode_step_cap(batch_size):
+        return
+    from blocs.errors import UserCodeError
+
+    spec = getattr(env, "spec", None)
+    raise UserCodeError(f"env {getattr(spec, 'id', None) or type(env).__name__!r}: an episode ran "
+                        f"{v - int(first[recording].min())} steps without ending, past the cap of "
+                        f"{episode_step_cap(batch_size)} (max({EPISODE_CAP_FACTOR} x batch size, {EPISODE_CAP_MIN})); "
+                        f"register the env with max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit")
 
 
 def _invalid_actions(actions: np.ndarray, what: str) -> None:

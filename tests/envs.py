@@ -238,3 +238,15 @@ if "BrokenInit-v0" not in gym.registry:
     for _fail in ("init", "reset", "step", "no-action-space", "obs-shape"):
         gym.register(f"Broken{_fail.title().replace('-', '')}-v0", entry_point=BrokenEnv, kwargs={"fail": _fail})
     gym.register("BrokenStepLater-v0", entry_point=BrokenEnv, kwargs={"fail": "step", "after": 600})
+
+
+class NeverEndingEnv(CounterEnv):
+    """Counter-v0 whose episodes never end: no termination, and registered without a time limit."""
+
+    def step(self, action):
+        obs, reward, _, _, info = super().step(action)
+        return obs, reward, False, False, info
+
+
+if "NeverEnding-v0" not in gym.registry:
+    gym.register("NeverEnding-v0", entry_point=NeverEndingEnv)

@@ -235,3 +235,12 @@ def test_an_env_whose_step_raises_mid_run_keeps_the_completed_epochs_and_prints_
     assert done >= 2 and f"{done} completed epoch(s) are saved in" in line and "resume with: " in line
     with open(run / "progress.csv", newline="") as f:
         assert len(list(csv.DictReader(f))) == done
+
+
+def test_an_env_whose_episodes_never_end_is_stopped_at_the_cap_naming_the_env_and_the_fix(tmp_path):
+    result = run_cli("experiments.train", "--env", "tests.envs:NeverEnding-v0", "--epochs", "2", "--batch-size",
+                     "50", "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("python -m experiments.train:")]
+    assert "env 'NeverEnding-v0': an episode ran " in line and "past the cap of 10000" in line
+    assert "register the env with max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit" in line
