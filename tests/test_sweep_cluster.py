@@ -307,10 +307,14 @@ def test_a_two_node_cluster_runs_the_sweep_and_a_lost_node_is_resumed(cluster, u
 @pytest.mark.parametrize("args, message", [
     (("--backend", "ray", "--storage", "nope://bucket/x"), "--storage 'nope://bucket/x'"),
     (("--storage", "elsewhere"), "--storage needs --backend ray"),
+    (("--backend", "ray", "--storage", "a-file"), "is a file; give a folder (made if missing) or a URI"),
+    (("--backend", "ray", "--storage", "a-file/under"), "is a file; give a folder (made if missing) or a URI"),
     (("--backend", "ray", "--ray-address", "127.0.0.1:notaport"), "expected HOST:PORT"),
 ])
 def test_bad_cluster_flags_are_one_line_exit_2_nothing_written(tmp_path, args, message):
+    (tmp_path / "a-file").write_text("not a folder")
     logdir = tmp_path / "logs"
+    args = [str(tmp_path / a) if a.startswith("a-file") else a for a in args]
     result = run_module("experiments.sweep", *SMALL, "--logdir", str(logdir), *args, cwd=ROOT,
                         env={k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"})
     assert_usage_error(result, message)

@@ -73,12 +73,25 @@ def _is_loopback(address: str) -> bool:
         return False
 
 
+def _checked_folder(storage: str) -> str:
+    """A local ``--storage`` made absolute, once its nearest existing folder is a writable folder."""
+    path = folder = os.path.abspath(storage)
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder):
+        raise UsageError(f"--storage {storage!r}: {folder!r} is a file; give a folder (made if missing) or a URI "
+                         f"such as s3://bucket/path")
+    if not os.access(folder, os.W_OK):
+        raise UsageError(f"--storage {storage!r}: {folder!r} is not writable; give a writable folder or a URI")
+    return path
+
+
 def check_storage(storage: str | None) -> str | None:
     """A local path made absolute, or a URI that pyarrow's filesystems take; UsageError otherwise."""
     if storage is None:
         return None
     if "://" not in storage:
-        return os.path.abspath(storage)
+        return _checked_folder(storage)
     try:
         import pyarrow.fs
         pyarrow.fs.FileSystem.from_uri(storage)
