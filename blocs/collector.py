@@ -81,10 +81,7 @@ class Collector:
 
     def collect(self, act_fn: ActFn, batch_size: int) -> PaddedBatch:
         """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight."""
-        try:
-            obs, _ = self.env.reset(seed=self._seed)
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
-            raise env_failure(self.env, "reset()", exc) from None
+        obs = _reset(self.env, self._seed)
         self._seed = None  # seed once; later resets continue the env's own random stream
         n = self.num_envs
         recording = np.ones(n, bool)       # this sub-env's current obs belongs to a recorded trajectory
@@ -180,6 +177,14 @@ class Collector:
         if self._num_actions is not None and actions.size and (actions.min() < 0
                                                                or actions.max() >= self._num_actions):
             _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
+
+
+def _reset(env, seed: int | None) -> np.ndarray:
+    """``env.reset(seed=seed)``'s observations; a failure of the env's code as one line naming it."""
+    try:
+        return env.reset(seed=seed)[0]
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        raise env_failure(env, "reset()", exc) from None
 
 
 EPISODE_CAP_FACTOR, EPISODE_CAP_MIN = 10, 10_000
