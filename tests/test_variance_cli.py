@@ -44,6 +44,7 @@ def test_short_lab_run_writes_every_file(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (("--estimators", "rtg+bogus"), "unknown estimator 'rtg+bogus'"),
     (("--estimators", "reward-to-go"), "unknown estimator 'reward-to-go'"),
+    (("--estimators", "full,rtg+"), "unknown estimator 'rtg+'"),
     (("--estimators", ","), "--estimators is empty"),
     (("--train-epochs", "10,0"), "invalid --train-epochs 10,0"),
     (("--batches", "1"), "invalid --batches 1"),
