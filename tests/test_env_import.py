@@ -70,3 +70,19 @@ def test_finding_the_module_runs_none_of_its_code(tmp_path, monkeypatch):
     assert uninstalled_module("loud.envs:X-v0") == ("loud.envs", str(package / "__init__.py"))
     assert uninstalled_module("CartPole-v0") is None
     assert uninstalled_module("gymnasium.envs:CartPole-v0") is None
+
+
+def test_resume_names_a_baseline_module_that_is_not_an_installed_package_before_importing_it(tmp_path):
+    cwd = user_package(tmp_path / "work")
+    (cwd / "mine" / "baselines.py").write_text("print('mine.baselines is imported')\n"
+                                               "from tests.user_baselines import median\n")
+    logdir = tmp_path / "logs"
+    first = run_cli("experiments.train", *SMALL, "--epochs", "1", "--baseline", "mine.baselines:median",
+                    "--logdir", str(logdir), "--run-name", "r", cwd=cwd)
+    assert first.returncode == 0, first.stderr
+    assert note_in(first.stdout) == []  # the user typed the name: nothing to tell
+    resumed = run_cli("experiments.train", "--resume", str(logdir / "essay-cartpole" / "r"), "--epochs", "2", cwd=cwd)
+    assert resumed.returncode == 0, resumed.stderr
+    (note,) = note_in(resumed.stdout)
+    assert "config.json names baseline 'mine.baselines:median': importing module 'mine.baselines'" in note
+    assert resumed.stdout.index("note: ") < resumed.stdout.index("mine.baselines is imported")

@@ -26,16 +26,19 @@ class RunOutcome:
 
 
 def announce_env_module(config: Config, source: str) -> None:
-    """Print, before it is imported, the module a run folder's env id makes this process import when that
-    module is not an installed package (a ``config.json`` can name any module on the path, the current
+    """Print, before it is imported, the module a run folder's env id (or baseline) makes this process import
+    when that module is not an installed package (a ``config.json`` can name any module on the path, the current
     directory's included)."""
     from blocs.envs import uninstalled_module
 
-    found = uninstalled_module(config.env_id)
-    if found is not None:
-        module, where = found
-        print(f"note: {source} names env {config.env_id!r}: importing module {module!r} from {where}, which is "
-              f"not an installed package (importing it runs its code)", flush=True)
+    from blocs.baselines.registry import is_reference
+
+    for kind, name in (("env", config.env_id), ("baseline", config.baseline)):
+        found = uninstalled_module(name) if kind == "env" or is_reference(name) else None
+        if found is not None:
+            module, where = found
+            print(f"note: {source} names {kind} {name!r}: importing module {module!r} from {where}, which is "
+                  f"not an installed package (importing it runs its code)", flush=True)
 
 
 def check_env(env_id: str) -> None:
