@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from blocs.batch import PaddedBatch
-from blocs.envs import action_dtype, action_shape, observation_dim
+from blocs.envs import action_dtype, action_shape, env_failure, observation_dim
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -81,12 +81,13 @@ class Collector:
 
     def collect(self, act_fn: ActFn, batch_size: int) -> PaddedBatch:
         """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight."""
-        obs, _ = self.env.reset(seed=self._seed)
+        obs = reset_envs(self.env, self._seed)
         self._seed = None  # seed once; later resets continue the env's own random stream
         book = Trajectories(self.num_envs, batch_size)
         v = 0  # vector steps taken
         while book.more():
             if v == self._obs.shape[0]:
+                check_episode_lengths(self.env, v, book.first, book.recording, batch_size)
                 self._grow()
             actions = act_fn(obs)
             self._obs[v] = obs      # s_t, for every sub-env; rows of sub-envs not recording are never read
@@ -103,9 +104,9 @@ class Collector:
         """(s_{t+1}, r_{t+1}, terminated, truncated) of one step of ``env`` with ``actions`` as the env gets them."""
         try:
             obs, rew, terminated, truncated, _ = env.step(self.to_env(actions))
-        except Exception:
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
             self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
-            raise
+            raise env_failure(self.env, "step()", exc) from None
         return obs, rew, terminated, truncated
 
     def _after_step(self, v: int, next_obs: np.ndarray) -> None:
@@ -201,6 +202,37 @@ class Trajectories:
             self.first[pending] = v
             self.in_flight += int(np.count_nonzero(pending))
         self.pending_reset = done
+
+
+def reset_envs(env, seed) -> np.ndarray:
+    """``env.reset(seed=seed)``'s observations; a failure of the env's code as one line naming it."""
+    try:
+        return env.reset(seed=seed)[0]
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        raise env_failure(env, "reset()", exc) from None
+
+
+EPISODE_CAP_FACTOR, EPISODE_CAP_MIN = 10, 10_000
+"""A trajectory longer than max(10 x batch size, 10000) steps ends the collection: an env that never ends
+its episodes (no termination, no time limit) would otherwise fill the memory without a word."""
+
+
+def episode_step_cap(batch_size: int) -> int:
+    return max(EPISODE_CAP_FACTOR * batch_size, EPISODE_CAP_MIN)
+
+
+def check_episode_lengths(env, v: int, first: np.ndarray, recording: np.ndarray, batch_size: int) -> None:
+    """UserCodeError naming the env when a trajectory in flight at vector step ``v`` is past the cap (called
+    as the buffers grow, so a trajectory is stopped by twice the cap)."""
+    if not recording.any() or v - int(first[recording].min()) <= episode_step_cap(batch_size):
+        return
+    from blocs.errors import UserCodeError
+
+    spec = getattr(env, "spec", None)
+    raise UserCodeError(f"env {getattr(spec, 'id', None) or type(env).__name__!r}: an episode ran "
+                        f"{v - int(first[recording].min())} steps without ending, past the cap of "
+                        f"{episode_step_cap(batch_size)} (max({EPISODE_CAP_FACTOR} x batch size, {EPISODE_CAP_MIN})); "
+                        f"register the env with max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit")
 
 
 def _invalid_actions(actions: np.ndarray, what: str) -> None:

@@ -42,7 +42,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from blocs.batch import PaddedBatch
-from blocs.collector import Collector, Trajectories
+from blocs.collector import Collector, Trajectories, check_episode_lengths, reset_envs
 
 RETIME_EVERY = 32
 """Every this many batches the loop not in use runs once, so a change of load is noticed (at most 1 batch in
@@ -99,14 +99,15 @@ class OverlappedCollector(Collector):
         seeds = [None] * n if self._seed is None else [self._seed + i for i in range(n)]
         self._seed = None  # seed once, as the plain collector does
         policy_in = {g: np.zeros((n, self.obs_dim), self.env.single_observation_space.dtype) for g in "ab"}
-        policy_in["a"][:h], _ = env_a.reset(seed=seeds[:h])  # each group's policy input: its own rows current
-        policy_in["b"][h:], _ = env_b.reset(seed=seeds[h:])
+        policy_in["a"][:h] = reset_envs(env_a, seeds[:h])  # each group's policy input: its own rows current
+        policy_in["b"][h:] = reset_envs(env_b, seeds[h:])
         book = Trajectories(n, batch_size)
         act_b = acting.draw(policy_in["b"], 0)[h:]
         v = 0
         while True:
             acting.poll()
             if v == self._obs.shape[0]:
+                check_episode_lengths(self.env, v, book.first, book.recording, batch_size)
                 self._grow()
             worker.submit(acting.draw, policy_in["a"], v)  # A's a_t while B steps
             term_b, trunc_b = self._record_step(env_b, v, slice(h, n), policy_in["b"], act_b)

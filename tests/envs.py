@@ -193,3 +193,74 @@ class KilledOnRenderEnv(TensorFlowProbeEnv):
 if "TensorFlowProbe-v0" not in gym.registry:
     gym.register("TensorFlowProbe-v0", entry_point=TensorFlowProbeEnv)
     gym.register("KilledOnRender-v0", entry_point=KilledOnRenderEnv)
+
+
+class SignalSwallowingEnv(CounterEnv):
+    """Counter-v0 that, at its ``at``-th step, sends ``signum`` to its own process and swallows the exception
+    the signal raises there, as library code with a broad ``except`` does: a command that lets signals raise
+    inside library calls loses that stop; one that records them in its own handler does not."""
+
+    def __init__(self, at: int = 150, signum: int = 2):
+        super().__init__()
+        self.at, self.signum, self.steps_taken = at, signum, 0
+
+    def step(self, action):
+        import os
+        import time
+
+        self.steps_taken += 1
+        if self.steps_taken == self.at:
+            try:
+                os.kill(os.getpid(), self.signum)
+                time.sleep(0.05)
+            except BaseException:  # noqa: B902 - the library's broad except this env stands for
+                pass
+        return super().step(action)
+
+
+if "SwallowsSigint-v0" not in gym.registry:
+    gym.register("SwallowsSigint-v0", entry_point=SignalSwallowingEnv, kwargs={"signum": 2})
+    gym.register("SwallowsSigterm-v0", entry_point=SignalSwallowingEnv, kwargs={"signum": 15})
+
+
+class BrokenEnv(CounterEnv):
+    """Counter-v0 with one promise broken: ``fail`` is where (``init``, ``reset``, ``step``, ``no-action-space``,
+    ``obs-shape``), after ``after`` steps for ``step``."""
+
+    def __init__(self, fail: str, after: int = 0):
+        if fail == "init":
+            raise RuntimeError("no such device")
+        super().__init__()
+        if fail == "no-action-space":
+            del self.action_space
+        self.fail, self.after, self.steps_taken = fail, after, 0
+
+    def reset(self, *, seed=None, options=None):
+        if self.fail == "reset":
+            raise RuntimeError("reset failed")
+        obs, info = super().reset(seed=seed)
+        return (np.zeros(3, np.float32) if self.fail == "obs-shape" else obs), info
+
+    def step(self, action):
+        self.steps_taken += 1
+        if self.fail == "step" and self.steps_taken > self.after:
+            raise RuntimeError("the simulator crashed")
+        return super().step(action)
+
+
+if "BrokenInit-v0" not in gym.registry:
+    for _fail in ("init", "reset", "step", "no-action-space", "obs-shape"):
+        gym.register(f"Broken{_fail.title().replace('-', '')}-v0", entry_point=BrokenEnv, kwargs={"fail": _fail})
+    gym.register("BrokenStepLater-v0", entry_point=BrokenEnv, kwargs={"fail": "step", "after": 600})
+
+
+class NeverEndingEnv(CounterEnv):
+    """Counter-v0 whose episodes never end: no termination, and registered without a time limit."""
+
+    def step(self, action):
+        obs, reward, _, _, info = super().step(action)
+        return obs, reward, False, False, info
+
+
+if "NeverEnding-v0" not in gym.registry:
+    gym.register("NeverEnding-v0", entry_point=NeverEndingEnv)

@@ -26,16 +26,19 @@ class RunOutcome:
 
 
 def announce_env_module(config: Config, source: str) -> None:
-    """Print, before it is imported, the module a run folder's env id makes this process import when that
-    module is not an installed package (a ``config.json`` can name any module on the path, the current
+    """Print, before it is imported, the module a run folder's env id (or baseline) makes this process import
+    when that module is not an installed package (a ``config.json`` can name any module on the path, the current
     directory's included)."""
     from blocs.envs import uninstalled_module
 
-    found = uninstalled_module(config.env_id)
-    if found is not None:
-        module, where = found
-        print(f"note: {source} names env {config.env_id!r}: importing module {module!r} from {where}, which is "
-              f"not an installed package (importing it runs its code)", flush=True)
+    from blocs.baselines.registry import is_reference
+
+    for kind, name in (("env", config.env_id), ("baseline", config.baseline)):
+        found = uninstalled_module(name) if kind == "env" or is_reference(name) else None
+        if found is not None:
+            module, where = found
+            print(f"note: {source} names {kind} {name!r}: importing module {module!r} from {where}, which is "
+                  f"not an installed package (importing it runs its code)", flush=True)
 
 
 def check_env(env_id: str) -> None:
@@ -178,6 +181,11 @@ def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting
         interrupted, status, failing = True, "aborted", False
     except BaseException as exc:
         reason = provenance.one_line(exc)
+        if saves_after(exc) and trainer.intact:  # as a stop by signal does: 'last' at the last completed epoch
+            try:
+                checkpoints.save_last_if_behind(trainer)
+            except Exception:  # noqa: BLE001 - the first error is the one to report
+                pass
         raise
     finally:
         # While an error propagates, a second one of the clean-up (the same full disk) must not replace it.
@@ -193,6 +201,14 @@ def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting
         _close_all(closing + loggers + [trainer], failing=failing)
     return RunOutcome(epochs=trainer.epoch, env_steps=trainer.env_steps, train_seconds=trainer.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))
+
+
+def saves_after(exc: BaseException) -> bool:
+    """Whether a run stopped by ``exc`` saves its completed epochs (when its variables are still theirs): any
+    error but a NaN/Inf (whose checkpoints :func:`after_numerics` judges) and a file that cannot be written."""
+    from blocs.errors import NumericsError, WriteError
+
+    return isinstance(exc, Exception) and not isinstance(exc, (NumericsError, WriteError, OSError))
 
 
 class _Call:
