@@ -174,6 +174,7 @@ def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
     assert "1 done, 0 running, 1 failed of 2" in result.stdout
 
 
+@pytest.mark.slow  # a whole sweep whose worker is killed twice: three worker processes import TensorFlow
 def test_a_run_whose_process_is_killed_fails_alone_and_its_worker_is_replaced(tmp_path):
     """On one worker: the killed run's worker is replaced, and the runs after it train there."""
     result = run_cli("experiments.sweep", *SMALL, "--seeds", "0-1", "--workers", "1", "--grid",

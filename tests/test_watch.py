@@ -177,6 +177,7 @@ def test_render_training_shows_the_episodes_in_a_window(tmp_path, virtual_displa
 
 
 
+@pytest.mark.slow  # a whole sweep on its worker pool
 def test_a_sweep_records_in_every_run(tmp_path):
     """Its runs train in daemonic worker processes, which start their own rendering child."""
     result = run_cli("experiments.sweep", *SMALL, "--epochs", "3", "--record-every", "2", "--seeds", "0-1",

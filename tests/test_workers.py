@@ -12,6 +12,8 @@ from experiments.workers import JobInterrupted, WorkerDied, WorkerPool
 from tests import pool_jobs
 from tests.helpers import ROOT
 
+pytestmark = pytest.mark.slow  # each test starts worker processes that import TensorFlow
+
 
 @pytest.fixture(scope="module")
 def pool():
