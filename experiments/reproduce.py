@@ -87,8 +87,7 @@ def train_all(specs: list, jobs: int) -> dict:
     todo, kept = plan(specs)
     progress = Progress(len(specs))
     for key, state in kept.items():
-        progress.kept({"key": key, "status": "done", "epochs": state.epochs_done, "env_steps": state.env_steps,
-                       "error": None, "wall_seconds": None})
+        progress.kept(key, state)
     try:
         complete = LocalBackend(None).run(todo, jobs, progress) if todo else True
     finally:

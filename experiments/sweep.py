@@ -154,8 +154,7 @@ def run_sweep(args, backend, specs, root, seeds, grid, workers) -> int:
               f"last checkpoint, {len(jobs) - continuing} start; on {where}", flush=True)
     progress = Progress(len(specs))
     for key, state in kept.items():
-        progress.kept({"key": key, "status": "done", "epochs": state.epochs_done, "env_steps": state.env_steps,
-                       "error": None})
+        progress.kept(key, state)
     try:
         complete = backend.run(jobs, workers, progress) if jobs else True
     finally:

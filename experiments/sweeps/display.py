@@ -43,9 +43,11 @@ class Progress:
         self.running.add(key)
         self.refresh()
 
-    def kept(self, result: dict) -> None:
-        """A run finished by an earlier session of the sweep (``--resume``): counted, not printed."""
-        self.results[result["key"]] = result
+    def kept(self, key: str, state) -> None:
+        """A run finished by an earlier session of the sweep (``--resume``; ``state``: its
+        :class:`~experiments.sweeps.state.RunState`): counted, not printed."""
+        self.results[key] = {"key": key, "status": "done", "epochs": state.epochs_done,
+                             "env_steps": state.env_steps, "error": None}
         self._bar.update(1)
 
     def finished(self, result: dict) -> None:

@@ -66,6 +66,12 @@ def _logged(spec: RunSpec, run_dir: str, resume: bool, on_saved, started: float,
             _restore_output(saved)
 
 
+def unreported(key: str, status: str, error: str, **extra) -> dict:
+    """The result of a run whose own :func:`execute` gave none (its process died, Ray lost it, Ctrl-C came
+    before it began): nothing trained, as far as the sweep knows."""
+    return {"key": key, "status": status, "epochs": 0, "env_steps": 0, "error": error, **extra}
+
+
 def _folder_problem(run_dir: str, resume: bool) -> str | None:
     """Make a new run's folder; None, or why the run cannot go into ``run_dir``."""
     if resume:

@@ -7,7 +7,7 @@ import os
 import sys
 
 from experiments.sweeps.backends import Backend
-from experiments.sweeps.job import execute
+from experiments.sweeps.job import execute, unreported
 
 
 class LocalBackend(Backend):
@@ -53,15 +53,13 @@ def _run_on(pool, jobs: list, workers: int, progress) -> bool:
                 try:
                     result = future.result()
                 except JobInterrupted:
-                    result = {"key": spec.key, "status": "interrupted", "epochs": 0, "env_steps": 0,
-                              "error": "interrupted before the first epoch"}
+                    result = unreported(spec.key, "interrupted", "interrupted before the first epoch")
                 except WorkerDied as exc:  # killed, out of memory...: the pool has replaced the worker
-                    result = {"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0, "error": str(exc)}
+                    result = unreported(spec.key, "failed", str(exc))
                     if os.path.isdir(spec.run_dir):  # its run.json still says running: it is not
                         provenance.close_open_session(spec.run_dir, "failed", str(exc))
                 except Exception as exc:  # noqa: BLE001 - execute reports its own errors; this is the pool's
-                    result = {"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0,
-                              "error": f"{type(exc).__name__}: {exc}"}
+                    result = unreported(spec.key, "failed", f"{type(exc).__name__}: {exc}")
                 progress.finished(result)
             if not interrupts:
                 progress.refresh()

@@ -11,7 +11,7 @@ import time
 from blocs.commands import pip_install
 from blocs.errors import UsageError, message_line
 from experiments.sweeps.backends import Backend
-from experiments.sweeps.job import execute
+from experiments.sweeps.job import execute, unreported
 
 
 class RayBackend(Backend):
@@ -280,8 +280,7 @@ def _report_callback(specs: list, progress, storage: str):
             error = describe_trial_error(spec.run_dir)
             if os.path.isdir(spec.run_dir):
                 provenance.close_open_session(spec.run_dir, "failed", error)
-            progress.finished({"key": spec.key, "status": "failed", "epochs": 0, "env_steps": 0,
-                               "lost": True, "error": error})
+            progress.finished(unreported(spec.key, "failed", error, lost=True))
 
     return Report()
 
