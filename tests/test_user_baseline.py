@@ -1,13 +1,14 @@
 """A baseline defined outside the project trains through ``--baseline package.module:factory``."""
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
 
 from blocs.config import Config
 from blocs.errors import ConfigError, UsageError
-from tests.helpers import assert_usage_error, run_cli
+from tests.helpers import assert_usage_error, run_cli, snapshot
 
 
 def test_a_user_baseline_trains_and_reports_like_the_built_in_ones(tmp_path):
@@ -156,3 +157,83 @@ def test_a_user_baseline_module_that_fails_at_import_is_one_line(tmp_path, sourc
                      "--logdir", str(tmp_path / "logs"), cwd=tmp_path)
     assert_usage_error(result, message)
     assert not (tmp_path / "logs").exists()
+
+
+USER_MEDIAN = '''import numpy as np
+
+from blocs.baselines import Baseline
+from blocs.metrics import BASELINE_VALUE, Metric
+
+ABOVE = Metric("above_median", "baseline/above_median", "share of real steps whose weight exceeds b")
+BELOW = Metric("below_median", "baseline/below_median", "share of real steps whose weight is below b")
+
+
+class Median(Baseline):
+    name = "median"
+    fed_metrics = FED
+
+    def weights(self, raw, batch):
+        return raw - np.median(raw[batch.mask > 0]) * batch.mask
+
+    def batch_metrics(self, raw, weights, batch):
+        real = batch.mask > 0
+        values = {BASELINE_VALUE: float(np.median(raw[real])), ABOVE: float(np.mean(weights[real] > 0)),
+                  BELOW: float(np.mean(weights[real] < 0))}
+        return {metric: values[metric] for metric in self.fed_metrics}
+
+
+def make(config):
+    return Median()
+'''
+
+
+def write_user_median(folder, fed):
+    """``user_median.py`` in ``folder``, its baseline declaring the metrics ``fed``; no stale bytecode kept."""
+    (folder / "user_median.py").write_text(USER_MEDIAN.replace("fed_metrics = FED", f"fed_metrics = {fed}"))
+    shutil.rmtree(folder / "__pycache__", ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def user_median_run(tmp_path_factory):
+    """A 2-epoch run with ``--baseline user_median:make`` declaring baseline_value and above_median: copy it."""
+    folder = tmp_path_factory.mktemp("user-median")
+    write_user_median(folder, "(BASELINE_VALUE, ABOVE)")
+    result = run_cli("experiments.train", "--epochs", "2", *SMALL, "--baseline", "user_median:make", "--logdir",
+                     str(folder / "logs"), "--run-name", "r", cwd=folder)
+    assert result.returncode == 0, result.stderr
+    return folder / "logs" / "essay-cartpole" / "r"
+
+
+@pytest.mark.parametrize("fed, now, difference", [
+    ("(BASELINE_VALUE,)", "baseline_value", "above_median in the file but not produced now"),
+    ("(BASELINE_VALUE, ABOVE, BELOW)", "baseline_value, above_median, below_median",
+     "below_median produced now but missing from the file"),
+    ("(BASELINE_VALUE, BELOW)", "baseline_value, below_median",
+     "above_median in the file but not produced now; below_median produced now but missing from the file"),
+    ("(ABOVE, BASELINE_VALUE)", "above_median, baseline_value", "the same columns in another order"),
+])
+def test_resume_after_the_baselines_metrics_changed_names_them_and_touches_nothing(user_median_run, tmp_path, fed,
+                                                                                   now, difference):
+    """Not damage: the header the first session wrote is that of the baseline's metrics as they were then."""
+    run = tmp_path / "r"
+    shutil.copytree(user_median_run, run)
+    write_user_median(tmp_path, fed)
+    before = snapshot(run)
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "3", cwd=tmp_path)
+    assert_usage_error(result, f"{run / 'progress.csv'}: its columns were written by a baseline with metric(s) "
+                               f"baseline_value, above_median; baseline 'user_median:make' now declares {now} "
+                               f"({difference}): the baseline's metrics changed since the run started, so the run "
+                               f"is not resumed; put the baseline back as it was to resume, or start a new run")
+    assert "damaged" not in result.stderr
+    assert snapshot(run) == before
+
+
+def test_resume_with_the_baseline_put_back_continues(user_median_run, tmp_path):
+    run = tmp_path / "r"
+    shutil.copytree(user_median_run, run)
+    write_user_median(tmp_path, "(BASELINE_VALUE, ABOVE)")
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "3", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    with open(run / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["epoch"] for r in rows] == ["0", "1", "2"] and all(r["above_median"] for r in rows)

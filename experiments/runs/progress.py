@@ -4,11 +4,15 @@ from __future__ import annotations
 import csv
 import io
 import os
+import re
 
 from blocs.errors import UsageError
 from blocs.files import write_atomic
 from experiments.cli import display_path
 from experiments.runs.layout import PROGRESS_FILE
+
+COLUMN_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+"""What a column name of a header looks like (the built-in ones and every metric key)."""
 
 
 def keep_progress_rows(run_dir: str, epochs: int) -> None:
@@ -38,14 +42,15 @@ def keep_progress_rows(run_dir: str, epochs: int) -> None:
         write_atomic(path, "".join(kept))
 
 
-def check_progress(run_dir: str, epochs: int, env_steps: int, columns) -> None:
+def check_progress(run_dir: str, epochs: int, env_steps: int, columns, baseline: str = "none") -> None:
     """Refuse to continue a ``progress.csv`` that does not hold, intact, the rows of the checkpoint's epochs.
 
     It must start with the ``columns`` header, then rows ``0 .. epochs-1`` in order, each with every column
     and numbers where numbers belong, the last of them at the checkpoint's ``env_steps``. What follows those
     rows (rows of epochs the checkpoint does not have, or a torn last line) is cut by
     :func:`keep_progress_rows`: only that can be proven to be left over. UsageError, naming the line,
-    otherwise.
+    otherwise; a header of other columns (the config's ``baseline`` declaring other metrics now, another
+    version's built-in columns) is named as such, not as damage.
     """
     path = os.path.join(run_dir, PROGRESS_FILE)
     shown = f"{path}"
@@ -62,6 +67,9 @@ def check_progress(run_dir: str, epochs: int, env_steps: int, columns) -> None:
     lines = text.splitlines(keepends=True)
     header = ",".join(columns)
     if not lines or lines[0].rstrip("\r\n") != header:
+        other = _other_header(lines, columns, baseline)
+        if other:
+            raise UsageError(f"{shown}: {other}")
         found = lines[0].rstrip("\r\n")[:60] if lines else "an empty file"
         raise UsageError(f"{shown}: line 1 is not the header {header[:40]}... (found {found!r}); the file is "
                          f"damaged, so the run is not resumed")
@@ -80,6 +88,52 @@ def check_progress(run_dir: str, epochs: int, env_steps: int, columns) -> None:
                 raise UsageError(f"{shown}: line {number} (epoch {epoch}) has env_steps {steps} but the checkpoint "
                                  f"has {env_steps}; the file does not belong to this checkpoint, so the run is "
                                  f"not resumed")
+
+
+def _other_header(lines: list[str], columns, baseline: str) -> str | None:
+    """Why line 1 is a header, but of other columns than ``columns``; None when it is no header (the file is
+    damaged). A header is distinct column names starting with ``epoch``, as many as the row below it has."""
+    found = _fields(lines[0]) if lines else None
+    below = _fields(lines[1]) if len(lines) > 1 else found
+    if not found or found[0] != "epoch" or len(set(found)) != len(found) or below is None \
+            or len(below) != len(found) or not all(COLUMN_NAME.match(name) for name in found):
+        return None
+    return _changed_columns(found, list(columns), baseline)
+
+
+def _changed_columns(found: list[str], columns: list[str], baseline: str) -> str:
+    """What differs between the header ``found`` and ``columns``, and why: the built-in columns of another
+    version, or the metrics of the baseline (a user's module edited, or a built-in one of another version)."""
+    from blocs.baselines.registry import is_reference
+    from blocs.logger import PROGRESS_COLUMNS
+
+    gone = [name for name in found if name not in columns]
+    new = [name for name in columns if name not in found]
+    difference = "; ".join(part for part in (
+        gone and f"{', '.join(gone)} in the file but not produced now",
+        new and f"{', '.join(new)} produced now but missing from the file") if part) \
+        or "the same columns in another order"
+    built_in = [name for name in found if name in PROGRESS_COLUMNS]
+    if set(gone + new) & set(PROGRESS_COLUMNS) or built_in != list(PROGRESS_COLUMNS):
+        return (f"its header is not the one this version of experiments.train writes ({difference}): the run was "
+                f"started by another version (its run.json names the commit) or the header was edited, so the "
+                f"run is not resumed; resume it with the version that started it, or start a new run")
+    then = ", ".join(name for name in found if name not in PROGRESS_COLUMNS) or "none"
+    now = ", ".join(name for name in columns if name not in PROGRESS_COLUMNS) or "none"
+    head = f"its columns were written by a baseline with metric(s) {then}; baseline {baseline!r}"
+    if is_reference(baseline):
+        return (f"{head} now declares {now} ({difference}): the baseline's metrics changed since the run started, "
+                f"so the run is not resumed; put the baseline back as it was to resume, or start a new run")
+    return (f"{head} of this version records {now} ({difference}): the run was started by another version of "
+            f"the project (its run.json names the commit), so the run is not resumed; resume it with that "
+            f"version, or start a new run")
+
+
+def _fields(line: str) -> list[str] | None:
+    try:
+        return next(csv.reader(io.StringIO(line.rstrip("\r\n"))))
+    except (csv.Error, StopIteration):
+        return None
 
 
 def _row_problem(line: str, epoch: int, columns) -> str | None:

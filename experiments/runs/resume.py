@@ -59,7 +59,7 @@ def resume_trainer(run_dir: str, config: Config, epochs: int | None = None, on_s
     trainer = build_trainer(resumed)
     try:
         # progress.csv's columns depend on the baseline's metrics: known once the trainer is built.
-        check_progress(run_dir, last.epochs_done, last.env_steps, progress_columns(trainer))
+        check_progress(run_dir, last.epochs_done, last.env_steps, progress_columns(trainer), config.baseline)
         checkpoints.resume(trainer)
     except BaseException:
         trainer.close()
