@@ -54,3 +54,20 @@ def finished_run(tmp_path_factory):
                      "--hidden", "8", "--logdir", str(logdir), "--run-name", "done")
     assert result.returncode == 0, result.stderr
     return logdir / "essay-cartpole" / "done"
+
+
+@pytest.fixture(scope="session")
+def local_sweep(tmp_path_factory):
+    """(sweep folder, result): a sweep of 2 lr values x 2 seeds of 2 epochs on the local backend (its worker pool),
+    made once for every test of the run: do not change it (copy it with ``shutil.copytree``)."""
+    import subprocess
+
+    from tests.helpers import made_once, run_cli
+
+    def make(logdir):
+        result = run_cli("experiments.sweep", "--epochs", "2", "--batch-size", "200", "--num-envs", "4", "--seeds",
+                         "0-1", "--grid", "lr=0.01,0.02", "--logdir", logdir, "--name", "grid", "--workers", "2")
+        return [result.returncode, result.stdout, result.stderr]
+
+    logdir, (code, out, err) = made_once(tmp_path_factory, "local-sweep", make)
+    return logdir / "grid", subprocess.CompletedProcess(["experiments.sweep"], code, out, err)

@@ -16,7 +16,7 @@ from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
 from experiments.sweeps.grid import parse_grid, parse_seeds
-from tests.helpers import ROOT, assert_complete_run, assert_usage_error, made_once, run_cli, snapshot
+from tests.helpers import ROOT, assert_complete_run, assert_usage_error, run_cli, snapshot
 
 SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 TIMING_COLUMNS = {"seconds", "time_sampling", "time_weights", "time_update"}
@@ -54,20 +54,7 @@ def test_grid_values_take_the_field_types():
             parse_grid(bad)
 
 
-# --- a local sweep -------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def local_sweep(tmp_path_factory):
-    """A sweep of 2 lr values x 2 seeds on the local backend (its worker pool), made once for every test of the
-    run: do not change it."""
-    def make(logdir):
-        result = run_cli("experiments.sweep", *SMALL, "--seeds", "0-1", "--grid", "lr=0.01,0.02",
-                         "--logdir", logdir, "--name", "grid", "--workers", "2")
-        return [result.returncode, result.stdout, result.stderr]
-
-    logdir, (code, out, err) = made_once(tmp_path_factory, "local-sweep", make)
-    return logdir / "grid", subprocess.CompletedProcess(["experiments.sweep"], code, out, err)
-
-
+# --- a local sweep (the local_sweep fixture of conftest.py) ------------------------------------------------
 def test_local_sweep_writes_one_complete_run_folder_per_run(local_sweep):
     root, result = local_sweep
     assert result.returncode == 0, result.stdout + result.stderr
