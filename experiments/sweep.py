@@ -25,7 +25,7 @@ from experiments.sweeps.backends import BACKENDS
 from experiments.sweeps.display import Progress, clock
 from experiments.sweeps.grid import NOT_IN_GRID, RunSpec, check_run_count, expand, parse_grid, parse_seeds
 from experiments.sweeps.job import CONSOLE_FILE
-from experiments.sweeps.state import SWEEP_FILE, Job, plan, read_sweep, recorded_grid
+from experiments.sweeps.state import SWEEP_FILE, Job, check_unchanged, plan, read_sweep, recorded_grid
 
 PROG = "python -m experiments.sweep"
 STOPPED = "stopped by {signal} before any run started"
@@ -116,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     # One driver per sweep: a second --resume (or one while the sweep runs) is refused whole, before any write.
     lock = RunLock(root, what="sweep folder") if args.resume is not None else None
     try:
+        if args.resume is not None:
+            check_unchanged(root, specs)  # a sweep.json edited since its runs were made, before any write
         backend.start(workers)  # a bad address stops here, before any write
         try:
             return run_sweep(args, backend, specs, root, seeds, grid, workers)

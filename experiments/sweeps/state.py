@@ -1,5 +1,6 @@
 """Where a sweep stands: its ``sweep.json`` (what it was asked to run) and each run folder as ``--resume``
-finds it (finished, partial or missing), hence the jobs left to run."""
+finds it (finished, partial or missing), hence the jobs left to run; and the edits of ``sweep.json`` that
+``--resume`` refuses, because the file no longer describes the runs that exist."""
 from __future__ import annotations
 
 import dataclasses
@@ -80,3 +81,71 @@ def plan(specs: list[RunSpec]) -> tuple[list[Job], dict[str, RunState]]:
                 shutil.rmtree(spec.run_dir)  # no completed epoch was saved: nothing to keep, start again
             jobs.append(Job(spec, state.kind == "partial"))
     return jobs, kept
+
+
+def check_unchanged(root: str, specs: list[RunSpec]) -> None:
+    """Refuse, before anything is written, a ``sweep.json`` edited since the runs in ``root`` were made: one
+    whose grid and seeds no longer account for a run folder, or whose base config differs from the config the
+    runs were trained with. A ``sweep.json`` that only adds runs (grid values, seeds) is not refused."""
+    check_accounted(root, {spec.key for spec in specs}, run_folders(root), "nothing was changed")
+    check_base_config(root, specs)
+
+
+def run_folders(root: str) -> list[str]:
+    """The ``<variant>/<run>`` of every folder two levels under the sweep folder ``root``, sorted (hidden
+    ones left out: a Ray sweep's copy in progress)."""
+    def folders(path):
+        return sorted(name for name in os.listdir(path)
+                      if not name.startswith(".") and os.path.isdir(os.path.join(path, name)))
+
+    return [f"{variant}/{run}" for variant in folders(root) for run in folders(os.path.join(root, variant))]
+
+
+def check_accounted(root: str, keys, folders, done: str) -> None:
+    """UsageError naming the run folders (``<variant>/<run>`` under ``root``) that are not among ``keys``, the
+    runs of ``root``'s ``sweep.json``; ``done`` says what the refused command did (nothing)."""
+    orphans = [folder for folder in folders if folder not in keys]
+    if not orphans:
+        return
+    named = ", ".join(orphans[:3]) + (f" and {len(orphans) - 3} more" if len(orphans) > 3 else "")
+    raise UsageError(f"{display_path(os.path.join(root, SWEEP_FILE))}: its grid and seeds no longer account for "
+                     f"{len(orphans)} run folder(s) of the sweep ({named}): it was edited after they were made; "
+                     f"put its grid and seeds back as they were, or move those folders out of "
+                     f"{display_path(root)}; {done}")
+
+
+def check_base_config(root: str, specs: list[RunSpec]) -> None:
+    """UsageError when the config ``sweep.json`` gives a run that exists (it has a checkpoint) differs from the
+    one it was trained with, in any field but ``name`` (the sweep folder may be renamed): ``sweep.json``'s base
+    config was edited. What a run was trained with is what its last checkpoint records (the fields that decide
+    the numbers), and its ``config.json`` for the other fields."""
+    differ: dict[str, list] = {}  # field -> [sweep.json's value, the run's, first run, runs]
+    for spec in specs:
+        trained = _trained_config(spec)
+        for key, value in spec.config.items() if trained is not None else ():
+            if key != "name" and trained.get(key) != value:
+                differ.setdefault(key, [value, trained.get(key), spec.key, 0])[3] += 1
+    if differ:
+        fields = ", ".join(f"{key} is {json.dumps(mine)} in sweep.json but {json.dumps(theirs)} in {count} run(s) "
+                           f"({first}{', ...' if count > 1 else ''})"
+                           for key, (mine, theirs, first, count) in differ.items())
+        raise UsageError(f"{display_path(os.path.join(root, SWEEP_FILE))}: its base config differs from the config "
+                         f"the sweep's runs were trained with: {fields}; sweep.json was edited after the runs "
+                         f"started, so nothing was resumed or changed: put sweep.json back as it was, or start a "
+                         f"new sweep")
+
+
+def _trained_config(spec: RunSpec) -> dict | None:
+    """The config the run was trained with: its ``config.json`` with the fields its last checkpoint records
+    over it; None when the run has no checkpoint (it starts again), or either cannot be read (its resume says
+    why)."""
+    from experiments.runs import read_config
+
+    if not os.path.exists(os.path.join(spec.run_dir, CHECKPOINT_DIR, "last.json")):
+        return None
+    try:
+        ran, last = read_config(spec.run_dir).to_dict(), of_run(spec.run_dir).latest("last")
+    except UsageError:
+        return None
+    return None if last is None else {**ran, **(last.config or {})}
+
