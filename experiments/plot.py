@@ -2,7 +2,8 @@
 
 Every run folder under DIR (a folder holding ``progress.csv``) belongs to the variant named by its parent
 folder relative to DIR (a sweep's ``<variant>/seed-<s>/`` layout; runs directly in DIR form one variant
-named after DIR).
+named after DIR). A run folder in a sweep folder whose edited ``sweep.json`` no longer accounts for it is
+refused, as ``--resume`` refuses it (:func:`experiments.sweeps.state.check_plotted`).
 
 - The curve of a variant is the mean over its seeds of the metric, on a common x grid. With ``--x epoch``
   the grid is the epochs themselves. With ``--x env_steps`` (each run has its own cumulative step counts)
@@ -37,6 +38,7 @@ from experiments import stopping
 from experiments.cli import ArgumentParser, display_path
 from experiments.confidence import mean_and_ci
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE, read_rows
+from experiments.sweeps.state import check_plotted
 
 STOPPED = "interrupted; nothing was written"
 """What a stop by signal says."""
@@ -319,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     runs, empty = find_runs(args.dir)
     if not runs:
         raise UsageError(f"no run with a non-empty {PROGRESS_FILE} under {args.dir!r}")
+    check_plotted(args.dir, [run.path for run in runs])  # no run of a sweep's edited grid mixed in
     numeric = sorted(set.intersection(*(set(r.columns) for r in runs)))
     if args.metric not in numeric:
         raise UsageError(f"--metric {args.metric!r} is not a numeric column of every progress.csv; "

@@ -1,6 +1,7 @@
 """A ``sweep.json`` edited after its runs were made: ``--resume`` refuses, in one line and writing nothing, a base
 config that differs from the runs' (naming sweep.json, not the runs' unchanged config.json) and a grid or seeds
-that no longer account for a run folder; a grid that only adds runs is resumed."""
+that no longer account for a run folder; a grid that only adds runs is resumed. ``experiments.plot`` refuses to
+mix in the run folders of an edited grid by the same rule."""
 import json
 import shutil
 
@@ -114,3 +115,24 @@ def test_resume_of_a_grid_that_only_adds_values_starts_the_new_runs_and_keeps_th
     assert sorted(p.name for p in (root / "lr=0.03").iterdir()) == ["seed-0", "seed-1"]
     assert json.loads((root / "lr=0.03" / "seed-1" / "config.json").read_text())["lr"] == 0.03
 
+
+# --- plot -----------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("plotted", [".", ".."], ids=["the sweep folder", "its parent"])
+def test_plot_refuses_run_folders_an_edited_grid_no_longer_accounts_for(local_sweep, tmp_path, plotted):
+    root = copied(local_sweep, tmp_path)
+    edit_sweep_json(root, lambda data: data["grid"].update(lr=["0.02"]))
+    before = snapshot(tmp_path)
+    result = run_cli("experiments.plot", str(root / plotted))
+    assert_usage_error(result, f"{root / 'sweep.json'}: its grid and seeds no longer account for 2 run folder(s) of "
+                               f"the sweep (lr=0.01/seed-0, lr=0.01/seed-1): it was edited after they were made; "
+                               f"put its grid and seeds back as they were, or move those folders out of {root}; "
+                               f"nothing was written")
+    assert snapshot(tmp_path) == before
+
+
+def test_plot_of_a_sweep_whose_grid_only_adds_values_shows_its_runs(local_sweep, tmp_path):
+    root = copied(local_sweep, tmp_path)
+    edit_sweep_json(root, lambda data: data["grid"].update(lr=["0.01", "0.02", "0.03"]))
+    result = run_cli("experiments.plot", str(root), "--out", str(tmp_path / "curves.png"))
+    assert result.returncode == 0, result.stderr
+    assert "| lr=0.01 | 2 |" in result.stdout and "| lr=0.02 | 2 |" in result.stdout

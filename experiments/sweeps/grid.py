@@ -155,6 +155,19 @@ class RunSpec:
         return os.path.join(self.root, self.variant, f"seed-{self.seed}")
 
 
+def variant_name(keys, texts) -> str:
+    """The variant folder of one combination of grid values: ``lr=0.01,gamma=0.99`` (``base`` without a grid)."""
+    return ",".join(f"{key}={text}" for key, text in zip(keys, texts)) or NO_GRID_VARIANT
+
+
+def run_keys(grid, seeds) -> list[str]:
+    """The ``<variant>/seed-<s>`` of every run of the grid (as :func:`parse_grid` gives it) and seeds, in
+    :func:`expand`'s order: what a sweep folder holds, without building a config."""
+    keys = [key for key, _ in grid]
+    return [f"{variant_name(keys, [text for text, _ in combo])}/seed-{seed}"
+            for combo in itertools.product(*(values for _, values in grid)) for seed in seeds]
+
+
 def expand(base: Config, grid, seeds, root: str, name: str, command: str = "") -> list[RunSpec]:
     """Preset x grid x seeds, every config validated (ConfigError names the first bad one)."""
     from experiments.hparams import config_hparams
@@ -162,7 +175,7 @@ def expand(base: Config, grid, seeds, root: str, name: str, command: str = "") -
     specs = []
     keys = [key for key, _ in grid]
     for combo in itertools.product(*(values for _, values in grid)):
-        variant = ",".join(f"{key}={text}" for key, (text, _) in zip(keys, combo)) or NO_GRID_VARIANT
+        variant = variant_name(keys, [text for text, _ in combo])
         changes = {key: value for key, (_, value) in zip(keys, combo)}
         for seed in seeds:
             config = base.replace(name=name, seed=seed, **changes)

@@ -1,6 +1,6 @@
 """Where a sweep stands: its ``sweep.json`` (what it was asked to run) and each run folder as ``--resume``
 finds it (finished, partial or missing), hence the jobs left to run; and the edits of ``sweep.json`` that
-``--resume`` refuses, because the file no longer describes the runs that exist."""
+``--resume`` (and ``experiments.plot``) refuse, because the file no longer describes the runs that exist."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,7 +12,7 @@ from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.cli import display_path
 from experiments.runs import CHECKPOINT_DIR, of_run
-from experiments.sweeps.grid import RunSpec, parse_grid
+from experiments.sweeps.grid import RunSpec, parse_grid, run_keys
 
 SWEEP_FILE = "sweep.json"
 
@@ -149,3 +149,31 @@ def _trained_config(spec: RunSpec) -> dict | None:
         return None
     return None if last is None else {**ran, **(last.config or {})}
 
+
+def sweep_run_keys(root: str) -> set[str] | None:
+    """The ``<variant>/seed-<s>`` of every run of the sweep folder ``root``'s ``sweep.json``; None when ``root``
+    has none, or it cannot be read."""
+    try:
+        data = read_sweep(root)
+        return set(run_keys(recorded_grid(data["grid"]), data["seeds"]))
+    except (UsageError, AttributeError, TypeError):
+        return None
+
+
+def check_plotted(root: str, run_dirs) -> None:
+    """UsageError when a run folder under ``root`` lies in a sweep folder (its nearest folder, ``root`` or below,
+    with a ``sweep.json``) whose grid and seeds do not account for it: ``--resume``'s rule, so that a plot
+    never mixes runs of an edited grid into the sweep's. A ``sweep.json`` that cannot be read checks nothing."""
+    top = os.path.abspath(root)
+    in_sweep: dict[str, list[str]] = {}
+    for run_dir in run_dirs:
+        parts = os.path.relpath(os.path.abspath(run_dir), top).split(os.sep)
+        for depth in range(len(parts) - 1, -1, -1):
+            folder = os.path.join(top, *parts[:depth])
+            if os.path.isfile(os.path.join(folder, SWEEP_FILE)):
+                in_sweep.setdefault(folder, []).append("/".join(parts[depth:]))
+                break
+    for folder, runs in sorted(in_sweep.items()):
+        keys = sweep_run_keys(folder)
+        if keys is not None:
+            check_accounted(folder, keys, sorted(runs), "nothing was written")
