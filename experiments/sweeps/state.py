@@ -122,7 +122,9 @@ def check_base_config(root: str, specs: list[RunSpec]) -> None:
     differ: dict[str, list] = {}  # field -> [sweep.json's value, the run's, first run, runs]
     for spec in specs:
         trained = _trained_config(spec)
-        for key, value in spec.config.items() if trained is not None else ():
+        if trained is None:
+            continue
+        for key, value in spec.config.items():
             if key != "name" and trained.get(key) != value:
                 differ.setdefault(key, [value, trained.get(key), spec.key, 0])[3] += 1
     if differ:
@@ -167,7 +169,8 @@ def check_plotted(root: str, run_dirs) -> None:
     top = os.path.abspath(root)
     in_sweep: dict[str, list[str]] = {}
     for run_dir in run_dirs:
-        parts = os.path.relpath(os.path.abspath(run_dir), top).split(os.sep)
+        relative = os.path.relpath(os.path.abspath(run_dir), top)
+        parts = [] if relative == os.curdir else relative.split(os.sep)  # a run in DIR itself is in no sweep
         for depth in range(len(parts) - 1, -1, -1):
             folder = os.path.join(top, *parts[:depth])
             if os.path.isfile(os.path.join(folder, SWEEP_FILE)):
