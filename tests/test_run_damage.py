@@ -255,6 +255,9 @@ PROGRESS_DAMAGES = {
                     "line 3 has 1 field(s)"),
     "garbage value": (lambda t: with_field(t, 2, 3, "abc"), "line 3 (epoch 1) has return_mean"),
     "empty file": (lambda t: "", "line 1 is not the header"),
+    "header cut short": (lambda t: "epoch,env_steps,traj\n" + "".join(lines_of(t)[1:]),
+                         "line 1 is not the header epoch,env_steps,trajectories,return_mean... (found "
+                         "'epoch,env_steps,traj'); the file is damaged"),
     "another run's rows": (lambda t: with_field(t, 3, 1, "1"), "has env_steps 1 but the checkpoint has"),
 }
 
