@@ -16,8 +16,8 @@ from experiments.stopping import StopSignals
 PROG = "python -m experiments.train"
 
 USAGE_EXIT = 2
-NUMERICS_EXIT = 3
-"""Exit code when a NaN or Inf, or the user's code (a baseline, an env), stopped training."""
+TRAINING_FAILED_EXIT = 3
+"""Exit code when training stopped by a failure: a NaN or Inf, or the user's code (a baseline, an env)."""
 
 STOPPED = "stopped by {signal} before training started; nothing was trained"
 """What a stop before training says (once training runs, it stops after its last completed epoch)."""
@@ -162,11 +162,11 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, wa
             stop.armed = False
             print(f"{PROG}: error: {exc}; training stopped, {runs.after_numerics(checkpoints, exc, display_path)}; "
                   f"lower --lr or check the env's rewards", file=sys.stderr)
-            return NUMERICS_EXIT
+            return TRAINING_FAILED_EXIT
         except UserCodeError as exc:
             stop.armed = False
             print(f"{PROG}: error: {exc}; training stopped, {user_failure_kept(checkpoints, shown)}", file=sys.stderr)
-            return NUMERICS_EXIT
+            return TRAINING_FAILED_EXIT
         except (WriteError, OSError) as exc:
             stop.armed = False
             print(f"{PROG}: error: {write_failure(exc, checkpoints, shown)}", file=sys.stderr)
