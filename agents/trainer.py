@@ -75,6 +75,12 @@ class Trainer:
         """The variables are still those after the last completed epoch: no update of a later one has begun
         (what a stop by an error may save)."""
 
+    def first_reset(self) -> None:
+        """Reset the env for the first epoch now, before training (:meth:`blocs.collector.Collector.first_reset`):
+        an env whose ``reset()`` fails is a UserCodeError naming it before anything is trained or written; the
+        first epoch starts from these observations, so no number changes."""
+        self.collector.first_reset()
+
     def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = (), *,
               checkpoints=None, should_stop: Callable[[], bool] | None = None) -> list[dict]:
         """Run epochs up to ``epochs`` in total (default: the config's); returns their progress rows.

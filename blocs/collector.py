@@ -11,7 +11,8 @@ import gymnasium as gym
 import numpy as np
 
 from blocs.batch import PaddedBatch
-from blocs.envs import action_dtype, action_shape, env_failure, observation_dim
+from blocs.envs import action_dtype, action_shape, env_failure, env_label, observation_dim, reset_envs, \
+    stepping_call
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -48,6 +49,19 @@ class Collector:
         self._num_actions = int(space.n) if isinstance(space, gym.spaces.Discrete) else None
         self._rew = np.zeros((cap, self.num_envs), np.float64)
         self.total_vector_steps = 0
+        self._first = None  # (observations, random state before them) of first_reset(), for the next batch
+
+    def first_reset(self) -> None:
+        """Take the first batch's reset now (the seeded one of a new run, or a restored run's next): an env whose
+        ``reset()`` raises or returns NaN/Inf is named (UserCodeError) before anything else happens. The first
+        batch starts from these observations instead of resetting again, so every number stays the same; until
+        then :meth:`random_state` is the state before this reset. Does nothing once a batch was collected (the
+        vector envs' bookkeeping is then another batch's)."""
+        if self.total_vector_steps or self._first is not None:
+            return
+        before = self.random_state()
+        self._first = (reset_envs(self.env, self._seed), before)
+        self._seed = None
 
     # --- random state, for stopping and resuming exactly ------------------------------------------------------
     def _generators(self) -> list:
@@ -59,11 +73,14 @@ class Collector:
     def random_state(self) -> dict:
         """Everything random the next batch depends on, JSON-serialisable: the seed still to apply on the
         first reset (or None) and the bit-generator state of every env generator."""
+        if self._first is not None:
+            return self._first[1]
         return {"pending_seed": self._seed,
                 "generators": [_jsonable(g.bit_generator.state) for g in self._generators()]}
 
     def set_random_state(self, state: dict) -> None:
         """Continue from a :meth:`random_state`: the next batch draws what it would have drawn then."""
+        self._first = None  # the next batch resets from the state given
         self._seed = state["pending_seed"]
         generators = self._generators()
         saved = state["generators"]
@@ -81,8 +98,7 @@ class Collector:
 
     def collect(self, act_fn: ActFn, batch_size: int) -> PaddedBatch:
         """Reset every sub-env, then step until ``batch_size`` steps are done and no trajectory is in flight."""
-        obs = reset_envs(self.env, self._seed)
-        self._seed = None  # seed once; later resets continue the env's own random stream
+        obs = self._reset()
         book = Trajectories(self.num_envs, batch_size)
         v = 0  # vector steps taken
         while book.more():
@@ -100,13 +116,20 @@ class Collector:
         self.total_vector_steps += v
         return self._gather(book.ends, vector_steps=v, idle_steps=v * self.num_envs - book.recorded)
 
+    def _reset(self) -> np.ndarray:
+        """The batch's first observations: those :meth:`first_reset` took, or a reset of every sub-env now."""
+        first, self._first = self._first, None
+        obs = first[0] if first is not None else reset_envs(self.env, self._seed)
+        self._seed = None  # seed once; later resets continue the env's own random stream
+        return obs
+
     def step(self, env: gym.vector.VectorEnv, actions: np.ndarray) -> tuple:
         """(s_{t+1}, r_{t+1}, terminated, truncated) of one step of ``env`` with ``actions`` as the env gets them."""
         try:
             obs, rew, terminated, truncated, _ = env.step(self.to_env(actions))
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
             self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
-            raise env_failure(self.env, "step()", exc) from None
+            raise env_failure(self.env, stepping_call(exc), exc) from None
         return obs, rew, terminated, truncated
 
     def _after_step(self, v: int, next_obs: np.ndarray) -> None:
@@ -204,14 +227,6 @@ class Trajectories:
         self.pending_reset = done
 
 
-def reset_envs(env, seed) -> np.ndarray:
-    """``env.reset(seed=seed)``'s observations; a failure of the env's code as one line naming it."""
-    try:
-        return env.reset(seed=seed)[0]
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
-        raise env_failure(env, "reset()", exc) from None
-
-
 EPISODE_CAP_FACTOR, EPISODE_CAP_MIN = 10, 10_000
 """A trajectory longer than max(10 x batch size, 10000) steps ends the collection: an env that never ends
 its episodes (no termination, no time limit) would otherwise fill the memory without a word."""
@@ -228,8 +243,7 @@ def check_episode_lengths(env, v: int, first: np.ndarray, recording: np.ndarray,
         return
     from blocs.errors import UserCodeError
 
-    spec = getattr(env, "spec", None)
-    raise UserCodeError(f"env {getattr(spec, 'id', None) or type(env).__name__!r}: an episode ran "
+    raise UserCodeError(f"{env_label(env)}: an episode ran "
                         f"{v - int(first[recording].min())} steps without ending, past the cap of "
                         f"{episode_step_cap(batch_size)} (max({EPISODE_CAP_FACTOR} x batch size, {EPISODE_CAP_MIN})); "
                         f"register the env with max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit")

@@ -111,18 +111,69 @@ def _constructor_failure(name: str, exc: BaseException) -> UsageError:
     return user_failure(f"env {name!r}", "making it", exc)
 
 
+def env_label(env) -> str:
+    """``env 'Id-v0'`` (the registered id, else the class name): how a message names an env."""
+    spec = getattr(env, "spec", None)
+    return f"env {getattr(spec, 'id', None) or type(env).__name__!r}"
+
+
 def env_failure(env, call: str, exc: BaseException) -> UsageError:
     """The one-line UserCodeError for an env's ``call`` (``reset()``, ``step()``) that raised ``exc``, with what
     to check when it is a shape the vector env could not take."""
     from blocs.errors import user_failure
 
-    spec = getattr(env, "spec", None)
-    error = user_failure(f"env {getattr(spec, 'id', None) or type(env).__name__!r}", call, exc)
+    error = user_failure(env_label(env), call, exc)
     if isinstance(exc, ValueError) and ("broadcast" in str(exc) or "shape" in str(exc)):
         space = getattr(env, "single_observation_space", None)
         error = UserCodeError(f"{error}; it must return observations of its observation space's shape "
                               f"{getattr(space, 'shape', '?')}")
     return error
+
+
+def stepping_call(exc: BaseException) -> str:
+    """Which call of the env's code a vector env's ``step()`` that raised ``exc`` was in: ``step()``, or
+    ``reset()`` when a sub-env's reset raised (the vector env resets an env whose episode ended in its next
+    step)."""
+    tb = exc.__traceback__
+    while tb is not None:
+        frame = tb.tb_frame
+        if frame.f_code.co_name == "reset" and isinstance(frame.f_locals.get("self"), gym.Env):
+            return "reset()"
+        tb = tb.tb_next
+    return "step()"
+
+
+def non_finite(env, call: str, what: str, count: int) -> UserCodeError:
+    """The UserCodeError for an env whose ``call`` returned NaN or Inf in ``count`` of ``what`` (observations,
+    rewards)."""
+    return UserCodeError(f"{env_label(env)}: {call} returned NaN or Inf in {count} {what}; an env must return "
+                         f"finite observations and rewards")
+
+
+def reset_envs(env, seed, named=None) -> np.ndarray:
+    """``env.reset(seed=seed)``'s observations (a vector env's); a failure of the env's code, or an observation
+    holding NaN or Inf, as one line naming it (or ``named``, the vector env ``env`` is a part of)."""
+    named = env if named is None else named
+    try:
+        obs = env.reset(seed=seed)[0]
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        raise env_failure(named, "reset()", exc) from None
+    finite = np.isfinite(obs).reshape(len(obs), -1).all(axis=1)
+    if not finite.all():
+        raise non_finite(named, "reset()", "observation(s)", int(np.count_nonzero(~finite)))
+    return obs
+
+
+def check_env(env_id: str) -> tuple[gym.Space, gym.Space]:
+    """Make the env as training does (its id, any user module, its spaces) and reset it once, then close it:
+    UsageError (UserCodeError for the env's own code) before anything runs. Returns its single observation and
+    action spaces."""
+    env = make_vector_env(env_id, 1)
+    try:
+        reset_envs(env, None)
+        return env.single_observation_space, env.single_action_space
+    finally:
+        env.close()
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:

@@ -42,7 +42,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from blocs.batch import PaddedBatch
-from blocs.collector import Collector, Trajectories, check_episode_lengths, reset_envs
+from blocs.collector import Collector, Trajectories, check_episode_lengths
+from blocs.envs import reset_envs
 
 RETIME_EVERY = 32
 """Every this many batches the loop not in use runs once, so a change of load is noticed (at most 1 batch in
@@ -96,11 +97,15 @@ class OverlappedCollector(Collector):
     def _collect(self, acting, batch_size: int, worker: "_PolicyThread") -> tuple:
         """The double-buffered loop; returns the bookkeeping and the vector steps taken."""
         (env_a, env_b), h, n = self._groups, self.half, self.num_envs
-        seeds = [None] * n if self._seed is None else [self._seed + i for i in range(n)]
-        self._seed = None  # seed once, as the plain collector does
         policy_in = {g: np.zeros((n, self.obs_dim), self.env.single_observation_space.dtype) for g in "ab"}
-        policy_in["a"][:h] = reset_envs(env_a, seeds[:h])  # each group's policy input: its own rows current
-        policy_in["b"][h:] = reset_envs(env_b, seeds[h:])
+        first, self._first = self._first, None
+        if first is not None:  # first_reset() reset every sub-env, with the same calls in the same order
+            policy_in["a"][:h], policy_in["b"][h:] = first[0][:h], first[0][h:]
+        else:
+            seeds = [None] * n if self._seed is None else [self._seed + i for i in range(n)]
+            policy_in["a"][:h] = reset_envs(env_a, seeds[:h], self.env)  # each group's input: its own rows current
+            policy_in["b"][h:] = reset_envs(env_b, seeds[h:], self.env)
+        self._seed = None  # seed once, as the plain collector does
         book = Trajectories(n, batch_size)
         act_b = acting.draw(policy_in["b"], 0)[h:]
         v = 0

@@ -76,8 +76,8 @@ def check_args(args) -> tuple:
         folder = os.path.dirname(os.path.abspath(args.json))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
             raise UsageError(f"--json {args.json}: folder {folder!r} does not exist or is not writable")
-    from blocs.envs import resolve_env_id
-    resolve_env_id(base.env_id)  # a bad env id is a usage error before anything runs
+    from blocs.envs import check_env
+    check_env(base.env_id)  # a bad env id, or an env whose reset fails, is a usage error before anything runs
     return base, single_epochs, full_epochs
 
 

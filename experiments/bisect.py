@@ -159,13 +159,11 @@ def checked_args(args) -> tuple:
         raise UsageError("--part: a part is given twice")
     if args.inject is not None and BUGS[args.inject].part in user_parts:
         raise UsageError(f"--inject {args.inject} breaks the {BUGS[args.inject].part} part, which --part replaces")
-    from blocs.envs import make_vector_env
+    from blocs.envs import check_env
 
     import gymnasium as gym
 
-    env = make_vector_env(settings.env_id, 1)  # an unknown id or an unsupported space is a usage error, now
-    action_space = env.single_action_space
-    env.close()
+    _, action_space = check_env(settings.env_id)  # an unknown id, an unsupported space, a failing reset: now
     if not isinstance(action_space, gym.spaces.Discrete):
         raise UsageError(f"{settings.env_id}: action space {action_space} is not supported by the bisect; its "
                          f"reference is the essay's categorical policy, for Discrete action spaces")

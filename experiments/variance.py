@@ -122,6 +122,11 @@ def main(argv: list[str] | None = None) -> int:
         stop.armed = True  # a second signal stops at once
         env = make_vector_env(config.env_id, config.num_envs)
         trainer = Trainer(config, env=env)
+        try:
+            trainer.first_reset()  # an env whose reset fails: one line before anything is measured
+        except BaseException:
+            trainer.close()
+            raise
         print(f"measuring {', '.join(e.name for e in estimators)} on {config.env_id}; the results are written at "
               f"the end", flush=True)
         rows, lab = measure(args, config, trainer, estimators, stop)  # a stop ends it in entry()'s one line

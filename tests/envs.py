@@ -26,12 +26,14 @@ class CounterEnv(gym.Env):
         self.action_space = gym.spaces.Discrete(num_actions)
         self.t = 0
         self.length = 1
+        self.resets = 0
 
     def _obs(self) -> np.ndarray:
         return np.array([self.t, self.length], np.float32)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        self.resets += 1
         self.t = 0
         self.length = int(self.np_random.integers(1, self.max_length + 1))
         return self._obs(), {}
@@ -130,8 +132,38 @@ class NanRewardEnv(CounterEnv):
         return obs, float("nan") if self.steps_taken > self.nan_after else reward, terminated, truncated, info
 
 
+class NanObservationEnv(CounterEnv):
+    """Counter-v0 whose observations turn NaN once the env has taken ``nan_after`` steps (over all its
+    episodes); with ``nan_after`` None the observation of its first reset is NaN."""
+
+    def __init__(self, nan_after: int | None = 40):
+        super().__init__()
+        self.nan_after = nan_after
+        self.steps_taken = 0
+
+    def _obs(self) -> np.ndarray:
+        broken = self.nan_after is None or self.steps_taken > self.nan_after
+        return np.full(2, np.nan, np.float32) if broken else super()._obs()
+
+    def step(self, action):
+        self.steps_taken += 1
+        return super().step(action)
+
+
+class HugeRewardEnv(CounterEnv):
+    """Counter-v0 paying 1e39 a step: finite rewards (float64), whose weights overflow the float32 the loss
+    is computed in, a NaN/Inf of the numbers and not of the env."""
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = super().step(action)
+        return obs, 1e39, terminated, truncated, info
+
+
 if "NanReward-v0" not in gym.registry:
     gym.register("NanReward-v0", entry_point=NanRewardEnv)
+    gym.register("NanObservation-v0", entry_point=NanObservationEnv)
+    gym.register("NanResetObservation-v0", entry_point=NanObservationEnv, kwargs={"nan_after": None})
+    gym.register("HugeReward-v0", entry_point=HugeRewardEnv)
 
 
 class KillsItsProcessEnv(CounterEnv):
@@ -225,7 +257,8 @@ if "SwallowsSigint-v0" not in gym.registry:
 
 class BrokenEnv(CounterEnv):
     """Counter-v0 with one promise broken: ``fail`` is where (``init``, ``reset``, ``step``, ``no-action-space``,
-    ``obs-shape``), after ``after`` steps for ``step``."""
+    ``obs-shape``, or ``asked``: reset raises while the environment variable ``RESET_FAILS`` is 1), after
+    ``after`` steps for ``step`` and ``after`` resets for ``reset``."""
 
     def __init__(self, fail: str, after: int = 0):
         if fail == "init":
@@ -236,7 +269,10 @@ class BrokenEnv(CounterEnv):
         self.fail, self.after, self.steps_taken = fail, after, 0
 
     def reset(self, *, seed=None, options=None):
-        if self.fail == "reset":
+        import os
+
+        if self.fail == "reset" and self.resets >= self.after or self.fail == "asked" and os.environ.get(
+                "RESET_FAILS") == "1":
             raise RuntimeError("reset failed")
         obs, info = super().reset(seed=seed)
         return (np.zeros(3, np.float32) if self.fail == "obs-shape" else obs), info
@@ -252,6 +288,8 @@ if "BrokenInit-v0" not in gym.registry:
     for _fail in ("init", "reset", "step", "no-action-space", "obs-shape"):
         gym.register(f"Broken{_fail.title().replace('-', '')}-v0", entry_point=BrokenEnv, kwargs={"fail": _fail})
     gym.register("BrokenStepLater-v0", entry_point=BrokenEnv, kwargs={"fail": "step", "after": 600})
+    gym.register("BrokenResetLater-v0", entry_point=BrokenEnv, kwargs={"fail": "reset", "after": 1})
+    gym.register("BrokenResetWhenAsked-v0", entry_point=BrokenEnv, kwargs={"fail": "asked"})
 
 
 class NeverEndingEnv(CounterEnv):

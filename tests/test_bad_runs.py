@@ -211,8 +211,38 @@ def test_an_env_that_cannot_be_made_is_one_line_before_anything_is_written(tmp_p
 
 @pytest.mark.parametrize("env_id, message", [
     ("BrokenReset-v0", "reset() raised RuntimeError: reset failed"),
+    ("BrokenObsShape-v0", "reset() raised ValueError: Output array is the wrong shape; it must return observations "
+                          "of its observation space's shape (2,)"),
+    ("NanResetObservation-v0", "reset() returned NaN or Inf in 2 observation(s); an env must return finite "
+                               "observations and rewards"),
+])
+def test_an_env_whose_first_reset_fails_is_one_line_before_anything_is_trained_or_written(tmp_path, env_id, message):
+    # The first epoch's reset is taken before the run folder exists (the same call, so no number changes).
+    result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
+                     "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr  # gymnasium's own warning on an observation outside the space may come
+    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("python -m experiments.train:")]
+    assert line == f"python -m experiments.train: error: env '{env_id}': {message}", line
+    assert "run folder" not in result.stdout and "epoch" not in result.stdout
+    assert not any(tmp_path.iterdir())
+
+
+def test_an_env_whose_reset_fails_at_resume_is_one_line_and_changes_nothing(tmp_path, monkeypatch):
+    common = ("--env", "tests.envs:BrokenResetWhenAsked-v0", "--batch-size", "50", "--num-envs", "2", "--hidden", "8")
+    assert run_cli("experiments.train", *common, "--epochs", "1", "--logdir", str(tmp_path), "--run-name",
+                   "r").returncode == 0
+    run = next(p.parent for p in tmp_path.rglob("config.json"))
+    before = snapshot(run)
+    monkeypatch.setenv("RESET_FAILS", "1")
+    result = run_cli("experiments.train", "--resume", str(run), "--epochs", "3")
+    assert_usage_error(result, "error: env 'BrokenResetWhenAsked-v0': reset() raised RuntimeError: reset failed")
+    assert snapshot(run) == before
+
+
+@pytest.mark.parametrize("env_id, message", [
+    ("BrokenResetLater-v0", "reset() raised RuntimeError: reset failed"),
     ("BrokenStep-v0", "step() raised RuntimeError: the simulator crashed"),
-    ("BrokenObsShape-v0", "it must return observations of its observation space's shape (2,)"),
 ])
 def test_an_env_failing_in_training_is_one_line_naming_it(tmp_path, env_id, message):
     result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",

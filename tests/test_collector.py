@@ -199,3 +199,44 @@ def test_the_overlapped_collector_times_both_loops_and_gives_the_same_batches():
 def test_a_plain_act_function_gets_the_plain_loop():
     collector = overlapped(make(n=4), seed=2)
     check_alignment(collector.collect(parity_policy, 40))
+
+
+def test_a_first_reset_taken_before_the_first_batch_changes_no_number_and_no_call(new_collector):
+    """Training takes the first batch's reset early (an env whose reset fails is named before anything is
+    written): the batches, the random state and the env's calls are those of a collector that did not."""
+    import json
+
+    early_env, late_env = make(n=4), make(n=4)
+    early, late = new_collector(early_env, seed=5), new_collector(late_env, seed=5)
+    state = json.dumps(early.random_state())
+    early.first_reset()
+    assert json.dumps(early.random_state()) == state  # a checkpoint taken now starts the same first batch
+    early.first_reset()  # once only
+    for batch_size in (30, 30):
+        a, b = early.collect(POLICY, batch_size), late.collect(POLICY, batch_size)
+        for field in ("obs", "act", "rew", "lengths"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert [sub.unwrapped.resets for sub in early_env.envs] == [sub.unwrapped.resets for sub in late_env.envs]
+    early.first_reset()  # after a batch it does nothing: each batch resets the envs it steps
+    assert [sub.unwrapped.resets for sub in early_env.envs] == [sub.unwrapped.resets for sub in late_env.envs]
+
+
+def test_a_first_reset_is_dropped_when_another_random_state_is_set(new_collector):
+    restored = new_collector(make(n=3), seed=11)
+    restored.first_reset()
+    reference = new_collector(make(n=3), seed=11)
+    reference.collect(POLICY, 30)
+    restored.set_random_state(reference.random_state())
+    np.testing.assert_array_equal(restored.collect(POLICY, 30).obs, reference.collect(POLICY, 30).obs)
+
+
+@pytest.mark.parametrize("env_id, message", [
+    ("BrokenReset-v0", "env 'BrokenReset-v0': reset() raised RuntimeError: reset failed"),
+    ("NanResetObservation-v0", "env 'NanResetObservation-v0': reset() returned NaN or Inf in 4 observation(s)"),
+])
+def test_a_first_reset_that_fails_names_the_env(new_collector, env_id, message):
+    from blocs.errors import UserCodeError
+
+    with pytest.raises(UserCodeError) as caught:
+        new_collector(make(env_id), seed=0).first_reset()
+    assert str(caught.value).startswith(message)

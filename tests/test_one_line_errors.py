@@ -80,11 +80,23 @@ def test_parse_seeds_counts_before_building():
     ("Nope-v0", "unknown env id 'Nope-v0'"),
     ("tests.envs:MultiDiscrete-v0", "is not supported; this agent handles Discrete and 1-D Box"),
     ("tests.odd_envs:EmptyObservation-v0", "has no components"),
+    ("tests.envs:BrokenReset-v0", "env 'BrokenReset-v0': reset() raised RuntimeError: reset failed"),
 ])
 def test_sweep_refuses_a_bad_env_before_writing(tmp_path, env, message):
     result = run_cli("experiments.sweep", "--env", env, "--seeds", "0", "--logdir", str(tmp_path))
     assert_usage_error(result, message)
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("module, args", [
+    ("experiments.variance", ("--out", "{tmp}/v")),
+    ("experiments.bisect", ("--seeds", "0")),
+    ("experiments.benchmark", ("--json", "{tmp}/b.json")),
+])
+def test_the_tools_refuse_an_env_whose_first_reset_fails_before_anything_runs(tmp_path, module, args):
+    result = run_cli(module, "--env", "tests.envs:BrokenReset-v0", *(a.format(tmp=tmp_path) for a in args))
+    assert_usage_error(result, "error: env 'BrokenReset-v0': reset() raised RuntimeError: reset failed")
+    assert result.stdout == "" and os.listdir(tmp_path) == []
 
 
 def test_sweep_refuses_a_bad_env_among_the_grid_values_before_writing(tmp_path):

@@ -56,11 +56,12 @@ def resume_trainer(run_dir: str, config: Config, epochs: int | None = None, on_s
     provenance.check_readable(run_dir)
     if announce is not None:
         announce_env_module(config, announce)
-    trainer = build_trainer(resumed)
+    trainer = build_trainer(resumed, first_reset=False)
     try:
         # progress.csv's columns depend on the baseline's metrics: known once the trainer is built.
         check_progress(run_dir, last.epochs_done, last.env_steps, progress_columns(trainer))
         checkpoints.resume(trainer)
+        trainer.first_reset()  # from the restored random state: a reset that fails now changes no file
     except BaseException:
         trainer.close()
         raise

@@ -42,20 +42,30 @@ def announce_env_module(config: Config, source: str) -> None:
 
 
 def check_env(env_id: str) -> None:
-    """Make the env once, as training does (its id, any user module, its spaces); UsageError otherwise."""
-    from blocs.envs import make_vector_env
+    """Make the env once and reset it, as training does (its id, any user module, its spaces, its ``reset()``);
+    UsageError otherwise."""
+    from blocs.envs import check_env as make_and_reset
 
-    make_vector_env(env_id, 1).close()
+    make_and_reset(env_id)
 
 
-def build_trainer(config: Config):
-    """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent."""
+def build_trainer(config: Config, first_reset: bool = True):
+    """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent, then
+    (``first_reset``) the first epoch's env reset (:meth:`agents.trainer.Trainer.first_reset`): an env whose
+    reset fails is refused before anything is written. The trainer is closed when one of them fails."""
     from blocs.envs import make_vector_env
 
     env = make_vector_env(config.env_id, config.num_envs)
     from agents.trainer import Trainer
 
-    return Trainer(config, env=env)
+    trainer = Trainer(config, env=env)
+    if first_reset:
+        try:
+            trainer.first_reset()
+        except BaseException:
+            trainer.close()
+            raise
+    return trainer
 
 
 def train_rows(trainer, epochs: int | None = None) -> list[dict]:
