@@ -5,7 +5,7 @@ Python: it writes whole rows of time-major buffers, and the batch is gathered fr
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -232,21 +232,53 @@ EPISODE_CAP_FACTOR, EPISODE_CAP_MIN = 10, 10_000
 its episodes (no termination, no time limit) would otherwise fill the memory without a word."""
 
 
+CAP_RULE = f"max({EPISODE_CAP_FACTOR} x batch size, {EPISODE_CAP_MIN})"
+
+
 def episode_step_cap(batch_size: int) -> int:
     return max(EPISODE_CAP_FACTOR * batch_size, EPISODE_CAP_MIN)
+
+
+class EpisodeCap(NamedTuple):
+    """The cap of an episode played one step at a time (``experiments.play``, the episodes a run records)."""
+
+    who: str
+    """How the env is named: ``env 'Id-v0'``."""
+    steps: int
+    rule: str
+    """How ``steps`` is set."""
+
+    @classmethod
+    def of(cls, env_id: str, batch_size: int) -> "EpisodeCap":
+        """The env's registered ``max_episode_steps`` (its time limit ends the episode there), else the
+        collector's cap for the run's ``batch_size``."""
+        from blocs.envs import resolve_env_id
+
+        name = resolve_env_id(env_id)
+        limit = gym.spec(name).max_episode_steps
+        if limit is not None:
+            return cls(f"env {name!r}", int(limit), "its max_episode_steps")
+        return cls(f"env {name!r}", episode_step_cap(batch_size), CAP_RULE.replace("batch", "the run's batch"))
+
+    def check(self, length: int, done: bool) -> None:
+        """UserCodeError naming the env when an episode of ``length`` steps that has not ended is at the cap."""
+        if not done and length >= self.steps:
+            raise never_ending(self.who, length, self.steps, self.rule)
+
+
+def never_ending(who: str, steps: int, cap: int, rule: str = CAP_RULE):
+    """The UserCodeError for ``who`` (``env 'Id-v0'``) whose episode ran ``steps`` steps, past ``cap``."""
+    from blocs.errors import UserCodeError
+
+    return UserCodeError(f"{who}: an episode ran {steps} steps without ending, past the cap of {cap} ({rule}); "
+                         f"register the env with max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit")
 
 
 def check_episode_lengths(env, v: int, first: np.ndarray, recording: np.ndarray, batch_size: int) -> None:
     """UserCodeError naming the env when a trajectory in flight at vector step ``v`` is past the cap (called
     as the buffers grow, so a trajectory is stopped by twice the cap)."""
-    if not recording.any() or v - int(first[recording].min()) <= episode_step_cap(batch_size):
-        return
-    from blocs.errors import UserCodeError
-
-    raise UserCodeError(f"{env_label(env)}: an episode ran "
-                        f"{v - int(first[recording].min())} steps without ending, past the cap of "
-                        f"{episode_step_cap(batch_size)} (max({EPISODE_CAP_FACTOR} x batch size, {EPISODE_CAP_MIN})); "
-                        f"register the env with max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit")
+    if recording.any() and v - int(first[recording].min()) > episode_step_cap(batch_size):
+        raise never_ending(env_label(env), v - int(first[recording].min()), episode_step_cap(batch_size))
 
 
 def _invalid_actions(actions: np.ndarray, what: str) -> None:

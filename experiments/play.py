@@ -146,10 +146,13 @@ class FrameRecorder:
         return len(self.frames)
 
 
-def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: FrameRecorder | None) -> list:
+def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: FrameRecorder | None,
+         cap=None) -> list:
     """Play ``episodes`` episodes; returns (return, length) per episode. Frames: s_0 .. s_L of each episode.
 
     ``env`` is an :class:`experiments.play_env.InProcessEnv` or :class:`~experiments.play_env.ChildProcessEnv`.
+    ``cap`` (a :class:`blocs.collector.EpisodeCap`) ends an episode that reaches it without ending with a
+    UserCodeError naming the env; None: no cap.
     """
     import numpy as np
 
@@ -173,6 +176,8 @@ def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: Fr
             done = terminated or truncated
             if recorder is not None:
                 recorder.add(frame, f"episode {i + 1}/{episodes}  step {length}  return {total:g}")
+            if cap is not None:
+                cap.check(length, done)
         results.append((total, length))
     return results
 
@@ -215,8 +220,11 @@ def play_finite(agent, env, args, recorder, prefix: str) -> list:
         return act
 
     agent.act, agent.act_deterministic = checked(original_act), checked(original_mode)
+    from blocs.collector import EpisodeCap
+
+    cap = EpisodeCap.of(agent.config.env_id, agent.config.batch_size)
     try:
-        return play(agent, env, args.episodes, args.seed, args.deterministic, recorder)
+        return play(agent, env, args.episodes, args.seed, args.deterministic, recorder, cap)
     except tf.errors.InvalidArgumentError as exc:
         tensor = numerics_tensor(exc.message)
         if tensor is None:

@@ -88,12 +88,21 @@ class InProcessEnv:
         self.action_space = self.env.action_space
 
     def reset(self, seed: int):
-        obs, _ = self.env.reset(seed=seed)
+        obs, _ = self._call("reset()", self.env.reset, seed=seed)
         return obs, None
 
     def step(self, action):
-        obs, reward, terminated, truncated, _ = self.env.step(action)
+        obs, reward, terminated, truncated, _ = self._call("step()", self.env.step, action)
         return obs, float(reward), bool(terminated), bool(truncated), None
+
+    def _call(self, call: str, method, *args, **kwargs):
+        """The env's ``method``; its code failing as one line naming it (a UserCodeError)."""
+        from blocs.envs import env_failure
+
+        try:
+            return method(*args, **kwargs)
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+            raise env_failure(self.env, call, exc) from None
 
     def close(self) -> None:
         if not self._closed:

@@ -293,12 +293,23 @@ if "BrokenInit-v0" not in gym.registry:
 
 
 class NeverEndingEnv(CounterEnv):
-    """Counter-v0 whose episodes never end: no termination, and registered without a time limit."""
+    """Counter-v0 whose episodes never end: no termination, and registered without a time limit; with
+    ``when_asked``, only while the environment variable ``NEVER_ENDS`` is 1 (so a run can be trained on it)."""
+
+    def __init__(self, when_asked: bool = False):
+        super().__init__()
+        self.when_asked = when_asked
 
     def step(self, action):
-        obs, reward, _, _, info = super().step(action)
-        return obs, reward, False, False, info
+        import os
+
+        obs, reward, terminated, truncated, info = super().step(action)
+        if not self.when_asked or os.environ.get("NEVER_ENDS") == "1":
+            terminated = truncated = False
+        return obs, reward, terminated, truncated, info
 
 
 if "NeverEnding-v0" not in gym.registry:
     gym.register("NeverEnding-v0", entry_point=NeverEndingEnv)
+    gym.register("NeverEndingWhenAsked-v0", entry_point=NeverEndingEnv, kwargs={"when_asked": True})
+    gym.register("NeverEndingWithLimit-v0", entry_point=NeverEndingEnv, max_episode_steps=20_000)

@@ -65,3 +65,41 @@ def test_a_user_baseline_that_breaks_its_promise_is_one_line_in_the_benchmark():
     assert result.stderr.strip().splitlines()[-1].startswith(
         "python -m experiments.benchmark: error: baseline 'tests.user_baselines:short_weights': weights() returned "
         "shape [")
+
+
+def test_an_env_whose_episodes_never_end_is_one_line_in_the_benchmark():
+    result = run_cli("experiments.benchmark", "--env", "tests.envs:NeverEnding-v0", "--batch-size", "50", "--hidden",
+                     "8", "--num-envs", "2", "--epochs", "1", "--full-run-epochs", "0", "--scaling", "", "--repeats",
+                     "1")
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith(
+        "python -m experiments.benchmark: error: env 'NeverEnding-v0': an episode ran ")
+
+
+def test_the_one_step_at_a_time_loop_stops_an_episode_that_never_ends_at_the_cap():
+    """(d) plays its episodes one step at a time: capped as the collector caps its trajectories."""
+    import types
+
+    import numpy as np
+
+    import tests.envs  # noqa: F401
+    from blocs.collector import EpisodeCap
+    from blocs.envs import make_env
+    from blocs.errors import UserCodeError
+    from experiments.bench.single_step import collect_batch
+
+    class Session:  # one sess.run per step, as the loop makes them
+        calls = 0
+
+        def run(self, fetch, feed):
+            self.calls += 1
+            assert self.calls <= 20_000, "the episode went on past the cap"  # fails, never hangs
+            return np.zeros(1, np.int64)
+
+    env = make_env("NeverEnding-v0")
+    obs, _ = env.reset(seed=0)
+    graph = types.SimpleNamespace(sample="sample", obs="obs")
+    with pytest.raises(UserCodeError, match=r"env 'NeverEnding-v0': an episode ran 10000 steps without ending"):
+        collect_batch(Session(), graph, env, obs, 50, EpisodeCap.of("NeverEnding-v0", 50))
+    env.close()

@@ -4,7 +4,7 @@ import re
 import numpy as np
 import pytest
 
-from tests.helpers import run_cli, run_module
+from tests.helpers import assert_usage_error, run_cli, run_module
 
 ROW = re.compile(r"^\s+(\d+)\s+(-?\d+\.\d)\s+(\d+)$")
 
@@ -259,3 +259,86 @@ def test_play_runs_a_box_action_run(box_run):
     played = run_cli("experiments.play", str(box_run), "--episodes", "2")
     assert played.returncode == 0, played.stderr
     assert "2 episode(s): return" in played.stdout
+
+
+@pytest.fixture(scope="module")
+def never_ending_run(tmp_path_factory):
+    """A run on NeverEndingWhenAsked-v0, trained while its episodes end (NEVER_ENDS unset)."""
+    logdir = tmp_path_factory.mktemp("never-ending")
+    result = run_cli("experiments.train", "--env", "tests.envs:NeverEndingWhenAsked-v0", "--epochs", "1",
+                     "--batch-size", "50", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir),
+                     "--run-name", "r")
+    assert result.returncode == 0, result.stderr
+    return next(logdir.rglob("config.json")).parent
+
+
+def test_play_stops_an_episode_that_never_ends_at_the_cap_in_one_line(never_ending_run):
+    import os
+
+    # In a process of its own, with a time limit: a play without the cap would never end here. NEVER_ENDS: the
+    # env's episodes no longer end, and it has no time limit.
+    result = run_module("experiments.play", str(never_ending_run), "--episodes", "1", timeout=120,
+                        env={**os.environ, "NEVER_ENDS": "1"})
+    assert_usage_error(result, "error: env 'NeverEndingWhenAsked-v0': an episode ran 10000 steps without ending, "
+                               "past the cap of 10000 (max(10 x the run's batch size, 10000)); register the env with "
+                               "max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit")
+
+
+def test_the_cap_of_a_played_episode_is_the_env_s_time_limit_when_it_has_one():
+    import tests.envs  # noqa: F401
+    from blocs.collector import EpisodeCap
+
+    assert EpisodeCap.of("CounterTruncated-v0", 5000) == ("env 'CounterTruncated-v0'", 4, "its max_episode_steps")
+    assert EpisodeCap.of("NeverEndingWithLimit-v0", 50).steps == 20_000  # longer than the default cap: kept
+    assert EpisodeCap.of("NeverEnding-v0", 5000)[1:] == (50_000, "max(10 x the run's batch size, 10000)")
+    assert EpisodeCap.of("NeverEnding-v0", 50).steps == 10_000
+    EpisodeCap.of("NeverEnding-v0", 50).check(10_000, done=True)  # an episode that ends at the cap is fine
+
+
+def test_a_recorded_episode_that_never_ends_stops_training_at_the_cap():
+    """The episode a run records (--record-every K) is played one step at a time like play's: capped too."""
+    import types
+
+    import numpy as np
+
+    from blocs.config import Config
+    from blocs.errors import UserCodeError
+    from experiments.play_env import InProcessEnv
+    from experiments.runs.watch import Watcher
+
+    class Agent:  # what the watcher asks of the trainer's agent
+        discrete, calls = True, 0
+
+        def random_state(self):
+            return {}
+
+        def set_random_state(self, state):
+            pass
+
+        def set_sampling_stream(self, seed, position):
+            pass
+
+        def act(self, obs):
+            self.calls += 1
+            assert self.calls <= 20_000, "the recorded episode went on past the cap"  # fails, never hangs
+            return np.zeros(len(obs), np.int32)
+
+    watcher = Watcher.__new__(Watcher)  # without its rendering children: only its episode is played here
+    watcher.config = Config(env_id="tests.envs:NeverEnding-v0", batch_size=50)
+    watcher.trainer, watcher.env = types.SimpleNamespace(agent=Agent()), InProcessEnv("tests.envs:NeverEnding-v0")
+    with pytest.raises(UserCodeError, match=r"env 'NeverEnding-v0': an episode ran 10000 steps without ending, "
+                                            r"past the cap of 10000"):
+        watcher._play(seed=0)
+    watcher.env.close()
+
+
+def test_an_env_failing_in_play_is_one_line_naming_it(never_ending_run, tmp_path):
+    import json
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(never_ending_run, run)
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "env_id": "tests.envs:BrokenStep-v0"}))
+    assert_usage_error(run_cli("experiments.play", str(run), "--episodes", "1"),
+                       "error: env 'BrokenStep-v0': step() raised RuntimeError: the simulator crashed")

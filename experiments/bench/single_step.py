@@ -43,9 +43,10 @@ def build_graph(config, obs_dim: int, n_act: int) -> SingleStepGraph:
     return SingleStepGraph(graph, obs_ph, act_ph, w_ph, sample, train_op, init)
 
 
-def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int) -> tuple:
+def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int, cap=None) -> tuple:
     """Whole episodes, one ``sess.run`` a step, until the batch holds ``batch_size`` steps; the next
-    observation and the batch's observations, actions and reward-to-go weights (Python lists)."""
+    observation and the batch's observations, actions and reward-to-go weights (Python lists). ``cap`` (a
+    :class:`blocs.collector.EpisodeCap`) stops an episode that does not end, as the collector does."""
     batch_obs, batch_act, batch_w, ep_rews = [], [], [], []
     while True:
         batch_obs.append(obs)
@@ -59,6 +60,8 @@ def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int) -> tuple:
             obs, _ = env.reset()
             if len(batch_obs) >= batch_size:
                 return obs, batch_obs, batch_act, batch_w
+        elif cap is not None and len(ep_rews) >= cap.steps:
+            cap.check(len(ep_rews), False)
 
 
 def bench_single_step(config, epochs: int, default_session: bool = False) -> dict:
@@ -70,6 +73,7 @@ def bench_single_step(config, epochs: int, default_session: bool = False) -> dic
     design differs: obs [None, obs_dim] fed one at a time, lists appended per step, reward-to-go per episode.
     """
     from blocs.callables import session_config
+    from blocs.collector import EpisodeCap
     from blocs.envs import make_env
     from blocs.tf1 import tf1
 
@@ -83,7 +87,8 @@ def bench_single_step(config, epochs: int, default_session: bool = False) -> dic
     start = time.perf_counter()
     for _ in range(epochs):
         t0 = time.perf_counter()
-        obs, batch_obs, batch_act, batch_w = collect_batch(sess, g, env, obs, config.batch_size)
+        obs, batch_obs, batch_act, batch_w = collect_batch(sess, g, env, obs, config.batch_size,
+                                                           EpisodeCap.of(config.env_id, config.batch_size))
         sampling += time.perf_counter() - t0
         sess.run(g.train_op, {g.obs: np.array(batch_obs), g.act: np.array(batch_act),
                               g.weights: np.array(batch_w, np.float32)})

@@ -118,7 +118,10 @@ class Watcher:
         """One episode of the current policy from ``seed``: its actions (an array) and its return."""
         import numpy as np
 
+        from blocs.collector import EpisodeCap
+
         agent = self.trainer.agent
+        cap = EpisodeCap.of(self.config.env_id, self.config.batch_size)
         saved = agent.random_state()
         agent.set_sampling_stream(seed, 0)
         try:
@@ -134,6 +137,7 @@ class Watcher:
                 actions.append(action)
                 total += reward
                 done = terminated or truncated
+                cap.check(len(actions), done)
         finally:
             agent.set_random_state(saved)
         return np.asarray(actions), total
