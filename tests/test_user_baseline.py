@@ -156,3 +156,54 @@ def test_a_user_baseline_module_that_fails_at_import_is_one_line(tmp_path, sourc
                      "--logdir", str(tmp_path / "logs"), cwd=tmp_path)
     assert_usage_error(result, message)
     assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize("factory, hook", [
+    ("centres_raw_in_place", "weights"),  # raw -= raw.mean(); return raw
+    ("zeroes_batch_rewards", "weights"),  # batch.rew[:] = 0
+    ("doubles_weights_in_metrics", "batch_metrics"),  # np.multiply(weights, 2, out=weights)
+    ("scales_obs_in_feed", "feed"),  # batch.obs[..., 0] *= 2
+    ("clips_mask_after_update", "after_update"),  # np.minimum(batch.mask, 0.5, out=batch.mask)
+])
+def test_a_user_baseline_that_modifies_the_batch_in_place_is_one_line_naming_it(tmp_path, factory, hook):
+    result = run_cli("experiments.train", "--epochs", "2", *SMALL, "--baseline", f"tests.user_baselines:{factory}",
+                     "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"python -m experiments.train: error: baseline 'tests.user_baselines:{factory}': {hook}() "
+                           f"modified the batch or an array it was given in place ("), line
+    assert "); a baseline must copy what it changes (w = raw - b, not raw -= b); training stopped, " in line
+
+
+@pytest.mark.parametrize("name", ["value", "mean"])
+def test_the_guard_changes_no_number_of_a_baseline_that_keeps_its_promises(name):
+    """The read-only views the guard hands a user's hooks (the batch, the raw weights) feed the graph and the
+    value net's fit as the arrays themselves do: the built-in baseline loaded as a user's trains to the same
+    numbers, and the project writes into none of the arrays it handed out."""
+    from agents import Trainer
+
+    config = Config(epochs=3, batch_size=200, num_envs=4, hidden_sizes=(8,), value_iters=3, seed=5)
+    rows = {}
+    for baseline in (name, f"tests.user_baselines:guarded_{name}"):
+        with Trainer(config.replace(baseline=baseline)) as trainer:
+            guarded = type(trainer.agent.baseline).__name__ == "GuardedBaseline"
+            rows[guarded] = [{k: v for k, v in row.items() if not k.startswith(("time_", "seconds"))}
+                             for row in trainer.train()]
+    assert rows[True] == rows[False]
+
+
+def test_the_built_in_baselines_are_not_handed_read_only_arrays():
+    from agents import Trainer
+
+    seen = []
+    with Trainer(Config(epochs=1, batch_size=100, num_envs=2, hidden_sizes=(4,), baseline="mean")) as trainer:
+        baseline = trainer.agent.baseline
+        real = baseline.weights
+
+        def spy(raw, batch):
+            seen.append(raw.flags.writeable and batch.rew.flags.writeable)
+            return real(raw, batch)
+
+        baseline.weights = spy
+        trainer.train()
+    assert seen == [True]

@@ -112,3 +112,70 @@ def no_argument_factory():
 def exiting_factory(config):
     raise SystemExit(3)
 nan_weights = lambda config: Broken("weights", _nan)  # noqa: E731
+
+
+class InPlace(Median):
+    """Median whose hook ``hook`` writes into what it is given (``change(raw, weights, batch)``)."""
+
+    def __init__(self, hook: str, change):
+        self.hook, self.change = hook, change
+
+    def weights(self, raw, batch):
+        if self.hook == "weights":
+            return self.change(raw, None, batch)
+        return super().weights(raw, batch)
+
+    def batch_metrics(self, raw, weights, batch):
+        if self.hook == "batch_metrics":
+            self.change(raw, weights, batch)
+        return super().batch_metrics(raw, weights, batch)
+
+    def feed(self, batch):
+        if self.hook == "feed":
+            self.change(None, None, batch)
+        return {}
+
+    def after_update(self, batch):
+        if self.hook == "after_update":
+            self.change(None, None, batch)
+
+
+def _centre_in_place(raw, weights, batch):
+    raw -= raw.mean()
+    return raw
+
+
+def _zero_rewards(raw, weights, batch):
+    batch.rew[:] = 0.0
+    return raw - np.median(raw[batch.mask > 0]) * batch.mask
+
+
+def _scale_obs(raw, weights, batch):
+    batch.obs[..., 0] *= 2.0
+
+
+def _double_weights(raw, weights, batch):
+    np.multiply(weights, 2.0, out=weights)
+
+
+def _clip_mask(raw, weights, batch):
+    np.minimum(batch.mask, 0.5, out=batch.mask)
+
+
+centres_raw_in_place = lambda config: InPlace("weights", _centre_in_place)  # noqa: E731
+zeroes_batch_rewards = lambda config: InPlace("weights", _zero_rewards)  # noqa: E731
+doubles_weights_in_metrics = lambda config: InPlace("batch_metrics", _double_weights)  # noqa: E731
+scales_obs_in_feed = lambda config: InPlace("feed", _scale_obs)  # noqa: E731
+clips_mask_after_update = lambda config: InPlace("after_update", _clip_mask)  # noqa: E731
+
+
+def builtin(name):
+    """A factory of the built-in baseline ``name`` loaded as a user's would be (so through the guard)."""
+    def make(config):
+        from blocs.baselines.registry import factory
+
+        return factory(name)(config)
+    return make
+
+
+guarded_value, guarded_mean = builtin("value"), builtin("mean")

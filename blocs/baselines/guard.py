@@ -4,12 +4,13 @@ result that breaks the hook's promise, into one :class:`blocs.errors.UserCodeErr
 hook and the promise. Built-in baselines are not wrapped: their numbers are the project's."""
 from __future__ import annotations
 
+import dataclasses
 import numbers
 
 import numpy as np
 
 from blocs.baselines.base import Baseline
-from blocs.errors import UserCodeError, user_failure
+from blocs.errors import UserCodeError, message_line, user_failure
 
 
 def builtin_keys() -> dict:
@@ -51,10 +52,19 @@ class GuardedBaseline(Baseline):
         return metrics
 
     def _call(self, hook: str, *args):
+        """The user's ``hook`` with ``args``, its arrays (and the batch's) read-only: a hook that writes into
+        them in place would change what the project computes next (the loss, the metrics, the lab's other
+        estimators)."""
         try:
-            return getattr(self.inner, hook)(*args)
+            return getattr(self.inner, hook)(*(read_only(arg) for arg in args))
         except UserCodeError:
             raise
+        except ValueError as exc:
+            if "read-only" not in str(exc):
+                raise user_failure(self.who, f"{hook}()", exc) from None
+            raise UserCodeError(f"{self.who}: {hook}() modified the batch or an array it was given in place "
+                                f"({message_line(exc)}); a baseline must copy what it changes (w = raw - b, "
+                                f"not raw -= b)") from None
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - the user's failure, named
             raise user_failure(self.who, f"{hook}()", exc) from None
 
@@ -118,6 +128,20 @@ class GuardedBaseline(Baseline):
 
     def after_update(self, batch) -> None:
         self._call("after_update", batch)
+
+
+def read_only(value):
+    """``value`` as a hook is handed it: a numpy array as a read-only view, a batch (a dataclass of arrays)
+    with every array so; anything else as it is."""
+    if isinstance(value, np.ndarray):
+        view = value.view()
+        view.flags.writeable = False
+        return view
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.replace(value, **{f.name: read_only(getattr(value, f.name))
+                                             for f in dataclasses.fields(value)
+                                             if isinstance(getattr(value, f.name), np.ndarray)})
+    return value
 
 
 def _shape(shape) -> str:
