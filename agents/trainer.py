@@ -152,9 +152,13 @@ class Trainer:
 
     def _check_finite(self, metrics: dict) -> None:
         values = {m.key: v for m, v in metrics.items()}
-        if not (np.isfinite(values["loss"]) and np.isfinite(values["grad_norm"])):
-            raise NumericsError(self.epoch, "loss/pseudo_loss or its gradient",
-                                " (found after the update: turn check_numerics on to stop before it)")
+        if np.isfinite(values["loss"]) and np.isfinite(values["grad_norm"]):
+            return
+        if self.agent.checks:  # the graph checked the loss and each gradient: only their norm could overflow
+            raise NumericsError(self.epoch, "optimizer/grad_norm", " (found after the update: the gradients were "
+                                "finite, their norm overflowed)")
+        raise NumericsError(self.epoch, "loss/pseudo_loss or its gradient",
+                            " (found after the update: turn check_numerics on to stop before it)")
 
     @contextlib.contextmanager
     def _numerics_guard(self):

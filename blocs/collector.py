@@ -5,14 +5,17 @@ Python: it writes whole rows of time-major buffers, and the batch is gathered fr
 """
 from __future__ import annotations
 
+import contextlib
 from typing import Callable, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 
 from blocs.batch import PaddedBatch
-from blocs.envs import action_dtype, action_shape, env_failure, env_label, observation_dim, reset_envs, \
+from blocs.checks import CheckError
+from blocs.envs import action_dtype, action_shape, env_failure, env_label, non_finite, observation_dim, reset_envs, \
     stepping_call
+from blocs.errors import UserCodeError, numerics_tensor
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -101,20 +104,36 @@ class Collector:
         obs = self._reset()
         book = Trajectories(self.num_envs, batch_size)
         v = 0  # vector steps taken
-        while book.more():
-            if v == self._obs.shape[0]:
-                check_episode_lengths(self.env, v, book.first, book.recording, batch_size)
-                self._grow()
-            actions = act_fn(obs)
-            self._obs[v] = obs      # s_t, for every sub-env; rows of sub-envs not recording are never read
-            self._act[v] = actions  # a_t, the raw sample
-            obs, rew, terminated, truncated = self.step(self.env, actions)
-            self._rew[v] = rew      # r_{t+1}
-            self._after_step(v, obs)
-            v += 1
-            book.stepped(v, terminated, truncated)
+        with self.nan_observations_named(book, lambda: obs):
+            while book.more():
+                if v == self._obs.shape[0]:
+                    check_episode_lengths(self.env, v, book.first, book.recording, batch_size)
+                    self._grow()
+                actions = act_fn(obs)
+                self._obs[v] = obs      # s_t, for every sub-env; rows of sub-envs not recording are never read
+                self._act[v] = actions  # a_t, the raw sample
+                obs, rew, terminated, truncated = self.step(self.env, actions)
+                self._rew[v] = rew      # r_{t+1}
+                self._after_step(v, obs)
+                v += 1
+                book.stepped(v, terminated, truncated)
         self.total_vector_steps += v
         return self._gather(book.ends, vector_steps=v, idle_steps=v * self.num_envs - book.recorded)
+
+    @contextlib.contextmanager
+    def nan_observations_named(self, book: "Trajectories", policy_input: Callable[[], np.ndarray]):
+        """A failure that a NaN or Inf observation causes (the policy's NaN/Inf check, or its NaN actions and
+        whatever the env then does with them) as the env's broken promise when ``policy_input()``, the
+        observations the policy was last fed, are not finite. Costs nothing while nothing fails."""
+        try:
+            yield
+        except Exception as exc:  # noqa: BLE001 - re-raised unless the observations explain it
+            if isinstance(exc, (CheckError, UserCodeError)) or numerics_tensor(str(exc)) is not None:
+                obs = policy_input()
+                bad = ~np.isfinite(obs).reshape(len(obs), -1).all(axis=1)
+                if bad.any():
+                    raise non_finite_observations(self.env, bad, book.fresh) from None
+            raise
 
     def _reset(self) -> np.ndarray:
         """The batch's first observations: those :meth:`first_reset` took, or a reset of every sub-env now."""
@@ -125,8 +144,9 @@ class Collector:
 
     def step(self, env: gym.vector.VectorEnv, actions: np.ndarray) -> tuple:
         """(s_{t+1}, r_{t+1}, terminated, truncated) of one step of ``env`` with ``actions`` as the env gets them."""
+        to_env = self.to_env(actions)  # a NaN/Inf policy is named here, before the env's code runs
         try:
-            obs, rew, terminated, truncated, _ = env.step(self.to_env(actions))
+            obs, rew, terminated, truncated, _ = env.step(to_env)
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
             self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
             raise env_failure(self.env, stepping_call(exc), exc) from None
@@ -160,6 +180,7 @@ class Collector:
         flat = (steps * self.num_envs + env[:, None]).ravel()  # one index per (trajectory, t) into rows x sub-envs
         obs, act, rew = (np.take(b.reshape((-1,) + b.shape[2:]), flat, axis=0).reshape(real.shape + b.shape[2:])
                          for b in (self._obs, self._act, self._rew))
+        check_finite(self.env, obs, rew)
         return PaddedBatch(obs=obs, act=act, rew=rew, mask=real.astype(np.float32), lengths=lengths.astype(np.int64),
                            returns=rew.sum(axis=1), terminated=terminated, truncated=truncated,
                            vector_steps=vector_steps, idle_steps=idle_steps)
@@ -185,6 +206,26 @@ class Collector:
             _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
 
 
+def check_finite(env, obs: np.ndarray, rew: np.ndarray) -> None:
+    """UserCodeError naming ``env`` when a padded batch's observations [N, T, D] or rewards [N, T] hold NaN or
+    Inf (the padding is 0): the env broke its promise, and the numbers computed from them would say nothing.
+    An observation at t = 0 came from the env's ``reset()``, every other one and every reward from ``step()``."""
+    if np.isfinite(obs).all() and np.isfinite(rew).all():
+        return
+    bad = ~np.isfinite(obs).reshape(obs.shape[:2] + (-1,)).all(axis=2)
+    if bad.any():
+        raise non_finite_observations(env, bad, np.arange(bad.shape[1])[None, :] == 0, " of the batch")
+    raise non_finite(env, "step()", "reward(s) of the batch", int(np.count_nonzero(~np.isfinite(rew))))
+
+
+def non_finite_observations(env, bad: np.ndarray, from_reset: np.ndarray, where: str = ""):
+    """The UserCodeError for ``env``'s observations that are NaN or Inf where ``bad`` says, named ``reset()``
+    where ``from_reset`` (broadcast to ``bad``) says they came from a reset, ``step()`` elsewhere."""
+    from_reset = np.broadcast_to(from_reset, bad.shape)
+    calls = [call for call, rows in (("reset()", bad & from_reset), ("step()", bad & ~from_reset)) if rows.any()]
+    return non_finite(env, " and ".join(calls), f"observation(s){where}", int(np.count_nonzero(bad)))
+
+
 class Trajectories:
     """The collector's bookkeeping: which sub-envs record, where their trajectories started, which ended.
 
@@ -202,6 +243,7 @@ class Trajectories:
         self.ends = []  # per vector step that ended trajectories: (sub-envs, first steps, end step, terminated, truncated)
         self.recorded = 0  # steps recorded: the completed trajectories' and those in flight
         self.in_flight = num_envs  # sub-envs recording
+        self.fresh = np.ones(num_envs, bool)  # this sub-env's current obs is a reset observation
 
     def more(self) -> bool:
         """Whether another vector step is needed: a trajectory is in flight, or the budget is not met."""
@@ -224,7 +266,7 @@ class Trajectories:
             self.recording |= pending
             self.first[pending] = v
             self.in_flight += int(np.count_nonzero(pending))
-        self.pending_reset = done
+        self.fresh, self.pending_reset = pending, done
 
 
 EPISODE_CAP_FACTOR, EPISODE_CAP_MIN = 10, 10_000

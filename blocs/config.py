@@ -18,6 +18,9 @@ BASELINES = tuple(REGISTRY)
 """The built-in baselines; ``package.module:factory`` names a user's (see :mod:`blocs.baselines`)."""
 SEED_LIMIT = 2 ** 63
 """Seeds are below this: the graph and the action sampling take them as int64."""
+LOG_STD_LIMIT = 20.0
+"""``log_std_init`` lies in [-20, 20]: a standard deviation from 2e-9 to 5e8. Past it float32 overflows: exp()
+above 88, the sampled actions' spread and the gradients of the mean (which scale with 1/std) well before."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,7 +50,7 @@ class Config:
     reward_to_go: bool = True
     """Weight log pi(a_t|s_t) by the reward-to-go (True) or by the full trajectory return (False)."""
     log_std_init: float = -0.5
-    """Initial log standard deviation of the Gaussian policy (Box actions only); finite."""
+    """Initial log standard deviation of the Gaussian policy (Box actions only); in [-20, 20]."""
     normalize_obs: bool = False
     """Feed the policy observations normalised by a running mean/std (kept in the checkpoint)."""
     baseline: str = "none"
@@ -100,7 +103,9 @@ class Config:
                                                                             for h in self.hidden_sizes),
                  "at least one layer, each >= 1 and < 2**31")
         _require(self, "activation", self.activation in ACTIVATIONS, "one of " + ", ".join(ACTIVATIONS))
-        _require(self, "log_std_init", math.isfinite(self.log_std_init), "finite")
+        _require(self, "log_std_init", math.isfinite(self.log_std_init) and abs(self.log_std_init) <= LOG_STD_LIMIT,
+                 f"finite and in [-{LOG_STD_LIMIT:g}, {LOG_STD_LIMIT:g}] (a standard deviation exp(log_std) from "
+                 f"2e-9 to 5e8; far beyond, float32 overflows)")
         _require(self, "baseline", self.baseline in REGISTRY or is_reference(self.baseline),
                  "one of " + ", ".join(BASELINES) + ", or package.module:factory")
         entry = REGISTRY.get(self.baseline)  # a user's baseline is checked when it is loaded

@@ -50,6 +50,33 @@ class NumericsError(RuntimeError):
         super().__init__(f"epoch {epoch}: NaN or Inf in {tensor}{detail}")
 
 
+NUMERICS_HINTS = (
+    ("gradient/policy/log_std", "the Gaussian policy's std went to 0 or past float32 (its log std): lower --lr, "
+                                "or start --log-std-init nearer 0"),
+    ("gradient/", "lower --lr, or scale the env's rewards down (the weights multiply every gradient)"),
+    ("optimizer/grad_norm", "lower --lr, or scale the env's rewards down (the weights multiply every gradient)"),
+    ("loss/", "scale the env's rewards down, or lower --lr (the loss is log pi(a|s) times the weights)"),
+    ("policy/sampled actions", "the policy's outputs (the logits, or a Gaussian policy's mean and std) overflowed: "
+                               "lower --lr"),
+    ("policy/", "the policy's outputs overflowed: lower --lr, or pass --normalize-obs if the env's observations "
+                "are large"),
+    ("weights", "the weights (the reward-to-go minus the baseline) overflow float32: scale the env's rewards down"),
+    ("summaries/weights", "the weights (the reward-to-go minus the baseline) overflow float32: scale the env's "
+                          "rewards down"),
+    ("batch.obs", "check the env's observations"),
+    ("batch.", "check the env's rewards"),
+)
+"""(tensor name prefix, what to do) for a NaN/Inf stop, the first prefix that matches; see :func:`numerics_hint`."""
+
+
+def numerics_hint(tensor: str) -> str:
+    """What to do about a NaN or Inf in ``tensor`` (a :attr:`NumericsError.tensor`), chosen by where it came."""
+    for prefix, hint in NUMERICS_HINTS:
+        if tensor.startswith(prefix):
+            return hint
+    return "lower --lr or check the env's rewards"
+
+
 def numerics_message(tensor_name: str) -> str:
     """The ``check_numerics`` message for a guarded tensor."""
     return f"{NUMERICS_MARK} {tensor_name}"
@@ -59,12 +86,15 @@ def numerics_tensor(error_text: str) -> str | None:
     """The guarded tensor named in a TF error raised by ``check_numerics``, or None for any other error.
 
     A guarded tensor's gradient is checked too (TF's gradient of ``check_numerics``); that failure is
-    reported as ``gradient/<tensor>``.
+    reported as ``gradient/<tensor>``. Without the checks, a histogram summary refusing a NaN or an Inf names
+    the tensor it summarises (``summaries/weights_q_values``).
     """
     match = re.search(r"(detected in gradient\. b?')?" + re.escape(NUMERICS_MARK) +
                       r" ([^\s']+)'? : Tensor had (NaN|Inf)", error_text)
-    if not match:
-        return None
+    if not match:  # without the checks, the histogram summaries are the first to refuse a NaN or an Inf
+        histogram = re.search(r"(Nan|Infinity) in (?:summary histogram|Histogram) for: (\S+)", error_text)
+        return None if histogram is None else \
+            f"{histogram.group(2)} ({ {'Nan': 'NaN', 'Infinity': 'Inf'}[histogram.group(1)] })"
     name = ("gradient/" if match.group(1) else "") + match.group(2)
     return f"{name} ({match.group(3)})"
 

@@ -97,33 +97,40 @@ class OverlappedCollector(Collector):
     def _collect(self, acting, batch_size: int, worker: "_PolicyThread") -> tuple:
         """The double-buffered loop; returns the bookkeeping and the vector steps taken."""
         (env_a, env_b), h, n = self._groups, self.half, self.num_envs
+        policy_in = self._first_inputs()
+        book = Trajectories(n, batch_size)
+        with self.nan_observations_named(book, lambda: np.concatenate([policy_in["a"][:h], policy_in["b"][h:]])):
+            act_b = acting.draw(policy_in["b"], 0)[h:]
+            v = 0
+            while True:
+                acting.poll()
+                if v == self._obs.shape[0]:
+                    check_episode_lengths(self.env, v, book.first, book.recording, batch_size)
+                    self._grow()
+                worker.submit(acting.draw, policy_in["a"], v)  # A's a_t while B steps
+                term_b, trunc_b = self._record_step(env_b, v, slice(h, n), policy_in["b"], act_b)
+                act_a = worker.result()[:h]
+                worker.submit(acting.draw, policy_in["b"], v + 1)  # B's next a_t while A steps (unused at the end)
+                term_a, trunc_a = self._record_step(env_a, v, slice(0, h), policy_in["a"], act_a)
+                v += 1
+                book.stepped(v, np.concatenate([term_a, term_b]), np.concatenate([trunc_a, trunc_b]))
+                act_b = worker.result()[h:]
+                if not book.more():
+                    return book, v
+
+    def _first_inputs(self) -> dict:
+        """{group: [n, obs_dim] policy input} after the batch's reset, each group's own rows current."""
+        (env_a, env_b), h, n = self._groups, self.half, self.num_envs
         policy_in = {g: np.zeros((n, self.obs_dim), self.env.single_observation_space.dtype) for g in "ab"}
         first, self._first = self._first, None
         if first is not None:  # first_reset() reset every sub-env, with the same calls in the same order
             policy_in["a"][:h], policy_in["b"][h:] = first[0][:h], first[0][h:]
         else:
             seeds = [None] * n if self._seed is None else [self._seed + i for i in range(n)]
-            policy_in["a"][:h] = reset_envs(env_a, seeds[:h], self.env)  # each group's input: its own rows current
+            policy_in["a"][:h] = reset_envs(env_a, seeds[:h], self.env)
             policy_in["b"][h:] = reset_envs(env_b, seeds[h:], self.env)
         self._seed = None  # seed once, as the plain collector does
-        book = Trajectories(n, batch_size)
-        act_b = acting.draw(policy_in["b"], 0)[h:]
-        v = 0
-        while True:
-            acting.poll()
-            if v == self._obs.shape[0]:
-                check_episode_lengths(self.env, v, book.first, book.recording, batch_size)
-                self._grow()
-            worker.submit(acting.draw, policy_in["a"], v)  # A's a_t while B steps
-            term_b, trunc_b = self._record_step(env_b, v, slice(h, n), policy_in["b"], act_b)
-            act_a = worker.result()[:h]
-            worker.submit(acting.draw, policy_in["b"], v + 1)  # B's next a_t while A steps (unused at the end)
-            term_a, trunc_a = self._record_step(env_a, v, slice(0, h), policy_in["a"], act_a)
-            v += 1
-            book.stepped(v, np.concatenate([term_a, term_b]), np.concatenate([trunc_a, trunc_b]))
-            act_b = worker.result()[h:]
-            if not book.more():
-                return book, v
+        return policy_in
 
     def _record_step(self, env: gym.vector.VectorEnv, v: int, rows: slice, obs: np.ndarray,
                      actions: np.ndarray) -> tuple:

@@ -140,7 +140,7 @@ def resume(args) -> int:
 def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, watcher=None) -> int:
     """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
     files that cannot be written (a full disk...), each with what is kept and how to go on."""
-    from blocs.errors import NumericsError, UserCodeError, WriteError
+    from blocs.errors import NumericsError, UserCodeError, WriteError, numerics_hint
     from experiments import runs
 
     config = trainer.config
@@ -161,7 +161,7 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, wa
         except NumericsError as exc:
             stop.armed = False
             print(f"{PROG}: error: {exc}; training stopped, {runs.after_numerics(checkpoints, exc, display_path)}; "
-                  f"lower --lr or check the env's rewards", file=sys.stderr)
+                  f"{numerics_hint(exc.tensor)}", file=sys.stderr)
             return TRAINING_FAILED_EXIT
         except UserCodeError as exc:
             stop.armed = False

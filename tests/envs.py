@@ -151,12 +151,19 @@ class NanObservationEnv(CounterEnv):
 
 
 class HugeRewardEnv(CounterEnv):
-    """Counter-v0 paying 1e39 a step: finite rewards (float64), whose weights overflow the float32 the loss
-    is computed in, a NaN/Inf of the numbers and not of the env."""
+    """Counter-v0 paying ``reward`` a step once it has taken ``after`` steps, finite (float64) but too large for
+    the float32 the graph computes in: a NaN/Inf of the numbers, not of the env. At 1e39 (``HugeReward-v0``,
+    from the first step; ``HugeRewardLater-v0`` after 40) the weights overflow; at 1e20 (``LargeReward-v0``)
+    they do not, nor does any gradient, but their norm does."""
+
+    def __init__(self, reward: float = 1e39, after: int = 0):
+        super().__init__()
+        self.reward, self.after, self.steps_taken = reward, after, 0
 
     def step(self, action):
-        obs, _, terminated, truncated, info = super().step(action)
-        return obs, 1e39, terminated, truncated, info
+        obs, reward, terminated, truncated, info = super().step(action)
+        self.steps_taken += 1
+        return obs, self.reward if self.steps_taken > self.after else reward, terminated, truncated, info
 
 
 if "NanReward-v0" not in gym.registry:
@@ -164,6 +171,8 @@ if "NanReward-v0" not in gym.registry:
     gym.register("NanObservation-v0", entry_point=NanObservationEnv)
     gym.register("NanResetObservation-v0", entry_point=NanObservationEnv, kwargs={"nan_after": None})
     gym.register("HugeReward-v0", entry_point=HugeRewardEnv)
+    gym.register("HugeRewardLater-v0", entry_point=HugeRewardEnv, kwargs={"after": 40})
+    gym.register("LargeReward-v0", entry_point=HugeRewardEnv, kwargs={"reward": 1e20})
 
 
 class KillsItsProcessEnv(CounterEnv):

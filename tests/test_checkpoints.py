@@ -142,43 +142,79 @@ def test_absurd_learning_rate_stops_with_the_epoch_and_tensor(tmp_path, small_co
     assert values and all(np.all(np.isfinite(v)) for v in values)  # finite parameters (if absurdly large)
 
 
-def nan_env(n=4):
-    return gym.make_vec("NanReward-v0", num_envs=n, vectorization_mode="sync")
+def nan_env(n=4, env_id="NanReward-v0"):
+    return gym.make_vec(env_id, num_envs=n, vectorization_mode="sync")
 
 
-def nan_config(**changes):
-    return Config(name="nan", env_id="tests.envs:NanReward-v0", epochs=6, batch_size=20, num_envs=4,
+def nan_config(env_id="NanReward-v0", **changes):
+    return Config(name="nan", env_id=f"tests.envs:{env_id}", epochs=6, batch_size=20, num_envs=4,
                   hidden_sizes=(8,), **changes)
 
 
-def test_nan_rewards_stop_before_the_update(tmp_path):
+def test_nan_rewards_stop_before_the_update_naming_the_env(tmp_path):
+    from blocs.errors import UserCodeError
+
     checkpoints = Checkpoints(str(tmp_path))
     with Trainer(nan_config(), env=nan_env()) as trainer:
         agent = trainer.agent
-        with pytest.raises(NumericsError) as info:
+        with pytest.raises(UserCodeError) as info:  # the env's broken promise, not a NaN of the numbers
             trainer.train(checkpoints=checkpoints)
+        stopped_at = trainer.epoch
         kept = agent.action_probabilities(np.ones((3, 2), np.float32))
-    assert info.value.epoch >= 1
-    # The batch check sees the NaN rewards first; without it, the weights reach the loss and every gradient
-    # and whichever graph check runs first names its tensor.
-    assert info.value.tensor.split()[0] in ("batch.rew", "loss/pseudo_loss", "gradient/loss/pseudo_loss",
-                                             "gradient/policy/logits", "gradient/policy/dense_0/kernel",
-                                             "gradient/policy/dense_0/bias", "gradient/policy/out/kernel",
-                                             "gradient/policy/out/bias")
-    assert "NaN" in str(info.value)
+    assert stopped_at >= 1
+    assert str(info.value).startswith("env 'NanReward-v0': step() returned NaN or Inf in ")
     last = checkpoints.latest("last")
-    assert last.epochs_done == info.value.epoch
+    assert last.epochs_done == stopped_at
     with Trainer(nan_config(), env=nan_env()) as fresh_trainer:
         fresh = fresh_trainer.agent
-        fresh.restore(last.prefix)  # the failed update changed nothing: the checkpoint is the live model
+        fresh.restore(last.prefix)  # the collection refused the batch: the checkpoint is the live model
+        np.testing.assert_array_equal(fresh.action_probabilities(np.ones((3, 2), np.float32)), kept)
+
+
+def test_weights_that_overflow_stop_before_the_update(tmp_path):
+    """Rewards of 1e39 are finite, but their weights overflow float32: a NaN/Inf stop naming the weights,
+    before any variable changes."""
+    checkpoints = Checkpoints(str(tmp_path))
+    with Trainer(nan_config("HugeReward-v0"), env=nan_env(env_id="HugeReward-v0")) as trainer:
+        agent = trainer.agent
+        with np.errstate(over="ignore"), pytest.raises(NumericsError) as info:
+            trainer.train(checkpoints=checkpoints)
+        kept = agent.action_probabilities(np.ones((3, 2), np.float32))
+    assert (info.value.epoch, info.value.tensor) == (0, "weights")
+    assert "Inf" in str(info.value)
+    last = checkpoints.latest("last")
+    assert last is None or last.epochs_done == info.value.epoch
+    with Trainer(nan_config("HugeReward-v0"), env=nan_env(env_id="HugeReward-v0")) as fresh_trainer:
+        fresh = fresh_trainer.agent  # the same seed: the same initial parameters, which the failed epoch kept
         np.testing.assert_array_equal(fresh.action_probabilities(np.ones((3, 2), np.float32)), kept)
 
 
 def test_without_graph_checks_the_python_side_still_stops(tmp_path):
-    with Trainer(nan_config(check_numerics=False), env=nan_env()) as trainer:
-        agent = trainer.agent
-        with pytest.raises(NumericsError, match="check_numerics on"):
+    # From the env's 41st step on, after epoch 0 (whose histograms would refuse the Inf first: the next test).
+    config = nan_config("HugeRewardLater-v0", check_numerics=False).replace(epochs=20)
+    with Trainer(config, env=nan_env(env_id="HugeRewardLater-v0")) as trainer:
+        with np.errstate(over="ignore", invalid="ignore"), pytest.raises(NumericsError, match="check_numerics on"):
             trainer.train()
+    assert 1 <= trainer.epoch < 10
+
+
+def test_without_graph_checks_a_histogram_that_refuses_an_inf_is_a_numerics_stop_naming_it():
+    config = nan_config("HugeReward-v0", check_numerics=False)
+    with Trainer(config, env=nan_env(env_id="HugeReward-v0")) as trainer:
+        with np.errstate(over="ignore", invalid="ignore"), pytest.raises(NumericsError) as info:
+            trainer.train()
+    assert (info.value.epoch, info.value.tensor) == (0, "summaries/weights_q_values (Inf)")
+
+
+def test_a_gradient_norm_that_overflows_with_the_checks_on_says_so():
+    """Rewards of 1e20: the weights, the loss and every gradient are finite, but the gradients' norm is not.
+    The graph checks ran, so the message does not tell to turn them on."""
+    with Trainer(nan_config("LargeReward-v0"), env=nan_env(env_id="LargeReward-v0")) as trainer:
+        with pytest.raises(NumericsError) as info:
+            trainer.train()
+    assert info.value.tensor == "optimizer/grad_norm"
+    assert str(info.value) == ("epoch 0: NaN or Inf in optimizer/grad_norm (found after the update: the gradients "
+                               "were finite, their norm overflowed)")
 
 
 def test_restore_refuses_a_checkpoint_of_another_shape(tmp_path, small_config):

@@ -240,3 +240,27 @@ def test_a_first_reset_that_fails_names_the_env(new_collector, env_id, message):
     with pytest.raises(UserCodeError) as caught:
         new_collector(make(env_id), seed=0).first_reset()
     assert str(caught.value).startswith(message)
+
+
+@pytest.mark.parametrize("env_id, message", [
+    ("NanObservation-v0", r"env 'NanObservation-v0': (reset\(\) and )?step\(\) returned NaN or Inf in \d+ "
+                          r"observation\(s\) of the batch; an env must return finite observations and rewards"),
+    ("NanReward-v0", r"env 'NanReward-v0': step\(\) returned NaN or Inf in \d+ reward\(s\) of the batch; an env "
+                     r"must return finite observations and rewards"),
+])
+def test_nan_observations_or_rewards_are_the_env_s_broken_promise(new_collector, env_id, message):
+    from blocs.errors import UserCodeError
+
+    collector = new_collector(make(env_id, n=2), seed=0)
+    with pytest.raises(UserCodeError, match=message):
+        for _ in range(10):  # NaN from the env's 41st step on
+            collector.collect(POLICY, 20)
+
+
+def test_nan_box_actions_are_the_policy_s_not_the_env_s(new_collector):
+    """A NaN or Inf sampled action is a NaN/Inf stop naming the policy, before the env gets it."""
+    from blocs.checks import CheckError
+
+    nan = OutOfOrder(lambda obs, call: np.full((len(obs), 2), np.nan, np.float32))
+    with pytest.raises(CheckError, match="policy/sampled actions: expected finite values, got a NaN or Inf Box"):
+        new_collector(gym.make_vec("BoxEcho-v0", num_envs=2, vectorization_mode="sync"), seed=0).collect(nan, 10)

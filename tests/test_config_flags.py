@@ -86,6 +86,10 @@ def test_every_field_reaches_the_config(monkeypatch):
     (("--tf-threads", "0"), "invalid tf_threads=0: must be >= 1"),
     (("--histogram-every", "often"), "argument --histogram-every: invalid int value: 'often'"),
     (("--log-std-init", "nan"), "invalid log_std_init=nan: must be finite"),
+    (("--config", "inverted-pendulum", "--log-std-init", "1e10"),
+     "invalid log_std_init=10000000000.0: must be finite and in [-20, 20] (a standard deviation exp(log_std) from "
+     "2e-9 to 5e8; far beyond, float32 overflows)"),
+    (("--log-std-init", "-80"), "invalid log_std_init=-80.0: must be finite and in [-20, 20]"),
     (("--normalize-obs=yes",), "ignored explicit argument 'yes'"),
 ])
 def test_bad_values_of_the_new_flags_are_one_line_exit_2(tmp_path, args, message):

@@ -371,6 +371,8 @@ def test_a_blown_up_checkpoint_is_not_called_good(blown_up):
     assert "epoch 1: NaN or Inf in policy/logits" in line
     assert f"the last checkpoint {run / 'checkpoints' / 'last-1'} holds the parameters that produced it, so it is " \
            f"not good; the best checkpoint {run / 'checkpoints' / 'best-0'}" in line
+    assert line.endswith("; the policy's outputs overflowed: lower --lr, or pass --normalize-obs if the env's "
+                         "observations are large")  # the hint of the logits, not of the rewards
 
 
 def test_play_refuses_a_blown_up_checkpoint_in_one_line(blown_up):

@@ -163,14 +163,15 @@ def test_hparams_summaries_are_in_each_run_event_file(local_sweep):
 
 
 def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
-    # Every env is made once before anything is written, so the failure comes during training: NaN rewards.
-    result = run_cli("experiments.sweep", *SMALL, "--seeds", "3", "--grid", "env=tests.envs:NanReward-v0,CartPole-v0",
+    # Every env is made and reset once before anything is written, so the failure comes during training: rewards
+    # whose weights overflow float32.
+    result = run_cli("experiments.sweep", *SMALL, "--seeds", "3", "--grid", "env=tests.envs:HugeReward-v0,CartPole-v0",
                         "--logdir", str(tmp_path), "--name", "fails")
     assert result.returncode == 1, result.stdout + result.stderr
     assert_complete_run(tmp_path / "fails" / "env_id=CartPole-v0" / "seed-3", epochs=2)
-    failed = tmp_path / "fails" / "env_id=tests.envs:NanReward-v0" / "seed-3"
+    failed = tmp_path / "fails" / "env_id=tests.envs:HugeReward-v0" / "seed-3"
     assert "NaN or Inf" in (failed / "console.log").read_text()  # the traceback is kept
-    assert "FAILED env_id=tests.envs:NanReward-v0/seed-3: NumericsError: epoch 0: NaN or Inf" in result.stderr
+    assert "FAILED env_id=tests.envs:HugeReward-v0/seed-3: NumericsError: epoch 0: NaN or Inf" in result.stderr
     assert "1 done, 0 running, 1 failed of 2" in result.stdout
 
 

@@ -179,3 +179,15 @@ def builtin(name):
 
 
 guarded_value, guarded_mean = builtin("value"), builtin("mean")
+
+
+def _nan_on_padding(baseline):
+    return lambda raw: np.where(raw == 0, np.nan, raw)  # the padding (and any real 0, none on CartPole)
+
+
+def _centred_everywhere(baseline):
+    return lambda raw: raw - raw.mean()  # not multiplied by the mask: the padding moves too
+
+
+nan_on_padding = lambda config: Broken("weights", _nan_on_padding)  # noqa: E731
+padding_not_zero = lambda config: Broken("weights", _centred_everywhere)  # noqa: E731

@@ -98,6 +98,11 @@ class GuardedBaseline(Baseline):
             raise UserCodeError(f"{self.who}: weights() returned NaN or Inf at "
                                 f"{int(np.count_nonzero(~np.isfinite(out[real])))} real step(s) of finite "
                                 f"returns; a baseline must return finite weights")
+        padded = np.count_nonzero(out[~real] != 0)  # NaN included
+        if padded:
+            raise UserCodeError(f"{self.who}: weights() returned {padded} non-zero (or NaN) weight(s) on the "
+                                f"padding, where batch.mask is 0; a baseline must keep the padding 0 (multiply "
+                                f"what it subtracts by batch.mask)")
         return out
 
     def batch_metrics(self, raw: np.ndarray, weights: np.ndarray, batch) -> dict:
