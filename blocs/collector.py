@@ -67,25 +67,19 @@ class Collector:
         self._seed = None
 
     # --- random state, for stopping and resuming exactly ------------------------------------------------------
-    def _generators(self) -> list:
-        """The env's random generators: one per sub-env of a sync vector env, else the vector env's own."""
-        if hasattr(self.env, "envs"):
-            return [sub.np_random for sub in self.env.envs]
-        return [self.env.np_random]
-
     def random_state(self) -> dict:
         """Everything random the next batch depends on, JSON-serialisable: the seed still to apply on the
         first reset (or None) and the bit-generator state of every env generator."""
         if self._first is not None:
             return self._first[1]
         return {"pending_seed": self._seed,
-                "generators": [_jsonable(g.bit_generator.state) for g in self._generators()]}
+                "generators": [_jsonable(g.bit_generator.state) for g in env_generators(self.env)]}
 
     def set_random_state(self, state: dict) -> None:
         """Continue from a :meth:`random_state`: the next batch draws what it would have drawn then."""
         self._first = None  # the next batch resets from the state given
         self._seed = state["pending_seed"]
-        generators = self._generators()
+        generators = env_generators(self.env)
         saved = state["generators"]
         if len(saved) != len(generators):
             raise ValueError(f"saved random state has {len(saved)} env generator(s), this env has {len(generators)}")
@@ -104,7 +98,7 @@ class Collector:
         obs = self._reset()
         book = Trajectories(self.num_envs, batch_size)
         v = 0  # vector steps taken
-        with self.nan_observations_named(book, lambda: obs):
+        with nan_observations_named(self.env, book, lambda: obs):
             while book.more():
                 if v == self._obs.shape[0]:
                     check_episode_lengths(self.env, v, book.first, book.recording, batch_size)
@@ -120,21 +114,6 @@ class Collector:
         self.total_vector_steps += v
         return self._gather(book.ends, vector_steps=v, idle_steps=v * self.num_envs - book.recorded)
 
-    @contextlib.contextmanager
-    def nan_observations_named(self, book: "Trajectories", policy_input: Callable[[], np.ndarray]):
-        """A failure that a NaN or Inf observation causes (the policy's NaN/Inf check, or its NaN actions and
-        whatever the env then does with them) as the env's broken promise when ``policy_input()``, the
-        observations the policy was last fed, are not finite. Costs nothing while nothing fails."""
-        try:
-            yield
-        except Exception as exc:  # noqa: BLE001 - re-raised unless the observations explain it
-            if isinstance(exc, (CheckError, UserCodeError)) or numerics_tensor(str(exc)) is not None:
-                obs = policy_input()
-                bad = ~np.isfinite(obs).reshape(len(obs), -1).all(axis=1)
-                if bad.any():
-                    raise non_finite_observations(self.env, bad, book.fresh) from None
-            raise
-
     def _reset(self) -> np.ndarray:
         """The batch's first observations: those :meth:`first_reset` took, or a reset of every sub-env now."""
         first, self._first = self._first, None
@@ -144,11 +123,11 @@ class Collector:
 
     def step(self, env: gym.vector.VectorEnv, actions: np.ndarray) -> tuple:
         """(s_{t+1}, r_{t+1}, terminated, truncated) of one step of ``env`` with ``actions`` as the env gets them."""
-        to_env = self.to_env(actions)  # a NaN/Inf policy is named here, before the env's code runs
+        to_env = actions_to_env(actions, self._bounds)  # a NaN/Inf policy is named here, before the env runs
         try:
             obs, rew, terminated, truncated, _ = env.step(to_env)
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
-            self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
+            check_actions(actions, self._num_actions)  # name a NaN/Inf policy rather than the env's own complaint
             raise env_failure(self.env, stepping_call(exc), exc) from None
         return obs, rew, terminated, truncated
 
@@ -185,25 +164,34 @@ class Collector:
                            returns=rew.sum(axis=1), terminated=terminated, truncated=truncated,
                            vector_steps=vector_steps, idle_steps=idle_steps)
 
-    def to_env(self, actions: np.ndarray) -> np.ndarray:
-        """The actions as the env gets them: Box actions clipped to the bounds (a copy), Discrete as they are.
 
-        A policy whose outputs are NaN or Inf samples Discrete actions outside the space or NaN Box actions.
-        Box actions are checked here, before clipping would hide a NaN; Discrete ones only when the env step
-        fails (:meth:`check_actions`), so the hot loop pays nothing for them.
-        """
-        if self._bounds is None:
-            return actions
-        if not np.isfinite(actions).all():
-            _invalid_actions(actions, "a NaN or Inf Box action")
-        return np.clip(actions, *self._bounds)
+def actions_to_env(actions: np.ndarray, bounds: tuple | None) -> np.ndarray:
+    """The actions as the env gets them: Box actions clipped to ``bounds`` (a copy), Discrete (``bounds`` None)
+    as they are.
 
-    def check_actions(self, actions: np.ndarray) -> None:
-        """A :class:`blocs.checks.CheckError` (reported as a NaN/Inf stop) if Discrete ``actions`` lie outside
-        the space, which is what a policy with NaN or Inf outputs samples."""
-        if self._num_actions is not None and actions.size and (actions.min() < 0
-                                                               or actions.max() >= self._num_actions):
-            _invalid_actions(actions, f"an action outside Discrete({self._num_actions})")
+    A policy whose outputs are NaN or Inf samples Discrete actions outside the space or NaN Box actions.
+    Box actions are checked here, before clipping would hide a NaN; Discrete ones only when the env step
+    fails (:func:`check_actions`), so the hot loop pays nothing for them.
+    """
+    if bounds is None:
+        return actions
+    if not np.isfinite(actions).all():
+        _invalid_actions(actions, "a NaN or Inf Box action")
+    return np.clip(actions, *bounds)
+
+
+def check_actions(actions: np.ndarray, num_actions: int | None) -> None:
+    """A :class:`blocs.checks.CheckError` (reported as a NaN/Inf stop) if Discrete ``actions`` lie outside
+    ``Discrete(num_actions)`` (None: a Box space), which is what a policy with NaN or Inf outputs samples."""
+    if num_actions is not None and actions.size and (actions.min() < 0 or actions.max() >= num_actions):
+        _invalid_actions(actions, f"an action outside Discrete({num_actions})")
+
+
+def env_generators(env) -> list:
+    """The env's random generators: one per sub-env of a sync vector env, else the vector env's own."""
+    if hasattr(env, "envs"):
+        return [sub.np_random for sub in env.envs]
+    return [env.np_random]
 
 
 def check_finite(env, obs: np.ndarray, rew: np.ndarray) -> None:
@@ -224,6 +212,22 @@ def non_finite_observations(env, bad: np.ndarray, from_reset: np.ndarray, where:
     from_reset = np.broadcast_to(from_reset, bad.shape)
     calls = [call for call, rows in (("reset()", bad & from_reset), ("step()", bad & ~from_reset)) if rows.any()]
     return non_finite(env, " and ".join(calls), f"observation(s){where}", int(np.count_nonzero(bad)))
+
+
+@contextlib.contextmanager
+def nan_observations_named(env, book: "Trajectories", policy_input: Callable[[], np.ndarray]):
+    """A failure that a NaN or Inf observation causes (the policy's NaN/Inf check, or its NaN actions and
+    whatever the env then does with them) as ``env``'s broken promise when ``policy_input()``, the observations
+    the policy was last fed, are not finite. Costs nothing while nothing fails."""
+    try:
+        yield
+    except Exception as exc:  # noqa: BLE001 - re-raised unless the observations explain it
+        if isinstance(exc, (CheckError, UserCodeError)) or numerics_tensor(str(exc)) is not None:
+            obs = policy_input()
+            bad = ~np.isfinite(obs).reshape(len(obs), -1).all(axis=1)
+            if bad.any():
+                raise non_finite_observations(env, bad, book.fresh) from None
+        raise
 
 
 class Trajectories:

@@ -42,7 +42,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from blocs.batch import PaddedBatch
-from blocs.collector import Collector, Trajectories, check_episode_lengths
+from blocs.collector import Collector, Trajectories, check_episode_lengths, nan_observations_named
 from blocs.envs import reset_envs
 
 RETIME_EVERY = 32
@@ -99,7 +99,8 @@ class OverlappedCollector(Collector):
         (env_a, env_b), h, n = self._groups, self.half, self.num_envs
         policy_in = self._first_inputs()
         book = Trajectories(n, batch_size)
-        with self.nan_observations_named(book, lambda: np.concatenate([policy_in["a"][:h], policy_in["b"][h:]])):
+        fed = lambda: np.concatenate([policy_in["a"][:h], policy_in["b"][h:]])  # noqa: E731 - what the policy saw
+        with nan_observations_named(self.env, book, fed):
             act_b = acting.draw(policy_in["b"], 0)[h:]
             v = 0
             while True:
