@@ -75,6 +75,12 @@ class Trainer:
         """The variables are still those after the last completed epoch: no update of a later one has begun
         (what a stop by an error may save)."""
 
+    def first_reset(self) -> None:
+        """Reset the env for the first epoch now, before training (:meth:`blocs.collector.Collector.first_reset`):
+        an env whose ``reset()`` fails is a UserCodeError naming it before anything is trained or written; the
+        first epoch starts from these observations, so no number changes."""
+        self.collector.first_reset()
+
     def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = (), *,
               checkpoints=None, should_stop: Callable[[], bool] | None = None) -> list[dict]:
         """Run epochs up to ``epochs`` in total (default: the config's); returns their progress rows.
@@ -146,9 +152,13 @@ class Trainer:
 
     def _check_finite(self, metrics: dict) -> None:
         values = {m.key: v for m, v in metrics.items()}
-        if not (np.isfinite(values["loss"]) and np.isfinite(values["grad_norm"])):
-            raise NumericsError(self.epoch, "loss/pseudo_loss or its gradient",
-                                " (found after the update: turn check_numerics on to stop before it)")
+        if np.isfinite(values["loss"]) and np.isfinite(values["grad_norm"]):
+            return
+        if self.agent.checks:  # the graph checked the loss and each gradient: only their norm could overflow
+            raise NumericsError(self.epoch, "optimizer/grad_norm", " (found after the update: the gradients were "
+                                "finite, their norm overflowed)")
+        raise NumericsError(self.epoch, "loss/pseudo_loss or its gradient",
+                            " (found after the update: turn check_numerics on to stop before it)")
 
     @contextlib.contextmanager
     def _numerics_guard(self):
