@@ -1,7 +1,9 @@
-"""Shared command-line plumbing: one-line usage errors with exit code 2, never a traceback."""
+"""Shared command-line plumbing: one-line usage errors with exit code 2, and one-line failures of a run
+under way with exit code 3, never a traceback."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import re
@@ -12,8 +14,36 @@ from typing import Callable
 from blocs.errors import UsageError
 
 USAGE_EXIT = 2
+RUN_FAILED_EXIT = 3
+"""A run under way stopped by a failure: a NaN or Inf, or the user's code (a baseline, an env); as train's."""
 INTERRUPTED_EXIT = 130
 """Ctrl-C: 128 + SIGINT, as the shell reports it."""
+
+
+class RunFailed(Exception):
+    """A measurement or training under way stopped by a failure; its text is the whole one-line report."""
+
+
+def failure_line(exc: BaseException, stopped: str) -> str:
+    """The report of ``exc`` (a :class:`blocs.errors.NumericsError` or a :class:`blocs.errors.UserCodeError`)
+    that stopped a tool which writes its results only at the end: what failed (a NaN/Inf names its epoch and
+    tensor), ``stopped``, that nothing was written, and what to do (a NaN/Inf's hint, as train gives it)."""
+    from blocs.errors import NumericsError, numerics_hint
+
+    fix = numerics_hint(exc.tensor) if isinstance(exc, NumericsError) else "fix it, then run the command again"
+    return f"{exc}; {stopped}, nothing was written; {fix}"
+
+
+@contextlib.contextmanager
+def run_failures(stopped: str):
+    """Inside it, a NaN/Inf stop or the user's code failing becomes :class:`RunFailed` (one line, exit code
+    :data:`RUN_FAILED_EXIT` through :func:`run_main`); ``stopped`` says what stopped (``the lab stopped``)."""
+    from blocs.errors import NumericsError, UserCodeError
+
+    try:
+        yield
+    except (NumericsError, UserCodeError) as exc:
+        raise RunFailed(failure_line(exc, stopped)) from None
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -88,12 +118,16 @@ class ArgumentParser(argparse.ArgumentParser):
 
 
 def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = None, prog: str = "") -> int:
-    """Call ``main``; a UsageError becomes one line on stderr and exit code 2."""
+    """Call ``main``; a UsageError becomes one line on stderr and exit code 2, a :class:`RunFailed` one line
+    and exit code 3."""
     try:
         return main(argv)
     except UsageError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return USAGE_EXIT
+    except RunFailed as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return RUN_FAILED_EXIT
     except BrokenPipeError:
         # The reader of our output went away (e.g. `| head`): stop quietly, as shell tools do.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -20,7 +20,8 @@ from typing import Sequence
 
 from blocs.errors import UsageError
 from experiments import stopping
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
+    run_failures
 from experiments.variance_lab.estimators import DEFAULT_ESTIMATORS, parse_estimators
 from experiments.variance_lab.lab import GradientLab, measure_at
 from experiments.variance_lab.output import format_table, write_results
@@ -143,19 +144,22 @@ def main(argv: list[str] | None = None) -> int:
 
 def measure(args, config, trainer, estimators, stop: stopping.StopSignals) -> tuple[list, GradientLab]:
     """Train to each ``--train-epochs`` value and measure the estimators there; the rows and the lab. A stop
-    asked through ``stop`` raises between two epochs or two batches (KeyboardInterrupt, or Stopped)."""
-    lab = GradientLab(trainer.agent, estimators)
+    asked through ``stop`` raises between two epochs or two batches (KeyboardInterrupt, or Stopped); a NaN/Inf
+    stop or the user's code (an env, a baseline) failing once the lab has started raises RunFailed."""
     rows = []
     try:
-        for k in args.train_epochs:
-            stop.raise_if_asked()
-            if k > trainer.epoch:
-                trained = trainer.train(epochs=k, should_stop=stop)
+        lab = GradientLab(trainer.agent, estimators)  # a plug-in's build() or start() failing: exit 2
+        with run_failures("the lab stopped"):  # a NaN/Inf or the user's code failing from here on: exit 3
+            for k in args.train_epochs:
                 stop.raise_if_asked()
-                print(f"trained to epoch {k}: batch mean return {trained[-1]['return_mean']:.1f}")
-            picked = measure_at(lab, trainer, k, args.batches, args.value_warmup, config.seed, stop.raise_if_asked)
-            rows += picked
-            print_k(k, picked, lab.uses_value)  # as soon as it is measured, before training to the next K
+                if k > trainer.epoch:
+                    trained = trainer.train(epochs=k, should_stop=stop)
+                    stop.raise_if_asked()
+                    print(f"trained to epoch {k}: batch mean return {trained[-1]['return_mean']:.1f}")
+                picked = measure_at(lab, trainer, k, args.batches, args.value_warmup, config.seed,
+                                    stop.raise_if_asked)
+                rows += picked
+                print_k(k, picked, lab.uses_value)  # as soon as it is measured, before training to the next K
         stop.raise_if_asked()
     finally:
         trainer.close()

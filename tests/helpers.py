@@ -107,6 +107,18 @@ def assert_usage_error(result, message):
     assert "Traceback" not in result.stderr
 
 
+def assert_run_failed(result, message):
+    """A command stopped by a failure once its run had started (a NaN/Inf, the user's code): exit 3, no
+    traceback, and one error line, the last on stderr (after any progress lines, and numpy's overflow warnings
+    with their source line, which a process shows before it), holding ``message``."""
+    assert result.returncode == 3, (result.returncode, result.stderr)
+    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.strip().splitlines()
+             if "RuntimeWarning: " not in line and not line.startswith("  ")]
+    errors = [line for line in lines if ": error: " in line]
+    assert len(errors) == 1 and errors[0] == lines[-1] and message in errors[0], result.stderr
+
+
 def free_port():
     import socket
     with socket.socket() as s:

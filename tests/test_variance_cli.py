@@ -10,7 +10,7 @@ from blocs.config import Config
 from experiments.runs import CONFIG_FILE
 from experiments.variance_lab.estimators import DEFAULT_ESTIMATORS, parse_estimators
 from experiments.variance_lab.statistics import bias_statistics, variance_statistics
-from tests.helpers import assert_usage_error, run_cli, run_module
+from tests.helpers import assert_run_failed, assert_usage_error, run_cli, run_module
 
 SHORT = ("--train-epochs", "0,1", "--batches", "4", "--batch-size", "200", "--num-envs", "4", "--value-warmup", "1")
 
@@ -144,5 +144,49 @@ def test_a_user_estimator_baseline_that_breaks_its_promise_is_one_line_and_write
     result = run_cli("experiments.variance", "--train-epochs", "0", "--batches", "3", "--batch-size", "100",
                      "--num-envs", "2", "--hidden", "8", "--estimators", "full,rtg+tests.user_baselines:nan_weights",
                      "--out", str(out))
-    assert_usage_error(result, "baseline 'tests.user_baselines:nan_weights': weights() returned NaN or Inf at ")
+    assert_run_failed(result, "baseline 'tests.user_baselines:nan_weights': weights() returned NaN or Inf at ")
+    assert "; the lab stopped, nothing was written; fix it, then run the command again" in result.stderr
     assert not out.exists()
+
+
+FAILING = ("--train-epochs", "5", "--batches", "2", "--batch-size", "100", "--num-envs", "1", "--hidden", "8",
+           "--estimators", "full,rtg")
+"""Five epochs of training, then two measured batches: over 600 steps of the one sub-env in all."""
+STOPPED = "; the lab stopped, nothing was written; "
+USER_FIX = STOPPED + "fix it, then run the command again"
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--env", "tests.envs:HugeReward-v0"), STOPPED + "the weights (the reward-to-go minus the baseline) overflow float32: scale the env's rewards down"),
+    (("--env", "tests.envs:BrokenStepLater-v0"),
+     "env 'BrokenStepLater-v0': step() raised RuntimeError: the simulator crashed" + USER_FIX),
+    (("--env", "tests.envs:BrokenResetLater-v0"), "env 'BrokenResetLater-v0': reset() raised RuntimeError: reset "
+                                                   "failed" + USER_FIX),
+    (("--baseline", "tests.user_baselines:raising_weights"),
+     "baseline 'tests.user_baselines:raising_weights': weights() raised ValueError: median of nothing" + USER_FIX),
+    (("--baseline", "tests.user_baselines:short_weights"), "weights() returned shape ["),
+    (("--baseline", "tests.user_baselines:nan_weights_at_5"),
+     "baseline 'tests.user_baselines:nan_weights_at_5': weights() returned NaN or Inf"),
+    (("--baseline", "tests.user_baselines:zeroes_batch_rewards"),
+     "weights() modified the batch or an array it was given in place"),
+])
+def test_a_failure_during_the_lab_is_one_line_exit_3_nothing_written(tmp_path, args, message):
+    out = tmp_path / "lab"
+    result = run_cli("experiments.variance", *FAILING, *args, "--out", str(out))
+    assert_run_failed(result, message)
+    assert "the lab stopped, nothing was written" in result.stderr
+    assert not out.exists()
+
+
+def test_a_nan_stop_in_the_lab_names_its_epoch_and_tensor(tmp_path):
+    result = run_cli("experiments.variance", *FAILING, "--env", "tests.envs:HugeReward-v0", "--out",
+                     str(tmp_path / "lab"))
+    assert_run_failed(result, "python -m experiments.variance: error: epoch 0: NaN or Inf in weights (")
+
+
+def test_a_baseline_failing_before_the_lab_starts_is_exit_2(tmp_path):
+    out = tmp_path / "lab"
+    result = run_cli("experiments.variance", *FAILING, "--baseline", "tests.user_baselines:raising_build", "--out",
+                     str(out))
+    assert_usage_error(result, "baseline 'tests.user_baselines:raising_build': build() raised RuntimeError: no graph")
+    assert "stopped" not in result.stderr and not out.exists()
