@@ -27,7 +27,7 @@ import sys
 from blocs.errors import UsageError
 from experiments.bench.suite import SCALING_EPOCHS, run
 from experiments import stopping
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list
+from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_failures
 
 PROG = "python -m experiments.benchmark"
 DEFAULT_NUM_ENVS = (1, 16, 25, 32, 64)
@@ -79,6 +79,15 @@ def check_args(args) -> tuple:
     from blocs.envs import check_env
     check_env(base.env_id)  # a bad env id, or an env whose reset fails, is a usage error before anything runs
     return base, single_epochs, full_epochs
+
+
+def check_agent(config) -> None:
+    """Build the agent once and close it, so that a user's baseline whose factory, ``build()`` or ``start()``
+    fails is refused (exit code 2) before any measurement; a failure during the measurements is exit code 3."""
+    from agents import Trainer
+
+    with Trainer(config):
+        pass
 
 
 # --- the report ---------------------------------------------------------------------------------------
@@ -169,7 +178,9 @@ def print_report(result: dict, out=None) -> None:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     base, single_epochs, full_epochs = check_args(args)
-    result = run(base, args.num_envs_list, args.scaling, single_epochs, full_epochs, args.repeats)
+    check_agent(base)
+    with run_failures("the benchmark stopped"):  # a NaN/Inf or the user's code failing mid-measurement: exit 3
+        result = run(base, args.num_envs_list, args.scaling, single_epochs, full_epochs, args.repeats)
     print_report(result)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from tests.helpers import assert_usage_error, run_cli, run_module
+from tests.helpers import assert_run_failed, assert_usage_error, run_cli, run_module
 
 
 @pytest.mark.slow  # a whole-tool run: 28 measurements, each with its own agent and graph
@@ -60,8 +60,8 @@ def test_a_user_baseline_that_breaks_its_promise_is_one_line_in_the_benchmark():
     result = run_cli("experiments.benchmark", "--baseline", "tests.user_baselines:short_weights", "--batch-size",
                      "100", "--hidden", "8", "--num-envs", "2", "--single-step-epochs", "1", "--full-run-epochs",
                      "0", "--scaling", "", "--repeats", "1")
-    assert result.returncode == 2, result.stderr
-    assert "Traceback" not in result.stderr
+    assert_run_failed(result, "python -m experiments.benchmark: error: baseline 'tests.user_baselines:short_weights': "
+                              "weights() returned shape [")
     assert result.stderr.strip().splitlines()[-1].startswith(
         "python -m experiments.benchmark: error: baseline 'tests.user_baselines:short_weights': weights() returned "
         "shape [")
@@ -71,8 +71,7 @@ def test_an_env_whose_episodes_never_end_is_one_line_in_the_benchmark():
     result = run_cli("experiments.benchmark", "--env", "tests.envs:NeverEnding-v0", "--batch-size", "50", "--hidden",
                      "8", "--num-envs", "2", "--epochs", "1", "--full-run-epochs", "0", "--scaling", "", "--repeats",
                      "1")
-    assert result.returncode == 2, result.stderr
-    assert "Traceback" not in result.stderr
+    assert_run_failed(result, "python -m experiments.benchmark: error: env 'NeverEnding-v0': an episode ran ")
     assert result.stderr.strip().splitlines()[-1].startswith(
         "python -m experiments.benchmark: error: env 'NeverEnding-v0': an episode ran ")
 
@@ -103,3 +102,69 @@ def test_the_one_step_at_a_time_loop_stops_an_episode_that_never_ends_at_the_cap
     with pytest.raises(UserCodeError, match=r"env 'NeverEnding-v0': an episode ran 10000 steps without ending"):
         collect_batch(Session(), graph, env, obs, 50, EpisodeCap.of("NeverEnding-v0", 50))
     env.close()
+
+
+FAILING = ("--epochs", "10", "--batch-size", "100", "--hidden", "8", "--num-envs", "1", "--single-step-epochs", "1",
+           "--full-run-epochs", "0", "--scaling", "", "--repeats", "1")
+"""Measurements of 10 epochs of 100 steps on one sub-env: over 600 steps of it in (a) already."""
+STOPPED = "; the benchmark stopped, nothing was written; "
+USER_FIX = STOPPED + "fix it, then run the command again"
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--env", "tests.envs:HugeReward-v0"), STOPPED +
+     "the weights (the reward-to-go minus the baseline) overflow float32: scale the env's rewards down"),
+    (("--env", "tests.envs:BrokenStepLater-v0"),  # in (a), the vector env stepping alone
+     "env 'BrokenStepLater-v0': step() raised RuntimeError: the simulator crashed" + USER_FIX),
+    (("--env", "tests.envs:BrokenResetLater-v0"),  # in (a), at the first autoreset
+     "env 'BrokenResetLater-v0': reset() raised RuntimeError: reset failed" + USER_FIX),
+    (("--baseline", "tests.user_baselines:raising_weights"),
+     "baseline 'tests.user_baselines:raising_weights': weights() raised ValueError: median of nothing" + USER_FIX),
+    (("--baseline", "tests.user_baselines:nan_weights_at_5"),
+     "baseline 'tests.user_baselines:nan_weights_at_5': weights() returned NaN or Inf"),
+    (("--baseline", "tests.user_baselines:zeroes_batch_rewards"),
+     "weights() modified the batch or an array it was given in place"),
+])
+def test_a_failure_during_the_measurements_is_one_line_exit_3_nothing_written(tmp_path, args, message):
+    out = tmp_path / "bench.json"
+    result = run_cli("experiments.benchmark", *FAILING, *args, "--json", str(out))
+    assert_run_failed(result, message)
+    assert "the benchmark stopped, nothing was written" in result.stderr
+    assert not out.exists()
+
+
+def test_a_nan_stop_in_the_benchmark_names_its_epoch_and_tensor():
+    result = run_cli("experiments.benchmark", *FAILING, "--env", "tests.envs:HugeReward-v0")
+    assert_run_failed(result, "python -m experiments.benchmark: error: epoch 0: NaN or Inf in weights (")
+
+
+def test_a_baseline_failing_before_the_measurements_is_exit_2():
+    result = run_cli("experiments.benchmark", *FAILING, "--baseline", "tests.user_baselines:raising_build")
+    assert_usage_error(result, "baseline 'tests.user_baselines:raising_build': build() raised RuntimeError: no graph")
+    assert "measurement" not in result.stdout + result.stderr
+
+
+def test_the_one_step_at_a_time_loop_names_an_env_that_raises():
+    import types
+
+    import numpy as np
+
+    import tests.envs  # noqa: F401
+    from blocs.envs import make_env
+    from blocs.errors import UserCodeError
+    from experiments.bench.single_step import collect_batch
+
+    class Session:
+        def run(self, fetch, feed):
+            return np.zeros(1, np.int64)
+
+    graph = types.SimpleNamespace(sample="sample", obs="obs")
+    for env_id, message in (("BrokenStep-v0", r"env 'BrokenStep-v0': step\(\) raised RuntimeError: the simulator "
+                                              r"crashed"),
+                            ("BrokenResetLater-v0", r"env 'BrokenResetLater-v0': reset\(\) raised RuntimeError: "
+                                                    r"reset failed")):
+        env = make_env(env_id)
+        obs, _ = env.reset(seed=0)
+        with pytest.raises(UserCodeError, match=message):
+            collect_batch(Session(), graph, env, obs, 50)
+        env.close()

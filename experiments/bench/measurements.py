@@ -15,6 +15,14 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def named_env_failure(env, exc: BaseException):
+    """The one-line error for the vector env ``env`` whose ``step()`` raised ``exc`` (its own, or a sub-env's
+    ``reset()`` after an episode ended), as the collector names it."""
+    from blocs.envs import env_failure, stepping_call
+
+    return env_failure(env, stepping_call(exc), exc)
+
+
 # --- (a) and (a'): ceilings -------------------------------------------------------------------------------
 def bench_random(env_id: str, num_envs: int, env_steps: int, seed: int) -> dict:
     from blocs.envs import make_vector_env
@@ -27,10 +35,13 @@ def bench_random(env_id: str, num_envs: int, env_steps: int, seed: int) -> dict:
     resets = 0
     done = np.zeros(num_envs, bool)
     start = time.perf_counter()
-    for i in range(vector_steps):
-        resets += int(done.sum())
-        _, _, terminated, truncated, _ = env.step(actions[i])
-        done = terminated | truncated
+    try:
+        for i in range(vector_steps):
+            resets += int(done.sum())
+            _, _, terminated, truncated, _ = env.step(actions[i])
+            done = terminated | truncated
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        raise named_env_failure(env, exc) from None
     seconds = time.perf_counter() - start
     env.close()
     data_steps = vector_steps * num_envs - resets
@@ -52,7 +63,11 @@ def bench_acting(config, env_steps: int) -> dict:
         start = time.perf_counter()
         for _ in range(vector_steps):
             resets += int(done.sum())
-            obs, _, terminated, truncated, _ = env.step(agent.act(obs))
+            actions = agent.act(obs)
+            try:
+                obs, _, terminated, truncated, _ = env.step(actions)
+            except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+                raise named_env_failure(env, exc) from None
             done = terminated | truncated
         seconds = time.perf_counter() - start
     data_steps = vector_steps * n - resets

@@ -46,18 +46,27 @@ def build_graph(config, obs_dim: int, n_act: int) -> SingleStepGraph:
 def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int, cap=None) -> tuple:
     """Whole episodes, one ``sess.run`` a step, until the batch holds ``batch_size`` steps; the next
     observation and the batch's observations, actions and reward-to-go weights (Python lists). ``cap`` (a
-    :class:`blocs.collector.EpisodeCap`) stops an episode that does not end, as the collector does."""
+    :class:`blocs.collector.EpisodeCap`) stops an episode that does not end, as the collector does; a failure
+    of the env's code is named in one line, as the collector names it."""
+    from blocs.envs import env_failure
+
     batch_obs, batch_act, batch_w, ep_rews = [], [], [], []
     while True:
         batch_obs.append(obs)
         action = int(sess.run(g.sample, {g.obs: obs[None]})[0])
-        obs, reward, terminated, truncated, _ = env.step(action)
+        try:
+            obs, reward, terminated, truncated, _ = env.step(action)
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+            raise env_failure(env, "step()", exc) from None
         batch_act.append(action)
         ep_rews.append(reward)
         if terminated or truncated:
             batch_w += list(np.cumsum(ep_rews[::-1])[::-1])
             ep_rews = []
-            obs, _ = env.reset()
+            try:
+                obs, _ = env.reset()
+            except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+                raise env_failure(env, "reset()", exc) from None
             if len(batch_obs) >= batch_size:
                 return obs, batch_obs, batch_act, batch_w
         elif cap is not None and len(ep_rews) >= cap.steps:
