@@ -249,27 +249,37 @@ def format_table(results: list) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from experiments import runs
-    from experiments.play_env import ChildProcessEnv, InProcessEnv
 
     config = config_from_run(runs.read_config(args.run_dir), args)  # a missing or bad config.json: UsageError
     if args.film_strip:
-        from experiments.film_strip import write_film_strip
-
-        rows = write_film_strip(args.run_dir, args.film_strip)
-        print(f"drew {rows} recorded epoch(s) to {display_path(args.film_strip)}")
-        return 0
+        return draw_film_strip(args)
     check_args(args)
     if args.record:
         check_record_path(args.record)
     runs.announce_env_module(config, os.path.join(display_path(args.run_dir), runs.CONFIG_FILE))
+    return play_run(args, config)
 
-    # Rendering happens in a child process without TensorFlow (see experiments.play_env), started before
-    # TensorFlow loads here so that the two start-ups overlap; without rendering the env stays in-process.
+
+def draw_film_strip(args) -> int:
+    """``--film-strip``: draw the run's recorded epochs to one image instead of playing."""
+    from experiments.film_strip import write_film_strip
+
+    rows = write_film_strip(args.run_dir, args.film_strip)
+    print(f"drew {rows} recorded epoch(s) to {display_path(args.film_strip)}")
+    return 0
+
+
+def play_run(args, config) -> int:
+    """Play the run's checkpoint on its env, print the episodes' table and write any recording.
+
+    Rendering happens in a child process without TensorFlow (see experiments.play_env), started before
+    TensorFlow loads here so that the two start-ups overlap; without rendering the env stays in-process."""
+    from experiments.play_env import ChildProcessEnv, InProcessEnv
+
     render_mode = args.render or ("rgb_array" if args.record else None)
     env = ChildProcessEnv(config.env_id, render_mode, args.scale) if render_mode else None
     try:
-        from agents import ReinforceAgent
-        from blocs.envs import make_vector_env
+        from agents import ReinforceAgent  # noqa: F401 - TensorFlow loads here, while the child starts
         from experiments.runs.checkpoints import of_run
 
         prefix = of_run(args.run_dir).resolve(args.checkpoint)
@@ -277,17 +287,7 @@ def main(argv: list[str] | None = None) -> int:
             env = InProcessEnv(config.env_id)
         else:
             env.wait_ready()
-        spaces = make_vector_env(config.env_id, 1)  # the agent is built from the single-env spaces
-        spaces.close()
-        with ReinforceAgent(config, spaces.single_observation_space, spaces.single_action_space) as agent:
-            agent.restore(prefix)
-            check_finite(agent, prefix)
-            print(f"playing {display_path(prefix)} on {config.env_id}, "
-                  f"{'most probable action' if args.deterministic else 'sampled actions'}", flush=True)
-            recorder = None
-            if args.record:
-                recorder = FrameRecorder(args.record, env.metadata.get("render_fps") or DEFAULT_FPS)
-            results = play_finite(agent, env, args, recorder, prefix)
+        results, recorder = play_checkpoint(args, config, env, prefix)
         env.close()  # before the frames are encoded: the env (and its process) has nothing more to do
         for line in format_table(results):
             print(line)
@@ -301,6 +301,26 @@ def main(argv: list[str] | None = None) -> int:
         if env is not None:
             env.close()  # closing twice is harmless; this one also runs on errors and Ctrl-C
     return 0
+
+
+def play_checkpoint(args, config, env, prefix: str) -> tuple:
+    """The agent restored from ``prefix`` (checked finite) playing its episodes on ``env``: their results and
+    the frame recorder (None without ``--record``), whose frames are not written yet."""
+    from agents import ReinforceAgent
+    from blocs.envs import make_vector_env
+
+    spaces = make_vector_env(config.env_id, 1)  # the agent is built from the single-env spaces
+    spaces.close()
+    with ReinforceAgent(config, spaces.single_observation_space, spaces.single_action_space) as agent:
+        agent.restore(prefix)
+        check_finite(agent, prefix)
+        print(f"playing {display_path(prefix)} on {config.env_id}, "
+              f"{'most probable action' if args.deterministic else 'sampled actions'}", flush=True)
+        recorder = None
+        if args.record:
+            recorder = FrameRecorder(args.record, env.metadata.get("render_fps") or DEFAULT_FPS)
+        results = play_finite(agent, env, args, recorder, prefix)
+    return results, recorder
 
 
 def entry(argv: list[str] | None = None) -> int:
