@@ -184,6 +184,20 @@ def test_a_nan_stop_in_the_lab_names_its_epoch_and_tensor(tmp_path):
     assert_run_failed(result, "python -m experiments.variance: error: epoch 0: NaN or Inf in weights (")
 
 
+@pytest.mark.parametrize("estimators", ["full,rtg", "rtg,rtg+optimal"])
+def test_non_finite_weights_in_a_measured_batch_are_refused_not_printed_as_dashes(tmp_path, estimators):
+    """No training before the measurement: the lab's own batches carry the overflow, and a statistic over
+    them would be a row of '-' with exit 0."""
+    out = tmp_path / "lab"
+    result = run_cli("experiments.variance", "--train-epochs", "0", "--batches", "2", "--batch-size", "100",
+                     "--num-envs", "1", "--hidden", "8", "--estimators", estimators, "--env",
+                     "tests.envs:HugeReward-v0", "--out", str(out))
+    assert_run_failed(result, "python -m experiments.variance: error: epoch 0: NaN or Inf in weights of the "
+                              "estimator(s) full (Inf, in a measured batch)")
+    assert STOPPED + "the weights (the reward-to-go minus the baseline) overflow float32" in result.stderr
+    assert not out.exists()
+
+
 def test_a_baseline_failing_before_the_lab_starts_is_exit_2(tmp_path):
     out = tmp_path / "lab"
     result = run_cli("experiments.variance", *FAILING, "--baseline", "tests.user_baselines:raising_build", "--out",

@@ -82,8 +82,12 @@ class GradientLab:
             w = self.plug_ins[estimator.name].weights(w, batch)
         return w.astype(np.float32)
 
-    def gradients(self, batch) -> dict:
-        """{estimator name: [P] float64 gradient of J estimated on ``batch``} (ascent direction, 1/N scaling)."""
+    def gradients(self, batch, epoch: int = 0) -> dict:
+        """{estimator name: [P] float64 gradient of J estimated on ``batch``} (ascent direction, 1/N scaling).
+
+        A NaN or an Inf in an estimator's weights (on a real step) or in its gradient is a
+        :class:`blocs.errors.NumericsError` naming the estimator, at ``epoch`` (the policy's training epochs):
+        a statistic over non-finite samples would be printed as ``-``, and read as a result."""
         from blocs import returns
 
         agent, cfg = self.agent, self.agent.config
@@ -97,6 +101,7 @@ class GradientLab:
             groups.setdefault((e.reward_to_go,) + weights_side, []).append(e)
         for members in groups.values():
             w = self._weights(members[0], batch, raw, values)
+            _finite(w[batch.mask > 0], epoch, f"weights of the estimator(s) {', '.join(e.name for e in members)}")
             fetches = {"plain": self.sums.weighted_sum}
             for e in members:
                 if e.baseline == "optimal":
@@ -105,6 +110,7 @@ class GradientLab:
             result = agent.session.run(fetches, feed)
             for e in members:
                 out[e.name] = result[e.name if e.baseline == "optimal" else "plain"] / batch.num_trajectories
+                _finite(out[e.name], epoch, f"gradient estimate of the estimator {e.name}")
         return out
 
     def fit_value(self, batch) -> float:
@@ -119,6 +125,14 @@ class GradientLab:
         for _ in range(agent.config.value_iters):
             agent.session.run(self.value.fit_op, feed)
         return explained
+
+
+def _finite(values: np.ndarray, epoch: int, what: str) -> None:
+    """NumericsError naming ``what`` when ``values`` hold a NaN or an Inf."""
+    if not np.all(np.isfinite(values)):
+        from blocs.errors import NumericsError
+
+        raise NumericsError(epoch, what, f" ({'NaN' if np.any(np.isnan(values)) else 'Inf'}, in a measured batch)")
 
 
 class Samples(NamedTuple):
@@ -149,7 +163,7 @@ def draw_samples(lab: GradientLab, trainer, batches: int, warmup: int, desc: str
             batch = trainer.collector.collect(agent.act, config.batch_size)
             measured = i >= total - batches
             if measured:
-                for name, grad in lab.gradients(batch).items():
+                for name, grad in lab.gradients(batch, trainer.epoch).items():
                     samples.gradients[name].append(grad)
                 samples.returns.append(batch.returns.mean())
                 samples.trajectories.append(batch.num_trajectories)
