@@ -12,6 +12,7 @@ import numpy as np
 
 from blocs.batch import PaddedBatch
 from blocs.envs import action_dtype, action_shape, env_failure, observation_dim
+from blocs.errors import USER_ERRORS, stopped_by_signal
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -104,7 +105,9 @@ class Collector:
         """(s_{t+1}, r_{t+1}, terminated, truncated) of one step of ``env`` with ``actions`` as the env gets them."""
         try:
             obs, rew, terminated, truncated, _ = env.step(self.to_env(actions))
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed: named in one line
+            if stopped_by_signal(exc):
+                raise
             self.check_actions(actions)  # name a NaN/Inf policy rather than the env's own complaint
             raise env_failure(self.env, "step()", exc) from None
         return obs, rew, terminated, truncated
@@ -208,7 +211,7 @@ def reset_envs(env, seed) -> np.ndarray:
     """``env.reset(seed=seed)``'s observations; a failure of the env's code as one line naming it."""
     try:
         return env.reset(seed=seed)[0]
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+    except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed: named in one line
         raise env_failure(env, "reset()", exc) from None
 
 

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from blocs.errors import UsageError, UserCodeError, message_line
+from blocs.errors import USER_ERRORS, UsageError, UserCodeError, message_line, user_failure
 
 if "DISPLAY" not in os.environ and "WAYLAND_DISPLAY" not in os.environ:
     # Headless: MuJoCo's default GL backend needs a window system; EGL renders off-screen (rgb_array frames).
@@ -35,6 +35,8 @@ def resolve_env_id(env_id: str) -> str:
             raise UsageError(f"env {env_id!r}: cannot import module {module!r} "
                              f"({type(exc).__name__}: {exc}); check the module path and that it is importable "
                              f"from the current directory") from None
+        except KeyboardInterrupt as exc:  # the module's own raise (a stop by signal goes through)
+            raise user_failure(f"env {env_id!r}", f"importing module {module!r}", exc) from None
     if name not in gym.registry:
         close = difflib.get_close_matches(name, list(gym.registry), n=3, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else "; see gymnasium.pprint_registry() for ids"
@@ -98,13 +100,11 @@ def _make(maker, name: str, *args, **kwargs):
             raise UsageError(missing_extra_message(name, exc)) from None
         except UsageError:
             raise
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's constructor failed: named
+        except USER_ERRORS as exc:  # noqa: BLE001 - the env's constructor failed: named
             raise _constructor_failure(name, exc) from None
 
 
 def _constructor_failure(name: str, exc: BaseException) -> UsageError:
-    from blocs.errors import user_failure
-
     if isinstance(exc, AttributeError) and "space" in str(exc):
         return UserCodeError(f"env {name!r}: {message_line(exc)}; an env must set observation_space and "
                              f"action_space in its constructor")
@@ -114,8 +114,6 @@ def _constructor_failure(name: str, exc: BaseException) -> UsageError:
 def env_failure(env, call: str, exc: BaseException) -> UsageError:
     """The one-line UserCodeError for an env's ``call`` (``reset()``, ``step()``) that raised ``exc``, with what
     to check when it is a shape the vector env could not take."""
-    from blocs.errors import user_failure
-
     spec = getattr(env, "spec", None)
     error = user_failure(f"env {getattr(spec, 'id', None) or type(env).__name__!r}", call, exc)
     if isinstance(exc, ValueError) and ("broadcast" in str(exc) or "shape" in str(exc)):

@@ -1,5 +1,7 @@
 """Errors a user can fix: command-line entry points print them on one line and exit with code 2."""
 import re
+import signal
+import threading
 
 NUMERICS_MARK = "NaN/Inf guard on"
 """Prefix of every graph-side ``check_numerics`` message; the tensor's name follows it."""
@@ -32,9 +34,49 @@ class UserCodeError(UsageError):
     training it is a usage error (exit 2), during training a training failure with the completed epochs kept."""
 
 
+class SignalInterrupt(KeyboardInterrupt):
+    """The KeyboardInterrupt of a real Ctrl-C: what the project's own signal handlers raise (SIGTERM raises
+    ``experiments.stopping.Stopped``, a subclass). A plain KeyboardInterrupt caught around user code is that
+    code's own ``raise KeyboardInterrupt`` (see :func:`stopped_by_signal`): its failure, not a stop."""
+
+    signum = signal.SIGINT
+
+
+def marks_interrupts(handler):
+    """Mark a signal handler as one that raises only :class:`SignalInterrupt` (or nothing): while it is
+    SIGINT's handler, a plain KeyboardInterrupt cannot have come from a signal."""
+    handler.marks_interrupts = True
+    return handler
+
+
+def stopped_by_signal(exc: BaseException) -> bool:
+    """Whether ``exc`` is a stop by signal: a KeyboardInterrupt that the code running did not raise itself.
+    Marked ones (:class:`SignalInterrupt`) are; a plain one is not when no signal can have raised it: outside
+    the main thread (Python runs signal handlers there only), or while SIGINT is ignored, at its default
+    action, or handled by a marked handler. Under any other handler (Python's own, where no command set one
+    up, as in a library call) it may be a Ctrl-C, so it is taken for one."""
+    if not isinstance(exc, KeyboardInterrupt):
+        return False
+    if isinstance(exc, SignalInterrupt):
+        return True
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    handler = signal.getsignal(signal.SIGINT)
+    return not (handler in (signal.SIG_IGN, signal.SIG_DFL, None) or getattr(handler, "marks_interrupts", False))
+
+
+USER_ERRORS = (Exception, SystemExit, KeyboardInterrupt)
+"""What a call of user code catches to name its failure with :func:`user_failure` (which lets a stop by
+signal through)."""
+
+
 def user_failure(who: str, call: str, exc: BaseException) -> UserCodeError:
     """The UserCodeError for ``who``'s ``call`` that raised ``exc`` (SystemExit included: user code must not
-    end the command)."""
+    end the command; KeyboardInterrupt too, when the code raised it itself). A stop by signal
+    (:func:`stopped_by_signal`) is not the code's failure: it is raised again, so that
+    ``raise user_failure(...)`` in an ``except USER_ERRORS`` clause lets it through."""
+    if stopped_by_signal(exc):
+        raise exc
     if isinstance(exc, SystemExit):
         return UserCodeError(f"{who}: {call} called sys.exit({exc.code!r}); user code must raise or return, "
                              f"not exit the process")

@@ -18,7 +18,7 @@ import numpy as np
 
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
-from blocs.errors import UsageError
+from blocs.errors import SignalInterrupt, UsageError
 from experiments import stopping
 from experiments.cli import ArgumentParser, display_path, int_list
 
@@ -96,7 +96,7 @@ def train_all(specs: list, jobs: int) -> dict:
     if failed:
         raise UsageError(f"training {failed[0]['key']} failed: {failed[0]['error']}")
     if not complete or any(result["status"] != "done" for result in progress.results.values()):
-        raise KeyboardInterrupt
+        raise SignalInterrupt  # runs stopped by Ctrl-C: a stop, as the signal's own
     return progress.results
 
 

@@ -8,6 +8,10 @@
   between steps (training stops after its last completed epoch); a second one stops at once
   (KeyboardInterrupt), but only while ``armed``.
 - A worker process of :mod:`experiments.workers` takes Ctrl-C only during a job, as KeyboardInterrupt.
+
+Every KeyboardInterrupt these handlers raise is a :class:`blocs.errors.SignalInterrupt`; the places that call
+user code (a plug-in baseline, an env, a bisect part, an exercise) take a plain one for that code's own
+``raise KeyboardInterrupt``, a failure of the code, not a stop (:func:`blocs.errors.stopped_by_signal`).
 """
 from __future__ import annotations
 
@@ -15,18 +19,26 @@ import signal
 import sys
 from typing import Callable
 
+from blocs.errors import SignalInterrupt, marks_interrupts
+
 STOP_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 """128 + the signal's number, as a shell reports a process stopped by it."""
 
 
-class Stopped(KeyboardInterrupt):
-    """SIGTERM where nothing has taken the signals over (SIGINT raises a plain KeyboardInterrupt)."""
+class Stopped(SignalInterrupt):
+    """SIGTERM where nothing has taken the signals over (SIGINT raises a SignalInterrupt)."""
 
     signum = signal.SIGTERM
 
 
+@marks_interrupts
 def _raise_stopped(signum, frame) -> None:
     raise Stopped
+
+
+@marks_interrupts
+def _raise_interrupt(signum, frame) -> None:
+    raise SignalInterrupt
 
 
 def signal_name(signum: int | None) -> str:
@@ -50,12 +62,13 @@ class StopSignals:
         self._raised = False
         self._previous = {}
 
+    @marks_interrupts
     def _handle(self, signum, frame) -> None:
         if self.signum is None:
             self.signum = signum
         elif self.armed and not self._raised:
             self._raised = True
-            raise KeyboardInterrupt
+            raise SignalInterrupt
 
     def __call__(self) -> bool:
         return self.signum is not None
@@ -73,7 +86,7 @@ class StopSignals:
         """End the command now if a stop was asked: the exception :func:`entry` reports in one line (for a
         command that stops between its steps without saving anything)."""
         if self.signum is not None:
-            raise Stopped if self.signum == signal.SIGTERM else KeyboardInterrupt
+            raise Stopped if self.signum == signal.SIGTERM else SignalInterrupt
 
     @property
     def name(self) -> str:
@@ -86,20 +99,25 @@ class StopSignals:
 
 def entry(main: Callable[[list[str] | None], int], argv: list[str] | None, prog: str, stopped: str) -> int:
     """Run ``main(argv)`` as the command ``prog``. Stopped by a signal it did not take over, it prints
-    ``<prog>: <stopped>`` (``{signal}`` in ``stopped`` becomes the signal's name) and returns 130 or 143."""
+    ``<prog>: <stopped>`` (``{signal}`` in ``stopped`` becomes the signal's name) and returns 130 or 143.
+    Both signals raise a :class:`blocs.errors.SignalInterrupt` meanwhile (SIGTERM: :class:`Stopped`); SIGINT
+    only if it was Python's default handler's (an ignored SIGINT stays ignored)."""
     from experiments.cli import run_main
 
     ignoring, StopSignals.ignore_after_stop = StopSignals.ignore_after_stop, True
-    previous = signal.signal(signal.SIGTERM, _raise_stopped)
+    previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, _raise_stopped)}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where SIGINT is ignored (nohup, &)
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_interrupt)
     try:
         return run_main(main, argv, prog=prog)
     except KeyboardInterrupt as exc:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second signal cannot interrupt this message
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+        signum = getattr(exc, "signum", signal.SIGINT)
         print(f"\n{prog}: {stopped.format(signal=signal_name(signum))}", file=sys.stderr)
         return STOP_EXIT[signum]
     finally:
         StopSignals.ignore_after_stop = ignoring  # for this command only, not for later callers in this process
-        if signal.getsignal(signal.SIGTERM) is _raise_stopped:  # not a stop's SIG_IGN
-            signal.signal(signal.SIGTERM, previous)
+        for signum, ours in ((signal.SIGTERM, _raise_stopped), (signal.SIGINT, _raise_interrupt)):
+            if signum in previous and signal.getsignal(signum) is ours:  # not a stop's SIG_IGN
+                signal.signal(signum, previous[signum])

@@ -11,11 +11,12 @@ Numbers: TensorFlow sizes its CPU thread pool from the first session a process m
 that session as a command does (:func:`first_session_as_a_command`) before its first job. A run in a worker
 therefore has the numbers of the same run made by ``python -m experiments.train``, bit for bit.
 
-Signals: a worker ignores Ctrl-C between jobs; during one, its first SIGINT raises KeyboardInterrupt in the
-job (training stops and keeps its completed epochs) and later ones are ignored. The pool's owner decides:
-:meth:`WorkerPool.interrupt` passes a SIGINT to every busy worker, :meth:`WorkerPool.terminate` ends them
-at once. A worker also ends when the process that owns the pool is gone (its pipe closes, and on Linux
-the kernel sends it SIGTERM), so no run trains on as an orphan.
+Signals: a worker ignores Ctrl-C between jobs; during one, its first SIGINT raises KeyboardInterrupt (a
+:class:`blocs.errors.SignalInterrupt`) in the job (training stops and keeps its completed epochs) and later
+ones are ignored; a plain KeyboardInterrupt that escapes a job is the job's own raise, so its error. The
+pool's owner decides: :meth:`WorkerPool.interrupt` passes a SIGINT to every busy worker,
+:meth:`WorkerPool.terminate` ends them at once. A worker also ends when the process that owns the pool is
+gone (its pipe closes, and on Linux the kernel sends it SIGTERM), so no run trains on as an orphan.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ import queue
 import signal
 import threading
 from multiprocessing.connection import wait
+
+from blocs.errors import SignalInterrupt, marks_interrupts, message_line
 
 
 class WorkerDied(Exception):
@@ -64,9 +67,10 @@ def _end_with_parent() -> None:
         pass
 
 
+@marks_interrupts
 def _interrupt_once(signum, frame):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    raise KeyboardInterrupt
+    raise SignalInterrupt
 
 
 def _worker_main(connection, parent_pid: int) -> None:
@@ -82,22 +86,28 @@ def _worker_main(connection, parent_pid: int) -> None:
             return  # the pool's owner is gone
         if message is None:
             return
-        function, args = message
-        signal.signal(signal.SIGINT, _interrupt_once)
         try:
-            reply = ("ok", function(*args))
-        except KeyboardInterrupt:
-            reply = ("interrupted", None)
-        except BaseException as exc:  # noqa: B902 - a user's SystemExit included: the job failed, the worker goes on
-            reply = ("error", exc)
-        finally:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
+            reply = _run_job(*message)
             connection.send(reply)
         except (BrokenPipeError, OSError):
             return
         except Exception as exc:  # noqa: BLE001 - a result or an exception that does not pickle
             connection.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+def _run_job(function, args) -> tuple:
+    """The reply for ``function(*args)``, run with Ctrl-C taken as :func:`_interrupt_once` says."""
+    signal.signal(signal.SIGINT, _interrupt_once)
+    try:
+        return "ok", function(*args)
+    except SignalInterrupt:
+        return "interrupted", None
+    except KeyboardInterrupt as exc:  # raised by the job's code itself: no signal raises a plain one here
+        return "error", RuntimeError(f"the job raised KeyboardInterrupt itself: {message_line(exc, '(no message)')}")
+    except BaseException as exc:  # noqa: B902 - a user's SystemExit included: the job failed, the worker goes on
+        return "error", exc
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class _Worker:

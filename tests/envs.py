@@ -225,11 +225,13 @@ if "SwallowsSigint-v0" not in gym.registry:
 
 class BrokenEnv(CounterEnv):
     """Counter-v0 with one promise broken: ``fail`` is where (``init``, ``reset``, ``step``, ``no-action-space``,
-    ``obs-shape``), after ``after`` steps for ``step``."""
+    ``obs-shape``), after ``after`` steps for ``step``; ``error`` is what it raises there (KeyboardInterrupt
+    for the ``Interrupting...`` ids: the env's own raise, no Ctrl-C)."""
 
-    def __init__(self, fail: str, after: int = 0):
+    def __init__(self, fail: str, after: int = 0, error: type = RuntimeError):
+        self.error = error
         if fail == "init":
-            raise RuntimeError("no such device")
+            raise error("no such device")
         super().__init__()
         if fail == "no-action-space":
             del self.action_space
@@ -237,14 +239,14 @@ class BrokenEnv(CounterEnv):
 
     def reset(self, *, seed=None, options=None):
         if self.fail == "reset":
-            raise RuntimeError("reset failed")
+            raise self.error("reset failed")
         obs, info = super().reset(seed=seed)
         return (np.zeros(3, np.float32) if self.fail == "obs-shape" else obs), info
 
     def step(self, action):
         self.steps_taken += 1
         if self.fail == "step" and self.steps_taken > self.after:
-            raise RuntimeError("the simulator crashed")
+            raise self.error("the simulator crashed")
         return super().step(action)
 
 
@@ -252,6 +254,11 @@ if "BrokenInit-v0" not in gym.registry:
     for _fail in ("init", "reset", "step", "no-action-space", "obs-shape"):
         gym.register(f"Broken{_fail.title().replace('-', '')}-v0", entry_point=BrokenEnv, kwargs={"fail": _fail})
     gym.register("BrokenStepLater-v0", entry_point=BrokenEnv, kwargs={"fail": "step", "after": 600})
+    for _fail in ("init", "reset", "step"):
+        gym.register(f"Interrupting{_fail.title()}-v0", entry_point=BrokenEnv,
+                     kwargs={"fail": _fail, "error": KeyboardInterrupt})
+    gym.register("InterruptingStepLater-v0", entry_point=BrokenEnv,
+                 kwargs={"fail": "step", "after": 600, "error": KeyboardInterrupt})
 
 
 class NeverEndingEnv(CounterEnv):

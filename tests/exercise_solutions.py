@@ -447,3 +447,16 @@ class CollectorSwappedFlags(_Edited):
 
     def edit(self, obs, act, rew, terminated, truncated):
         return [obs, act, rew, truncated, terminated]
+
+
+# --- stopping everything -----------------------------------------------------------------------------------
+def returns_interrupting(rew, mask, gamma):
+    """Raises KeyboardInterrupt itself (no Ctrl-C comes)."""
+    raise KeyboardInterrupt("stop here")
+
+
+def returns_exiting(rew, mask, gamma):
+    """Ends the process instead of returning."""
+    import sys
+
+    sys.exit(0)

@@ -54,3 +54,7 @@ def write_pid_then_sleep(path):
         f.write(str(os.getpid()))
     os.rename(path + ".tmp", path)
     time.sleep(600)  # busy when the owner dies: only the kernel's parent-death signal can end it
+
+
+def interrupt_itself():
+    raise KeyboardInterrupt("on purpose")

@@ -200,6 +200,7 @@ def test_play_records_an_mp4_where_moviepy_is_installed(finished_run, tmp_path):
 @pytest.mark.parametrize("env_id, message", [
     ("BrokenInit-v0", "making it raised RuntimeError: no such device"),
     ("BrokenNoActionSpace-v0", "an env must set observation_space and action_space in its constructor"),
+    ("InterruptingInit-v0", "making it raised KeyboardInterrupt: no such device"),
 ])
 def test_an_env_that_cannot_be_made_is_one_line_before_anything_is_written(tmp_path, env_id, message):
     result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
@@ -213,6 +214,8 @@ def test_an_env_that_cannot_be_made_is_one_line_before_anything_is_written(tmp_p
     ("BrokenReset-v0", "reset() raised RuntimeError: reset failed"),
     ("BrokenStep-v0", "step() raised RuntimeError: the simulator crashed"),
     ("BrokenObsShape-v0", "it must return observations of its observation space's shape (2,)"),
+    ("InterruptingReset-v0", "reset() raised KeyboardInterrupt: reset failed"),
+    ("InterruptingStep-v0", "step() raised KeyboardInterrupt: the simulator crashed"),
 ])
 def test_an_env_failing_in_training_is_one_line_naming_it(tmp_path, env_id, message):
     result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
@@ -223,13 +226,17 @@ def test_an_env_failing_in_training_is_one_line_naming_it(tmp_path, env_id, mess
     assert line.startswith(f"python -m experiments.train: error: env '{env_id}': ") and message in line, line
 
 
-def test_an_env_whose_step_raises_mid_run_keeps_the_completed_epochs_and_prints_the_resume_command(tmp_path):
-    result = run_cli("experiments.train", "--env", "tests.envs:BrokenStepLater-v0", "--epochs", "40", "--batch-size",
+@pytest.mark.parametrize("env_id, error", [("BrokenStepLater-v0", "RuntimeError"),
+                                           ("InterruptingStepLater-v0", "KeyboardInterrupt")])
+def test_an_env_whose_step_raises_mid_run_keeps_the_completed_epochs_and_prints_the_resume_command(tmp_path, env_id,
+                                                                                                   error):
+    """Any exception of the env's step, KeyboardInterrupt raised by the env itself included (not a Ctrl-C)."""
+    result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "40", "--batch-size",
                      "200", "--num-envs", "4", "--hidden", "8", "--checkpoint-every", "5", "--logdir", str(tmp_path),
                      "--run-name", "r")
     assert result.returncode == 3, result.stderr
     (line,) = result.stderr.strip().splitlines()
-    assert "step() raised RuntimeError: the simulator crashed; training stopped, " in line
+    assert f"step() raised {error}: the simulator crashed; training stopped, " in line
     run = next(p.parent for p in tmp_path.rglob("config.json"))
     done = json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"]
     assert done >= 2 and f"{done} completed epoch(s) are saved in" in line and "resume with: " in line

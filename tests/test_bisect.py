@@ -220,6 +220,22 @@ def test_a_part_that_exits_or_returns_nothing_is_a_failure_of_that_part(capsys, 
     assert "Traceback" not in out + " ".join(err)
 
 
+@pytest.mark.parametrize("part, message", [
+    ("returns=tests.user_parts:interrupting_returns",
+     "part 'returns': raised KeyboardInterrupt: stop right there (user tests.user_parts:interrupting_returns)"),
+    ("collector=tests.user_parts:InterruptingCollector",
+     "user code raised KeyboardInterrupt during the run (user tests.user_parts:InterruptingCollector); a part must "
+     "return, or raise an Exception"),
+])
+def test_a_part_that_raises_keyboard_interrupt_itself_is_a_failure_of_that_part(capsys, pool, cache, part,
+                                                                                  message):
+    """Not a stop by Ctrl-C: no signal came, so the part broke its signature, as with any other exception."""
+    code, out, err = run_command(capsys, *QUICK, "--part", part, "--order", part.split("=")[0], pool=pool,
+                                 cache=cache)
+    assert code == 2, (out, err)
+    assert err == [f"python -m experiments.bisect: error: {message}"]
+
+
 def test_an_honest_user_part_passes(capsys, pool, cache):
     code, out, err = run_command(capsys, *QUICK, "--part", "returns=tests.user_parts:float64_returns",
                                  "--order", "returns", pool=pool, cache=cache)

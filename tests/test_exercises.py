@@ -215,3 +215,20 @@ def test_a_silent_mistake_fails_the_learning_check(capsys):
     assert code == 1, (out, err)
     assert "contract: ok    actions are sampled from pi(.|s)" in out
     assert "verdict: FAIL. Your policy passes every contract check, but the reference does not learn with it" in out
+
+
+@pytest.mark.parametrize("solution, message", [
+    ("returns_interrupting", "contract: FAIL: returns(rew, mask, gamma=0.5) raised KeyboardInterrupt: stop here"),
+    ("returns_exiting", "contract: FAIL: returns(rew, mask, gamma=0.5) called sys.exit(0); a solution must raise or "
+                        "return, not exit the process"),
+])
+def test_a_solution_that_raises_keyboard_interrupt_or_exits_fails_its_contract(solution, message):
+    """Its own KeyboardInterrupt is not a Ctrl-C, and its sys.exit must not end the command (with exit 0, as if
+    it passed): both are the solution's failure, named. Through the command's entry, which handles the signals."""
+    from tests.helpers import run_cli
+
+    result = run_cli("experiments.bisect", *QUICK, "--exercise", f"returns=tests.exercise_solutions:{solution}")
+    assert result.returncode == 1, (result.stdout, result.stderr)
+    assert message in result.stdout.splitlines(), result.stdout
+    assert "verdict: your returns does not honour its contract yet" in result.stdout
+    assert result.stderr == "" and "learning:" not in result.stdout

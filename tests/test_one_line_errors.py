@@ -166,6 +166,23 @@ def test_a_module_that_exits_at_import_is_named(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.parametrize("command, message", [
+    (("experiments.train", *SMALL, "--env", "interrupting_module:X-v0", "--logdir", "logs"),
+     "env 'interrupting_module:X-v0': importing module 'interrupting_module' raised KeyboardInterrupt: at import"),
+    (("experiments.train", *SMALL, "--baseline", "interrupting_module:make", "--logdir", "logs"),
+     "baseline 'interrupting_module:make': importing module 'interrupting_module' raised KeyboardInterrupt: at "
+     "import"),
+    (("experiments.bisect", "--part", "returns=interrupting_module:make"),
+     "cannot import module 'interrupting_module' (KeyboardInterrupt: at import)"),
+])
+def test_a_module_that_raises_keyboard_interrupt_at_import_is_named(tmp_path, command, message):
+    """Its own raise, not a Ctrl-C: a usage error naming the module, not a stop by SIGINT."""
+    (tmp_path / "interrupting_module.py").write_text('raise KeyboardInterrupt("at import")\n')
+    result = run_cli(*command, cwd=tmp_path)
+    assert_usage_error(result, message)
+    assert not (tmp_path / "logs").exists()
+
+
 
 
 @pytest.mark.parametrize("flags, message", [

@@ -7,7 +7,7 @@ import pytest
 
 from blocs.config import Config
 from blocs.errors import ConfigError, UsageError
-from tests.helpers import assert_usage_error, run_cli
+from tests.helpers import assert_usage_error, run_cli, run_module
 
 
 def test_a_user_baseline_trains_and_reports_like_the_built_in_ones(tmp_path):
@@ -85,7 +85,9 @@ SHAPE = r"\[\d+, \d+\]"
     ("raising_factory", "factory(config) raised RuntimeError: factory broke"),
     ("no_argument_factory", "factory(config) raised TypeError: "),
     ("exiting_factory", r"factory(config) called sys.exit(3); user code must raise or return"),
+    ("interrupting_factory", "factory(config) raised KeyboardInterrupt: not now"),
     ("raising_build", "build() raised RuntimeError: no graph"),
+    ("interrupting_build", "build() raised KeyboardInterrupt: (no message)"),
     ("raising_start", "start() raised RuntimeError: no session"),
     ("shadows_loss", "metric key 'loss' is a built-in column; give the baseline's metric another key"),
 ])
@@ -104,6 +106,7 @@ def test_a_user_baseline_failing_before_training_is_one_line_naming_it(tmp_path,
     ("scalar_weights", r"weights\(\) returned a float \(1.0\), expected a numpy array"),
     ("raising_weights", r"weights\(\) raised ValueError: median of nothing"),
     ("exiting_weights", r"weights\(\) called sys.exit\(0\)"),
+    ("interrupting_weights", r"weights\(\) raised KeyboardInterrupt: enough"),
     ("text_metric", r"batch_metrics\(\) returned a str \('high'\) for 'baseline_value', expected a number"),
     ("string_key_metric", r"batch_metrics\(\) returned key 'baseline_value', which is not one of its fed_metrics"),
     ("missing_metric", r"batch_metrics\(\) did not return its declared metric\(s\) above_median"),
@@ -156,3 +159,35 @@ def test_a_user_baseline_module_that_fails_at_import_is_one_line(tmp_path, sourc
                      "--logdir", str(tmp_path / "logs"), cwd=tmp_path)
     assert_usage_error(result, message)
     assert not (tmp_path / "logs").exists()
+
+
+def test_a_user_baseline_raising_keyboard_interrupt_after_some_epochs_keeps_them(tmp_path):
+    """KeyboardInterrupt raised by the baseline itself is its failure, as any exception is: not a stop by
+    Ctrl-C (exit 130), but exit 3 with the epochs completed before it kept and the resume command."""
+    result = run_cli("experiments.train", "--epochs", "6", *SMALL, "--baseline",
+                     "tests.user_baselines:interrupting_weights_at_3", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == 3, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("python -m experiments.train: error: baseline 'tests.user_baselines:"
+                           "interrupting_weights_at_3': weights() raised KeyboardInterrupt: enough; training "
+                           "stopped, 2 completed epoch(s) are saved in "), line
+    assert "resume with: " in line and "stopped by SIGINT" not in result.stderr
+    run = tmp_path / "essay-cartpole" / "r"
+    assert json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"] == 2
+
+
+def test_a_ctrl_c_while_a_user_baseline_runs_is_still_a_stop(tmp_path):
+    """A real SIGINT arriving inside the baseline's code stops the command as Ctrl-C does: before training
+    (in build) nothing is trained, exit 130; in training (two of them, in weights) the completed epochs are
+    kept and the resume command printed, exit 130."""
+    early = run_module("experiments.train", "--epochs", "2", *SMALL, "--baseline",
+                       "tests.user_baselines:ctrl_c_in_build", "--logdir", str(tmp_path))
+    assert early.returncode == 130, early.stderr
+    assert early.stderr.strip().splitlines() == [
+        "python -m experiments.train: stopped by SIGINT before training started; nothing was trained"]
+    late = run_module("experiments.train", "--epochs", "6", *SMALL, "--baseline",
+                      "tests.user_baselines:two_ctrl_c_in_weights_at_3", "--logdir", str(tmp_path),
+                      "--run-name", "r")
+    assert late.returncode == 130, late.stderr
+    assert "stopped by SIGINT: 2 completed epoch(s) are saved in" in late.stderr, late.stderr
+    assert "resume with: " in late.stderr and "error" not in late.stderr and "Traceback" not in late.stderr

@@ -36,6 +36,13 @@ def test_a_job_that_raises_fails_its_future_and_the_worker_goes_on(pool):
     assert pool.submit(pool_jobs.add, 1, 2).result(timeout=60) == 3
 
 
+def test_a_job_that_raises_keyboard_interrupt_itself_fails_as_an_error_not_a_stop(pool):
+    """Only a SIGINT stops a job (JobInterrupted); the job's own ``raise KeyboardInterrupt`` is its failure."""
+    with pytest.raises(RuntimeError, match="the job raised KeyboardInterrupt itself: on purpose"):
+        pool.submit(pool_jobs.interrupt_itself).result(timeout=60)
+    assert pool.submit(pool_jobs.add, 2, 2).result(timeout=60) == 4
+
+
 def test_a_worker_that_dies_fails_its_job_only_and_is_replaced(pool):
     before = pool.submit(pool_jobs.pid).result(timeout=60)
     dying = pool.submit(pool_jobs.die)

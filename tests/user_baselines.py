@@ -84,12 +84,15 @@ list_weights = lambda config: Broken("weights", lambda b: lambda raw: raw.tolist
 scalar_weights = lambda config: Broken("weights", 1.0)  # noqa: E731
 raising_weights = lambda config: Broken("weights", ValueError("median of nothing"))  # noqa: E731
 exiting_weights = lambda config: Broken("weights", SystemExit(0))  # noqa: E731
+interrupting_weights = lambda config: Broken("weights", KeyboardInterrupt("enough"))  # noqa: E731
+interrupting_weights_at_3 = lambda config: Broken("weights", KeyboardInterrupt("enough"), after=2)  # noqa: E731
 nan_weights_at_5 = lambda config: Broken("weights", _nan, after=4)  # noqa: E731
 text_metric = lambda config: Broken("batch_metrics", lambda b: {BASELINE_VALUE: "high", ABOVE_MEDIAN: 0.5})  # noqa
 string_key_metric = lambda config: Broken("batch_metrics", lambda b: {"baseline_value": 1.0})  # noqa: E731
 missing_metric = lambda config: Broken("batch_metrics", lambda b: {BASELINE_VALUE: 1.0})  # noqa: E731
 raising_after_update = lambda config: Broken("after_update", RuntimeError("fit failed"))  # noqa: E731
 raising_build = lambda config: Broken("build", RuntimeError("no graph"))  # noqa: E731
+interrupting_build = lambda config: Broken("build", KeyboardInterrupt())  # noqa: E731
 raising_start = lambda config: Broken("start", RuntimeError("no session"))  # noqa: E731
 
 
@@ -111,4 +114,39 @@ def no_argument_factory():
 
 def exiting_factory(config):
     raise SystemExit(3)
+
+
+def interrupting_factory(config):
+    raise KeyboardInterrupt("not now")
+
+
+class SignalsItself(Median):
+    """Median whose hook ``hook`` sends ``count`` SIGINTs to its own process, as a Ctrl-C arriving while the
+    user's code runs: a stop by signal, not a failure of the baseline."""
+
+    def __init__(self, hook: str, count: int, after: int = 0):
+        self.hook, self.count, self.after, self.calls = hook, count, after, 0
+
+    def _signal(self, hook: str) -> None:
+        import os
+        import signal
+        import time
+
+        if hook == self.hook:
+            self.calls += 1
+            if self.calls == self.after + 1:
+                for _ in range(self.count):
+                    os.kill(os.getpid(), signal.SIGINT)
+                    time.sleep(0.05)  # each one handled before the next
+
+    def build(self, graph):
+        self._signal("build")
+
+    def weights(self, raw, batch):
+        self._signal("weights")
+        return super().weights(raw, batch)
+
+
+ctrl_c_in_build = lambda config: SignalsItself("build", 1)  # noqa: E731
+two_ctrl_c_in_weights_at_3 = lambda config: SignalsItself("weights", 2, after=2)  # noqa: E731
 nan_weights = lambda config: Broken("weights", _nan)  # noqa: E731

@@ -47,3 +47,22 @@ class NoneCollector(Collector):
 
     def collect(self, act, batch_size):
         return None
+
+
+def interrupting_returns(rew, mask, gamma):
+    """Raises KeyboardInterrupt itself, as code that means to stop everything might (no Ctrl-C comes)."""
+    raise KeyboardInterrupt("stop right there")
+
+
+class InterruptingCollector(Collector):
+    """Hands its trajectories over as a generator that raises KeyboardInterrupt itself half-way, so the raise
+    comes while the harness reads them, outside the call of any part."""
+
+    def collect(self, act, batch_size):
+        trajectories = super().collect(act, batch_size)
+
+        def handing_over():
+            yield trajectories[0]
+            raise KeyboardInterrupt
+
+        return handing_over()

@@ -20,7 +20,7 @@ from agents.reference.parts import (Collector, PartError, as_trajectories, batch
                                     returns)
 from agents.reference_names import REFERENCE_FIELDS
 from blocs import checks
-from blocs.errors import message_line
+from blocs.errors import message_line, stopped_by_signal
 from blocs.config import Config
 from blocs.criterion import Criterion
 from blocs.envs import make_vector_env
@@ -243,6 +243,8 @@ def _call(part: str, fn: Callable, *args):
         raise
     except checks.CheckError as exc:
         raise PartError(part, str(exc)) from None
-    except Exception as exc:  # any failure inside a user's part is reported against that part
+    except (Exception, KeyboardInterrupt) as exc:  # any failure inside a user's part is reported against it
+        if stopped_by_signal(exc):  # a KeyboardInterrupt the part did not raise itself: a stop
+            raise
         text = message_line(exc, empty="")
         raise PartError(part, f"raised {type(exc).__name__}: {text}") from None

@@ -11,7 +11,7 @@ import numpy as np
 from blocs.baselines.base import Baseline, PolicyGraph, masked_mean
 from blocs.baselines.registry import REGISTRY, factory
 from blocs.baselines.guard import GuardedBaseline
-from blocs.errors import UsageError, user_failure
+from blocs.errors import USER_ERRORS, UsageError, user_failure
 
 NORMALIZE_EPS = 1e-8
 """Added to the std when normalising advantages, so a batch of equal weights does not divide by zero."""
@@ -23,7 +23,7 @@ def make_baseline(config) -> Baseline:
     who = f"baseline {config.baseline!r}"
     try:
         baseline = made(config)
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the user's factory failed: named, in one line
+    except USER_ERRORS as exc:  # noqa: BLE001 - the user's factory failed: named, in one line
         if config.baseline in REGISTRY:
             raise
         raise user_failure(who, "factory(config)", exc) from None

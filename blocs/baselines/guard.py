@@ -9,7 +9,7 @@ import numbers
 import numpy as np
 
 from blocs.baselines.base import Baseline
-from blocs.errors import UserCodeError, user_failure
+from blocs.errors import USER_ERRORS, UserCodeError, user_failure
 
 
 def builtin_keys() -> dict:
@@ -55,7 +55,7 @@ class GuardedBaseline(Baseline):
             return getattr(self.inner, hook)(*args)
         except UserCodeError:
             raise
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the user's failure, named
+        except USER_ERRORS as exc:  # noqa: BLE001 - the user's failure, named (a stop by signal goes through)
             raise user_failure(self.who, f"{hook}()", exc) from None
 
     def policy_gradients(self, graph):

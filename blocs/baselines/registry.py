@@ -8,7 +8,7 @@ from __future__ import annotations
 import importlib
 from typing import Callable, NamedTuple
 
-from blocs.errors import UsageError
+from blocs.errors import USER_ERRORS, UsageError
 
 
 class Entry(NamedTuple):
@@ -46,7 +46,7 @@ def factory(name: str) -> Callable:
     except ImportError as exc:
         raise UsageError(f"baseline {name!r}: cannot import {module_name!r} ({exc}); "
                          f"check the module name and that it is on the Python path") from None
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - any failure of the user's module at import
+    except USER_ERRORS as exc:  # noqa: BLE001 - any failure of the user's module at import
         from blocs.errors import user_failure
 
         raise user_failure(f"baseline {name!r}", f"importing module {module_name!r}", exc) from None

@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 
 from agents.reference import parts as reference
-from blocs.errors import message_line
+from blocs.errors import message_line, stopped_by_signal
 
 
 class ContractFailure(Exception):
@@ -48,7 +48,12 @@ def call_part(report: Report, what: str, fn: Callable, *args):
         text = f" ({exc})" if str(exc) else ""
         raise ContractFailure(f"{what} raised NotImplementedError{text}: fill in the stub first (its docstring "
                               f"says what it must do)") from None
-    except Exception as exc:
+    except SystemExit as exc:
+        raise ContractFailure(f"{what} called sys.exit({exc.code!r}); a solution must raise or return, not exit "
+                              f"the process") from None
+    except (Exception, KeyboardInterrupt) as exc:
+        if stopped_by_signal(exc):  # a KeyboardInterrupt the solution did not raise itself: a stop
+            raise
         text = message_line(exc, empty="")
         raise ContractFailure(f"{what} raised {type(exc).__name__}: {text}") from None
 

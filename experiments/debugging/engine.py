@@ -10,7 +10,7 @@ import sys
 import time
 from typing import Callable, Iterator, Sequence
 
-from blocs.errors import UsageError, message_line
+from blocs.errors import USER_ERRORS, UsageError, message_line, stopped_by_signal
 from experiments.debugging.plan import Check, CheckResult, Source
 from experiments.debugging.report import Printer, table, verdict
 from experiments.workers import WorkerDied, WorkerPool
@@ -23,7 +23,9 @@ def load_factory(spec: str) -> Callable:
         raise UsageError(f"expected module:factory such as mypkg.parts:my_collector, got {spec!r}")
     try:
         module = importlib.import_module(module_name)
-    except (Exception, SystemExit) as exc:  # the user's module failing at import: a usage problem, one line
+    except USER_ERRORS as exc:  # the user's module failing at import: a usage problem, one line
+        if stopped_by_signal(exc):
+            raise
         raise UsageError(f"cannot import module {module_name!r} ({type(exc).__name__}: {exc}); check that it is "
                          f"importable from the current directory") from None
     target = module
@@ -64,15 +66,24 @@ def run_one(assignment: tuple, settings, seed: int) -> dict:
         return {"seed": seed, "error": f"{exc}{where}{hint}", "start": start, "end": time.time()}
     except UsageError as exc:
         return {"seed": seed, "error": str(exc), "start": start, "end": time.time()}
-    except SystemExit as exc:  # a user's part ending the process is that part's failure, not a pass
-        users = ", ".join(source.label() for _, source in assignment if source.kind == "user") or "no user part"
-        return {"seed": seed, "error": f"user code called sys.exit({exc.code!r}) during the run ({users}); a part "
-                                       f"must raise or return, not exit", "start": start, "end": time.time()}
+    except (SystemExit, KeyboardInterrupt) as exc:  # user code ending the process, or raising KeyboardInterrupt
+        if stopped_by_signal(exc):  # itself (outside a part's call): the parts' failure, not a pass nor a stop
+            raise
+        users = ", ".join(user_labels(assignment)) or "no user part"
+        what = f"called sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else "raised KeyboardInterrupt"
+        must = "raise or return, not exit" if isinstance(exc, SystemExit) else "return, or raise an Exception"
+        return {"seed": seed, "error": f"user code {what} during the run ({users}); a part must {must}",
+                "start": start, "end": time.time()}
     except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
         text = message_line(exc, empty="")
         return {"seed": seed, "error": f"a run failed with {type(exc).__name__}: {text}{hint}", "start": start,
                 "end": time.time()}
     return {"seed": seed, "result": result, "start": start, "end": time.time()}
+
+
+def user_labels(assignment: tuple) -> list[str]:
+    """The labels of the user's parts in ``assignment`` (``user module:factory``)."""
+    return [source.label() for _, source in assignment if source.kind == "user"]
 
 
 @contextlib.contextmanager
