@@ -5,7 +5,9 @@ A sweep's local backend, the bisect, the exercises' learning check and ``reprodu
 :class:`WorkerPool` is a :class:`concurrent.futures.Executor`: ``submit(function, *args)`` gives a future
 of the function's result in a worker (the function and its arguments must pickle: module-level functions,
 plain data). A worker that dies in a job (killed, out of memory, a crash in native code) fails that job's
-future with :class:`WorkerDied` and is replaced; the other jobs go on.
+future with :class:`WorkerDied` and is replaced; the other jobs go on. A job given a time limit
+(:meth:`WorkerPool.submit_within`) that is still running past it has its worker killed and replaced, and its
+future fails with :class:`JobTimedOut`: code that never returns cannot hold the pool.
 
 Numbers: TensorFlow sizes its CPU thread pool from the first session a process makes, so each worker makes
 that session as a command does (:func:`first_session_as_a_command`) before its first job. A run in a worker
@@ -26,6 +28,7 @@ import os
 import queue
 import signal
 import threading
+import time
 from multiprocessing.connection import wait
 
 from blocs.errors import SignalInterrupt, marks_interrupts, message_line
@@ -41,6 +44,14 @@ class WorkerDied(Exception):
 
 class JobInterrupted(Exception):
     """A job stopped by KeyboardInterrupt that it did not handle itself."""
+
+
+class JobTimedOut(Exception):
+    """A job still running ``seconds`` after it started: its worker was killed."""
+
+    def __init__(self, seconds: float):
+        super().__init__(f"the job did not finish within {seconds:g} s; its process was ended")
+        self.seconds = seconds
 
 
 def first_session_as_a_command() -> None:
@@ -87,6 +98,7 @@ def _worker_main(connection, parent_pid: int) -> None:
         if message is None:
             return
         try:
+            connection.send(("started", None))  # a time limit counts from here, not from the worker's start
             reply = _run_job(*message)
             connection.send(reply)
         except (BrokenPipeError, OSError):
@@ -111,7 +123,8 @@ def _run_job(function, args) -> tuple:
 
 
 class _Worker:
-    """One worker process and the pipe to it; ``job`` is the (future, function, args) it runs, if any."""
+    """One worker process and the pipe to it; ``job`` is the (future, function, args, time limit) it runs, if
+    any, and ``deadline`` the monotonic time past which it is killed (once the job has started, with a limit)."""
 
     def __init__(self, context):
         self.connection, child = context.Pipe(duplex=True)
@@ -120,14 +133,16 @@ class _Worker:
         self.process.start()
         child.close()
         self.job = None
+        self.deadline = None
 
     def send(self, job) -> None:
-        self.job = job
+        self.job, self.deadline = job, None
         self.connection.send((job[1], job[2]))
 
     def reply(self) -> tuple:
-        """What the job ended with: ``("ok", result)``, ``("interrupted", None)``, ``("error", exception)``, or
-        ``("died", WorkerDied)`` when the process ended without a reply."""
+        """What came from the job: ``("started", None)`` as it starts, then what it ended with: ``("ok",
+        result)``, ``("interrupted", None)``, ``("error", exception)``, or ``("died", WorkerDied)`` when the
+        process ended without a reply."""
         try:
             return self.connection.recv()
         except (EOFError, OSError):
@@ -158,11 +173,18 @@ class WorkerPool(concurrent.futures.Executor):
     def submit(self, function, /, *args, **kwargs) -> concurrent.futures.Future:
         if kwargs:
             raise TypeError("WorkerPool.submit takes positional arguments only")
+        return self.submit_within(None, function, *args)
+
+    def submit_within(self, seconds: float | None, function, /, *args) -> concurrent.futures.Future:
+        """:meth:`submit`, with a time limit: a job still running ``seconds`` after it started (in its worker,
+        not in the queue) fails with :class:`JobTimedOut`, its worker killed and replaced. None: no limit."""
+        if seconds is not None and not seconds > 0:
+            raise ValueError(f"a time limit must be > 0 seconds, got {seconds}")
         future = concurrent.futures.Future()
         with self._lock:
             if self._closing:
                 raise RuntimeError("cannot submit to a pool that is shut down")
-            self._queue.put((future, function, args))
+            self._queue.put((future, function, args, seconds))
             self._wake()
         return future
 
@@ -208,7 +230,7 @@ class WorkerPool(concurrent.futures.Executor):
     def _cancel_queued(self) -> None:
         while True:
             try:
-                future, _, _ = self._queue.get_nowait()
+                future = self._queue.get_nowait()[0]
             except queue.Empty:
                 return
             future.cancel()
@@ -221,12 +243,13 @@ class WorkerPool(concurrent.futures.Executor):
                     if self._closing and self._queue.empty() and not self.busy:
                         break
                 ready = wait([self._wake_reader] + [w.connection for w in self._workers if w.job]
-                             + [w.process.sentinel for w in self._workers if w.job])
+                             + [w.process.sentinel for w in self._workers if w.job], timeout=self._next_deadline())
                 if self._wake_reader in ready:
                     os.read(self._wake_reader.fileno(), 4096)
                 for worker in list(self._workers):
                     if worker.job is not None and (worker.connection in ready or worker.process.sentinel in ready):
                         self._collect(worker)
+                self._end_overdue()
         finally:
             self._stop_workers()
 
@@ -254,10 +277,30 @@ class WorkerPool(concurrent.futures.Executor):
         self._workers.append(worker)
         return worker
 
+    def _next_deadline(self) -> float | None:
+        """Seconds until the first deadline of a running job (None: no job has one)."""
+        deadlines = [w.deadline for w in self._workers if w.job is not None and w.deadline is not None]
+        return max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+
+    def _end_overdue(self) -> None:
+        """Kill the workers whose jobs are past their deadline: each future fails with JobTimedOut."""
+        now = time.monotonic()
+        for worker in list(self._workers):
+            if worker.job is not None and worker.deadline is not None and worker.deadline <= now:
+                future, seconds = worker.job[0], worker.job[3]
+                worker.process.kill()  # not terminate: the code may be one that handles or blocks SIGTERM
+                worker.process.join()
+                self._replace(worker)
+                future.set_exception(JobTimedOut(seconds))
+
     def _collect(self, worker: _Worker) -> None:
         """The result of ``worker``'s job, or its death: the future is settled, the worker freed or replaced."""
         future = worker.job[0]
         kind, value = worker.reply()
+        if kind == "started":
+            seconds = worker.job[3]
+            worker.deadline = None if seconds is None else time.monotonic() + seconds
+            return
         if kind == "died":
             self._replace(worker)
         worker.job = None

@@ -58,3 +58,13 @@ def write_pid_then_sleep(path):
 
 def interrupt_itself():
     raise KeyboardInterrupt("on purpose")
+
+
+def write_pid_then_loop(path, busy):
+    """Write this worker's pid, then never return: sleeping, or (``busy``) holding the processor."""
+    with open(path + ".tmp", "w") as f:
+        f.write(str(os.getpid()))
+    os.rename(path + ".tmp", path)
+    while True:
+        if not busy:
+            time.sleep(1)

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from experiments.workers import JobInterrupted, WorkerDied, WorkerPool
+from experiments.workers import JobInterrupted, JobTimedOut, WorkerDied, WorkerPool
 from tests import pool_jobs
 from tests.helpers import ROOT
 
@@ -66,6 +66,26 @@ def test_interrupt_stops_the_running_jobs_as_ctrl_c_does(tmp_path):
         pool.interrupt()
         with pytest.raises(JobInterrupted):
             plain.result(timeout=60)
+
+
+def test_a_job_past_its_time_limit_has_its_worker_killed_and_replaced(tmp_path):
+    """The limit counts from the job's start in its worker, not from the queue nor the worker's own start (a
+    first job waits for TensorFlow's import); past it the worker is killed, whether the job sleeps or holds the
+    processor, and the next job runs on a new one."""
+    with WorkerPool(1) as pool:
+        assert pool.submit_within(1.0, pool_jobs.add, 1, 2).result(timeout=120) == 3  # the worker's first job
+        stuck = {busy: pool.submit_within(2.0, pool_jobs.write_pid_then_loop, str(tmp_path / f"busy-{busy}"), busy)
+                 for busy in (False, True)}
+        behind = pool.submit_within(1.0, pool_jobs.pid)  # queued for 4 s and more, but quick once it runs
+        pids = []
+        for busy, future in stuck.items():
+            with pytest.raises(JobTimedOut, match="did not finish within 2 s; its process was ended"):
+                future.result(timeout=120)
+            pids.append(int((tmp_path / f"busy-{busy}").read_text()))
+            assert not _alive(pids[-1])
+        assert behind.result(timeout=120) not in pids
+        with pytest.raises(ValueError, match="must be > 0"):
+            pool.submit_within(0, pool_jobs.add, 1, 1)
 
 
 def _wait_for(path, limit=120.0):
