@@ -7,7 +7,8 @@
 The parts inserted are the project's (:mod:`agents.project_parts`), a user's (``--part NAME=module:factory``)
 or a known-broken one (``--inject BUG``). Every check runs the criterion on every seed, seeds in parallel
 processes. Exit code 0: all parts pass; 1: a suspect is named; 2: bad usage, or a part that does not honour
-its signature; 3: the reference itself fails (the environment, the budget or the goal is wrong).
+its signature (one that raised, exited, or did not finish within ``--time-limit``); 3: the reference itself
+fails (the environment, the budget or the goal is wrong).
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments import stopping
 from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list
-from experiments.debugging import engine
+from experiments.debugging import engine, limits
 from experiments.debugging.plan import candidate_sources, plan_checks
 from experiments.debugging.report import EXIT_PASS
 
@@ -84,6 +85,8 @@ def build_parser() -> ArgumentParser:
                         "alone in the reference on every seed")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="parallel processes (default: the number of seeds, at most the number of CPUs)")
+    p.add_argument("--time-limit", type=float, default=limits.DEFAULT_TIME_LIMIT, metavar="SECONDS",
+                   help=limits.FLAG_HELP)
     add_config_arguments(p, only=REFERENCE_FIELDS + ("check_numerics",))
     return p
 
@@ -130,14 +133,14 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
         from experiments.debugging import exercises
 
         part, spec = args.exercise
-        return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=pool)
+        return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=pool, time_limit=args.time_limit)
     candidates = candidate_sources(user_parts, args.inject)
     plan = plan_checks(args.order, candidates, args.one_at_a_time)
     mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
     print(f"bisect on {settings.env_id}: {mode}; pass = {settings.criterion.describe()} within "
           f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
     code, _ = engine.bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=pool,
-                            cache=cache)  # Ctrl-C: see entry()
+                            cache=cache, time_limit=args.time_limit)  # Ctrl-C: see entry()
     return code
 
 
@@ -154,6 +157,9 @@ def checked_args(args) -> tuple:
     settings = settings_from_args(args)
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"invalid --workers {args.workers}: must be >= 1")
+    if not 0 < args.time_limit <= limits.MAX_TIME_LIMIT:
+        raise UsageError(f"invalid --time-limit {args.time_limit:.12g}: must be > 0 and at most "
+                         f"{limits.MAX_TIME_LIMIT:,.0f} seconds")
     user_parts = dict(args.part)
     if len(user_parts) != len(args.part):
         raise UsageError("--part: a part is given twice")
@@ -163,7 +169,8 @@ def checked_args(args) -> tuple:
 
     import gymnasium as gym
 
-    env = make_vector_env(settings.env_id, 1)  # an unknown id or an unsupported space is a usage error, now
+    with limits.limited(args.time_limit, f"making the env {settings.env_id!r}", "the env"):
+        env = make_vector_env(settings.env_id, 1)  # an unknown id or an unsupported space is a usage error, now
     action_space = env.single_action_space
     env.close()
     if not isinstance(action_space, gym.spaces.Discrete):
@@ -174,7 +181,7 @@ def checked_args(args) -> tuple:
         raise UsageError("--exercise checks one part alone: it cannot be combined with --part, --inject, --order "
                          "or --one-at-a-time")
     for spec in user_parts.values():
-        engine.load_factory(spec)  # fails now, on one line, rather than in every worker
+        engine.load_factory(spec, args.time_limit)  # fails now, on one line, rather than in every worker
     return seeds, settings, user_parts
 
 

@@ -449,7 +449,23 @@ class CollectorSwappedFlags(_Edited):
         return [obs, act, rew, truncated, terminated]
 
 
-# --- stopping everything -----------------------------------------------------------------------------------
+# --- never returning, or stopping everything --------------------------------------------------------------
+def returns_looping_when_learning(rew, mask, gamma):
+    """Right on the contract's small inputs ([2, 3]), but never returns on a batch of the learning check."""
+    import time
+
+    while rew.shape[0] > 2:
+        time.sleep(1)
+    return returns(rew, mask, gamma)
+
+
+def returns_busy_in_the_contract(rew, mask, gamma):
+    """Never returns, and holds the processor while it loops."""
+    done = False
+    while not done:
+        pass
+
+
 def returns_interrupting(rew, mask, gamma):
     """Raises KeyboardInterrupt itself (no Ctrl-C comes)."""
     raise KeyboardInterrupt("stop here")

@@ -16,7 +16,7 @@ from agents import reference
 from agents.injected_bugs import BUGS
 from agents.reference_names import PART_NAMES
 from experiments import bisect
-from experiments.debugging import engine, report
+from experiments.debugging import engine, limits, report
 from experiments.debugging.plan import CheckResult, Source, candidate_sources, plan_checks
 from experiments.cli import run_main
 from tests.helpers import ROOT, made_once, run_cli, run_module
@@ -276,6 +276,10 @@ def test_a_reference_that_cannot_pass_stops_the_bisect_with_exit_3(capsys, pool,
     (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'"),
     (("--env", "Pendulum-v1"), "is not supported by the bisect; its reference is the essay's categorical"),
     (("--workers", "0"), "invalid --workers 0"),
+    (("--time-limit", "0"), "invalid --time-limit 0: must be > 0 and at most 1,000,000 seconds"),
+    (("--time-limit", "-5"), "invalid --time-limit -5: must be > 0"),
+    (("--time-limit", "1e7"), "invalid --time-limit 10000000: must be > 0 and at most 1,000,000 seconds"),
+    (("--time-limit", "nan"), "invalid --time-limit nan"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, args, message):
     code, out, err = run_command(capsys, *args)
@@ -298,7 +302,7 @@ def run_bisect(pool, cache, order, one_at_a_time, inject=None):
     plan = plan_checks(order, candidate_sources({}, inject), one_at_a_time)
     stream = io.StringIO()
     code, results = engine.bisect(plan, bisect.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
-                                  stream=stream, cache=cache)
+                                  stream=stream, cache=cache, time_limit=limits.DEFAULT_TIME_LIMIT)
     return code, results, stream.getvalue()
 
 
@@ -307,6 +311,9 @@ def test_the_default_bisect_on_the_projects_parts_passes(pool, cache):
     code, results, text = run_bisect(pool, cache, PART_NAMES, one_at_a_time=False)
     assert [r.passed for r in results] == [True] * 8, text
     assert code == 0 and "verdict: all parts pass." in text
+    # Under the default --time-limit, with room to spare: the slowest run took a small part of it.
+    slowest = max(run.seconds for check in results for run in check.results)
+    assert slowest < limits.DEFAULT_TIME_LIMIT / 10, slowest
 
 
 @pytest.mark.slow

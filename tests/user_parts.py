@@ -54,6 +54,20 @@ def interrupting_returns(rew, mask, gamma):
     raise KeyboardInterrupt("stop right there")
 
 
+def sleeping_returns(rew, mask, gamma):
+    """Never returns: waits for something that never comes."""
+    import time
+    while True:
+        time.sleep(1)
+
+
+def busy_returns(rew, mask, gamma):
+    """Never returns: a loop whose condition never changes."""
+    done = False
+    while not done:
+        pass
+
+
 class InterruptingCollector(Collector):
     """Hands its trajectories over as a generator that raises KeyboardInterrupt itself half-way, so the raise
     comes while the harness reads them, outside the call of any part."""

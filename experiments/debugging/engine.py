@@ -1,6 +1,7 @@
 """Running a plan: each source resolved to an implementation (:func:`resolve`), one seed of a check in a worker
 process (:func:`run_one`), the checks of a plan over the seeds (:func:`run_checks`), and a whole bisect with its
-report (:func:`bisect`). The worker processes come from :func:`worker_pool`, the one place that makes them."""
+report (:func:`bisect`). The worker processes come from :func:`worker_pool`, the one place that makes them;
+a run given a time limit that is still running past it is ended there (:mod:`experiments.debugging.limits`)."""
 from __future__ import annotations
 
 import concurrent.futures as futures
@@ -11,18 +12,23 @@ import time
 from typing import Callable, Iterator, Sequence
 
 from blocs.errors import USER_ERRORS, UsageError, message_line, stopped_by_signal
+from experiments.debugging.limits import TimeLimitExceeded, overdue, overdue_run, within
 from experiments.debugging.plan import Check, CheckResult, Source
 from experiments.debugging.report import Printer, table, verdict
-from experiments.workers import WorkerDied, WorkerPool
+from experiments.workers import JobTimedOut, WorkerDied, WorkerPool
 
 
-def load_factory(spec: str) -> Callable:
-    """``package.module:factory`` -> the callable; UsageError naming what is wrong."""
+def load_factory(spec: str, time_limit: float | None = None) -> Callable:
+    """``package.module:factory`` -> the callable; UsageError naming what is wrong (an import still running
+    after ``time_limit`` seconds included)."""
     module_name, _, attr = spec.partition(":")
     if not module_name or not attr:
         raise UsageError(f"expected module:factory such as mypkg.parts:my_collector, got {spec!r}")
     try:
-        module = importlib.import_module(module_name)
+        with within(time_limit):
+            module = importlib.import_module(module_name)
+    except TimeLimitExceeded as exc:
+        raise UsageError(overdue(f"importing module {module_name!r}", exc.seconds, code="the module")) from None
     except USER_ERRORS as exc:  # the user's module failing at import: a usage problem, one line
         if stopped_by_signal(exc):
             raise
@@ -90,14 +96,14 @@ def user_labels(assignment: tuple) -> list[str]:
 def worker_pool(workers: int, pool: futures.Executor | None = None) -> Iterator[futures.Executor]:
     """The processes the runs go to: ``pool`` when the caller shares one (it stays open), else ``workers``
     workers of :class:`experiments.workers.WorkerPool` of their own, shut down on leaving and ended at once on
-    Ctrl-C."""
+    Ctrl-C or an error (a broken part, a run past the time limit: the runs still going are moot)."""
     if pool is not None:
         yield pool
         return
     own = WorkerPool(workers)
     try:
         yield own
-    except KeyboardInterrupt:
+    except BaseException:
         own.terminate()
         raise
     finally:
@@ -112,13 +118,15 @@ class BrokenPart(Exception):
 
 def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.Executor,
                stop_at_first_failure: bool, printer: Printer, cache: dict | None = None,
-               workers: int = 2) -> list[CheckResult]:
+               workers: int = 2, time_limit: float | None = None) -> list[CheckResult]:
     """Run every check of ``plan`` on every seed; a failing check ends a cumulative plan.
 
     Checks that do not depend on each other (each part alone) are all queued at once. Cumulative checks are
     queued one ahead only when the seeds leave a worker idle (3 seeds on 2 workers), so little work is
     thrown away when a check fails. Runs are deterministic (one TF thread, seeded graph and env), so
     ``cache`` may carry results between calls: a run with the same parts, seed and settings is not repeated.
+    A run still going ``time_limit`` seconds after it started is ended (when ``pool`` can end it: a
+    :class:`~experiments.workers.WorkerPool`), and the check's user parts are named as broken.
     """
     cache = {} if cache is None else cache
     ahead = len(plan) if not stop_at_first_failure else (1 if len(seeds) % workers else 0)
@@ -130,8 +138,8 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
     def queue_until(index):
         while len(queued) <= min(index, len(plan) - 1):
             check = plan[len(queued)]
-            queued.append({seed: cache.get(key(check, seed)) or pool.submit(run_one, check.assignment, settings, seed)
-                           for seed in seeds})
+            queued.append({seed: cache.get(key(check, seed)) or
+                           _submit(pool, time_limit, run_one, check.assignment, settings, seed) for seed in seeds})
 
     done: list[CheckResult] = []
     since = time.perf_counter()
@@ -140,7 +148,7 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
             queue_until(index + ahead)
             tasks = queued[index]
             printer.start(index, len(plan), check, seeds)
-            outcomes = _wait_for(tasks, printer)
+            outcomes = _wait_for(check, tasks, printer)
             errors = [o for o in outcomes.values() if "error" in o]
             now = time.perf_counter()
             result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds], now - since)
@@ -162,7 +170,13 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
     return done
 
 
-def _wait_for(tasks: dict, printer: Printer) -> dict:
+def _submit(pool: futures.Executor, seconds: float | None, function, *args) -> futures.Future:
+    """``pool.submit``, with the time limit where the pool can hold a job to one."""
+    limited = getattr(pool, "submit_within", None)
+    return limited(seconds, function, *args) if limited is not None else pool.submit(function, *args)
+
+
+def _wait_for(check: Check, tasks: dict, printer: Printer) -> dict:
     """Seed -> outcome of one check's runs (a cached outcome, or a run's as it ends), each shown as it comes."""
     outcomes = {}
     pending = {task: seed for seed, task in tasks.items() if isinstance(task, futures.Future)}
@@ -176,19 +190,24 @@ def _wait_for(tasks: dict, printer: Printer) -> dict:
             outcomes[seed] = task.result()
         except WorkerDied as exc:  # killed, out of memory, a crash in native code: the pool has replaced it
             outcomes[seed] = {"seed": seed, "error": f"seed {seed}'s run ended: {exc}"}
+        except JobTimedOut as exc:  # its worker was killed at the limit, and replaced
+            outcomes[seed] = {"seed": seed, "error": overdue_run(check.label, seed, exc.seconds,
+                                                                 user_labels(check.assignment))}
         printer.seed_done(seed, outcomes[seed])
     return outcomes
 
 
 def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, one_at_a_time: bool = False,
-           pool: futures.Executor | None = None, stream=None, cache: dict | None = None) -> tuple[int, list]:
-    """Run the plan, print the progress lines, the table and the verdict; (exit code, results)."""
+           pool: futures.Executor | None = None, stream=None, cache: dict | None = None,
+           time_limit: float | None = None) -> tuple[int, list]:
+    """Run the plan, print the progress lines, the table and the verdict; (exit code, results). A run past
+    ``time_limit`` seconds is a broken part (UsageError naming the check's user parts)."""
     stream = stream if stream is not None else sys.stdout
     start = time.perf_counter()
     with worker_pool(workers, pool) as runs:
         try:
             results = run_checks(plan, settings, seeds, runs, stop_at_first_failure=not one_at_a_time,
-                                 printer=Printer(stream), cache=cache, workers=workers)
+                                 printer=Printer(stream), cache=cache, workers=workers, time_limit=time_limit)
         except BrokenPart as exc:
             raise UsageError(str(exc)) from None
         # The report comes before the pool's shutdown, which waits for any run already started for a check

@@ -10,6 +10,9 @@ A solution is checked in two stages, and the report speaks of the exercise, not 
    by default), must reach the bisect's criterion. If it does not, the reference alone runs on the same
    seeds, to tell a part that does not learn from a criterion that cannot be met.
 
+A solution that never returns fails at the time limit (``--time-limit``, :mod:`experiments.debugging.limits`),
+in either stage.
+
 The stubs to start from are ``docs/exercises/<part>.py``; the page ``docs/exercises.md`` lists them, easiest
 first, with hints. Solutions are not shipped.
 """
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from experiments.debugging import engine
+from experiments.debugging import engine, limits
 from experiments.debugging.contract_base import ContractFailure
 from experiments.debugging.contracts import check_contract
 from experiments.debugging.plan import Check, Source
@@ -36,14 +39,19 @@ class LearningPrinter(Printer):
         return f"learning: {check.label:<20}"
 
 
-def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool=None) -> int:
-    """The exercise command: contract checks, then the learning check; prints the report, returns the code."""
-    fn = engine.load_factory(spec)
+def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool=None,
+        time_limit: float | None = None) -> int:
+    """The exercise command: contract checks, then the learning check; prints the report, returns the code.
+    User code past ``time_limit`` seconds (in either stage) fails the exercise, named."""
+    fn = engine.load_factory(spec, time_limit)
     print(f"exercise {part} ({spec})", file=stream)
     try:
-        report = check_contract(part, fn)
-    except ContractFailure as exc:
-        print(f"contract: FAIL: {exc}", file=stream)
+        with limits.within(time_limit):
+            report = check_contract(part, fn)
+    except (ContractFailure, limits.TimeLimitExceeded) as exc:
+        text = str(exc) if isinstance(exc, ContractFailure) else limits.overdue(
+            f"the contract checks of your {part}", exc.seconds, [Source("user", spec).label()])
+        print(f"contract: FAIL: {text}", file=stream)
         print(f"\nverdict: your {part} does not honour its contract yet; fix what the line above says and run the "
               f"same command again.", file=stream)
         return EXIT_FAIL
@@ -51,24 +59,25 @@ def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stre
         print(f"contract: ok    {name}", file=stream)
     print(f"learning: your {part} alone in the reference; pass = {settings.criterion.describe()} within "
           f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}", file=stream)
-    return _learning(part, spec, settings, seeds, workers, stream, pool)
+    return _learning(part, spec, settings, seeds, workers, stream, pool, time_limit)
 
 
-def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool) -> int:
+def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool,
+              time_limit: float | None) -> int:
     """The part alone in the reference on every seed; if it fails, the reference alone on the same seeds."""
     check = Check(f"your {part}", (part,), ((part, Source("user", spec)),))
     reference_check = Check("reference alone", (), ())
     try:
         with engine.worker_pool(workers, pool) as workers_pool:
             (result,) = engine.run_checks([check], settings, seeds, workers_pool, stop_at_first_failure=True,
-                                          printer=LearningPrinter(stream), workers=workers)
+                                          printer=LearningPrinter(stream), workers=workers, time_limit=time_limit)
             if result.passed:
                 print(f"\nverdict: PASS. Your {part} honours its contract and the reference learns with it on "
                       f"every seed.", file=stream)
                 return EXIT_PASS
             (alone,) = engine.run_checks([reference_check], settings, seeds, workers_pool,
                                          stop_at_first_failure=True, printer=LearningPrinter(stream),
-                                         workers=workers)
+                                         workers=workers, time_limit=time_limit)
     except engine.BrokenPart as exc:
         print(f"learning: FAIL: {exc}", file=stream)
         return EXIT_FAIL
