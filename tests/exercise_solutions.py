@@ -448,31 +448,3 @@ class CollectorSwappedFlags(_Edited):
     def edit(self, obs, act, rew, terminated, truncated):
         return [obs, act, rew, truncated, terminated]
 
-
-# --- never returning, or stopping everything --------------------------------------------------------------
-def returns_looping_when_learning(rew, mask, gamma):
-    """Right on the contract's small inputs ([2, 3]), but never returns on a batch of the learning check."""
-    import time
-
-    while rew.shape[0] > 2:
-        time.sleep(1)
-    return returns(rew, mask, gamma)
-
-
-def returns_busy_in_the_contract(rew, mask, gamma):
-    """Never returns, and holds the processor while it loops."""
-    done = False
-    while not done:
-        pass
-
-
-def returns_interrupting(rew, mask, gamma):
-    """Raises KeyboardInterrupt itself (no Ctrl-C comes)."""
-    raise KeyboardInterrupt("stop here")
-
-
-def returns_exiting(rew, mask, gamma):
-    """Ends the process instead of returning."""
-    import sys
-
-    sys.exit(0)

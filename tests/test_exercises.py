@@ -14,6 +14,7 @@ from experiments import bisect
 from experiments.debugging import collector_contract, contracts, exercises
 from experiments.cli import run_main
 from tests import exercise_solutions as solutions
+from tests import misbehaving_solutions as misbehaving
 from tests.helpers import ROOT
 
 CASES = {
@@ -217,18 +218,29 @@ def test_a_silent_mistake_fails_the_learning_check(capsys):
     assert "verdict: FAIL. Your policy passes every contract check, but the reference does not learn with it" in out
 
 
-@pytest.mark.parametrize("solution, message", [
-    ("returns_interrupting", "contract: FAIL: returns(rew, mask, gamma=0.5) raised KeyboardInterrupt: stop here"),
-    ("returns_exiting", "contract: FAIL: returns(rew, mask, gamma=0.5) called sys.exit(0); a solution must raise or "
-                        "return, not exit the process"),
+def test_a_collector_whose_generator_raises_fails_its_contract_naming_the_call():
+    """The trajectories a generator hands over are read in the call of collect(), not after it."""
+    with pytest.raises(contracts.ContractFailure, match=r"^collect\(act, batch_size=40\), call 1 raised "
+                                                        r"RuntimeError: the generator broke$"):
+        contracts.check_contract("collector", misbehaving.CollectorGenerator)
+
+
+@pytest.mark.parametrize("part, solution, message", [
+    ("returns", "returns_interrupting",
+     "contract: FAIL: returns(rew, mask, gamma=0.5) raised KeyboardInterrupt: stop here"),
+    ("returns", "returns_exiting",
+     "contract: FAIL: returns(rew, mask, gamma=0.5) called sys.exit(0); a solution must raise or return, not exit "
+     "the process"),
+    ("collector", "CollectorGeneratorInterrupting",
+     "contract: FAIL: collect(act, batch_size=40), call 1 raised KeyboardInterrupt: the generator broke"),
 ])
-def test_a_solution_that_raises_keyboard_interrupt_or_exits_fails_its_contract(solution, message):
+def test_a_solution_that_raises_keyboard_interrupt_or_exits_fails_its_contract(part, solution, message):
     """Its own KeyboardInterrupt is not a Ctrl-C, and its sys.exit must not end the command (with exit 0, as if
     it passed): both are the solution's failure, named. Through the command's entry, which handles the signals."""
     from tests.helpers import run_cli
 
-    result = run_cli("experiments.bisect", *QUICK, "--exercise", f"returns=tests.exercise_solutions:{solution}")
+    result = run_cli("experiments.bisect", *QUICK, "--exercise", f"{part}=tests.misbehaving_solutions:{solution}")
     assert result.returncode == 1, (result.stdout, result.stderr)
     assert message in result.stdout.splitlines(), result.stdout
-    assert "verdict: your returns does not honour its contract yet" in result.stdout
+    assert f"verdict: your {part} does not honour its contract yet" in result.stdout
     assert result.stderr == "" and "learning:" not in result.stdout

@@ -11,7 +11,7 @@ import pytest
 
 from blocs.errors import SignalInterrupt, UserCodeError, marks_interrupts, stopped_by_signal, user_failure
 from experiments import stopping
-from tests import exercise_solutions
+from tests import misbehaving_solutions
 
 
 @marks_interrupts
@@ -74,8 +74,8 @@ def test_in_a_library_call_an_interrupt_is_taken_for_a_ctrl_c_unless_it_came_in_
 
     sigint(signal.default_int_handler)
     with pytest.raises(KeyboardInterrupt):
-        contracts.check_contract("returns", exercise_solutions.returns_interrupting)
-    outcome = _in_a_thread(lambda: contracts.check_contract("returns", exercise_solutions.returns_interrupting))
+        contracts.check_contract("returns", misbehaving_solutions.returns_interrupting)
+    outcome = _in_a_thread(lambda: contracts.check_contract("returns", misbehaving_solutions.returns_interrupting))
     assert isinstance(outcome["error"], contracts.ContractFailure), outcome
     assert "raised KeyboardInterrupt: stop here" in str(outcome["error"])
 

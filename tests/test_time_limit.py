@@ -99,7 +99,7 @@ def test_a_part_that_never_returns_is_named_at_the_time_limit_and_its_workers_en
 
 @pytest.mark.slow  # the command and its two workers each import TensorFlow
 def test_a_solution_that_loops_only_in_the_learning_check_fails_it_at_the_time_limit():
-    command = Command(*QUICK, "--exercise", "returns=tests.exercise_solutions:returns_looping_when_learning",
+    command = Command(*QUICK, "--exercise", "returns=tests.misbehaving_solutions:returns_looping_when_learning",
                       "--time-limit", str(LIMIT))
     code, err = command.finish()
     assert code == 1, (command.out(), err)
@@ -107,19 +107,19 @@ def test_a_solution_that_loops_only_in_the_learning_check_fails_it_at_the_time_l
     assert "contract: ok    gamma is the argument's: [3, 2, 2] at gamma 1" in out  # its contract holds
     (line,) = [ln for ln in out.splitlines() if ln.startswith("learning: FAIL: ")]
     assert re.fullmatch("learning: FAIL: " + overdue_line(
-        r"seed [01]'s run of your returns", "user tests.exercise_solutions:returns_looping_when_learning"), line)
+        r"seed [01]'s run of your returns", "user tests.misbehaving_solutions:returns_looping_when_learning"), line)
     assert command.since("learning: your returns alone in the reference") < LIMIT + 60, command.lines
     assert err == [] and command.leftovers() == ""
 
 
 def test_a_solution_that_never_returns_in_the_contract_checks_fails_them_at_the_time_limit():
     """The contract checks run in the command's own process: the limit stops a busy loop there too."""
-    command = Command("--exercise", "returns=tests.exercise_solutions:returns_busy_in_the_contract",
+    command = Command("--exercise", "returns=tests.misbehaving_solutions:returns_busy_in_the_contract",
                       "--time-limit", str(LIMIT))
     code, err = command.finish()
     assert code == 1, (command.out(), err)
     assert re.fullmatch("contract: FAIL: " + overdue_line(
-        "the contract checks of your returns", "user tests.exercise_solutions:returns_busy_in_the_contract"),
+        "the contract checks of your returns", "user tests.misbehaving_solutions:returns_busy_in_the_contract"),
         command.out().splitlines()[1])
     assert command.since("exercise returns") < LIMIT + 20, command.lines
     assert err == [] and command.leftovers() == ""

@@ -54,8 +54,8 @@ def check_collector(fn: Callable, report: Report) -> None:
                                                                 f"{type(collector).__name__} without one",
                 "an object with a method collect", f"a {type(collector).__name__} without one")
         for call in (1, 2):
-            items = reference.as_trajectories(call_part(report, f"collect(act, batch_size=40), call {call}",
-                                                    collector.collect, act, 40))
+            items = call_part(report, f"collect(act, batch_size=40), call {call}",  # a generator runs in it too
+                              lambda: reference.as_trajectories(collector.collect(act, 40)))
             try:
                 checks.trajectories(items, 2, where=f"collect() call {call}")
             except checks.CheckError as exc:
