@@ -139,6 +139,20 @@ class _Worker:
         self.job, self.deadline = job, None
         self.connection.send((job[1], job[2]))
 
+    def start_clock(self) -> None:
+        """The job has started: its time limit, if it has one, counts from now."""
+        seconds = self.job[3]
+        self.deadline = None if seconds is None else time.monotonic() + seconds
+
+    def end_if_overdue(self, now: float) -> bool:
+        """Kill the process if its job is past its deadline (not terminate: the code may be one that handles or
+        blocks SIGTERM); whether it did."""
+        if self.job is None or self.deadline is None or self.deadline > now:
+            return False
+        self.process.kill()
+        self.process.join()
+        return True
+
     def reply(self) -> tuple:
         """What came from the job: ``("started", None)`` as it starts, then what it ended with: ``("ok",
         result)``, ``("interrupted", None)``, ``("error", exception)``, or ``("died", WorkerDied)`` when the
@@ -192,7 +206,7 @@ class WorkerPool(concurrent.futures.Executor):
         with self._lock:
             self._closing = True
             if cancel_futures:
-                self._cancel_queued()
+                _cancel_all(self._queue)
             self._wake()
         if wait:
             self._thread.join()
@@ -205,7 +219,7 @@ class WorkerPool(concurrent.futures.Executor):
     def interrupt(self) -> None:
         """Cancel the queued jobs and pass a SIGINT to every busy worker: each job stops as Ctrl-C stops it."""
         with self._lock:
-            self._cancel_queued()
+            _cancel_all(self._queue)
         for worker in list(self._workers):
             if worker.job is not None and worker.process.is_alive():
                 os.kill(worker.process.pid, signal.SIGINT)
@@ -214,7 +228,7 @@ class WorkerPool(concurrent.futures.Executor):
         """End every worker now, without waiting for its job (whose future fails with WorkerDied)."""
         with self._lock:
             self._closing = True
-            self._cancel_queued()
+            _cancel_all(self._queue)
         for worker in list(self._workers):
             if worker.process.is_alive():
                 worker.process.terminate()
@@ -227,14 +241,6 @@ class WorkerPool(concurrent.futures.Executor):
         except OSError:
             pass
 
-    def _cancel_queued(self) -> None:
-        while True:
-            try:
-                future = self._queue.get_nowait()[0]
-            except queue.Empty:
-                return
-            future.cancel()
-
     def _serve(self) -> None:
         try:
             while True:
@@ -242,16 +248,19 @@ class WorkerPool(concurrent.futures.Executor):
                 with self._lock:
                     if self._closing and self._queue.empty() and not self.busy:
                         break
-                ready = wait([self._wake_reader] + [w.connection for w in self._workers if w.job]
-                             + [w.process.sentinel for w in self._workers if w.job], timeout=self._next_deadline())
+                busy = [w for w in self._workers if w.job]
+                ready = wait([self._wake_reader] + [w.connection for w in busy] + [w.process.sentinel for w in busy],
+                             timeout=_first_deadline(busy))
                 if self._wake_reader in ready:
                     os.read(self._wake_reader.fileno(), 4096)
-                for worker in list(self._workers):
-                    if worker.job is not None and (worker.connection in ready or worker.process.sentinel in ready):
+                for worker in busy:
+                    if worker.connection in ready or worker.process.sentinel in ready:
                         self._collect(worker)
                 self._end_overdue()
         finally:
-            self._stop_workers()
+            _stop(self._workers)
+            self._workers.clear()
+            _cancel_all(self._queue)
 
     def _dispatch(self) -> None:
         """Hand queued jobs to idle workers, starting workers up to the pool's size."""
@@ -277,29 +286,20 @@ class WorkerPool(concurrent.futures.Executor):
         self._workers.append(worker)
         return worker
 
-    def _next_deadline(self) -> float | None:
-        """Seconds until the first deadline of a running job (None: no job has one)."""
-        deadlines = [w.deadline for w in self._workers if w.job is not None and w.deadline is not None]
-        return max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
-
     def _end_overdue(self) -> None:
         """Kill the workers whose jobs are past their deadline: each future fails with JobTimedOut."""
         now = time.monotonic()
-        for worker in list(self._workers):
-            if worker.job is not None and worker.deadline is not None and worker.deadline <= now:
-                future, seconds = worker.job[0], worker.job[3]
-                worker.process.kill()  # not terminate: the code may be one that handles or blocks SIGTERM
-                worker.process.join()
-                self._replace(worker)
-                future.set_exception(JobTimedOut(seconds))
+        for worker in [w for w in self._workers if w.end_if_overdue(now)]:
+            future, seconds = worker.job[0], worker.job[3]
+            self._replace(worker)
+            future.set_exception(JobTimedOut(seconds))
 
     def _collect(self, worker: _Worker) -> None:
         """The result of ``worker``'s job, or its death: the future is settled, the worker freed or replaced."""
         future = worker.job[0]
         kind, value = worker.reply()
         if kind == "started":
-            seconds = worker.job[3]
-            worker.deadline = None if seconds is None else time.monotonic() + seconds
+            worker.start_clock()
             return
         if kind == "died":
             self._replace(worker)
@@ -314,17 +314,33 @@ class WorkerPool(concurrent.futures.Executor):
         worker.connection.close()
         self._workers.remove(worker)  # a new one starts when a job needs it
 
-    def _stop_workers(self) -> None:
-        for worker in self._workers:
-            try:
-                worker.connection.send(None)
-            except (BrokenPipeError, OSError):
-                pass
-        for worker in self._workers:
-            worker.process.join(timeout=10)
-            if worker.process.is_alive():
-                worker.process.terminate()
-                worker.process.join()
-            worker.connection.close()
-        self._workers.clear()
-        self._cancel_queued()
+
+def _cancel_all(jobs: queue.SimpleQueue) -> None:
+    """Cancel every job still queued."""
+    while True:
+        try:
+            future = jobs.get_nowait()[0]
+        except queue.Empty:
+            return
+        future.cancel()
+
+
+def _first_deadline(busy: list[_Worker]) -> float | None:
+    """Seconds until the first deadline of the busy workers' jobs (None: no job has one)."""
+    deadlines = [w.deadline for w in busy if w.deadline is not None]
+    return max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+
+
+def _stop(workers: list[_Worker]) -> None:
+    """Ask each worker to end, and wait for it (at most 10 s before it is terminated)."""
+    for worker in workers:
+        try:
+            worker.connection.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+    for worker in workers:
+        worker.process.join(timeout=10)
+        if worker.process.is_alive():
+            worker.process.terminate()
+            worker.process.join()
+        worker.connection.close()
