@@ -271,3 +271,23 @@ class NeverEndingEnv(CounterEnv):
 
 if "NeverEnding-v0" not in gym.registry:
     gym.register("NeverEnding-v0", entry_point=NeverEndingEnv)
+
+
+class HangingEnv(CounterEnv):
+    """Counter-v0 whose ``after``-th step never returns (a simulator waiting for what never comes)."""
+
+    def __init__(self, after: int = 20):
+        super().__init__()
+        self.after, self.steps_taken = after, 0
+
+    def step(self, action):
+        import time
+
+        self.steps_taken += 1
+        while self.steps_taken >= self.after:
+            time.sleep(1)
+        return super().step(action)
+
+
+if "HangingStep-v0" not in gym.registry:
+    gym.register("HangingStep-v0", entry_point=HangingEnv)

@@ -97,6 +97,27 @@ def test_a_part_that_never_returns_is_named_at_the_time_limit_and_its_workers_en
     assert command.leftovers() == ""
 
 
+@pytest.mark.slow  # the command and its worker each import TensorFlow
+def test_an_env_that_never_returns_from_a_step_is_named_at_the_time_limit():
+    command = Command("--seeds", "0", *QUICK[4:], "--env", "tests.envs:HangingStep-v0", "--order", "returns",
+                      "--time-limit", str(LIMIT))
+    code, err = command.finish()
+    assert code == 2, (command.out(), err)
+    assert err == ["python -m experiments.bisect: error: seed 0's run of reference alone (env "
+                   "'tests.envs:HangingStep-v0') did not finish within 5 s (--time-limit): check the env for a loop "
+                   "that never ends, or raise --time-limit"]
+    assert command.leftovers() == ""
+
+
+def test_the_verdict_names_the_user_code_of_the_run_and_the_fix():
+    assert limits.overdue_run("+ loss", 1, 7, ["user a:loss", "user b:returns", "env 'm:E-v0'"]) == (
+        "seed 1's run of + loss (user a:loss, user b:returns, env 'm:E-v0') did not finish within 7 s "
+        "(--time-limit): check these parts and the env for a loop that never ends, or raise --time-limit")
+    assert limits.overdue_run("+ loss", 1, 7.5, []) == (
+        "seed 1's run of + loss did not finish within 7.5 s (--time-limit) and runs no user code: the machine is "
+        "slower or busier than the limit allows, or the budget (--epochs, --batch-size) larger; raise --time-limit")
+
+
 @pytest.mark.slow  # the command and its two workers each import TensorFlow
 def test_a_solution_that_loops_only_in_the_learning_check_fails_it_at_the_time_limit():
     command = Command(*QUICK, "--exercise", "returns=tests.misbehaving_solutions:returns_looping_when_learning",

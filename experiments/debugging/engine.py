@@ -92,6 +92,12 @@ def user_labels(assignment: tuple) -> list[str]:
     return [source.label() for _, source in assignment if source.kind == "user"]
 
 
+def user_code(check: Check, settings) -> list[str]:
+    """The labels of the user code a run of ``check`` runs: its user parts, and the env when it is one from a
+    user's module (``env 'module:Name-v0'``)."""
+    return user_labels(check.assignment) + ([f"env {settings.env_id!r}"] if ":" in settings.env_id else [])
+
+
 @contextlib.contextmanager
 def worker_pool(workers: int, pool: futures.Executor | None = None) -> Iterator[futures.Executor]:
     """The processes the runs go to: ``pool`` when the caller shares one (it stays open), else ``workers``
@@ -148,7 +154,7 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
             queue_until(index + ahead)
             tasks = queued[index]
             printer.start(index, len(plan), check, seeds)
-            outcomes = _wait_for(check, tasks, printer)
+            outcomes = _wait_for(tasks, printer, check.label, user_code(check, settings))
             errors = [o for o in outcomes.values() if "error" in o]
             now = time.perf_counter()
             result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds], now - since)
@@ -176,8 +182,9 @@ def _submit(pool: futures.Executor, seconds: float | None, function, *args) -> f
     return limited(seconds, function, *args) if limited is not None else pool.submit(function, *args)
 
 
-def _wait_for(check: Check, tasks: dict, printer: Printer) -> dict:
-    """Seed -> outcome of one check's runs (a cached outcome, or a run's as it ends), each shown as it comes."""
+def _wait_for(tasks: dict, printer: Printer, label: str, users: list[str]) -> dict:
+    """Seed -> outcome of one check's runs (a cached outcome, or a run's as it ends), each shown as it comes;
+    a run ended at the time limit names the user code it runs (``users``) and check ``label``."""
     outcomes = {}
     pending = {task: seed for seed, task in tasks.items() if isinstance(task, futures.Future)}
     for seed, task in tasks.items():
@@ -191,8 +198,7 @@ def _wait_for(check: Check, tasks: dict, printer: Printer) -> dict:
         except WorkerDied as exc:  # killed, out of memory, a crash in native code: the pool has replaced it
             outcomes[seed] = {"seed": seed, "error": f"seed {seed}'s run ended: {exc}"}
         except JobTimedOut as exc:  # its worker was killed at the limit, and replaced
-            outcomes[seed] = {"seed": seed, "error": overdue_run(check.label, seed, exc.seconds,
-                                                                 user_labels(check.assignment))}
+            outcomes[seed] = {"seed": seed, "error": overdue_run(label, seed, exc.seconds, users)}
         printer.seed_done(seed, outcomes[seed])
     return outcomes
 

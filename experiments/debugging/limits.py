@@ -75,13 +75,15 @@ def limited(seconds: float | None, what: str, code: str = "it") -> Iterator[None
 
 def overdue(what: str, seconds: float, users: Sequence[str] = (), code: str = "it") -> str:
     """The one-line verdict for ``what`` (a run, an import...) still running at the limit: the user code in it
-    (``users``, labels; ``code`` when the user code is ``what`` itself) and the fix."""
+    (``users``: labels of parts, ``user module:factory``, and of an env, ``env 'module:Name-v0'``; ``code``
+    when the user code is ``what`` itself) and the fix."""
     if not users:
         return (f"{what} did not finish within {seconds:g} s (--time-limit): check {code} for a loop that never "
                 f"ends, or raise --time-limit")
-    which = "the part" if len(users) == 1 else "these parts"
-    return (f"{what} ({', '.join(users)}) did not finish within {seconds:g} s (--time-limit): check {which} for a "
-            f"loop that never ends, or raise --time-limit")
+    parts = sum(not label.startswith("env ") for label in users)
+    which = (["the part" if parts == 1 else "these parts"] if parts else []) + (["the env"] * (parts < len(users)))
+    return (f"{what} ({', '.join(users)}) did not finish within {seconds:g} s (--time-limit): check "
+            f"{' and '.join(which)} for a loop that never ends, or raise --time-limit")
 
 
 def overdue_run(label: str, seed: int, seconds: float, users: Sequence[str]) -> str:
@@ -89,6 +91,6 @@ def overdue_run(label: str, seed: int, seconds: float, users: Sequence[str]) -> 
     what = f"seed {seed}'s run of {label}"
     if users:
         return overdue(what, seconds, users)
-    return (f"{what} did not finish within {seconds:g} s (--time-limit) and has no user part: the machine is "
+    return (f"{what} did not finish within {seconds:g} s (--time-limit) and runs no user code: the machine is "
             f"slower or busier than the limit allows, or the budget (--epochs, --batch-size) larger; raise "
             f"--time-limit")
