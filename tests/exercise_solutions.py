@@ -447,4 +447,3 @@ class CollectorSwappedFlags(_Edited):
 
     def edit(self, obs, act, rew, terminated, truncated):
         return [obs, act, rew, truncated, terminated]
-
