@@ -15,7 +15,7 @@ from blocs.batch import PaddedBatch
 from blocs.checks import CheckError
 from blocs.envs import action_dtype, action_shape, env_failure, env_label, non_finite, observation_dim, reset_envs, \
     stepping_call
-from blocs.errors import UserCodeError, numerics_tensor
+from blocs.errors import USER_ERRORS, UserCodeError, numerics_tensor, stopped_by_signal
 
 ActFn = Callable[[np.ndarray], np.ndarray]
 
@@ -126,7 +126,9 @@ class Collector:
         to_env = actions_to_env(actions, self._bounds)  # a NaN/Inf policy is named here, before the env runs
         try:
             obs, rew, terminated, truncated, _ = env.step(to_env)
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed: named in one line
+            if stopped_by_signal(exc):
+                raise
             check_actions(actions, self._num_actions)  # name a NaN/Inf policy rather than the env's own complaint
             raise env_failure(self.env, stepping_call(exc), exc) from None
         return obs, rew, terminated, truncated

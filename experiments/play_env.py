@@ -98,10 +98,11 @@ class InProcessEnv:
     def _call(self, call: str, method, *args, **kwargs):
         """The env's ``method``; its code failing as one line naming it (a UserCodeError)."""
         from blocs.envs import env_failure
+        from blocs.errors import USER_ERRORS
 
         try:
             return method(*args, **kwargs)
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
             raise env_failure(self.env, call, exc) from None
 
     def close(self) -> None:

@@ -5,17 +5,20 @@ A sweep's local backend, the bisect, the exercises' learning check and ``reprodu
 :class:`WorkerPool` is a :class:`concurrent.futures.Executor`: ``submit(function, *args)`` gives a future
 of the function's result in a worker (the function and its arguments must pickle: module-level functions,
 plain data). A worker that dies in a job (killed, out of memory, a crash in native code) fails that job's
-future with :class:`WorkerDied` and is replaced; the other jobs go on.
+future with :class:`WorkerDied` and is replaced; the other jobs go on. A job given a time limit
+(:meth:`WorkerPool.submit_within`) that is still running past it has its worker killed and replaced, and its
+future fails with :class:`JobTimedOut`: code that never returns cannot hold the pool.
 
 Numbers: TensorFlow sizes its CPU thread pool from the first session a process makes, so each worker makes
 that session as a command does (:func:`first_session_as_a_command`) before its first job. A run in a worker
 therefore has the numbers of the same run made by ``python -m experiments.train``, bit for bit.
 
-Signals: a worker ignores Ctrl-C between jobs; during one, its first SIGINT raises KeyboardInterrupt in the
-job (training stops and keeps its completed epochs) and later ones are ignored. The pool's owner decides:
-:meth:`WorkerPool.interrupt` passes a SIGINT to every busy worker, :meth:`WorkerPool.terminate` ends them
-at once. A worker also ends when the process that owns the pool is gone (its pipe closes, and on Linux
-the kernel sends it SIGTERM), so no run trains on as an orphan.
+Signals: a worker ignores Ctrl-C between jobs; during one, its first SIGINT raises KeyboardInterrupt (a
+:class:`blocs.errors.SignalInterrupt`) in the job (training stops and keeps its completed epochs) and later
+ones are ignored; a plain KeyboardInterrupt that escapes a job is the job's own raise, so its error. The
+pool's owner decides: :meth:`WorkerPool.interrupt` passes a SIGINT to every busy worker,
+:meth:`WorkerPool.terminate` ends them at once. A worker also ends when the process that owns the pool is
+gone (its pipe closes, and on Linux the kernel sends it SIGTERM), so no run trains on as an orphan.
 """
 from __future__ import annotations
 
@@ -25,7 +28,10 @@ import os
 import queue
 import signal
 import threading
+import time
 from multiprocessing.connection import wait
+
+from blocs.errors import SignalInterrupt, marks_interrupts, message_line
 
 
 class WorkerDied(Exception):
@@ -38,6 +44,14 @@ class WorkerDied(Exception):
 
 class JobInterrupted(Exception):
     """A job stopped by KeyboardInterrupt that it did not handle itself."""
+
+
+class JobTimedOut(Exception):
+    """A job still running ``seconds`` after it started: its worker was killed."""
+
+    def __init__(self, seconds: float):
+        super().__init__(f"the job did not finish within {seconds:g} s; its process was ended")
+        self.seconds = seconds
 
 
 def first_session_as_a_command() -> None:
@@ -64,9 +78,10 @@ def _end_with_parent() -> None:
         pass
 
 
+@marks_interrupts
 def _interrupt_once(signum, frame):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    raise KeyboardInterrupt
+    raise SignalInterrupt
 
 
 def _worker_main(connection, parent_pid: int) -> None:
@@ -82,17 +97,9 @@ def _worker_main(connection, parent_pid: int) -> None:
             return  # the pool's owner is gone
         if message is None:
             return
-        function, args = message
-        signal.signal(signal.SIGINT, _interrupt_once)
         try:
-            reply = ("ok", function(*args))
-        except KeyboardInterrupt:
-            reply = ("interrupted", None)
-        except BaseException as exc:  # noqa: B902 - a user's SystemExit included: the job failed, the worker goes on
-            reply = ("error", exc)
-        finally:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
+            connection.send(("started", None))  # a time limit counts from here, not from the worker's start
+            reply = _run_job(*message)
             connection.send(reply)
         except (BrokenPipeError, OSError):
             return
@@ -100,8 +107,24 @@ def _worker_main(connection, parent_pid: int) -> None:
             connection.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
 
 
+def _run_job(function, args) -> tuple:
+    """The reply for ``function(*args)``, run with Ctrl-C taken as :func:`_interrupt_once` says."""
+    signal.signal(signal.SIGINT, _interrupt_once)
+    try:
+        return "ok", function(*args)
+    except SignalInterrupt:
+        return "interrupted", None
+    except KeyboardInterrupt as exc:  # raised by the job's code itself: no signal raises a plain one here
+        return "error", RuntimeError(f"the job raised KeyboardInterrupt itself: {message_line(exc, '(no message)')}")
+    except BaseException as exc:  # noqa: B902 - a user's SystemExit included: the job failed, the worker goes on
+        return "error", exc
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class _Worker:
-    """One worker process and the pipe to it; ``job`` is the (future, function, args) it runs, if any."""
+    """One worker process and the pipe to it; ``job`` is the (future, function, args, time limit) it runs, if
+    any, and ``deadline`` the monotonic time past which it is killed (once the job has started, with a limit)."""
 
     def __init__(self, context):
         self.connection, child = context.Pipe(duplex=True)
@@ -110,14 +133,30 @@ class _Worker:
         self.process.start()
         child.close()
         self.job = None
+        self.deadline = None
 
     def send(self, job) -> None:
-        self.job = job
+        self.job, self.deadline = job, None
         self.connection.send((job[1], job[2]))
 
+    def start_clock(self) -> None:
+        """The job has started: its time limit, if it has one, counts from now."""
+        seconds = self.job[3]
+        self.deadline = None if seconds is None else time.monotonic() + seconds
+
+    def end_if_overdue(self, now: float) -> bool:
+        """Kill the process if its job is past its deadline (not terminate: the code may be one that handles or
+        blocks SIGTERM); whether it did."""
+        if self.job is None or self.deadline is None or self.deadline > now:
+            return False
+        self.process.kill()
+        self.process.join()
+        return True
+
     def reply(self) -> tuple:
-        """What the job ended with: ``("ok", result)``, ``("interrupted", None)``, ``("error", exception)``, or
-        ``("died", WorkerDied)`` when the process ended without a reply."""
+        """What came from the job: ``("started", None)`` as it starts, then what it ended with: ``("ok",
+        result)``, ``("interrupted", None)``, ``("error", exception)``, or ``("died", WorkerDied)`` when the
+        process ended without a reply."""
         try:
             return self.connection.recv()
         except (EOFError, OSError):
@@ -148,11 +187,18 @@ class WorkerPool(concurrent.futures.Executor):
     def submit(self, function, /, *args, **kwargs) -> concurrent.futures.Future:
         if kwargs:
             raise TypeError("WorkerPool.submit takes positional arguments only")
+        return self.submit_within(None, function, *args)
+
+    def submit_within(self, seconds: float | None, function, /, *args) -> concurrent.futures.Future:
+        """:meth:`submit`, with a time limit: a job still running ``seconds`` after it started (in its worker,
+        not in the queue) fails with :class:`JobTimedOut`, its worker killed and replaced. None: no limit."""
+        if seconds is not None and not seconds > 0:
+            raise ValueError(f"a time limit must be > 0 seconds, got {seconds}")
         future = concurrent.futures.Future()
         with self._lock:
             if self._closing:
                 raise RuntimeError("cannot submit to a pool that is shut down")
-            self._queue.put((future, function, args))
+            self._queue.put((future, function, args, seconds))
             self._wake()
         return future
 
@@ -160,7 +206,7 @@ class WorkerPool(concurrent.futures.Executor):
         with self._lock:
             self._closing = True
             if cancel_futures:
-                self._cancel_queued()
+                _cancel_all(self._queue)
             self._wake()
         if wait:
             self._thread.join()
@@ -173,7 +219,7 @@ class WorkerPool(concurrent.futures.Executor):
     def interrupt(self) -> None:
         """Cancel the queued jobs and pass a SIGINT to every busy worker: each job stops as Ctrl-C stops it."""
         with self._lock:
-            self._cancel_queued()
+            _cancel_all(self._queue)
         for worker in list(self._workers):
             if worker.job is not None and worker.process.is_alive():
                 os.kill(worker.process.pid, signal.SIGINT)
@@ -182,7 +228,7 @@ class WorkerPool(concurrent.futures.Executor):
         """End every worker now, without waiting for its job (whose future fails with WorkerDied)."""
         with self._lock:
             self._closing = True
-            self._cancel_queued()
+            _cancel_all(self._queue)
         for worker in list(self._workers):
             if worker.process.is_alive():
                 worker.process.terminate()
@@ -195,14 +241,6 @@ class WorkerPool(concurrent.futures.Executor):
         except OSError:
             pass
 
-    def _cancel_queued(self) -> None:
-        while True:
-            try:
-                future, _, _ = self._queue.get_nowait()
-            except queue.Empty:
-                return
-            future.cancel()
-
     def _serve(self) -> None:
         try:
             while True:
@@ -210,15 +248,19 @@ class WorkerPool(concurrent.futures.Executor):
                 with self._lock:
                     if self._closing and self._queue.empty() and not self.busy:
                         break
-                ready = wait([self._wake_reader] + [w.connection for w in self._workers if w.job]
-                             + [w.process.sentinel for w in self._workers if w.job])
+                busy = [w for w in self._workers if w.job]
+                ready = wait([self._wake_reader] + [w.connection for w in busy] + [w.process.sentinel for w in busy],
+                             timeout=_first_deadline(busy))
                 if self._wake_reader in ready:
                     os.read(self._wake_reader.fileno(), 4096)
-                for worker in list(self._workers):
-                    if worker.job is not None and (worker.connection in ready or worker.process.sentinel in ready):
+                for worker in busy:
+                    if worker.connection in ready or worker.process.sentinel in ready:
                         self._collect(worker)
+                self._end_overdue()
         finally:
-            self._stop_workers()
+            _stop(self._workers)
+            self._workers.clear()
+            _cancel_all(self._queue)
 
     def _dispatch(self) -> None:
         """Hand queued jobs to idle workers, starting workers up to the pool's size."""
@@ -244,10 +286,21 @@ class WorkerPool(concurrent.futures.Executor):
         self._workers.append(worker)
         return worker
 
+    def _end_overdue(self) -> None:
+        """Kill the workers whose jobs are past their deadline: each future fails with JobTimedOut."""
+        now = time.monotonic()
+        for worker in [w for w in self._workers if w.end_if_overdue(now)]:
+            future, seconds = worker.job[0], worker.job[3]
+            self._replace(worker)
+            future.set_exception(JobTimedOut(seconds))
+
     def _collect(self, worker: _Worker) -> None:
         """The result of ``worker``'s job, or its death: the future is settled, the worker freed or replaced."""
         future = worker.job[0]
         kind, value = worker.reply()
+        if kind == "started":
+            worker.start_clock()
+            return
         if kind == "died":
             self._replace(worker)
         worker.job = None
@@ -261,17 +314,33 @@ class WorkerPool(concurrent.futures.Executor):
         worker.connection.close()
         self._workers.remove(worker)  # a new one starts when a job needs it
 
-    def _stop_workers(self) -> None:
-        for worker in self._workers:
-            try:
-                worker.connection.send(None)
-            except (BrokenPipeError, OSError):
-                pass
-        for worker in self._workers:
-            worker.process.join(timeout=10)
-            if worker.process.is_alive():
-                worker.process.terminate()
-                worker.process.join()
-            worker.connection.close()
-        self._workers.clear()
-        self._cancel_queued()
+
+def _cancel_all(jobs: queue.SimpleQueue) -> None:
+    """Cancel every job still queued."""
+    while True:
+        try:
+            future = jobs.get_nowait()[0]
+        except queue.Empty:
+            return
+        future.cancel()
+
+
+def _first_deadline(busy: list[_Worker]) -> float | None:
+    """Seconds until the first deadline of the busy workers' jobs (None: no job has one)."""
+    deadlines = [w.deadline for w in busy if w.deadline is not None]
+    return max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+
+
+def _stop(workers: list[_Worker]) -> None:
+    """Ask each worker to end, and wait for it (at most 10 s before it is terminated)."""
+    for worker in workers:
+        try:
+            worker.connection.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+    for worker in workers:
+        worker.process.join(timeout=10)
+        if worker.process.is_alive():
+            worker.process.terminate()
+            worker.process.join()
+        worker.connection.close()

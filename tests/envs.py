@@ -267,11 +267,13 @@ if "SwallowsSigint-v0" not in gym.registry:
 class BrokenEnv(CounterEnv):
     """Counter-v0 with one promise broken: ``fail`` is where (``init``, ``reset``, ``step``, ``no-action-space``,
     ``obs-shape``, or ``asked``: reset raises while the environment variable ``RESET_FAILS`` is 1), after
-    ``after`` steps for ``step`` and ``after`` resets for ``reset``."""
+    ``after`` steps for ``step`` and ``after`` resets for ``reset``; ``error`` is what it raises there
+    (KeyboardInterrupt for the ``Interrupting...`` ids: the env's own raise, no Ctrl-C)."""
 
-    def __init__(self, fail: str, after: int = 0):
+    def __init__(self, fail: str, after: int = 0, error: type = RuntimeError):
+        self.error = error
         if fail == "init":
-            raise RuntimeError("no such device")
+            raise error("no such device")
         super().__init__()
         if fail == "no-action-space":
             del self.action_space
@@ -282,14 +284,14 @@ class BrokenEnv(CounterEnv):
 
         if self.fail == "reset" and self.resets >= self.after or self.fail == "asked" and os.environ.get(
                 "RESET_FAILS") == "1":
-            raise RuntimeError("reset failed")
+            raise self.error("reset failed")
         obs, info = super().reset(seed=seed)
         return (np.zeros(3, np.float32) if self.fail == "obs-shape" else obs), info
 
     def step(self, action):
         self.steps_taken += 1
         if self.fail == "step" and self.steps_taken > self.after:
-            raise RuntimeError("the simulator crashed")
+            raise self.error("the simulator crashed")
         return super().step(action)
 
 
@@ -299,6 +301,13 @@ if "BrokenInit-v0" not in gym.registry:
     gym.register("BrokenStepLater-v0", entry_point=BrokenEnv, kwargs={"fail": "step", "after": 600})
     gym.register("BrokenResetLater-v0", entry_point=BrokenEnv, kwargs={"fail": "reset", "after": 1})
     gym.register("BrokenResetWhenAsked-v0", entry_point=BrokenEnv, kwargs={"fail": "asked"})
+    for _fail in ("init", "reset", "step"):
+        gym.register(f"Interrupting{_fail.title()}-v0", entry_point=BrokenEnv,
+                     kwargs={"fail": _fail, "error": KeyboardInterrupt})
+    gym.register("InterruptingResetLater-v0", entry_point=BrokenEnv,
+                 kwargs={"fail": "reset", "after": 1, "error": KeyboardInterrupt})
+    gym.register("InterruptingStepLater-v0", entry_point=BrokenEnv,
+                 kwargs={"fail": "step", "after": 600, "error": KeyboardInterrupt})
 
 
 class NeverEndingEnv(CounterEnv):
@@ -322,3 +331,23 @@ if "NeverEnding-v0" not in gym.registry:
     gym.register("NeverEnding-v0", entry_point=NeverEndingEnv)
     gym.register("NeverEndingWhenAsked-v0", entry_point=NeverEndingEnv, kwargs={"when_asked": True})
     gym.register("NeverEndingWithLimit-v0", entry_point=NeverEndingEnv, max_episode_steps=20_000)
+
+
+class HangingEnv(CounterEnv):
+    """Counter-v0 whose ``after``-th step never returns (a simulator waiting for what never comes)."""
+
+    def __init__(self, after: int = 20):
+        super().__init__()
+        self.after, self.steps_taken = after, 0
+
+    def step(self, action):
+        import time
+
+        self.steps_taken += 1
+        while self.steps_taken >= self.after:
+            time.sleep(1)
+        return super().step(action)
+
+
+if "HangingStep-v0" not in gym.registry:
+    gym.register("HangingStep-v0", entry_point=HangingEnv)

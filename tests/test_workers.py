@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from experiments.workers import JobInterrupted, WorkerDied, WorkerPool
+from experiments.workers import JobInterrupted, JobTimedOut, WorkerDied, WorkerPool
 from tests import pool_jobs
 from tests.helpers import ROOT
 
@@ -36,6 +36,13 @@ def test_a_job_that_raises_fails_its_future_and_the_worker_goes_on(pool):
     assert pool.submit(pool_jobs.add, 1, 2).result(timeout=60) == 3
 
 
+def test_a_job_that_raises_keyboard_interrupt_itself_fails_as_an_error_not_a_stop(pool):
+    """Only a SIGINT stops a job (JobInterrupted); the job's own ``raise KeyboardInterrupt`` is its failure."""
+    with pytest.raises(RuntimeError, match="the job raised KeyboardInterrupt itself: on purpose"):
+        pool.submit(pool_jobs.interrupt_itself).result(timeout=60)
+    assert pool.submit(pool_jobs.add, 2, 2).result(timeout=60) == 4
+
+
 def test_a_worker_that_dies_fails_its_job_only_and_is_replaced(pool):
     before = pool.submit(pool_jobs.pid).result(timeout=60)
     dying = pool.submit(pool_jobs.die)
@@ -59,6 +66,26 @@ def test_interrupt_stops_the_running_jobs_as_ctrl_c_does(tmp_path):
         pool.interrupt()
         with pytest.raises(JobInterrupted):
             plain.result(timeout=60)
+
+
+def test_a_job_past_its_time_limit_has_its_worker_killed_and_replaced(tmp_path):
+    """The limit counts from the job's start in its worker, not from the queue nor the worker's own start (a
+    first job waits for TensorFlow's import); past it the worker is killed, whether the job sleeps or holds the
+    processor, and the next job runs on a new one."""
+    with WorkerPool(1) as pool:
+        assert pool.submit_within(1.0, pool_jobs.add, 1, 2).result(timeout=120) == 3  # the worker's first job
+        stuck = {busy: pool.submit_within(2.0, pool_jobs.write_pid_then_loop, str(tmp_path / f"busy-{busy}"), busy)
+                 for busy in (False, True)}
+        behind = pool.submit_within(1.0, pool_jobs.pid)  # queued for 4 s and more, but quick once it runs
+        pids = []
+        for busy, future in stuck.items():
+            with pytest.raises(JobTimedOut, match="did not finish within 2 s; its process was ended"):
+                future.result(timeout=120)
+            pids.append(int((tmp_path / f"busy-{busy}").read_text()))
+            assert not _alive(pids[-1])
+        assert behind.result(timeout=120) not in pids
+        with pytest.raises(ValueError, match="must be > 0"):
+            pool.submit_within(0, pool_jobs.add, 1, 1)
 
 
 def _wait_for(path, limit=120.0):

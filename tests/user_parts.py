@@ -47,3 +47,36 @@ class NoneCollector(Collector):
 
     def collect(self, act, batch_size):
         return None
+
+
+def interrupting_returns(rew, mask, gamma):
+    """Raises KeyboardInterrupt itself, as code that means to stop everything might (no Ctrl-C comes)."""
+    raise KeyboardInterrupt("stop right there")
+
+
+def sleeping_returns(rew, mask, gamma):
+    """Never returns: waits for something that never comes."""
+    import time
+    while True:
+        time.sleep(1)
+
+
+def busy_returns(rew, mask, gamma):
+    """Never returns: a loop whose condition never changes."""
+    done = False
+    while not done:
+        pass
+
+
+class InterruptingCollector(Collector):
+    """Hands its trajectories over as a generator that raises KeyboardInterrupt itself half-way, so the raise
+    comes while the harness reads them, outside the call of any part."""
+
+    def collect(self, act, batch_size):
+        trajectories = super().collect(act, batch_size)
+
+        def handing_over():
+            yield trajectories[0]
+            raise KeyboardInterrupt
+
+        return handing_over()

@@ -10,7 +10,7 @@ import numbers
 import numpy as np
 
 from blocs.baselines.base import Baseline
-from blocs.errors import UserCodeError, message_line, user_failure
+from blocs.errors import USER_ERRORS, UserCodeError, message_line, user_failure
 
 
 def builtin_keys() -> dict:
@@ -65,7 +65,7 @@ class GuardedBaseline(Baseline):
             raise UserCodeError(f"{self.who}: {hook}() modified the batch or an array it was given in place "
                                 f"({message_line(exc)}); a baseline must copy what it changes (w = raw - b, "
                                 f"not raw -= b)") from None
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the user's failure, named
+        except USER_ERRORS as exc:  # noqa: BLE001 - the user's failure, named (a stop by signal goes through)
             raise user_failure(self.who, f"{hook}()", exc) from None
 
     def policy_gradients(self, graph):

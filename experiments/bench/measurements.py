@@ -9,6 +9,8 @@ import time
 
 import numpy as np
 
+from blocs.errors import USER_ERRORS
+
 
 def peak_rss_mb() -> float:
     """Peak resident memory of this process so far (Linux reports kilobytes)."""
@@ -40,7 +42,7 @@ def bench_random(env_id: str, num_envs: int, env_steps: int, seed: int) -> dict:
             resets += int(done.sum())
             _, _, terminated, truncated, _ = env.step(actions[i])
             done = terminated | truncated
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+    except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
         raise named_env_failure(env, exc) from None
     seconds = time.perf_counter() - start
     env.close()
@@ -66,7 +68,7 @@ def bench_acting(config, env_steps: int) -> dict:
             actions = agent.act(obs)
             try:
                 obs, _, terminated, truncated, _ = env.step(actions)
-            except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+            except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
                 raise named_env_failure(env, exc) from None
             done = terminated | truncated
         seconds = time.perf_counter() - start

@@ -49,6 +49,7 @@ def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int, cap=None)
     :class:`blocs.collector.EpisodeCap`) stops an episode that does not end, as the collector does; a failure
     of the env's code is named in one line, as the collector names it."""
     from blocs.envs import env_failure
+    from blocs.errors import USER_ERRORS
 
     batch_obs, batch_act, batch_w, ep_rews = [], [], [], []
     while True:
@@ -56,7 +57,7 @@ def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int, cap=None)
         action = int(sess.run(g.sample, {g.obs: obs[None]})[0])
         try:
             obs, reward, terminated, truncated, _ = env.step(action)
-        except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+        except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
             raise env_failure(env, "step()", exc) from None
         batch_act.append(action)
         ep_rews.append(reward)
@@ -65,7 +66,7 @@ def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int, cap=None)
             ep_rews = []
             try:
                 obs, _ = env.reset()
-            except (Exception, SystemExit) as exc:  # noqa: BLE001 - the env's code failed: named in one line
+            except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
                 raise env_failure(env, "reset()", exc) from None
             if len(batch_obs) >= batch_size:
                 return obs, batch_obs, batch_act, batch_w
