@@ -133,6 +133,7 @@ def test_a_solution_that_loops_only_in_the_learning_check_fails_it_at_the_time_l
     assert err == [] and command.leftovers() == ""
 
 
+@pytest.mark.slow  # a command of its own, waiting out the limit
 def test_a_solution_that_never_returns_in_the_contract_checks_fails_them_at_the_time_limit():
     """The contract checks run in the command's own process: the limit stops a busy loop there too."""
     command = Command("--exercise", "returns=tests.misbehaving_solutions:returns_busy_in_the_contract",
@@ -146,6 +147,7 @@ def test_a_solution_that_never_returns_in_the_contract_checks_fails_them_at_the_
     assert err == [] and command.leftovers() == ""
 
 
+@pytest.mark.slow  # a command of its own for each, waiting out the limit
 @pytest.mark.parametrize("flags, message", [
     (("--part", "returns=tests.hanging_module:returns"),
      "importing module 'tests.hanging_module' did not finish within 5 s (--time-limit): check the module for a"),

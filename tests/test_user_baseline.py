@@ -308,6 +308,7 @@ def test_a_user_baseline_raising_keyboard_interrupt_after_some_epochs_keeps_them
     assert json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"] == 2
 
 
+@pytest.mark.slow  # two training processes, each importing TensorFlow
 def test_a_ctrl_c_while_a_user_baseline_runs_is_still_a_stop(tmp_path):
     """A real SIGINT arriving inside the baseline's code stops the command as Ctrl-C does: before training
     (in build) nothing is trained, exit 130; in training (two of them, in weights) the completed epochs are
