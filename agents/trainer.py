@@ -53,8 +53,7 @@ class Trainer:
     """Trains one agent on one vector env.
 
     ``env`` defaults to ``make_vector_env(config.env_id, config.num_envs)`` and is closed with the trainer;
-    ``session`` goes to the agent (for tests). If the agent cannot be built, the env is closed at once.
-    """
+    ``session`` goes to the agent (for tests). If the agent cannot be built, the env is closed at once."""
 
     def __init__(self, config: Config, env: gym.vector.VectorEnv | None = None,
                  session: tf1.Session | None = None):
@@ -72,13 +71,10 @@ class Trainer:
         self.completed_state = self.random_state()
         """:meth:`random_state` right after the last completed epoch (a dropped epoch is not in it)."""
         self.intact = True
-        """The variables are still those after the last completed epoch: no update of a later one has begun
-        (what a stop by an error may save)."""
+        """The variables are those after the last completed epoch (what a stop by an error may save)."""
 
     def first_reset(self) -> None:
-        """Reset the env for the first epoch now, before training (:meth:`blocs.collector.Collector.first_reset`):
-        an env whose ``reset()`` fails is a UserCodeError naming it before anything is trained or written; the
-        first epoch starts from these observations, so no number changes."""
+        """The first epoch's env reset, now (:meth:`blocs.collector.Collector.first_reset`): no number changes."""
         self.collector.first_reset()
 
     def train(self, epochs: int | None = None, callbacks: Iterable[EpochCallback] = (), *,

@@ -285,6 +285,13 @@ def check_policy(fn: Callable, report: Report) -> None:
                               f"in state obs[{n}, {t}] = {fmt(obs[n, t], 3)} expected {expected}, got {came} "
                               f"(log_softmax of the logits, not the logits)", expected, came)
     report.passed.append("pi(.|s) sums to 1 over the actions")
+    check_sampling(report, obs[0, 0], state_probs, sampled, num_actions)
+
+
+def check_sampling(report: Report, state: np.ndarray, state_probs: np.ndarray, sampled: np.ndarray,
+                   num_actions: int) -> None:
+    """The policy's actions drawn from one ``state`` lie in the action range and follow pi(.|s)."""
+    draws = sampled.size
     got_range = f"{sampled.min()}..{sampled.max()}"
     expect(sampled.min() >= 0 and sampled.max() < num_actions,
             f"policy: sampled actions must lie in 0..{num_actions - 1}, got {got_range}", f"0..{num_actions - 1}",
@@ -293,7 +300,7 @@ def check_policy(fn: Callable, report: Report) -> None:
     tolerance = 5 * np.sqrt(state_probs * (1 - state_probs) / draws) + 1e-3
     expected, came = pair(state_probs, freq)
     expect(np.all(np.abs(freq - state_probs) <= tolerance),
-            f"policy: the sampled actions must follow pi(.|s): in state obs[0, 0] = {fmt(obs[0, 0], 3)} pi gives "
+            f"policy: the sampled actions must follow pi(.|s): in state obs[0, 0] = {fmt(state, 3)} pi gives "
             f"{expected}, {draws} draws gave frequencies {came}", expected, came)
     report.passed.append("actions are sampled from pi(.|s)")
 

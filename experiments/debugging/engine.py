@@ -169,11 +169,16 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
             if not result.passed and (index == 0 or stop_at_first_failure):
                 break
     finally:
-        for tasks in queued:
-            for task in tasks.values():
-                if isinstance(task, futures.Future):
-                    task.cancel()
+        _cancel(queued)
     return done
+
+
+def _cancel(queued: list[dict]) -> None:
+    """Cancel the queued runs that have not started (a run under way goes on to its end)."""
+    for tasks in queued:
+        for task in tasks.values():
+            if isinstance(task, futures.Future):
+                task.cancel()
 
 
 def _submit(pool: futures.Executor, seconds: float | None, function, *args) -> futures.Future:
