@@ -13,8 +13,7 @@ import numpy as np
 
 from blocs.batch import PaddedBatch
 from blocs.checks import CheckError
-from blocs.envs import action_dtype, action_shape, env_failure, env_label, non_finite, observation_dim, reset_envs, \
-    stepping_call
+from blocs.envs import action_dtype, action_shape, env_label, non_finite, observation_dim, reset_envs, step_failure
 from blocs.errors import USER_ERRORS, UserCodeError, numerics_tensor, stopped_by_signal
 
 ActFn = Callable[[np.ndarray], np.ndarray]
@@ -130,7 +129,7 @@ class Collector:
             if stopped_by_signal(exc):
                 raise
             check_actions(actions, self._num_actions)  # name a NaN/Inf policy rather than the env's own complaint
-            raise env_failure(self.env, stepping_call(exc), exc) from None
+            raise step_failure(self.env, exc) from None
         return obs, rew, terminated, truncated
 
     def _after_step(self, v: int, next_obs: np.ndarray) -> None:

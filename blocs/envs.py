@@ -143,6 +143,12 @@ def stepping_call(exc: BaseException) -> str:
     return "step()"
 
 
+def step_failure(env, exc: BaseException) -> UsageError:
+    """:func:`env_failure` for a vector env's ``step()`` that raised ``exc``, named by :func:`stepping_call`
+    (its own ``step()``, or a sub-env's ``reset()`` after an episode ended)."""
+    return env_failure(env, stepping_call(exc), exc)
+
+
 def non_finite(env, call: str, what: str, count: int) -> UserCodeError:
     """The UserCodeError for an env whose ``call`` returned NaN or Inf in ``count`` of ``what`` (observations,
     rewards)."""

@@ -9,20 +9,13 @@ import time
 
 import numpy as np
 
+from blocs.envs import step_failure
 from blocs.errors import USER_ERRORS
 
 
 def peak_rss_mb() -> float:
     """Peak resident memory of this process so far (Linux reports kilobytes)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
-def named_env_failure(env, exc: BaseException):
-    """The one-line error for the vector env ``env`` whose ``step()`` raised ``exc`` (its own, or a sub-env's
-    ``reset()`` after an episode ended), as the collector names it."""
-    from blocs.envs import env_failure, stepping_call
-
-    return env_failure(env, stepping_call(exc), exc)
 
 
 # --- (a) and (a'): ceilings -------------------------------------------------------------------------------
@@ -43,7 +36,7 @@ def bench_random(env_id: str, num_envs: int, env_steps: int, seed: int) -> dict:
             _, _, terminated, truncated, _ = env.step(actions[i])
             done = terminated | truncated
     except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
-        raise named_env_failure(env, exc) from None
+        raise step_failure(env, exc) from None
     seconds = time.perf_counter() - start
     env.close()
     data_steps = vector_steps * num_envs - resets
@@ -69,7 +62,7 @@ def bench_acting(config, env_steps: int) -> dict:
             try:
                 obs, _, terminated, truncated, _ = env.step(actions)
             except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
-                raise named_env_failure(env, exc) from None
+                raise step_failure(env, exc) from None
             done = terminated | truncated
         seconds = time.perf_counter() - start
     data_steps = vector_steps * n - resets
