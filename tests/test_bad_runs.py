@@ -210,20 +210,28 @@ def test_an_env_that_cannot_be_made_is_one_line_before_anything_is_written(tmp_p
     assert not any(tmp_path.iterdir())
 
 
+def train_on_env(tmp_path, env_id: str, exit_code: int) -> tuple:
+    """Train 2 epochs on ``tests.envs:<env_id>``, expecting ``exit_code`` and no traceback: (result, train's one
+    error line). Gymnasium's own warning on an observation outside the space may come beside that line."""
+    result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
+                     "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path), "--run-name", "r")
+    assert result.returncode == exit_code, result.stderr
+    assert "Traceback" not in result.stderr
+    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("python -m experiments.train:")]
+    return result, line
+
+
 @pytest.mark.parametrize("env_id, message", [
     ("BrokenReset-v0", "reset() raised RuntimeError: reset failed"),
     ("BrokenObsShape-v0", "reset() raised ValueError: Output array is the wrong shape; it must return observations "
                           "of its observation space's shape (2,)"),
     ("NanResetObservation-v0", "reset() returned NaN or Inf in 2 observation(s); an env must return finite "
-                               "observations and rewards"),    ("InterruptingReset-v0", "reset() raised KeyboardInterrupt: reset failed"),
+                               "observations and rewards"),
+    ("InterruptingReset-v0", "reset() raised KeyboardInterrupt: reset failed"),
 ])
 def test_an_env_whose_first_reset_fails_is_one_line_before_anything_is_trained_or_written(tmp_path, env_id, message):
     # The first epoch's reset is taken before the run folder exists (the same call, so no number changes).
-    result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
-                     "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path), "--run-name", "r")
-    assert result.returncode == 2, result.stderr
-    assert "Traceback" not in result.stderr  # gymnasium's own warning on an observation outside the space may come
-    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("python -m experiments.train:")]
+    result, line = train_on_env(tmp_path, env_id, exit_code=2)
     assert line == f"python -m experiments.train: error: env '{env_id}': {message}", line
     assert "run folder" not in result.stdout and "epoch" not in result.stdout
     assert not any(tmp_path.iterdir())
@@ -248,11 +256,7 @@ def test_an_env_whose_reset_fails_at_resume_is_one_line_and_changes_nothing(tmp_
     ("InterruptingStep-v0", "step() raised KeyboardInterrupt: the simulator crashed"),
 ])
 def test_an_env_failing_in_training_is_one_line_naming_it(tmp_path, env_id, message):
-    result = run_cli("experiments.train", "--env", f"tests.envs:{env_id}", "--epochs", "2", "--batch-size", "50",
-                     "--num-envs", "2", "--hidden", "8", "--logdir", str(tmp_path), "--run-name", "r")
-    assert result.returncode == 3, result.stderr
-    assert "Traceback" not in result.stderr  # gymnasium's own warning on an observation outside the space may come
-    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("python -m experiments.train:")]
+    _, line = train_on_env(tmp_path, env_id, exit_code=3)
     assert line.startswith(f"python -m experiments.train: error: env '{env_id}': ") and message in line, line
 
 
