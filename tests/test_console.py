@@ -2,7 +2,9 @@
 import ast
 import importlib
 import os
+import subprocess
 import sys
+import textwrap
 
 import pytest
 
@@ -66,3 +68,77 @@ def test_a_scripts_usage_error_is_one_line(monkeypatch, capsys):
     assert console.train() == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("reinforce-train: error: invalid epochs=0"), err
+
+
+# --- the installed scripts import the user's own modules from the folder they are typed in ------------------
+
+MY_RETURNS = textwrap.dedent('''
+    """A learner's answer to the returns exercise, in a module of their own folder."""
+    import numpy as np
+
+
+    def returns(rew, mask, gamma):
+        q = np.zeros(rew.shape)
+        running = np.zeros(rew.shape[0])
+        for t in range(rew.shape[1] - 1, -1, -1):
+            running = rew[:, t] * mask[:, t] + gamma * running
+            q[:, t] = running * mask[:, t]
+        return q
+''')
+
+MY_ENV = textwrap.dedent('''
+    """A user's env package: a short CartPole registered under an id of its own."""
+    from gymnasium.envs.registration import register
+
+    register(id="MyEnv-v0", entry_point="gymnasium.envs.classic_control:CartPoleEnv", max_episode_steps=30)
+''')
+
+SMALL = ("--epochs", "2", "--batch-size", "120", "--num-envs", "2")
+
+
+def installed_script(tool: str) -> str:
+    """The console script pip installed beside this interpreter (``.venv/bin/reinforce-<tool>``)."""
+    path = os.path.join(os.path.dirname(sys.executable), tools.script(tool))
+    if not os.access(path, os.X_OK):
+        pytest.skip(f"{tools.script(tool)} is not installed beside {sys.executable} (pip install -e .)")
+    return path
+
+
+def run_script(tool: str, *args, cwd, timeout=300, env=None):
+    return subprocess.run([installed_script(tool), *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+@pytest.fixture
+def user_folder(tmp_path):
+    """A learner's folder, outside the repository: a solution module and an env package."""
+    (tmp_path / "my_returns.py").write_text(MY_RETURNS)
+    (tmp_path / "mypkg").mkdir()
+    (tmp_path / "mypkg" / "__init__.py").write_text("")
+    (tmp_path / "mypkg" / "myenv.py").write_text(MY_ENV)
+    return tmp_path
+
+
+def test_the_bisect_script_checks_an_exercise_solution_from_the_current_folder(user_folder):
+    result = run_script("bisect", "--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200",
+                        "--num-envs", "4", "--exercise", "returns=my_returns:returns", cwd=user_folder)
+    assert result.returncode == 0, result.stderr
+    assert "exercise returns (my_returns:returns)" in result.stdout and "contract: ok" in result.stdout
+    assert "verdict: PASS" in result.stdout
+
+
+def test_the_train_script_trains_on_an_env_of_the_current_folder(user_folder):
+    result = run_script("train", "--env", "mypkg.myenv:MyEnv-v0", *SMALL, "--logdir", "logs", "--name", "mine",
+                        cwd=user_folder)
+    assert result.returncode == 0, result.stderr
+    runs = list((user_folder / "logs").glob("mine@mypkg.myenv-MyEnv-v0/*/progress.csv"))
+    assert len(runs) == 1, list((user_folder / "logs").rglob("*"))
+
+
+def test_the_sweep_scripts_workers_import_an_env_of_the_current_folder(user_folder):
+    """The runs train in spawned worker processes: they see the folder the command was typed in too."""
+    result = run_script("sweep", "--env", "mypkg.myenv:MyEnv-v0", *SMALL, "--seeds", "0-1", "--workers", "1",
+                        "--logdir", "logs", "--name", "mine", cwd=user_folder)
+    assert result.returncode == 0, result.stderr
+    progress = sorted((user_folder / "logs" / "mine").glob("*/seed-*/progress.csv"))
+    assert len(progress) == 2, list((user_folder / "logs").rglob("*"))

@@ -322,3 +322,19 @@ def test_bad_cluster_flags_are_one_line_exit_2_nothing_written(tmp_path, args, m
                         env={k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"})
     assert_usage_error(result, message)
     assert not logdir.exists()
+
+
+@pytest.mark.slow
+def test_ray_trials_of_the_sweep_script_import_an_env_of_the_folder_it_was_typed_in(tmp_path, ray_tmp):
+    """``reinforce-sweep --backend ray`` from a user's folder: the trials, in Ray's worker processes, import the
+    user's env package from there, as they do under ``python -m``."""
+    from tests.test_console import MY_ENV, run_script
+
+    (tmp_path / "mypkg").mkdir()
+    (tmp_path / "mypkg" / "__init__.py").write_text("")
+    (tmp_path / "mypkg" / "myenv.py").write_text(MY_ENV)
+    result = run_script("sweep", "--env", "mypkg.myenv:MyEnv-v0", "--epochs", "2", *SMALL, "--seeds", "0-1",
+                        "--workers", "1", "--backend", "ray", "--logdir", "logs", "--name", "mine", cwd=tmp_path,
+                        env=ray_env(ray_tmp))
+    assert result.returncode == 0, result.stderr
+    assert len(sorted((tmp_path / "logs" / "mine").glob("*/seed-*/progress.csv"))) == 2
