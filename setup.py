@@ -6,14 +6,12 @@ from setuptools import find_packages, setup
 HERE = Path(__file__).resolve().parent
 
 
-def console_scripts() -> list[str]:
-    """The console scripts of experiments/tools.py, the one list of the tools, read without importing the
-    package (whose dependencies need not be installed yet)."""
-    path = HERE / "experiments" / "tools.py"
-    namespace = {}
-    exec(compile(path.read_text(encoding="utf-8"), str(path), "exec"), namespace)
-    return namespace["console_scripts"]()
-
+CONSOLE_SCRIPTS = [
+    # reinforce-<tool> runs python -m experiments.<tool>; the same tools as experiments/cli/tools.py's table,
+    # which a test holds this list to.
+    f"reinforce-{tool}=experiments.cli.console:{tool}"
+    for tool in ("train", "play", "sweep", "plot", "variance", "bisect", "benchmark", "reproduce", "screenshots")
+]
 
 DOCS = [
     "mkdocs>=1.6,<2",
@@ -34,7 +32,7 @@ setup(
     long_description_content_type="text/markdown",
     packages=find_packages(include=["blocs", "blocs.*", "agents", "agents.*", "experiments", "experiments.*"]),
     # reinforce-<tool> on the environment's PATH: the same as python -m experiments.<tool>.
-    entry_points={"console_scripts": console_scripts()},
+    entry_points={"console_scripts": CONSOLE_SCRIPTS},
     python_requires=">=3.10",
     install_requires=[
         "tensorflow>=2.16,<2.22",

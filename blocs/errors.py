@@ -36,7 +36,7 @@ class UserCodeError(UsageError):
 
 class SignalInterrupt(KeyboardInterrupt):
     """The KeyboardInterrupt of a real Ctrl-C: what the project's own signal handlers raise (SIGTERM raises
-    ``experiments.stopping.Stopped``, a subclass). A plain KeyboardInterrupt caught around user code is that
+    ``experiments.cli.stopping.Stopped``, a subclass). A plain KeyboardInterrupt caught around user code is that
     code's own ``raise KeyboardInterrupt`` (see :func:`stopped_by_signal`): its failure, not a stop."""
 
     signum = signal.SIGINT

@@ -10,13 +10,13 @@ Measures, in one process and back to back, for each sub-env count:
 and once:
 
 - (d)  the one-``sess.run``-per-single-env-step design (one env, Python lists), written out in
-  :mod:`experiments.bench.single_step` with the same graph pieces and hyperparameters, as the usual TF1
+  :mod:`experiments.benchmark_lab.single_step` with the same graph pieces and hyperparameters, as the usual TF1
   REINFORCE loop does it;
 - the scaling of (c) with the batch size at each sub-env count, and the preset's full training run.
 
 Throughput counts env steps that entered a batch only; sub-env steps that did not (autoreset steps, and
 sub-envs idling while the others finish their trajectories) are reported as overhead. The measurements are
-:mod:`experiments.bench`; this module is the command.
+:mod:`experiments.benchmark_lab`; this module is the command.
 """
 from __future__ import annotations
 
@@ -25,9 +25,9 @@ import os
 import sys
 
 from blocs.errors import UsageError
-from experiments.bench.suite import SCALING_EPOCHS, run
-from experiments import stopping
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list, run_failures
+from experiments.benchmark_lab.suite import SCALING_EPOCHS, run
+from experiments.cli import stopping
+from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, int_list, run_failures
 
 PROG = "python -m experiments.benchmark"
 DEFAULT_NUM_ENVS = (1, 16, 25, 32, 64)
@@ -70,7 +70,7 @@ def check_args(args) -> tuple:
     if single_epochs < 1:
         raise UsageError(f"invalid --single-step-epochs {single_epochs}: must be >= 1 (the other designs are "
                          f"compared with its speed)")
-    from experiments.configs import get_preset
+    from experiments.presets import get_preset
     full_epochs = args.full_run_epochs if args.full_run_epochs is not None else get_preset(args.config).epochs
     if args.json:
         folder = os.path.dirname(os.path.abspath(args.json))
@@ -190,7 +190,7 @@ def main(argv=None) -> int:
 
 
 def entry(argv: list[str] | None = None) -> int:
-    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    """The command, ending in one line when a signal stops it (:mod:`experiments.cli.stopping`)."""
     return stopping.entry(main, argv, PROG, "interrupted; nothing was written")
 
 

@@ -22,11 +22,11 @@ from agents.reference_names import PART_NAMES, REFERENCE_FIELDS
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
 from blocs.errors import UsageError
-from experiments import stopping
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, int_list
-from experiments.debugging import engine, limits
-from experiments.debugging.plan import candidate_sources, plan_checks
-from experiments.debugging.report import EXIT_PASS
+from experiments.cli import stopping
+from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, int_list
+from experiments.bisect_lab import engine, limits
+from experiments.bisect_lab.plan import candidate_sources, plan_checks
+from experiments.bisect_lab.report import EXIT_PASS
 
 PROG = "python -m experiments.bisect"
 
@@ -96,7 +96,7 @@ def settings_from_args(args):
     (``--goal``, ``--window`` override it); UsageError if the preset is not the reference's algorithm."""
     from agents.reference import ALGORITHM, Settings
     from blocs.criterion import Criterion
-    from experiments.configs import TARGETS
+    from experiments.presets import TARGETS
 
     config = config_from_args(args)
     other = [f"{name}={getattr(config, name)!r}" for name, value in ALGORITHM.items() if getattr(config, name) != value]
@@ -121,7 +121,7 @@ def default_settings():
 
 
 def main(argv: list[str] | None = None, pool: futures.Executor | None = None, cache: dict | None = None) -> int:
-    """The command; ``pool`` (worker processes) and ``cache`` (see :func:`experiments.debugging.engine.run_checks`)
+    """The command; ``pool`` (worker processes) and ``cache`` (see :func:`experiments.bisect_lab.engine.run_checks`)
     may be shared by callers."""
     args = build_parser().parse_args(argv)
     if args.inject == "list":
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     seeds, settings, user_parts = checked_args(args)
     workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
     if args.exercise is not None:
-        from experiments.debugging import exercises
+        from experiments.bisect_lab import exercises
 
         part, spec = args.exercise
         return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=pool, time_limit=args.time_limit)

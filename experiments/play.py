@@ -3,8 +3,8 @@
 Rebuilds the agent from the run's ``config.json``, restores a checkpoint, plays episodes on one env, and
 prints one row per episode and a summary. ``--record OUT.gif`` (or ``OUT.mp4`` where moviepy is installed)
 writes the rendered frames, headless; the env then runs in a child process without TensorFlow
-(see :mod:`experiments.play_env`). ``--film-strip OUT.png`` draws the episodes a run recorded while it trained
-(:mod:`experiments.film_strip`).
+(see :mod:`experiments.episodes.play_env`). ``--film-strip OUT.png`` draws the episodes a run recorded while it trained
+(:mod:`experiments.episodes.film_strip`).
 """
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ import os
 import sys
 
 from blocs.config import SEED_LIMIT
-from experiments import stopping
-from experiments.frames import CAPTION_HEIGHT  # noqa: F401 - the caption strip of every recorded frame
-from experiments.cli import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path
+from experiments.cli import stopping
+from experiments.episodes.frames import CAPTION_HEIGHT  # noqa: F401 - the caption strip of every recorded frame
+from experiments.cli.arguments import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path
 
 STOPPED = "interrupted"
 """What a stop by signal says."""
@@ -104,7 +104,7 @@ def check_args(args) -> None:
 
 
 class FrameRecorder:
-    """Collects rendered frames (already scaled, see :mod:`experiments.play_env`) under a caption strip; writes
+    """Collects rendered frames (already scaled, see :mod:`experiments.episodes.play_env`) under a caption strip; writes
     them to a GIF or an MP4 at the end.
 
     The caption (episode, step, return so far) changes every frame, so no two consecutive frames are equal
@@ -117,7 +117,7 @@ class FrameRecorder:
         self.frames = []
 
     def add(self, frame, caption: str) -> None:
-        from experiments.frames import caption_frame
+        from experiments.episodes.frames import caption_frame
 
         self.frames.append(caption_frame(frame, caption))
 
@@ -128,7 +128,7 @@ class FrameRecorder:
         tmp = os.path.join(folder, f".{base}.tmp{os.getpid()}{ext}")
         try:
             if ext == ".gif":
-                from experiments.frames import gif_bytes
+                from experiments.episodes.frames import gif_bytes
 
                 with open(tmp, "wb") as f:
                     f.write(gif_bytes(self.frames, self.fps))
@@ -150,7 +150,7 @@ def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: Fr
          cap=None) -> list:
     """Play ``episodes`` episodes; returns (return, length) per episode. Frames: s_0 .. s_L of each episode.
 
-    ``env`` is an :class:`experiments.play_env.InProcessEnv` or :class:`~experiments.play_env.ChildProcessEnv`.
+    ``env`` is an :class:`experiments.episodes.play_env.InProcessEnv` or :class:`~experiments.episodes.play_env.ChildProcessEnv`.
     ``cap`` (a :class:`blocs.collector.EpisodeCap`) ends an episode that reaches it without ending with a
     UserCodeError naming the env; None: no cap.
     """
@@ -262,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def draw_film_strip(args) -> int:
     """``--film-strip``: draw the run's recorded epochs to one image instead of playing."""
-    from experiments.film_strip import write_film_strip
+    from experiments.episodes.film_strip import write_film_strip
 
     rows = write_film_strip(args.run_dir, args.film_strip)
     print(f"drew {rows} recorded epoch(s) to {display_path(args.film_strip)}")
@@ -272,9 +272,9 @@ def draw_film_strip(args) -> int:
 def play_run(args, config) -> int:
     """Play the run's checkpoint on its env, print the episodes' table and write any recording.
 
-    Rendering happens in a child process without TensorFlow (see experiments.play_env), started before
+    Rendering happens in a child process without TensorFlow (see experiments.episodes.play_env), started before
     TensorFlow loads here so that the two start-ups overlap; without rendering the env stays in-process."""
-    from experiments.play_env import ChildProcessEnv, InProcessEnv
+    from experiments.episodes.play_env import ChildProcessEnv, InProcessEnv
 
     render_mode = args.render or ("rgb_array" if args.record else None)
     env = ChildProcessEnv(config.env_id, render_mode, args.scale) if render_mode else None
@@ -324,7 +324,7 @@ def play_checkpoint(args, config, env, prefix: str) -> tuple:
 
 
 def entry(argv: list[str] | None = None) -> int:
-    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    """The command, ending in one line when a signal stops it (:mod:`experiments.cli.stopping`)."""
     return stopping.entry(main, argv, PROG, STOPPED)
 
 

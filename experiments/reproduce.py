@@ -9,18 +9,15 @@ from their last checkpoint, missing ones start.
 """
 from __future__ import annotations
 
-import datetime
 import os
-import platform
 import sys
 
-import numpy as np
 
 from blocs.config import SEED_LIMIT
-from blocs.criterion import WINDOW
 from blocs.errors import SignalInterrupt, UsageError
-from experiments import stopping
-from experiments.cli import ArgumentParser, display_path, int_list
+from experiments.cli import stopping
+from experiments.cli.arguments import ArgumentParser, display_path, int_list
+from experiments.curves.results import machine_description, plot_curves, results_markdown, summarize
 
 STOPPED = "stopped by {signal}; the completed epochs are kept: the same command continues"
 """What a stop by signal says."""
@@ -29,7 +26,7 @@ DEFAULT_SEEDS = (0, 1, 2)
 
 
 def build_parser() -> ArgumentParser:
-    from experiments.configs import PRESETS
+    from experiments.presets import PRESETS
 
     p = ArgumentParser(prog=PROG, description="Train every preset on several seeds; write a results table "
                                               "and learning curves.")
@@ -49,7 +46,7 @@ def build_parser() -> ArgumentParser:
 
 
 def parse_presets(text: str) -> list[str]:
-    from experiments.configs import PRESETS, TARGETS
+    from experiments.presets import PRESETS, TARGETS
 
     names = [name.strip() for name in text.split(",") if name.strip()]
     unknown = [name for name in names if name not in PRESETS]
@@ -58,15 +55,15 @@ def parse_presets(text: str) -> list[str]:
                          f"choose from {', '.join(PRESETS)}")
     untargeted = [name for name in names if name not in TARGETS]
     if untargeted:
-        raise UsageError(f"preset(s) {', '.join(untargeted)} have no learning target in experiments.configs.TARGETS")
+        raise UsageError(f"preset(s) {', '.join(untargeted)} have no learning target in experiments.presets.TARGETS")
     return names
 
 
 def run_specs(presets: list[str], seeds, logdir: str, epochs: int | None) -> list:
     """One run per preset and seed, in ``<logdir>/<preset>/seed-<s>/`` (every config validated)."""
-    from experiments.configs import PRESETS
-    from experiments.hparams import config_hparams
-    from experiments.sweeps.grid import RunSpec
+    from experiments.presets import PRESETS
+    from experiments.runs.hparams import config_hparams
+    from experiments.sweep_lab.grid import RunSpec
 
     specs = []
     for preset in presets:
@@ -80,9 +77,9 @@ def run_specs(presets: list[str], seeds, logdir: str, epochs: int | None) -> lis
 def train_all(specs: list, jobs: int) -> dict:
     """Train what is left of ``specs`` on the worker pool; {key: result}. UsageError naming the first run
     that failed; KeyboardInterrupt (their completed epochs kept) when stopped."""
-    from experiments.sweeps.backends.local import LocalBackend
-    from experiments.sweeps.display import Progress
-    from experiments.sweeps.state import plan
+    from experiments.sweep_lab.backends.local import LocalBackend
+    from experiments.sweep_lab.display import Progress
+    from experiments.sweep_lab.state import plan
 
     todo, kept = plan(specs)
     progress = Progress(len(specs))
@@ -106,95 +103,6 @@ def finished_run(spec, result: dict) -> dict:
 
     return {"preset": spec.variant, "seed": spec.seed, "run_dir": spec.run_dir, "rows": read_rows(spec.run_dir),
             "wall": result.get("wall_seconds")}
-
-
-def summarize(preset: str, runs: list[dict]) -> dict:
-    from experiments.configs import PRESETS, TARGETS, epoch_reaching
-
-    target = TARGETS[preset]
-    finals = [target.criterion.moving_average([r["return_mean"] for r in run["rows"]])[-1] for run in runs]
-    reached = [epoch_reaching(run["rows"], target) for run in runs]
-    return {
-        "preset": preset, "env_id": PRESETS[preset].env_id, "target": target,
-        "seeds": [run["seed"] for run in runs],
-        "env_steps": float(np.mean([run["rows"][-1]["env_steps"] for run in runs])),
-        "final_mean": float(np.mean(finals)), "final_std": float(np.std(finals)),
-        "reached": reached,
-        "train_seconds": float(np.mean([run["rows"][-1]["seconds"] for run in runs])),
-        "wall": float(np.mean(walls)) if (walls := [run["wall"] for run in runs if run["wall"] is not None]) else None,
-    }
-
-
-def machine_description() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            names = [line.split(":", 1)[1].strip() for line in f if line.startswith("model name")]
-        if names:
-            cpu = names[0]
-    except OSError:
-        pass
-    import gymnasium
-
-    from blocs.tf1 import tf
-    return (f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; Python "
-            f"{platform.python_version()}, TensorFlow {tf.__version__}, gymnasium {gymnasium.__version__}")
-
-
-def results_markdown(summaries: list[dict], machine: str, command: str, jobs: int) -> str:
-    lines = [
-        "# Reproduction results", "",
-        f"Written by `{command}` on {datetime.date.today().isoformat()}.", "",
-        f"Machine: {machine}. Runs at a time: {jobs}.", "",
-        f"Final MA is the moving average of the batch mean return over the last {WINDOW} epochs, as mean ± std "
-        f"over the seeds. Reached lists, per seed, the first epoch whose {WINDOW}-epoch moving average meets the "
-        "target "
-        "(– if never). Train s is the training wall-clock of one run (sampling, update, logging); wall s adds "
-        "building the run's env and graph in a worker that has imported TensorFlow already (– for runs trained by "
-        "an earlier invocation). Both are means over the seeds.", "",
-        "| preset | env | target | seeds | env steps | final MA (mean ± std) | reached (epoch per seed) "
-        "| train s | wall s |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for s in summaries:
-        target = s["target"]
-        within = f" within {target.max_env_steps / 1e6:g}M steps" if target.max_env_steps else ""
-        reached = ", ".join("–" if epoch is None else str(epoch) for epoch in s["reached"])
-        hits = sum(epoch is not None for epoch in s["reached"])
-        lines.append(
-            f"| `{s['preset']}` | {s['env_id']} | ≥ {target.threshold:g}{within} | "
-            f"{','.join(map(str, s['seeds']))} | {s['env_steps']:,.0f} | {s['final_mean']:.1f} ± {s['final_std']:.1f} "
-            f"| {hits}/{len(s['reached'])}: {reached} | {s['train_seconds']:.0f} | "
-            f"{'–' if s['wall'] is None else format(s['wall'], '.0f')} |")
-    lines += ["", "Learning curves (batch mean return per epoch, one line per seed; the dashed line is the target):", ""]
-    lines += [f"![{s['preset']}](curves/{s['preset']}.png)" for s in summaries]
-    return "\n".join(lines) + "\n"
-
-
-def plot_curves(preset: str, runs: list[dict], path: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from experiments.configs import PRESETS, TARGETS
-
-    target = TARGETS[preset]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
-    for run in runs:
-        steps = np.array([r["env_steps"] for r in run["rows"]])
-        returns = np.array([r["return_mean"] for r in run["rows"]])
-        line, = ax.plot(steps, returns, alpha=0.3, linewidth=0.8)
-        ax.plot(steps, target.criterion.moving_average(returns), color=line.get_color(), linewidth=1.6,
-                label=f"seed {run['seed']} ({target.window}-epoch average)")
-    ax.axhline(target.threshold, color="black", linestyle="--", linewidth=1, label=f"target {target.threshold:g}")
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("batch mean return")
-    ax.set_title(f"{preset} ({PRESETS[preset].env_id})")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -241,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry(argv: list[str] | None = None) -> int:
-    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    """The command, ending in one line when a signal stops it (:mod:`experiments.cli.stopping`)."""
     return stopping.entry(main, argv, PROG, STOPPED)
 
 

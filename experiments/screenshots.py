@@ -4,7 +4,7 @@ A developer's tool, not part of the test suite: it needs a Chromium (``chromium`
 on the PATH, or ``--chromium PATH``). It trains ``make train``'s run (preset ``essay-cartpole``, seed 0) into
 a temporary log folder, or takes ``--run RUN_DIR``, serves it with TensorBoard on 127.0.0.1 at a free port,
 has headless Chromium render the Scalars, Graphs and Images dashboards into PNGs, and stops both; it also
-draws the run's film strip (:mod:`experiments.film_strip`). The run it trains records its episodes
+draws the run's film strip (:mod:`experiments.episodes.film_strip`). The run it trains records its episodes
 (``--record-every 10``), which changes none of its numbers.
 
 With ``--scopes`` it draws one picture per graph scope instead, for the page that puts the essay next to the
@@ -31,8 +31,8 @@ import urllib.error
 import urllib.request
 
 from blocs.errors import UsageError
-from experiments import stopping
-from experiments.cli import ArgumentParser, display_path
+from experiments.cli import stopping
+from experiments.cli.arguments import ArgumentParser, display_path
 
 STOPPED = "interrupted; the pictures written so far are kept"
 """What a stop by signal says."""
@@ -149,7 +149,7 @@ def write_scope_runs(logdir: str, scopes: list[str], preset: str = "essay-cartpo
 
     from agents.reinforce import ReinforceAgent
     from blocs.envs import make_vector_env
-    from experiments.configs import get_preset
+    from experiments.presets import get_preset
 
     graphs = {}
     for scope in scopes:
@@ -283,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
             experiment = os.path.basename(os.path.dirname(os.path.abspath(run))) or "run"
             shutil.copytree(run, os.path.join(logdir, experiment, os.path.basename(os.path.abspath(run))),
                             ignore=shutil.ignore_patterns("checkpoints", "*.gif", "*.mp4"))
-        from experiments.film_strip import recorded_epochs, write_film_strip
+        from experiments.episodes.film_strip import recorded_epochs, write_film_strip
 
         recorded = bool(recorded_epochs(run))
         port = free_port()
@@ -322,7 +322,7 @@ def shoot_scopes(chromium: str, scopes: list[str], tmp: str, out_dir: str, budge
 
 
 def entry(argv: list[str] | None = None) -> int:
-    """The command, ending in one line when a signal stops it (:mod:`experiments.stopping`)."""
+    """The command, ending in one line when a signal stops it (:mod:`experiments.cli.stopping`)."""
     return stopping.entry(main, argv, PROG, STOPPED)
 
 

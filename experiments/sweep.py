@@ -1,12 +1,12 @@
 """Many seeds, many settings: ``python -m experiments.sweep --config essay-cartpole --seeds 0-9``.
 
 The preset (with any config flag applied to every run), times the ``--grid`` values, times the seeds, gives
-the runs (:mod:`experiments.sweeps.grid`). Each is a normal training run with its own run folder
+the runs (:mod:`experiments.sweep_lab.grid`). Each is a normal training run with its own run folder
 ``<logdir>/<sweep>/<variant>/seed-<s>/``, so TensorBoard and ``experiments.plot`` compare them directly.
-A backend trains them (:mod:`experiments.sweeps.backends`): ``--backend local`` (default) on this machine's
+A backend trains them (:mod:`experiments.sweep_lab.backends`): ``--backend local`` (default) on this machine's
 worker pool, ``--backend ray`` as Ray Tune trials. ``--resume SWEEP_DIR`` continues an interrupted sweep:
 finished runs are kept, stopped ones continue from their last checkpoint, missing ones start
-(:mod:`experiments.sweeps.state`).
+(:mod:`experiments.sweep_lab.state`).
 """
 from __future__ import annotations
 
@@ -18,14 +18,14 @@ import time
 
 from blocs.config import Config
 from blocs.errors import UsageError
-from experiments import stopping
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
+from experiments.cli import stopping
+from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
     folder_path
-from experiments.sweeps.backends import BACKENDS
-from experiments.sweeps.display import Progress, clock
-from experiments.sweeps.grid import NOT_IN_GRID, RunSpec, check_run_count, expand, parse_grid, parse_seeds
-from experiments.sweeps.job import CONSOLE_FILE
-from experiments.sweeps.state import SWEEP_FILE, Job, check_unchanged, plan, read_sweep, recorded_grid
+from experiments.sweep_lab.backends import BACKENDS
+from experiments.sweep_lab.display import Progress, clock
+from experiments.sweep_lab.grid import NOT_IN_GRID, RunSpec, check_run_count, expand, parse_grid, parse_seeds
+from experiments.sweep_lab.job import CONSOLE_FILE
+from experiments.sweep_lab.state import SWEEP_FILE, Job, check_unchanged, plan, read_sweep, recorded_grid
 
 PROG = "python -m experiments.sweep"
 STOPPED = "stopped by {signal} before any run started"
@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         base, seeds, grid = config_from_args(args), parse_seeds(args.seeds), parse_grid(args.grid)
         name = args.name or f"{args.config}-{datetime.datetime.now().strftime('%Y%m%d-%H%M%S')}"
         root = os.path.abspath(os.path.join(args.logdir, name))
-        from experiments.provenance import command_line
+        from experiments.runs.provenance import command_line
         command = command_line() if argv is None else " ".join(["python -m experiments.sweep", *argv])
         backend_name = args.backend or next(iter(BACKENDS))
     check_backend_flags(args, backend_name)

@@ -8,10 +8,10 @@ from __future__ import annotations
 import os
 import sys
 
-from experiments import stopping
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
+from experiments.cli import stopping
+from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
     folder_path
-from experiments.stopping import StopSignals
+from experiments.cli.stopping import StopSignals
 
 PROG = "python -m experiments.train"
 
@@ -51,7 +51,7 @@ def experiment_name(config, preset: str) -> str:
     preset's env, so such runs are not filed (and played, and plotted) as the preset's own."""
     import re
 
-    from experiments.configs import get_preset
+    from experiments.presets import get_preset
 
     if config.env_id == get_preset(preset).env_id:
         return config.name
@@ -61,7 +61,7 @@ def experiment_name(config, preset: str) -> str:
 def run_hparams(config) -> dict:
     """The run's HParams values (every config field but the preset name), so that TensorBoard's HParams
     dashboard compares any runs, not only those of a sweep."""
-    from experiments.hparams import config_hparams
+    from experiments.runs.hparams import config_hparams
 
     return {key: value for key, value in config_hparams(config).items() if key != "name"}
 

@@ -19,8 +19,8 @@ import sys
 from typing import Sequence
 
 from blocs.errors import UsageError
-from experiments import stopping
-from experiments.cli import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
+from experiments.cli import stopping
+from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
     run_failures
 from experiments.variance_lab.estimators import DEFAULT_ESTIMATORS, parse_estimators
 from experiments.variance_lab.lab import GradientLab, measure_at

@@ -22,7 +22,7 @@ def pytest_collection_modifyitems(config, items):
 def _thread_pool_as_a_command_makes_it():
     """TensorFlow sizes its CPU thread pool from the first session of a process: make that session as a
     command makes its agent's (``tf_threads=1``), so a run in this process has the numbers of a run in its own."""
-    from experiments.workers import first_session_as_a_command
+    from experiments.runs.workers import first_session_as_a_command
 
     first_session_as_a_command()
 

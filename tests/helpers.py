@@ -53,7 +53,7 @@ def run_cli(module, *args, cwd=ROOT) -> subprocess.CompletedProcess:
     does). An exception that escapes is printed to the captured stderr as a traceback and gives exit code 1, as
     it would in a process; warnings are shown on stderr under Python's default filters. Signal dispositions and
     the working directory are put back afterwards."""
-    from experiments.cli import run_main
+    from experiments.cli.arguments import run_main
 
     argv = [str(a) for a in args]
     command = importlib.import_module(module)

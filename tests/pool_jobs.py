@@ -41,7 +41,7 @@ def sleep_until_interrupted(seconds, marker):
 
 def own_a_pool(folder):
     """Start a pool's two workers on jobs that write their pid into ``folder``, then sleep; wait to be killed."""
-    from experiments.workers import WorkerPool
+    from experiments.runs.workers import WorkerPool
 
     pool = WorkerPool(2)
     for i in range(2):

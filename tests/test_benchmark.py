@@ -86,7 +86,7 @@ def test_the_one_step_at_a_time_loop_stops_an_episode_that_never_ends_at_the_cap
     from blocs.collector import EpisodeCap
     from blocs.envs import make_env
     from blocs.errors import UserCodeError
-    from experiments.bench.single_step import collect_batch
+    from experiments.benchmark_lab.single_step import collect_batch
 
     class Session:  # one sess.run per step, as the loop makes them
         calls = 0
@@ -152,7 +152,7 @@ def test_the_one_step_at_a_time_loop_names_an_env_that_raises():
     import tests.envs  # noqa: F401
     from blocs.envs import make_env
     from blocs.errors import UserCodeError
-    from experiments.bench.single_step import collect_batch
+    from experiments.benchmark_lab.single_step import collect_batch
 
     class Session:
         def run(self, fetch, feed):

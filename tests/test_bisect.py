@@ -16,9 +16,9 @@ from agents import reference
 from agents.injected_bugs import BUGS
 from agents.reference_names import PART_NAMES
 from experiments import bisect
-from experiments.debugging import engine, limits, report
-from experiments.debugging.plan import CheckResult, Source, candidate_sources, plan_checks
-from experiments.cli import run_main
+from experiments.bisect_lab import engine, limits, report
+from experiments.bisect_lab.plan import CheckResult, Source, candidate_sources, plan_checks
+from experiments.cli.arguments import run_main
 from tests.helpers import ROOT, made_once, run_cli, run_module
 
 SEEDS = (0, 1)

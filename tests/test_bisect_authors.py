@@ -8,8 +8,8 @@ import pytest
 
 from agents import reference
 from experiments import bisect
-from experiments.debugging import engine, report
-from experiments.debugging.plan import candidate_sources, plan_checks
+from experiments.bisect_lab import engine, report
+from experiments.bisect_lab.plan import candidate_sources, plan_checks
 
 
 def test_the_seconds_column_adds_up_to_the_bisect(monkeypatch):
@@ -38,7 +38,7 @@ QUICK = ("--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200", 
 
 def run_in_process(capsys, *args):
     """The command in this process, its seeds on a thread (no worker process to start): (code, out, err lines)."""
-    from experiments.cli import run_main
+    from experiments.cli.arguments import run_main
 
     with futures.ThreadPoolExecutor(1) as pool:
         code = run_main(lambda argv: bisect.main(argv, pool=pool), list(args), prog=bisect.PROG)

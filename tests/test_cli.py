@@ -102,7 +102,7 @@ def test_help_is_wrapped_between_words_only(module, columns, monkeypatch):
     import importlib
 
     from agents.reference_names import PART_NAMES
-    from experiments.configs import PRESETS
+    from experiments.presets import PRESETS
 
     monkeypatch.setenv("COLUMNS", str(columns))
     text = importlib.import_module(module).build_parser().format_help()

@@ -5,7 +5,7 @@ import pytest
 
 from blocs.config import Config, field_names
 from blocs.errors import ConfigError
-from experiments.configs import PRESETS
+from experiments.presets import PRESETS
 
 
 def test_json_round_trip_is_exact():

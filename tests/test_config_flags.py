@@ -9,9 +9,10 @@ from blocs import config as config_module
 from blocs.config import Config, field_names
 from blocs.criterion import Criterion
 from blocs.errors import ConfigError, UsageError
-from experiments import benchmark, bisect, cli, play, sweep, train, variance
-from experiments.sweeps import grid as sweep_grid
-from experiments.configs import PRESETS, TARGETS
+from experiments import benchmark, bisect, play, sweep, train, variance
+from experiments.cli import arguments as cli
+from experiments.sweep_lab import grid as sweep_grid
+from experiments.presets import PRESETS, TARGETS
 from tests.helpers import assert_usage_error, run_cli
 
 COMMANDS = {  # command -> the fields it sets in its own way (the rest must all have a flag)

@@ -1,5 +1,4 @@
 """The console scripts: one per tool, declared in setup.py, each running its tool's command line."""
-import ast
 import importlib
 import os
 import subprocess
@@ -8,7 +7,8 @@ import textwrap
 
 import pytest
 
-from experiments import console, tools
+from experiments.cli import console
+from experiments.cli import tools
 from tests.helpers import ROOT
 
 
@@ -38,15 +38,15 @@ def test_every_tool_has_a_script_and_every_script_a_function():
     for target in scripts.values():
         module, function = target.split(":")
         assert callable(getattr(importlib.import_module(module), function)), target
-    assert scripts == {f"reinforce-{tool}": f"experiments.console:{tool}" for tool in tools.TOOLS}
+    assert scripts == {f"reinforce-{tool}": f"experiments.cli.console:{tool}" for tool in tools.TOOLS}
     assert [tools.TOOLS[tool] for tool in console.TOOLS] == [f"experiments.{tool}" for tool in console.TOOLS]
 
 
-def test_the_tool_table_imports_nothing():
-    """setup.py executes experiments/tools.py before any dependency may be installed."""
-    with open(os.path.join(ROOT, "experiments", "tools.py"), encoding="utf-8") as f:
-        tree = ast.parse(f.read())
-    assert not [node for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))]
+def test_every_module_directly_in_experiments_is_a_tool():
+    """The experiments/ root holds the commands and nothing else: helpers live in its packages."""
+    modules = {name[:-3] for name in os.listdir(os.path.join(ROOT, "experiments"))
+               if name.endswith(".py") and name != "__init__.py"}
+    assert modules == set(tools.TOOLS)
 
 
 @pytest.mark.parametrize("tool", ["plot", "bisect"])

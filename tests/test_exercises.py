@@ -11,8 +11,8 @@ import pytest
 
 from agents.reference_names import PART_NAMES
 from experiments import bisect
-from experiments.debugging import collector_contract, contracts, exercises
-from experiments.cli import run_main
+from experiments.bisect_lab import collector_contract, contracts, exercises
+from experiments.cli.arguments import run_main
 from tests import exercise_solutions as solutions
 from tests import misbehaving_solutions as misbehaving
 from tests.helpers import ROOT
@@ -109,7 +109,7 @@ def test_a_wrong_part_is_told_what_was_expected_and_what_came_and_they_differ(pa
 
 
 def test_every_check_of_the_contracts_has_a_wrong_part_that_reaches_it():
-    """The lines of the contract modules (experiments/debugging/contracts.py, collector_contract.py) that fail
+    """The lines of the contract modules (experiments/bisect_lab/contracts.py, collector_contract.py) that fail
     a part (an ``expect`` or a ``raise``) are exactly the lines that the wrong parts of WRONG reach: a new check
     needs a wrong part, and its test."""
     checks = set()

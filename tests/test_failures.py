@@ -299,7 +299,7 @@ def test_two_quick_sigints_end_with_the_resume_command(tmp_path, gap):
 
 
 def test_a_second_signal_outside_training_changes_nothing():
-    from experiments.stopping import StopSignals
+    from experiments.cli.stopping import StopSignals
 
     with StopSignals() as stop:
         os.kill(os.getpid(), signal.SIGINT)
@@ -315,7 +315,7 @@ def test_the_train_command_leaves_later_stops_in_its_process_as_they_were(tmp_pa
     """After ``train.entry`` returns, a stop in the same process gives the previous handler back instead of
     ignoring the signal: otherwise every command started later from that process would ignore Ctrl-C."""
     from experiments import train
-    from experiments.stopping import StopSignals
+    from experiments.cli.stopping import StopSignals
 
     assert train.entry([*SMALL, "--epochs", "1", "--logdir", str(tmp_path), "--run-name", "r"]) == 0
     before = signal.getsignal(signal.SIGINT)

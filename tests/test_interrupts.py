@@ -10,7 +10,7 @@ import threading
 import pytest
 
 from blocs.errors import SignalInterrupt, UserCodeError, marks_interrupts, stopped_by_signal, user_failure
-from experiments import stopping
+from experiments.cli import stopping
 from tests import misbehaving_solutions
 
 
@@ -70,7 +70,7 @@ def test_user_failure_names_the_codes_own_interrupt_and_lets_a_stop_through(sigi
 def test_in_a_library_call_an_interrupt_is_taken_for_a_ctrl_c_unless_it_came_in_another_thread(sigint):
     """Python's own handler: the contract checks (in this thread) let a solution's KeyboardInterrupt through, as
     a Ctrl-C would be; in a thread no signal raises, so it is the solution's failure."""
-    from experiments.debugging import contracts
+    from experiments.bisect_lab import contracts
 
     sigint(signal.default_int_handler)
     with pytest.raises(KeyboardInterrupt):
@@ -107,7 +107,7 @@ def test_a_finished_command_gives_sigint_its_handler_back(sigint):
 
 
 def test_the_handlers_of_stop_signals_and_of_the_workers_are_marked():
-    from experiments.workers import _interrupt_once
+    from experiments.runs.workers import _interrupt_once
 
     assert getattr(_interrupt_once, "marks_interrupts", False)
     with stopping.StopSignals():

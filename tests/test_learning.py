@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from agents import Trainer
-from experiments.configs import first_epoch_reaching, get_preset
+from experiments.presets import first_epoch_reaching, get_preset
 
 GOAL = 195.0
 WINDOW = 5

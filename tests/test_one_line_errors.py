@@ -70,7 +70,7 @@ def test_sweep_refuses_a_grid_times_seeds_past_the_cap(tmp_path):
 
 
 def test_parse_seeds_counts_before_building():
-    from experiments.sweeps.grid import parse_seeds
+    from experiments.sweep_lab.grid import parse_seeds
     assert parse_seeds("0-3,2,9") == (0, 1, 2, 3, 9)
     assert len(parse_seeds("0-9999")) == 10_000
 

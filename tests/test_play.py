@@ -135,7 +135,7 @@ def test_the_rendering_env_process_never_loads_tensorflow(probe_run, tmp_path):
 def test_the_env_process_is_spawned_not_forked():
     """Even from a process that has TensorFlow loaded, the env process starts without it."""
     from blocs.tf1 import tf  # noqa: F401  (loaded here, on purpose)
-    from experiments.play_env import ChildProcessEnv
+    from experiments.episodes.play_env import ChildProcessEnv
 
     env = ChildProcessEnv("tests.envs:TensorFlowProbe-v0", "rgb_array")
     try:
@@ -152,7 +152,7 @@ def test_the_env_process_is_spawned_not_forked():
 def test_a_crash_of_the_env_process_is_one_usage_error():
     """A renderer that kills its process (as a segmentation fault would) gives a one-line error here."""
     from blocs.errors import UsageError
-    from experiments.play_env import ChildProcessEnv
+    from experiments.episodes.play_env import ChildProcessEnv
 
     env = ChildProcessEnv("tests.envs:KilledOnRender-v0", "rgb_array")
     try:
@@ -303,8 +303,8 @@ def test_a_recorded_episode_that_never_ends_stops_training_at_the_cap():
 
     from blocs.config import Config
     from blocs.errors import UserCodeError
-    from experiments.play_env import InProcessEnv
-    from experiments.runs.watch import Watcher
+    from experiments.episodes.play_env import InProcessEnv
+    from experiments.episodes.watch import Watcher
 
     class Agent:  # what the watcher asks of the trainer's agent
         discrete, calls = True, 0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents import Trainer
-from experiments.configs import PRESETS, TARGETS, Target, epoch_reaching, first_epoch_reaching, get_preset, \
+from experiments.presets import PRESETS, TARGETS, Target, epoch_reaching, first_epoch_reaching, get_preset, \
     moving_average
 from tests.helpers import assert_usage_error, run_cli, run_module
 
@@ -118,7 +118,7 @@ def test_reproduce_refuses_an_out_that_is_a_file_before_training(tmp_path):
     assert out.read_text() == "mine" and not (tmp_path / "logs").exists()
 
 
-BLOCKED_TRAIN = ("import sys; sys.modules[{module!r}] = None; from experiments.cli import run_main; "
+BLOCKED_TRAIN = ("import sys; sys.modules[{module!r}] = None; from experiments.cli.arguments import run_main; "
                  "from experiments.train import main, PROG; sys.exit(run_main(main, sys.argv[1:], prog=PROG))")
 
 

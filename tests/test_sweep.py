@@ -15,7 +15,7 @@ import pytest
 from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs import CONFIG_FILE, PROGRESS_FILE
-from experiments.sweeps.grid import parse_grid, parse_seeds
+from experiments.sweep_lab.grid import parse_grid, parse_seeds
 from tests.helpers import ROOT, assert_complete_run, assert_usage_error, run_cli, snapshot
 
 SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
@@ -233,7 +233,7 @@ def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
 
 
 def test_a_grid_value_given_twice_is_one_run_as_a_seed_given_twice_is():
-    from experiments.sweeps.grid import parse_grid
+    from experiments.sweep_lab.grid import parse_grid
 
     assert parse_grid(["lr=0.01,0.01,0.010,0.02"]) == [("lr", [("0.01", 0.01), ("0.02", 0.02)])]
     assert parse_grid(["hidden=8;8;16"]) == [("hidden_sizes", [("8", (8,)), ("16", (16,))])]
@@ -265,7 +265,7 @@ def test_a_second_resume_of_a_sweep_is_refused_whole_before_anything_is_written(
 def test_a_sweep_run_refused_by_its_lock_writes_nothing_into_the_run(local_sweep, tmp_path):
     import types
 
-    from experiments.sweeps.job import execute
+    from experiments.sweep_lab.job import execute
 
     run = tmp_path / "seed-0"
     shutil.copytree(local_sweep[0] / "lr=0.01" / "seed-0", run)

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from experiments.provenance import RUN_FILE
+from experiments.runs.provenance import RUN_FILE
 from tests.helpers import ROOT, assert_complete_run, assert_usage_error, deterministic_rows, made_once, run_cli, \
     run_module
 

@@ -11,7 +11,7 @@ import urllib.request
 import pytest
 
 from blocs.metrics import SCALAR_TAGS
-from experiments.hparams import FINAL_TAGS
+from experiments.runs.hparams import FINAL_TAGS
 from experiments.screenshots import stop
 from tests.helpers import free_port
 

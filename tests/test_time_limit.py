@@ -12,7 +12,7 @@ import time
 import pytest
 
 from experiments import bisect
-from experiments.debugging import limits
+from experiments.bisect_lab import limits
 from tests.helpers import ROOT, run_module
 
 QUICK = ("--seeds", "0,1", "--workers", "2", "--epochs", "5", "--goal", "0", "--batch-size", "200",

@@ -51,7 +51,7 @@ def test_a_run_on_another_env_is_filed_under_a_name_that_says_so(tmp_path):
 
 
 def test_experiment_names():
-    from experiments.configs import get_preset
+    from experiments.presets import get_preset
     from experiments.train import experiment_name
 
     preset = get_preset("essay-cartpole")

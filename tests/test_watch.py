@@ -46,7 +46,7 @@ def recorded_steps(events, tag="watch/episode"):
 
 
 def test_the_schedule_and_the_episode_seeds():
-    from experiments.runs.watch import episode_seed, is_recorded
+    from experiments.episodes.watch import episode_seed, is_recorded
 
     assert [e for e in range(12) if is_recorded(e, 5, 12)] == [0, 5, 10, 11]
     assert [e for e in range(10) if is_recorded(e, 5, 10)] == [0, 5, 9]
@@ -108,7 +108,7 @@ def test_bad_recording_flags_are_one_line(tmp_path, flags, message):
 def test_the_film_strip_has_one_row_per_recorded_epoch(tmp_path):
     from PIL import Image
 
-    from experiments import film_strip
+    from experiments.episodes import film_strip
 
     run = train(tmp_path, "f", "--epochs", "4", "--record-every", "2", "--record-deterministic")
     with open(run / "videos" / "epoch-00002.json") as f:

@@ -1,4 +1,4 @@
-"""The worker pool every tool that trains many runs uses (experiments.workers): jobs run in spawned workers
+"""The worker pool every tool that trains many runs uses (experiments.runs.workers): jobs run in spawned workers
 that stay up from one job to the next, a worker that dies fails its job only and is replaced, Ctrl-C reaches
 the jobs that run, and no worker outlives the process that owns the pool."""
 import os
@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from experiments.workers import JobInterrupted, JobTimedOut, WorkerDied, WorkerPool
+from experiments.runs.workers import JobInterrupted, JobTimedOut, WorkerDied, WorkerPool
 from tests import pool_jobs
 from tests.helpers import ROOT
 

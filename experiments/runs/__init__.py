@@ -2,7 +2,7 @@
 :mod:`~experiments.runs.progress` (reading and checking ``progress.csv``), :mod:`~experiments.runs.lock` (one
 writer per folder), :mod:`~experiments.runs.checkpoints` (the folder's checkpoint store),
 :mod:`~experiments.runs.training` (building a trainer and training it into a folder) and
-:mod:`~experiments.runs.resume` (the one way a run continues), :mod:`~experiments.runs.watch` (episodes
+:mod:`~experiments.runs.resume` (the one way a run continues), :mod:`~experiments.episodes.watch` (episodes
 recorded as a run learns). The names every tool uses are here."""
 from experiments.runs.checkpoints import after_numerics, of_run
 from experiments.runs.layout import (CHECKPOINT_DIR, CONFIG_FILE, PROGRESS_FILE, check_writable, create_run_dir,
@@ -12,7 +12,7 @@ from experiments.runs.progress import check_progress, keep_progress_rows, progre
 from experiments.runs.resume import Resumed, resume_trainer
 from experiments.runs.training import (Reporting, RunOutcome, announce_env_module, build_trainer, check_env,
                                        progress_columns, train_in_folder, train_rows)
-from experiments.runs.watch import Watcher, start_watcher
+from experiments.episodes.watch import Watcher, start_watcher
 
 __all__ = ["CHECKPOINT_DIR", "CONFIG_FILE", "PROGRESS_FILE", "Reporting", "Resumed", "RunLock", "RunOutcome",
            "after_numerics", "announce_env_module", "build_trainer", "check_env", "check_progress", "check_writable",

@@ -26,7 +26,7 @@ def of_run(run_dir: str, config=None, on_saved=None):
 
 def after_numerics(checkpoints, exc, show=str) -> str:
     """What is left to use after a NaN/Inf stop (``exc``: a :class:`blocs.errors.NumericsError`), as a clause;
-    ``show`` formats a path (``experiments.cli.display_path`` on the console).
+    ``show`` formats a path (``experiments.cli.arguments.display_path`` on the console).
 
     Which checkpoint is still good is :func:`agents.checkpoints.numerics_verdict`'s answer: ``last`` is not when
     its parameters produced the NaN/Inf, and then ``best`` is offered instead when it is finite.

@@ -51,7 +51,7 @@ def resume_trainer(run_dir: str, config: Config, epochs: int | None = None, on_s
 
     check_config(last, config.to_dict(), os.path.join(run_dir, CONFIG_FILE))
     check_writable(run_dir)
-    from experiments import provenance
+    from experiments.runs import provenance
 
     provenance.check_readable(run_dir)
     if announce is not None:

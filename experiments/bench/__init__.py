@@ -1,4 +1,0 @@
-"""The benchmark's measurements, one concept a module: :mod:`~experiments.bench.measurements` (the ceilings,
-the collector, training, and the fastest of interleaved runs), :mod:`~experiments.bench.single_step` (the
-one-``sess.run``-per-single-env-step design, written out) and :mod:`~experiments.bench.suite` (every
-measurement planned, run and gathered into the result). The command is :mod:`experiments.benchmark`."""

@@ -1,0 +1,231 @@
+"""Running a plan: each source resolved to an implementation (:func:`resolve`), one seed of a check in a worker
+process (:func:`run_one`), the checks of a plan over the seeds (:func:`run_checks`), and a whole bisect with its
+report (:func:`bisect`). The worker processes come from :func:`worker_pool`, the one place that makes them;
+a run given a time limit that is still running past it is ended there (:mod:`experiments.bisect_lab.limits`)."""
+from __future__ import annotations
+
+import concurrent.futures as futures
+import contextlib
+import importlib
+import sys
+import time
+from typing import Callable, Iterator, Sequence
+
+from blocs.errors import USER_ERRORS, UsageError, message_line, stopped_by_signal
+from experiments.bisect_lab.limits import TimeLimitExceeded, overdue, overdue_run, within
+from experiments.bisect_lab.plan import Check, CheckResult, Source
+from experiments.bisect_lab.report import Printer, table, verdict
+from experiments.runs.workers import JobTimedOut, WorkerDied, WorkerPool
+
+
+def load_factory(spec: str, time_limit: float | None = None) -> Callable:
+    """``package.module:factory`` -> the callable; UsageError naming what is wrong (an import still running
+    after ``time_limit`` seconds included)."""
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise UsageError(f"expected module:factory such as mypkg.parts:my_collector, got {spec!r}")
+    try:
+        with within(time_limit):
+            module = importlib.import_module(module_name)
+    except TimeLimitExceeded as exc:
+        raise UsageError(overdue(f"importing module {module_name!r}", exc.seconds, code="the module")) from None
+    except USER_ERRORS as exc:  # the user's module failing at import: a usage problem, one line
+        if stopped_by_signal(exc):
+            raise
+        raise UsageError(f"cannot import module {module_name!r} ({type(exc).__name__}: {exc}); check that it is "
+                         f"importable from the current directory") from None
+    target = module
+    for piece in attr.split("."):
+        if not hasattr(target, piece):
+            raise UsageError(f"module {module_name!r} has no attribute {attr!r}")
+        target = getattr(target, piece)
+    if not callable(target):
+        raise UsageError(f"{spec!r} is not callable (it is a {type(target).__name__} value); name a function or a "
+                         f"class")
+    return target
+
+
+def resolve(name: str, source: Source, check_numerics: bool) -> Callable:
+    if source.kind == "project":
+        from agents import project_parts
+        return project_parts.parts(check_numerics)[name]
+    if source.kind == "bug":
+        from agents.injected_bugs import BUGS
+        return BUGS[source.spec].make(check_numerics)
+    if source.kind == "user":
+        return load_factory(source.spec)
+    raise ValueError(f"unknown source {source}")
+
+
+def run_one(assignment: tuple, settings, seed: int) -> dict:
+    """Worker: build the parts of ``assignment`` into the reference and run the criterion on one seed."""
+    from agents import reference
+
+    start = time.time()
+    hint = "" if settings.checks else " (checks are off: without --no-checks the part at fault is named)"
+    try:
+        parts = reference.Parts(**{name: resolve(name, source, settings.checks) for name, source in assignment})
+        result = reference.train(parts, settings, seed)
+    except reference.PartError as exc:
+        sources = dict(assignment)
+        where = f" ({sources[exc.part].label()})" if exc.part in sources else ""
+        return {"seed": seed, "error": f"{exc}{where}{hint}", "start": start, "end": time.time()}
+    except UsageError as exc:
+        return {"seed": seed, "error": str(exc), "start": start, "end": time.time()}
+    except (SystemExit, KeyboardInterrupt) as exc:  # user code ending the process, or raising KeyboardInterrupt
+        if stopped_by_signal(exc):  # itself (outside a part's call): the parts' failure, not a pass nor a stop
+            raise
+        users = ", ".join(user_labels(assignment)) or "no user part"
+        what = f"called sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else "raised KeyboardInterrupt"
+        must = "raise or return, not exit" if isinstance(exc, SystemExit) else "return, or raise an Exception"
+        return {"seed": seed, "error": f"user code {what} during the run ({users}); a part must {must}",
+                "start": start, "end": time.time()}
+    except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
+        text = message_line(exc, empty="")
+        return {"seed": seed, "error": f"a run failed with {type(exc).__name__}: {text}{hint}", "start": start,
+                "end": time.time()}
+    return {"seed": seed, "result": result, "start": start, "end": time.time()}
+
+
+def user_labels(assignment: tuple) -> list[str]:
+    """The labels of the user's parts in ``assignment`` (``user module:factory``)."""
+    return [source.label() for _, source in assignment if source.kind == "user"]
+
+
+def user_code(check: Check, settings) -> list[str]:
+    """The labels of the user code a run of ``check`` runs: its user parts, and the env when it is one from a
+    user's module (``env 'module:Name-v0'``)."""
+    return user_labels(check.assignment) + ([f"env {settings.env_id!r}"] if ":" in settings.env_id else [])
+
+
+@contextlib.contextmanager
+def worker_pool(workers: int, pool: futures.Executor | None = None) -> Iterator[futures.Executor]:
+    """The processes the runs go to: ``pool`` when the caller shares one (it stays open), else ``workers``
+    workers of :class:`experiments.runs.workers.WorkerPool` of their own, shut down on leaving and ended at once on
+    Ctrl-C or an error (a broken part, a run past the time limit: the runs still going are moot)."""
+    if pool is not None:
+        yield pool
+        return
+    own = WorkerPool(workers)
+    try:
+        yield own
+    except BaseException:
+        own.terminate()
+        raise
+    finally:
+        own.shutdown(wait=True, cancel_futures=True)
+
+
+# --- running the plan -------------------------------------------------------------------------------------
+
+class BrokenPart(Exception):
+    """A part broke its signature: the bisect stops, the message names the part."""
+
+
+def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.Executor,
+               stop_at_first_failure: bool, printer: Printer, cache: dict | None = None,
+               workers: int = 2, time_limit: float | None = None) -> list[CheckResult]:
+    """Run every check of ``plan`` on every seed; a failing check ends a cumulative plan.
+
+    Checks that do not depend on each other (each part alone) are all queued at once. Cumulative checks are
+    queued one ahead only when the seeds leave a worker idle (3 seeds on 2 workers), so little work is
+    thrown away when a check fails. Runs are deterministic (one TF thread, seeded graph and env), so
+    ``cache`` may carry results between calls: a run with the same parts, seed and settings is not repeated.
+    A run still going ``time_limit`` seconds after it started is ended (when ``pool`` can end it: a
+    :class:`~experiments.runs.workers.WorkerPool`), and the check's user parts are named as broken.
+    """
+    cache = {} if cache is None else cache
+    ahead = len(plan) if not stop_at_first_failure else (1 if len(seeds) % workers else 0)
+    queued: list[dict] = []
+
+    def key(check, seed):
+        return tuple(sorted(check.assignment)), seed, settings
+
+    def queue_until(index):
+        while len(queued) <= min(index, len(plan) - 1):
+            check = plan[len(queued)]
+            queued.append({seed: cache.get(key(check, seed)) or
+                           _submit(pool, time_limit, run_one, check.assignment, settings, seed) for seed in seeds})
+
+    done: list[CheckResult] = []
+    since = time.perf_counter()
+    try:
+        for index, check in enumerate(plan):
+            queue_until(index + ahead)
+            tasks = queued[index]
+            printer.start(index, len(plan), check, seeds)
+            outcomes = _wait_for(tasks, printer, check.label, user_code(check, settings))
+            errors = [o for o in outcomes.values() if "error" in o]
+            now = time.perf_counter()
+            result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds], now - since)
+            since = now
+            if not errors:
+                for seed in seeds:
+                    cache[key(check, seed)] = outcomes[seed]
+            printer.end(index, len(plan), result)
+            done.append(result)
+            if errors:
+                raise BrokenPart(errors[0]["error"])
+            if not result.passed and (index == 0 or stop_at_first_failure):
+                break
+    finally:
+        _cancel(queued)
+    return done
+
+
+def _cancel(queued: list[dict]) -> None:
+    """Cancel the queued runs that have not started (a run under way goes on to its end)."""
+    for tasks in queued:
+        for task in tasks.values():
+            if isinstance(task, futures.Future):
+                task.cancel()
+
+
+def _submit(pool: futures.Executor, seconds: float | None, function, *args) -> futures.Future:
+    """``pool.submit``, with the time limit where the pool can hold a job to one."""
+    limited = getattr(pool, "submit_within", None)
+    return limited(seconds, function, *args) if limited is not None else pool.submit(function, *args)
+
+
+def _wait_for(tasks: dict, printer: Printer, label: str, users: list[str]) -> dict:
+    """Seed -> outcome of one check's runs (a cached outcome, or a run's as it ends), each shown as it comes;
+    a run ended at the time limit names the user code it runs (``users``) and check ``label``."""
+    outcomes = {}
+    pending = {task: seed for seed, task in tasks.items() if isinstance(task, futures.Future)}
+    for seed, task in tasks.items():
+        if not isinstance(task, futures.Future):
+            outcomes[seed] = task
+            printer.seed_done(seed, task)
+    for task in futures.as_completed(pending):
+        seed = pending[task]
+        try:
+            outcomes[seed] = task.result()
+        except WorkerDied as exc:  # killed, out of memory, a crash in native code: the pool has replaced it
+            outcomes[seed] = {"seed": seed, "error": f"seed {seed}'s run ended: {exc}"}
+        except JobTimedOut as exc:  # its worker was killed at the limit, and replaced
+            outcomes[seed] = {"seed": seed, "error": overdue_run(label, seed, exc.seconds, users)}
+        printer.seed_done(seed, outcomes[seed])
+    return outcomes
+
+
+def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, one_at_a_time: bool = False,
+           pool: futures.Executor | None = None, stream=None, cache: dict | None = None,
+           time_limit: float | None = None) -> tuple[int, list]:
+    """Run the plan, print the progress lines, the table and the verdict; (exit code, results). A run past
+    ``time_limit`` seconds is a broken part (UsageError naming the check's user parts)."""
+    stream = stream if stream is not None else sys.stdout
+    start = time.perf_counter()
+    with worker_pool(workers, pool) as runs:
+        try:
+            results = run_checks(plan, settings, seeds, runs, stop_at_first_failure=not one_at_a_time,
+                                 printer=Printer(stream), cache=cache, workers=workers, time_limit=time_limit)
+        except BrokenPart as exc:
+            raise UsageError(str(exc)) from None
+        # The report comes before the pool's shutdown, which waits for any run already started for a check
+        # that a failure made moot; the time is that of the checks, the sum of the seconds column.
+        code, sentence = verdict(results, plan, settings, one_at_a_time)
+        print("", file=stream)
+        print(table(results, seeds), file=stream)
+        print(f"\n{sentence}", file=stream)
+        print(f"{len(results)} check(s) in {time.perf_counter() - start:.0f} s", file=stream, flush=True)
+    return code, results
