@@ -6,9 +6,10 @@ import struct
 import numpy as np
 import pytest
 
-from blocs.logger import PROGRESS_COLUMNS
-from experiments.confidence import mean_and_ci, t_quantile
-from experiments.plot import common_grid, curves, find_runs, first_epoch_reaching, group, interpolate
+from blocs.metrics import PROGRESS_COLUMNS
+from experiments.curves.confidence import mean_and_ci, t_quantile
+from experiments.curves.discovery import find_runs, group
+from experiments.curves.statistics import common_grid, curves, first_epoch_reaching, interpolate
 from tests.helpers import run_cli, run_module
 
 T2 = 4.302652729911275  # t(0.975) with 2 degrees of freedom
