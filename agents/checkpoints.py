@@ -20,6 +20,7 @@ from typing import Callable
 
 from agents.checkpoint_index import (KINDS, CheckpointInfo,  # noqa: F401 - CheckpointInfo is part of this API
                                      index_path, info_of, kept_names, read_index, write_index)
+from blocs.config import RUN_SETTINGS
 from blocs.errors import CheckpointError, WriteError
 from blocs.tf1 import tf, tf1
 
@@ -27,11 +28,6 @@ CHECKPOINT_FILE = re.compile(r"((?:last|best)-(?:0|[1-9][0-9]*))(?:\.index|\.dat
 """A file (or a ``Saver``'s temporary folder) belonging to one checkpoint; group 1 is its name."""
 TEMPORARY_INDEX = re.compile(r"(last|best)\.json\.tmp([0-9]+)")
 """What :func:`blocs.files.write_atomic` leaves of an index when its process is killed mid-write."""
-NUMBER_NEUTRAL_FIELDS = ("name", "epochs", "checkpoint_every", "keep_checkpoints", "histogram_every", "record_every",
-                         "record_deterministic", "render_training")
-"""Config fields that may change between the checkpoint and a resume without changing any number."""
-
-
 class Checkpoints:
     """Saves and finds the checkpoints of one folder, ``directory``.
 
@@ -260,7 +256,8 @@ def check_config(info: CheckpointInfo, config_dict: dict, config_path: str) -> N
     if info.config is None:
         return
     now = number_fields(config_dict)
-    changed = sorted(key for key in set(info.config) | set(now) if info.config.get(key) != now.get(key))
+    then = number_fields(info.config)  # a checkpoint of an older version may hold a run setting too
+    changed = sorted(key for key in set(then) | set(now) if then.get(key) != now.get(key))
     if changed:
         detail = ", ".join(f"{key} is {json.dumps(now.get(key))} there but the checkpoint was trained with "
                            f"{json.dumps(info.config.get(key))}" for key in changed)
@@ -269,8 +266,9 @@ def check_config(info: CheckpointInfo, config_dict: dict, config_path: str) -> N
 
 
 def number_fields(config_dict: dict) -> dict:
-    """The config fields that decide a run's numbers (every field but :data:`NUMBER_NEUTRAL_FIELDS`)."""
-    return {key: value for key, value in config_dict.items() if key not in NUMBER_NEUTRAL_FIELDS}
+    """The config fields that decide a run's numbers: those of :class:`blocs.config.Hyperparameters` (the
+    :class:`blocs.config.RunSettings` may change on resume)."""
+    return {key: value for key, value in config_dict.items() if key not in RUN_SETTINGS}
 
 
 def _process_alive(pid: int) -> bool:
