@@ -19,6 +19,7 @@ from blocs.batch import PaddedBatch
 from blocs.collector import Collector
 from blocs.overlapped import OverlappedCollector
 from blocs.config import Config
+from blocs.criterion import Solved
 from blocs.envs import make_vector_env
 from blocs.errors import NumericsError, numerics_tensor
 from blocs.metrics import batch_metrics, row_values
@@ -49,6 +50,13 @@ class Acting:
         return self.agent.act(obs)
 
 
+def reward_threshold(env) -> float | None:
+    """The return at which the env's spec calls it solved (gymnasium's ``reward_threshold``), or None."""
+    spec = getattr(env, "spec", None)
+    threshold = getattr(spec, "reward_threshold", None)
+    return None if threshold is None else float(threshold)
+
+
 class Trainer:
     """Trains one agent on one vector env.
 
@@ -68,6 +76,8 @@ class Trainer:
         collector = OverlappedCollector if self.config.fast_paths else Collector
         self.collector = collector(self.env, seed=config.seed)
         self.epoch, self.env_steps, self.train_seconds = 0, 0, 0.0
+        self.solved = Solved(reward_threshold(self.env))
+        """Gym's "solved" over the run's episodes: the last 100 returns, and the env steps it first held at."""
         self.completed_state = self.random_state()
         """:meth:`random_state` right after the last completed epoch (a dropped epoch is not in it)."""
         self.intact = True
@@ -131,6 +141,7 @@ class Trainer:
         recorded.update(update.metrics)
         t4 = time.perf_counter()
         self._check_finite(update.metrics)
+        self.solved.observe(batch.returns, batch.lengths, self.env_steps)
         self.env_steps += batch.env_steps
         self.train_seconds += t4 - t0
         timings = dict(time_sampling=t1 - t0, time_weights=t2 - t1, time_update=t4 - t3)
@@ -144,7 +155,8 @@ class Trainer:
         """One progress row: the epoch's counters, its metrics by key, the batch's steps and the timings."""
         return {"epoch": self.epoch, "env_steps": self.env_steps, **row_values(recorded),
                 "seconds": self.train_seconds, "batch_steps": batch.env_steps, "vector_steps": batch.vector_steps,
-                "idle_steps": batch.idle_steps, **timings}
+                "idle_steps": batch.idle_steps, **timings, "return_last100": self.solved.mean_return,
+                "solved_env_steps": self.solved.solved_at}
 
     def _check_finite(self, metrics: dict) -> None:
         values = {m.key: v for m, v in metrics.items()}
@@ -176,12 +188,13 @@ class Trainer:
     def random_state(self) -> dict:
         """The random state the next epoch starts from (JSON-serialisable): the action sampler's counter and
         the env's generators. With the variables of a checkpoint it is all a run needs to continue exactly."""
-        return {**self.agent.random_state(), "env": self.collector.random_state()}
+        return {**self.agent.random_state(), "env": self.collector.random_state(), "episodes": self.solved.state()}
 
     def set_random_state(self, state: dict) -> None:
         """Continue from a saved :meth:`random_state`; the next epoch draws what it would have drawn then."""
         self.agent.set_random_state(state)
         self.collector.set_random_state(state["env"])
+        self.solved = Solved.from_state(self.solved.threshold, state.get("episodes"))
         self.completed_state = self.random_state()
 
     def save(self, path: str) -> str:

@@ -55,3 +55,59 @@ class Criterion:
     def describe(self) -> str:
         goal = "" if self.goal is None else f" >= {self.goal:g}"
         return f"{self.window}-epoch average{goal}"
+
+
+SOLVED_EPISODES = 100
+"""Gym's "solved": the mean return of this many consecutive completed episodes reaches the env's threshold."""
+
+
+class Solved:
+    """Gym's criterion, episode by episode: the env steps at which the mean return of the last
+    :data:`SOLVED_EPISODES` completed episodes first reached ``threshold`` (the env spec's
+    ``reward_threshold``; None: the env has none, and no run of it is ever solved).
+
+    Episodes are taken in the order of each batch's trajectories, and an episode's env steps are those of the
+    batches before it plus the lengths of the episodes up to it in its own batch: the steps of the data
+    that was complete when the criterion held. :meth:`state` and :meth:`from_state` carry it over a resume.
+    """
+
+    def __init__(self, threshold: float | None, returns=(), env_steps: int | None = None):
+        self.threshold = threshold
+        self.returns = [float(r) for r in returns][-SOLVED_EPISODES:]
+        """The returns of the last (up to) 100 completed episodes, oldest first."""
+        self.env_steps = env_steps
+        """Env steps at which the run was first solved; None until then."""
+
+    def observe(self, returns, lengths, steps_before: int) -> None:
+        """The trajectories of one batch (returns and lengths, in the batch's order), after ``steps_before``
+        env steps of earlier batches."""
+        ends = steps_before + np.cumsum(np.asarray(lengths, dtype=np.int64))
+        window = list(self.returns)
+        for ret, end in zip(np.asarray(returns, dtype=np.float64), ends):
+            window.append(float(ret))
+            if len(window) > SOLVED_EPISODES:
+                window.pop(0)
+            if self.env_steps is None and self.threshold is not None and len(window) == SOLVED_EPISODES \
+                    and math.fsum(window) / SOLVED_EPISODES >= self.threshold:
+                self.env_steps = int(end)
+        self.returns = window
+
+    @property
+    def mean_return(self) -> float:
+        """The mean return of the last 100 completed episodes (of all of them while there are fewer)."""
+        return math.fsum(self.returns) / len(self.returns) if self.returns else 0.0
+
+    @property
+    def solved_at(self) -> float:
+        """:attr:`env_steps` as a progress-row number: NaN while unsolved."""
+        return float("nan") if self.env_steps is None else float(self.env_steps)
+
+    def state(self) -> dict:
+        return {"returns": list(self.returns), "solved_env_steps": self.env_steps}
+
+    @classmethod
+    def from_state(cls, threshold: float | None, state: dict | None) -> "Solved":
+        """From :meth:`state`; a checkpoint written before the criterion was kept has none: the window starts
+        empty, as it does at epoch 0."""
+        state = state or {}
+        return cls(threshold, state.get("returns", ()), state.get("solved_env_steps"))

@@ -8,12 +8,8 @@ import sys
 import time
 from typing import Sequence
 
+from blocs.metrics import PROGRESS_COLUMNS
 from blocs.tf1 import tf, tf1
-
-PROGRESS_COLUMNS = ("epoch", "env_steps", "trajectories", "return_mean", "return_std", "return_min",
-                    "return_max", "length_mean", "loss", "entropy", "seconds", "grad_norm", "batch_steps",
-                    "vector_steps", "idle_steps", "time_sampling", "time_weights", "time_update")
-"""``progress.csv`` columns: the run-folder contract of docs/design.md first, then the extras (steps of the batch, timings)."""
 
 CONSOLE_COLUMNS = (  # (row key, header, width, format)
     ("epoch", "epoch", 5, "d"), ("env_steps", "env steps", 10, "d"), ("trajectories", "trajs", 5, "d"),

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from agents import Trainer
-from blocs.logger import PROGRESS_COLUMNS, ProgressCsv, TensorBoardWriter
-from blocs.metrics import SCALAR_TAGS
+from blocs.logger import ProgressCsv, TensorBoardWriter
+from blocs.metrics import PROGRESS_COLUMNS, SCALAR_TAGS
 from blocs.tf1 import tf1
 
 TIMING = {"seconds", "time_sampling", "time_weights", "time_update"}

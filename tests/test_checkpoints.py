@@ -20,7 +20,8 @@ OBS = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)
 
 
 def numbers(rows):
-    return [{k: v for k, v in row.items() if k not in TIMING} for row in rows]
+    """The rows without their timings, NaN (a column with no value yet) spelled so that it equals itself."""
+    return [{k: "nan" if v != v else v for k, v in row.items() if k not in TIMING} for row in rows]
 
 
 def test_config_json_rebuilds_the_same_graph(tmp_path, small_config):

@@ -60,7 +60,7 @@ RELATIVE_TOLERANCE = 1e-5
 
 def preset_rows(name: str, epochs: int | None) -> list[dict]:
     """The progress rows of a preset trained in-process, wall-clock columns dropped."""
-    from experiments.configs import PRESETS
+    from experiments.presets import PRESETS
     from experiments.runs import build_trainer, train_rows
 
     config = PRESETS[name] if epochs is None else PRESETS[name].replace(epochs=epochs)
@@ -78,7 +78,12 @@ def row_differences(want: dict, got: dict) -> list[str]:
         return [f"columns {sorted(got)} != {sorted(want)}"]
     return [f"{k} {got[k]!r} != {want[k]!r}" for k in want
             if not (math.isclose(got[k], want[k], rel_tol=RELATIVE_TOLERANCE) if k in FLOAT_DIAGNOSTICS
-                    else got[k] == want[k])]
+                    else got[k] == want[k] or both_nan(got[k], want[k]))]
+
+
+def both_nan(a, b) -> bool:
+    """NaN is what a column holds until it has a value (``solved_env_steps`` before the run is solved)."""
+    return isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)
 
 
 def assert_rows_match(expected: list[dict], got: list[dict]) -> None:
@@ -129,6 +134,9 @@ def test_the_guard_is_exact_on_trajectory_columns_and_tight_on_float_diagnostics
         assert row_differences(want, {**want, key: want[key] * (1 + 4.3e-6)}) == [], key
         assert len(row_differences(want, {**want, key: want[key] * (1 + 2e-5)})) == 1, key
     for key in set(want) - FLOAT_DIAGNOSTICS:
+        if both_nan(want[key], want[key]):  # no value yet: any number is a difference
+            assert row_differences(want, {**want, key: 0.0}) == [f"{key} 0.0 != nan"], key
+            continue
         nudged = want[key] + 1 if isinstance(want[key], int) else math.nextafter(want[key], math.inf)
         assert row_differences(want, {**want, key: nudged}) == [f"{key} {nudged!r} != {want[key]!r}"], key
     assert row_differences(want, {k: v for k, v in want.items() if k != "loss"})  # a column lost

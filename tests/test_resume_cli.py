@@ -102,3 +102,49 @@ def test_resume_from_an_older_checkpoint_drops_the_rows_after_it(tmp_path):
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed after epoch 2" in resumed.stdout
     assert deterministic_rows(run / PROGRESS_FILE) == reference
+
+
+def without_column(progress_csv, column):
+    """Rewrite a ``progress.csv`` as a version that did not have ``column`` yet would have written it."""
+    import csv
+
+    with open(progress_csv, newline="") as f:
+        rows = list(csv.reader(f))
+    index = rows[0].index(column)
+    with open(progress_csv, "w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows([row[:index] + row[index + 1:] for row in rows])
+
+
+def test_a_run_written_before_a_column_was_added_resumes_without_it(tmp_path, monkeypatch):
+    from blocs import metrics
+
+    straight = run_cli("experiments.train", *SMALL, "--logdir", str(tmp_path), "--run-name", "straight",
+                       "--epochs", "4")
+    first = run_cli("experiments.train", *SMALL, "--logdir", str(tmp_path), "--run-name", "old", "--epochs", "2")
+    assert straight.returncode == 0 and first.returncode == 0, (straight.stderr, first.stderr)
+    run = tmp_path / "essay-cartpole" / "old"
+    without_column(run / PROGRESS_FILE, "idle_steps")  # as if idle_steps were the newest column
+    header = (run / PROGRESS_FILE).read_text().splitlines()[0]
+
+    refused = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
+    assert refused.returncode == 2 and "not the one this version of experiments.train writes" in refused.stderr
+    assert "baseline" not in refused.stderr.split("(")[0]  # a built-in column is no baseline's metric
+
+    monkeypatch.setattr(metrics, "ADDED_COLUMNS", frozenset({"idle_steps"}))
+    resumed = run_cli("experiments.train", "--resume", str(run), "--epochs", "4")
+    assert resumed.returncode == 0, resumed.stderr
+    assert (run / PROGRESS_FILE).read_text().splitlines()[0] == header  # the file goes on with its own columns
+    expected = [{k: v for k, v in row.items() if k != "idle_steps"}
+                for row in deterministic_rows(tmp_path / "essay-cartpole" / "straight" / PROGRESS_FILE)]
+    assert deterministic_rows(run / PROGRESS_FILE) == expected
+
+
+def test_a_baseline_metric_missing_from_an_old_file_is_still_refused_when_not_added(tmp_path):
+    """Only the built-in columns declared added may be missing: a baseline's metric that is gone is not one."""
+    first = run_cli("experiments.train", *SMALL, "--baseline", "value", "--logdir", str(tmp_path), "--run-name",
+                    "v", "--epochs", "1")
+    assert first.returncode == 0, first.stderr
+    run = tmp_path / "essay-cartpole" / "v"
+    without_column(run / PROGRESS_FILE, "explained_variance")
+    refused = run_cli("experiments.train", "--resume", str(run), "--epochs", "2")
+    assert refused.returncode == 2 and "explained_variance" in refused.stderr, refused.stderr

@@ -15,7 +15,7 @@ from blocs.errors import USER_ERRORS, UserCodeError, message_line, user_failure
 
 def builtin_keys() -> dict:
     """{key: Metric} a user's metric must not take over (the baselines' shared ones excepted)."""
-    from blocs.logger import PROGRESS_COLUMNS
+    from blocs.metrics import PROGRESS_COLUMNS
     from blocs.metrics import BASELINE_METRICS, BATCH_METRICS, GRAPH_METRICS
 
     keys = {key: None for key in PROGRESS_COLUMNS}

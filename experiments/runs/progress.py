@@ -6,9 +6,10 @@ import io
 import os
 import re
 
+from blocs import metrics
 from blocs.errors import UsageError
 from blocs.files import write_atomic
-from experiments.cli import display_path
+from experiments.cli.arguments import display_path
 from experiments.runs.layout import PROGRESS_FILE
 
 COLUMN_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -45,7 +46,8 @@ def keep_progress_rows(run_dir: str, epochs: int) -> None:
 def check_progress(run_dir: str, epochs: int, env_steps: int, columns, baseline: str = "none") -> None:
     """Refuse to continue a ``progress.csv`` that does not hold, intact, the rows of the checkpoint's epochs.
 
-    It must start with the ``columns`` header, then rows ``0 .. epochs-1`` in order, each with every column
+    It must start with the ``columns`` header (less columns added since the run was written:
+    :func:`columns_kept`), then rows ``0 .. epochs-1`` in order, each with every column
     and numbers where numbers belong, the last of them at the checkpoint's ``env_steps``. What follows those
     rows (rows of epochs the checkpoint does not have, or a torn last line) is cut by
     :func:`keep_progress_rows`: only that can be proven to be left over. UsageError, naming the line,
@@ -65,6 +67,7 @@ def check_progress(run_dir: str, epochs: int, env_steps: int, columns, baseline:
     except (OSError, UnicodeDecodeError) as exc:
         raise UsageError(f"cannot read {shown} ({exc}); the run's log cannot be continued") from None
     lines = text.splitlines(keepends=True)
+    columns = columns_kept(lines, columns)
     header = ",".join(columns)
     if not lines or lines[0].rstrip("\r\n") != header:
         other = _other_header(lines, columns, baseline)
@@ -90,6 +93,19 @@ def check_progress(run_dir: str, epochs: int, env_steps: int, columns, baseline:
                                  f"not resumed")
 
 
+def columns_kept(lines: list[str], columns) -> tuple:
+    """The columns a resumed run goes on writing: the file's own header when it is ``columns`` less some of
+    the columns added since older runs were written (:data:`blocs.metrics.ADDED_COLUMNS`), in the same order;
+    ``columns`` otherwise (and the header is then checked against them)."""
+    found = _fields(lines[0]) if lines else None
+    if not found or found == list(columns):
+        return tuple(columns)
+    missing = set(columns) - set(found)
+    if missing and missing <= metrics.ADDED_COLUMNS and found == [c for c in columns if c in found]:
+        return tuple(found)
+    return tuple(columns)
+
+
 def _other_header(lines: list[str], columns, baseline: str) -> str | None:
     """Why line 1 is a header, but of other columns than ``columns``; None when it is no header (the file is
     damaged). A header is distinct column names starting with ``epoch``, as many as the row below it has."""
@@ -105,7 +121,7 @@ def _changed_columns(found: list[str], columns: list[str], baseline: str) -> str
     """What differs between the header ``found`` and ``columns``, and why: the built-in columns of another
     version, or the metrics of the baseline (a user's module edited, or a built-in one of another version)."""
     from blocs.baselines.registry import is_reference
-    from blocs.logger import PROGRESS_COLUMNS
+    from blocs.metrics import PROGRESS_COLUMNS
 
     gone = [name for name in found if name not in columns]
     new = [name for name in columns if name not in found]

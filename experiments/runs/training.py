@@ -77,7 +77,7 @@ def train_rows(trainer, epochs: int | None = None) -> list[dict]:
 
 def progress_columns(trainer) -> tuple:
     """``progress.csv``'s columns: the fixed ones, then the keys of the baseline's metrics, if any."""
-    from blocs.logger import PROGRESS_COLUMNS
+    from blocs.metrics import PROGRESS_COLUMNS
 
     metrics = list(trainer.agent.net.metrics) + list(trainer.agent.baseline.fed_metrics)
     return PROGRESS_COLUMNS + tuple(m.key for m in metrics if m.in_row and m.key not in PROGRESS_COLUMNS)
@@ -114,9 +114,9 @@ def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = 
     checkpointed are kept (all of them with ``checkpoint_every`` 1). Other exceptions (a NumericsError among
     them) propagate after the same clean-up; the trainer is closed in every case. The folder's
     :class:`RunLock` is held throughout (UsageError, before anything is written, when another process holds
-    it). Every call appends one session to the folder's ``run.json`` (:mod:`experiments.provenance`).
+    it). Every call appends one session to the folder's ``run.json`` (:mod:`experiments.runs.provenance`).
     With ``record_every`` on, the recorded episodes go to ``videos/`` and the event file
-    (:mod:`experiments.runs.watch`); ``watcher`` is one started earlier (default: started here), and an env
+    (:mod:`experiments.episodes.watch`); ``watcher`` is one started earlier (default: started here), and an env
     that cannot render is refused (UsageError) before the first epoch.
     """
     if checkpoints is None:
@@ -139,8 +139,8 @@ def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, wa
     ``progress.csv``, the recorder of episodes (if on; closed before the event file it writes to), the event
     file. Closes the trainer and what was opened when one of them fails."""
     from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
-    from experiments import provenance
-    from experiments.runs.watch import start_watcher
+    from experiments.runs import provenance
+    from experiments.episodes.watch import start_watcher
 
     config = trainer.config
     loggers = []
@@ -170,8 +170,8 @@ def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, wa
 def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting, loggers, board,
                   session) -> RunOutcome:
     """Train with the open loggers; close everything, whatever happens, recording how the run ended."""
-    from experiments import hparams as hp
-    from experiments import provenance
+    from experiments.runs import hparams as hp
+    from experiments.runs import provenance
 
     rows: list[dict] = []
     loggers = loggers + [lambda row, summaries=(): rows.append(row)]
