@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: train play test test-fast tensorboard reproduce docs docs-serve clean-venv
+.PHONY: train play test test-fast lint tensorboard reproduce docs docs-serve clean-venv
 
 # Re-install only when setup.py changes (or the venv is missing).
 $(STAMP): setup.py
@@ -33,6 +33,10 @@ test: $(STAMP)
 # Everything except the slow tests (learning runs, Ray clusters, whole-tool runs).
 test-fast: $(STAMP)
 	$(PYTEST) -m "not slow"
+
+# The linter (ruff, settings in ruff.toml): pyflakes' errors and pycodestyle's, lines up to 120 characters.
+lint: $(STAMP)
+	$(PY) -m ruff check .
 
 # Every preset on seeds 0,1,2: docs/results.md and docs/curves/*.png (tens of minutes on 2 cores).
 reproduce: $(STAMP)

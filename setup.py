@@ -57,6 +57,7 @@ setup(
         "dev": [
             "pytest>=7",
             "pytest-xdist>=3.5",  # make test runs the suite on two workers
+            "ruff>=0.5",  # make lint
             "psutil>=5.9",  # the tests' check that a Ray sweep listens on loopback only
             "ray[tune]>=2.9",
             "gymnasium[box2d,mujoco]>=1.0,<2",

@@ -110,7 +110,7 @@ def mask(where: str, value: np.ndarray, lengths: np.ndarray | None = None) -> No
     expected = (np.arange(value.shape[1])[None, :] < row_lengths[:, None])
     if not np.array_equal(value != 0, expected):
         i = int(np.nonzero((value != 0) != expected)[0][0])
-        _fail(where, f"ones then zeros in each row (real steps first, padding after)", f"row {i} = {_quote(value[i])}")
+        _fail(where, "ones then zeros in each row (real steps first, padding after)", f"row {i} = {_quote(value[i])}")
     if value.shape[0] and row_lengths.min() < 1:
         i = int(np.argmin(row_lengths))
         _fail(where, "at least one real step per row", f"an empty row {i}")

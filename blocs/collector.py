@@ -245,7 +245,8 @@ class Trajectories:
         self.recording = np.ones(num_envs, bool)       # this sub-env's current obs belongs to a recorded trajectory
         self.first = np.zeros(num_envs, np.int64)      # the vector step its current trajectory started at
         self.pending_reset = np.zeros(num_envs, bool)  # its next step is the autoreset transition
-        self.ends = []  # per vector step that ended trajectories: (sub-envs, first steps, end step, terminated, truncated)
+        # per vector step that ended trajectories: (sub-envs, first steps, end step, terminated, truncated)
+        self.ends = []
         self.recorded = 0  # steps recorded: the completed trajectories' and those in flight
         self.in_flight = num_envs  # sub-envs recording
         self.fresh = np.ones(num_envs, bool)  # this sub-env's current obs is a reset observation

@@ -27,9 +27,10 @@ vector step instead of one. With a slow env (MuJoCo's InvertedPendulum: about 1 
 35 us for the policy) there is little to gain, and on a loaded machine the hand-offs (two thread wake-ups
 per vector step, and the policy thread waiting for the GIL to hand its result back) cost more than they
 win: measured on a shared 2-core VM, the overlapped loop ran at 0.77x the plain one on Acrobot-v1 and
-0.81x on InvertedPendulum-v5 (16 sub-envs), see ``docs/performance.md``. Since both loops give the same batch, the collector times them: the first batch runs the plain loop,
-the second the overlapped one, then each batch the one with fewer seconds per vector step so far, with the
-other re-timed every :data:`RETIME_EVERY` batches.
+0.81x on InvertedPendulum-v5 (16 sub-envs), see ``docs/performance.md``. Since both loops give the same
+batch, the collector times them: the first batch runs the plain loop, the second the overlapped one, then
+each batch the one with fewer seconds per vector step so far, with the other re-timed every
+:data:`RETIME_EVERY` batches.
 """
 from __future__ import annotations
 

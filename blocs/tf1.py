@@ -38,4 +38,5 @@ def _import_tensorflow():
 tf = _import_tensorflow()
 tf1 = tf.compat.v1
 
-from tensorflow.core.protobuf import config_pb2  # noqa: E402  (after the quiet import above)
+# After the quiet import above; blocs.callables uses it.
+from tensorflow.core.protobuf import config_pb2  # noqa: E402, F401

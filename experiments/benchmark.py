@@ -134,8 +134,9 @@ def _report_best(result: dict, p) -> None:
       f"{best['ratio_train_random']:.0%} of (a)")
     idle = best.get("idle_share")
     if idle is not None:
-        p(f"(c)/(a') = {best['ratio_train_acting']:.2f} = (1 - idle {idle:.2f}) x {best['ratio_train_acting_steps_taken']:.2f}: "
-          f"the share of (c)'s sub-env steps that entered a batch, times (c) counting every sub-env step it took over (a')")
+        taken = best["ratio_train_acting_steps_taken"]
+        p(f"(c)/(a') = {best['ratio_train_acting']:.2f} = (1 - idle {idle:.2f}) x {taken:.2f}: the share of (c)'s "
+          f"sub-env steps that entered a batch, times (c) counting every sub-env step it took over (a')")
     parts = best["breakdown_seconds"]
     total = sum(parts.values())
     p("epoch time at that count: " + ", ".join(f"{k} {v / total:.0%}" for k, v in parts.items()) +

@@ -15,7 +15,8 @@ import sys
 from blocs.config import SEED_LIMIT
 from experiments.cli import stopping
 from experiments.episodes.frames import CAPTION_HEIGHT  # noqa: F401 - the caption strip of every recorded frame
-from experiments.cli.arguments import INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run, display_path
+from experiments.cli.arguments import (INTERRUPTED_EXIT, ArgumentParser, add_config_arguments, config_from_run,
+                                      display_path)
 
 STOPPED = "interrupted"
 """What a stop by signal says."""
@@ -150,7 +151,8 @@ def play(agent, env, episodes: int, seed: int, deterministic: bool, recorder: Fr
          cap=None) -> list:
     """Play ``episodes`` episodes; returns (return, length) per episode. Frames: s_0 .. s_L of each episode.
 
-    ``env`` is an :class:`experiments.episodes.play_env.InProcessEnv` or :class:`~experiments.episodes.play_env.ChildProcessEnv`.
+    ``env`` is an :class:`experiments.episodes.play_env.InProcessEnv` or
+    :class:`~experiments.episodes.play_env.ChildProcessEnv`.
     ``cap`` (a :class:`blocs.collector.EpisodeCap`) ends an episode that reaches it without ending with a
     UserCodeError naming the env; None: no cap.
     """

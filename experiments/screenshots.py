@@ -40,7 +40,8 @@ PROG = "python -m experiments.screenshots"
 
 PAGES = {
     # file name -> the dashboard's URL fragment
-    "tensorboard-scalars.png": "#scalars&tagFilter=returns%2Faverage%7Closs%2Fpseudo_loss%7Cpolicy%2Fentropy%7Cepisodes%2Flength_average&_smoothingWeight=0",
+    "tensorboard-scalars.png": "#scalars&tagFilter=returns%2Faverage%7Closs%2Fpseudo_loss%7Cpolicy%2Fentropy"
+                               "%7Cepisodes%2Flength_average&_smoothingWeight=0",
     "tensorboard-graph.png": "#graphs",
     "tensorboard-images.png": "#images",
 }

@@ -19,8 +19,8 @@ import time
 from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.cli import stopping
-from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    folder_path
+from experiments.cli.arguments import (ArgumentParser, add_config_arguments, config_from_args, display_path,
+                                      folder_name, folder_path)
 from experiments.sweep_lab.backends import BACKENDS
 from experiments.sweep_lab.display import Progress, clock
 from experiments.sweep_lab.grid import NOT_IN_GRID, RunSpec, check_run_count, expand, parse_grid, parse_seeds

@@ -9,8 +9,8 @@ import os
 import sys
 
 from experiments.cli import stopping
-from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, display_path, folder_name, \
-    folder_path
+from experiments.cli.arguments import (ArgumentParser, add_config_arguments, config_from_args, display_path,
+                                      folder_name, folder_path)
 from experiments.cli.stopping import StopSignals
 
 PROG = "python -m experiments.train"

@@ -63,8 +63,9 @@ def placeholders(observation_space, action_space):
     from blocs.tf1 import tf, tf1
 
     dim = observation_space.shape[0]
-    return reference.Placeholders(tf1.placeholder(tf.float32, [None, None, dim]), tf1.placeholder(tf.int32, [None, None]),
-                                  tf1.placeholder(tf.float32, [None, None]), tf1.placeholder(tf.float32, [None, None]))
+    steps = [None, None]
+    return reference.Placeholders(tf1.placeholder(tf.float32, [None, None, dim]), tf1.placeholder(tf.int32, steps),
+                                  tf1.placeholder(tf.float32, steps), tf1.placeholder(tf.float32, steps))
 
 
 def placeholders_float_actions(observation_space, action_space):

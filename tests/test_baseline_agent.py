@@ -41,7 +41,6 @@ def test_each_estimator_trains_and_reports(tmp_path, small_config, baseline, rew
 def test_mean_baseline_value_tag_is_the_subtracted_average(small_config):
     config = small_config.replace(baseline="mean", reward_to_go=False)
     with Trainer(config) as trainer:
-        agent = trainer.agent
         rows = trainer.train(epochs=1)
     # Full return, in-batch mean: b is the average return, on every step.
     assert rows[0]["baseline_value"] == pytest.approx(rows[0]["return_mean"])
@@ -55,7 +54,6 @@ def test_value_baseline_learns_on_cartpole(small_config):
     """
     config = small_config.replace(baseline="value", epochs=12, batch_size=1000, lr=1e-3, value_iters=25)
     with Trainer(config) as trainer:
-        agent = trainer.agent
         rows = trainer.train()
     explained = [r["explained_variance"] for r in rows]
     losses = [r["value_loss"] for r in rows]

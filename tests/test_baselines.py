@@ -72,7 +72,8 @@ def one_at_a_time(agent, obs, act, mask):
         grads = tf.gradients(tf.reduce_sum(agent.net.inputs.mask * agent.net.policy.logp), agent.net.policy.variables)
     rows = []
     for i in range(obs.shape[0]):
-        feed = {agent.net.inputs.obs: obs[i:i + 1], agent.net.inputs.act: act[i:i + 1], agent.net.inputs.mask: mask[i:i + 1]}
+        inputs = agent.net.inputs
+        feed = {inputs.obs: obs[i:i + 1], inputs.act: act[i:i + 1], inputs.mask: mask[i:i + 1]}
         rows.append(np.concatenate([g.ravel() for g in agent.session.run(grads, feed)]))
     return np.array(rows, np.float64)
 
@@ -98,8 +99,9 @@ def test_per_trajectory_gradients_match_one_trajectory_at_a_time(small_case):
         grads = tf.gradients(tf.reduce_sum(agent.net.inputs.mask * agent.net.inputs.q_values * agent.net.policy.logp),
                              agent.net.policy.variables)
     for i in range(obs.shape[0]):
-        one = {agent.net.inputs.obs: obs[i:i + 1], agent.net.inputs.act: act[i:i + 1], agent.net.inputs.mask: mask[i:i + 1],
-               agent.net.inputs.q_values: w[i:i + 1]}
+        inputs = agent.net.inputs
+        one = {inputs.obs: obs[i:i + 1], inputs.act: act[i:i + 1], inputs.mask: mask[i:i + 1],
+               inputs.q_values: w[i:i + 1]}
         expected = np.concatenate([x.ravel() for x in agent.session.run(grads, one)])
         np.testing.assert_allclose(weighted[i], expected, rtol=1e-4, atol=1e-6)
 

@@ -43,7 +43,6 @@ def test_last_every_k_best_by_return_and_a_bounded_number_kept(tmp_path, small_c
     folder = str(tmp_path / "checkpoints")
     checkpoints = of_run(str(tmp_path), config)
     with Trainer(config) as trainer:
-        agent = trainer.agent
         rows = trainer.train(checkpoints=checkpoints)
     last = checkpoints.latest("last")
     assert (last.epochs_done, last.env_steps) == (5, rows[-1]["env_steps"])
@@ -104,12 +103,10 @@ def stop_after(rows_wanted=None, act_calls=None):
 def test_resume_gives_the_numbers_of_an_uninterrupted_run(tmp_path, small_config, where, changes):
     config = small_config.replace(epochs=5, checkpoint_every=1, **changes)
     with Trainer(config) as trainer:
-        agent = trainer.agent
         straight = trainer.train()
     folder = str(tmp_path / "checkpoints")
     checkpoints = Checkpoints(folder)
     with Trainer(config) as trainer:
-        agent = trainer.agent
         if where == "between epochs":
             should_stop, count = stop_after(rows_wanted=2)
         else:  # stops inside epoch 2's collection: that epoch is dropped
@@ -119,7 +116,6 @@ def test_resume_gives_the_numbers_of_an_uninterrupted_run(tmp_path, small_config
     assert 1 <= len(first) < 5
     assert checkpoints.latest("last").epochs_done == len(first)
     with Trainer(config.replace(seed=config.seed)) as resumed_trainer:
-        resumed = resumed_trainer.agent
         Checkpoints(folder).resume(resumed_trainer)
         assert resumed_trainer.epoch == len(first)
         rest = resumed_trainer.train()
@@ -130,7 +126,6 @@ def test_absurd_learning_rate_stops_with_the_epoch_and_tensor(tmp_path, small_co
     config = small_config.replace(epochs=6, lr=1e38)
     checkpoints = Checkpoints(str(tmp_path))
     with Trainer(config) as trainer:
-        agent = trainer.agent
         with pytest.raises(NumericsError) as info:
             trainer.train(checkpoints=checkpoints)
         stopped_at = trainer.epoch

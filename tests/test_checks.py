@@ -69,7 +69,8 @@ def test_trajectory_and_attribute_checks():
         checks.trajectories([good, good[:1] + (np.array([0]),) + good[2:]], obs_dim=4)
     with pytest.raises(CheckError, match="trajectories: expected at least one trajectory, got an empty list"):
         checks.trajectories([], obs_dim=4)
-    with pytest.raises(CheckError, match="trajectories\\[0\\]: expected a sequence of 5 items .*, got list of length 2"):
+    expected = "trajectories\\[0\\]: expected a sequence of 5 items .*, got list of length 2"
+    with pytest.raises(CheckError, match=expected):
         checks.trajectories([[1, 2]], obs_dim=4)
     with pytest.raises(CheckError, match="collector: expected a method collect\\(\\), got object without"):
         checks.attributes("collector", object(), (), ("collect",))

@@ -50,7 +50,8 @@ def test_logp_and_entropy_match_the_closed_form(agent):
     act = (3 * rng.normal(size=(3, 4, 2))).astype(np.float32)
     mask = (np.arange(4)[None, :] < np.array([4, 2, 3])[:, None]).astype(np.float32)
     logp, entropy, mean = agent.session.run([agent.net.policy.logp, agent.net.policy.entropy, agent.net.policy.mean],
-                                            {agent.net.inputs.obs: obs, agent.net.inputs.act: act, agent.net.inputs.mask: mask})
+                                            {agent.net.inputs.obs: obs, agent.net.inputs.act: act,
+                                             agent.net.inputs.mask: mask})
     std = np.exp(LOG_STD.astype(np.float64))
     density = np.exp(-0.5 * ((act - mean) / std) ** 2) / (std * math.sqrt(2 * math.pi))
     np.testing.assert_allclose(logp, mask * np.log(density).sum(-1), rtol=1e-5, atol=1e-5)  # 0 on padding
@@ -115,7 +116,6 @@ def test_agent_trains_on_raw_samples_and_the_env_gets_clipped_ones():
 def test_same_seed_same_numbers_for_box_actions():
     def run():
         with Trainer(box_config(), env=box_env()) as trainer:
-            agent = trainer.agent
             return [(r["return_mean"], r["loss"]) for r in trainer.train()]
     assert run() == run()
 
@@ -130,7 +130,8 @@ def test_normalizer_tracks_the_real_steps_and_is_saved(tmp_path):
             agent.update(batch)
             seen.append(batch.obs[batch.mask > 0])
         seen = np.concatenate(seen).astype(np.float64)
-        mean, var, count = agent.session.run([agent.net.normalizer.mean, agent.net.normalizer.var, agent.net.normalizer.count])
+        normalizer = agent.net.normalizer
+        mean, var, count = agent.session.run([normalizer.mean, normalizer.var, normalizer.count])
         assert count == len(seen)
         np.testing.assert_allclose(mean, seen.mean(0), rtol=1e-10)
         np.testing.assert_allclose(var, seen.var(0), rtol=1e-10)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from agents import Trainer
-from blocs.tf1 import tf, tf1
+from blocs.tf1 import tf
 
 
 @pytest.fixture
@@ -93,7 +93,8 @@ def test_gradient_wrt_logits_is_the_score_function(agent):
         dlogits = tf.gradients(agent.net.loss.total, agent.net.policy.layers[-1].preactivation)[0]
     inputs = agent.net.inputs
     feed = {inputs.obs: obs, inputs.act: act, inputs.q_values: w, inputs.mask: mask}
-    got, learning, logits = agent.session.run([dlogits, agent.net.policy.layers[-1].preactivation, agent.net.policy.logits], feed)
+    policy = agent.net.policy
+    got, learning, logits = agent.session.run([dlogits, policy.layers[-1].preactivation, policy.logits], feed)
     real = mask > 0
     assert got.shape == (real.sum(), 2)
     np.testing.assert_allclose(learning, logits[real], rtol=1e-6)

@@ -20,7 +20,6 @@ def assert_reaches_goal(preset: str, seed: int) -> None:
     """Train ``preset`` for its epochs on ``seed``; the 5-epoch moving average must reach GOAL."""
     config = get_preset(preset).replace(seed=seed)
     with Trainer(config) as trainer:
-        agent = trainer.agent
         rows = trainer.train()
     returns = [row["return_mean"] for row in rows]
     best = np.convolve(returns, np.ones(WINDOW) / WINDOW, mode="valid").max()

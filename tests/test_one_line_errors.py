@@ -1,7 +1,6 @@
 """Bad input anywhere is one line naming the problem and the fix, exit code 2, nothing written."""
 import os
 import shlex
-import sys
 
 import pytest
 
@@ -22,7 +21,8 @@ def nothing_in(folder):
     (dict(seed=2 ** 63), "invalid seed=9223372036854775808: must be >= 0 and < 2**63"),
     (dict(seed=2 ** 70), "invalid seed=1180591620717411303424"),
     (dict(batch_size=2 ** 64), "invalid batch_size=18446744073709551616: must fit a 64-bit integer"),
-    (dict(hidden_sizes=(2 ** 31,)), "invalid hidden_sizes=(2147483648,): must be at least one layer, each >= 1 and < 2**31"),
+    (dict(hidden_sizes=(2 ** 31,)),
+     "invalid hidden_sizes=(2147483648,): must be at least one layer, each >= 1 and < 2**31"),
     (dict(value_hidden_sizes=(2 ** 40,)), "invalid value_hidden_sizes"),
     (dict(name="a\nb"), "control characters"),
 ])

@@ -41,7 +41,6 @@ def train_until_target(preset, seed):
     target = TARGETS[preset]
     rows = []
     with Trainer(config) as trainer:
-        agent = trainer.agent
         while trainer.epoch < config.epochs:
             rows += trainer.train(epochs=trainer.epoch + 1)
             if epoch_reaching(rows, target) is not None:
@@ -70,7 +69,6 @@ def test_expensive_presets_improve_over_the_first_epoch(preset):
     for seed in range(3):
         config = get_preset(preset).replace(seed=seed, epochs=SMOKE_EPOCHS)
         with Trainer(config) as trainer:
-            agent = trainer.agent
             returns = [row["return_mean"] for row in trainer.train()]
         first.append(returns[0])
         last.append(np.mean(returns[-2:]))

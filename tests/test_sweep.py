@@ -100,7 +100,8 @@ def test_three_runs_on_one_worker_are_bit_identical_to_three_train_commands(tmp_
                            "--logdir", str(tmp_path / "alone"), "--run-name", f"seed{seed}")
         assert alone.returncode == 0, alone.stderr
         rows = without_timing(progress(tmp_path / "one-worker" / "base" / f"seed-{seed}"))
-        assert len(rows) == 4 and rows == without_timing(progress(tmp_path / "alone" / "essay-cartpole" / f"seed{seed}"))
+        alone = progress(tmp_path / "alone" / "essay-cartpole" / f"seed{seed}")
+        assert len(rows) == 4 and rows == without_timing(alone)
 
 
 def test_the_summary_of_the_sweep_matches_its_runs(local_sweep, tmp_path):
@@ -241,7 +242,8 @@ def test_a_grid_value_given_twice_is_one_run_as_a_seed_given_twice_is():
 
 def hold_lock(folder):
     """Another process holding ``folder``'s lock (as a running sweep driver or training does); kill it after."""
-    proc = subprocess.Popen([sys.executable, "-c", "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY);"
+    proc = subprocess.Popen([sys.executable, "-c", "import fcntl, os, sys, time; "
+                             "fd = os.open(sys.argv[1], os.O_RDONLY);"
                              " fcntl.flock(fd, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(300)",
                              str(folder)], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "locked"

@@ -1,6 +1,5 @@
 """TensorBoard for real: serve a short run on 127.0.0.1 and ask its HTTP API for the tags and the graph."""
 import json
-import os
 import subprocess
 import sys
 import time

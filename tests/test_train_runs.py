@@ -33,7 +33,8 @@ def test_a_single_training_run_writes_hparams(finished_run):
     assert info.hparams["env_id"].string_value == "CartPole-v0"
     assert "name" not in info.hparams
     assert info.group_name == "essay-cartpole/done"
-    end = metadata.parse_session_end_info_plugin_data(values[metadata.SESSION_END_INFO_TAG].metadata.plugin_data.content)
+    content = values[metadata.SESSION_END_INFO_TAG].metadata.plugin_data.content
+    end = metadata.parse_session_end_info_plugin_data(content)
     assert end.status == api_pb2.STATUS_SUCCESS
     with open(os.path.join(finished_run, "progress.csv"), newline="") as f:
         rows = list(csv.DictReader(f))

@@ -122,7 +122,8 @@ def test_a_user_baseline_failing_in_training_is_one_line_naming_it(tmp_path, fac
     assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
     assert lines[0].startswith(f"python -m experiments.train: error: baseline 'tests.user_baselines:{factory}': ")
     assert re.search(message, lines[0]), lines[0]
-    assert "training stopped, 0 completed epoch(s) are saved in" in lines[0] and "; fix it, then resume with: " in lines[0]
+    assert "training stopped, 0 completed epoch(s) are saved in" in lines[0]
+    assert "; fix it, then resume with: " in lines[0]
 
 
 def test_a_user_baseline_failing_after_the_update_keeps_no_moved_variables(tmp_path):

@@ -157,7 +157,8 @@ USER_FIX = STOPPED + "fix it, then run the command again"
 
 
 @pytest.mark.parametrize("args, message", [
-    (("--env", "tests.envs:HugeReward-v0"), STOPPED + "the weights (the reward-to-go minus the baseline) overflow float32: scale the env's rewards down"),
+    (("--env", "tests.envs:HugeReward-v0"),
+     STOPPED + "the weights (the reward-to-go minus the baseline) overflow float32: scale the env's rewards down"),
     (("--env", "tests.envs:BrokenStepLater-v0"),
      "env 'BrokenStepLater-v0': step() raised RuntimeError: the simulator crashed" + USER_FIX),
     (("--env", "tests.envs:BrokenResetLater-v0"), "env 'BrokenResetLater-v0': reset() raised RuntimeError: reset "

@@ -97,7 +97,8 @@ def _wait_for(path, limit=120.0):
 
 def test_busy_workers_end_when_the_owner_is_killed(tmp_path):
     """SIGKILL of the process that owns the pool while its workers run jobs: they do not go on as orphans."""
-    owner = subprocess.Popen([sys.executable, "-c", f"from tests import pool_jobs; pool_jobs.own_a_pool({str(tmp_path)!r})"],
+    code = f"from tests import pool_jobs; pool_jobs.own_a_pool({str(tmp_path)!r})"
+    owner = subprocess.Popen([sys.executable, "-c", code],
                              cwd=ROOT)
     files = [tmp_path / "worker-0", tmp_path / "worker-1"]
     deadline = time.monotonic() + 120

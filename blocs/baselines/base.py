@@ -27,9 +27,12 @@ a user's factory the way ``--env package.module:Env-v0`` loads a user's env (see
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+
+if TYPE_CHECKING:  # the annotations only: this module builds no graph
+    from blocs.tf1 import tf
 
 
 

@@ -69,7 +69,8 @@ def results_markdown(summaries: list[dict], machine: str, command: str, jobs: in
             f"{','.join(map(str, s['seeds']))} | {s['env_steps']:,.0f} | {s['final_mean']:.1f} ± {s['final_std']:.1f} "
             f"| {hits}/{len(s['reached'])}: {reached} | {s['train_seconds']:.0f} | "
             f"{'–' if s['wall'] is None else format(s['wall'], '.0f')} |")
-    lines += ["", "Learning curves (batch mean return per epoch, one line per seed; the dashed line is the target):", ""]
+    lines += ["", "Learning curves (batch mean return per epoch, one line per seed; the dashed line is the "
+              "target):", ""]
     lines += [f"![{s['preset']}](curves/{s['preset']}.png)" for s in summaries]
     return "\n".join(lines) + "\n"
 

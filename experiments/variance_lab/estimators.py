@@ -40,7 +40,8 @@ def parse_estimators(text: str) -> list[Estimator]:
     out = []
     for name in [REFERENCE] + [n for n in names if n != REFERENCE]:
         weights, plus, baseline = name.partition("+")
-        if weights not in WEIGHTS or (plus and not baseline) or (baseline and baseline not in BASELINE_NAMES and not is_plug_in(baseline)):
+        unknown_baseline = baseline and baseline not in BASELINE_NAMES and not is_plug_in(baseline)
+        if weights not in WEIGHTS or (plus and not baseline) or unknown_baseline:
             raise UsageError(f"unknown estimator {name!r}; use full or rtg, optionally followed by "
                              f"+{', +'.join(BASELINE_NAMES)} or +package.module:factory (e.g. rtg+value)")
         if any(e.name == name for e in out):

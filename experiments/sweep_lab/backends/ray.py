@@ -98,7 +98,8 @@ def check_storage(storage: str | None) -> str | None:
     except ImportError:
         raise UsageError("--storage with a URI needs pyarrow (it comes with ray[tune])") from None
     except Exception as exc:  # pyarrow's errors for an unknown scheme, a bad bucket...
-        raise UsageError(f"--storage {storage!r}: {message_line(exc)}; give a path or a URI such as s3://bucket/path") from None
+        raise UsageError(f"--storage {storage!r}: {message_line(exc)}; give a path or a URI such as "
+                         f"s3://bucket/path") from None
     return storage
 
 
