@@ -34,7 +34,7 @@ from experiments.cli.arguments import ArgumentParser, display_path
 from experiments.runs import PROGRESS_FILE
 from experiments.sweep_lab.state import check_plotted
 from experiments.curves.discovery import add_ran_on, check_distinct_seeds, find_runs, group
-from experiments.curves.drawing import draw, markdown_table, write_csv
+from experiments.curves.drawing import draw, draw_solve, markdown_table, write_csv
 from experiments.curves.statistics import default_goal, summarize
 
 STOPPED = "interrupted; nothing was written"
@@ -48,13 +48,6 @@ PROG = "python -m experiments.plot"
 # --- reading runs --------------------------------------------------------------------------------------------
 
 
-# --- summary -------------------------------------------------------------------------------------------------
-
-
-# --- the figure ----------------------------------------------------------------------------------------------
-
-
-# --- the command ---------------------------------------------------------------------------------------------
 
 
 def build_parser() -> ArgumentParser:
@@ -70,7 +63,9 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--window", type=int, default=WINDOW, metavar="N",
                    help=f"epochs of the final and to-goal moving averages (default: {WINDOW})")
     p.add_argument("--out", metavar="FILE.png",
-                   help="the figure; the tables go beside it as FILE.md and FILE.csv (default: DIR/METRIC.png)")
+                   help="the figure; the tables go beside it as FILE.md and FILE.csv, and, when the runs record "
+                        "Gym's criterion, the env steps to solve of each variant as FILE-solve.png "
+                        "(default: DIR/METRIC.png)")
     p.add_argument("--where", action="store_true",
                    help="add a column saying where each variant's runs ran (host and Ray node, from run.json)")
     return p
@@ -114,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or os.path.join(args.dir, f"{args.metric}.png")
     if not out.lower().endswith(".png"):
         raise UsageError(f"--out {out!r}: the figure is a PNG; give a file name ending in .png")
-    check_outputs([out, out[:-4] + ".md", out[:-4] + ".csv"])
+    stem = out[:-4]
+    check_outputs([out, stem + ".md", stem + ".csv", stem + "-solve.png"])
     runs, empty = find_runs(args.dir)
     if not runs:
         raise UsageError(f"no run with a non-empty {PROGRESS_FILE} under {args.dir!r}")
@@ -129,17 +125,21 @@ def main(argv: list[str] | None = None) -> int:
     rows = summarize(variants, args.metric, goal, args.window)
     if args.where:
         add_ran_on(rows, variants)
-    stem = out[:-4]
     table = markdown_table(rows, args.metric, goal, args.window)
     title = os.path.basename(os.path.abspath(args.dir))
-    write_outputs(out, [(out, lambda tmp: draw(tmp, variants, args.metric, args.x, goal, title)),
-                        (stem + ".md", lambda tmp: _write_text(tmp, table)),
-                        (stem + ".csv", lambda tmp: write_csv(tmp, rows, args.metric, goal, args.window))])
+    writers = [(out, lambda tmp: draw(tmp, variants, args.metric, args.x, goal, title)),
+               (stem + ".md", lambda tmp: _write_text(tmp, table)),
+               (stem + ".csv", lambda tmp: write_csv(tmp, rows, args.metric, goal, args.window))]
+    solve = all("solved_median" in row for row in rows)
+    if solve:
+        writers.append((stem + "-solve.png", lambda tmp: draw_solve(tmp, variants, title)))
+    write_outputs(out, writers)
     print(table, end="")
     if empty:
         print(f"left out {len(empty)} run(s) without a completed epoch: "
               f"{', '.join(display_path(p) for p in empty)}")
-    print(f"wrote {display_path(out)}, {display_path(stem + '.md')}, {display_path(stem + '.csv')}")
+    also = f", {display_path(stem + '-solve.png')}" if solve else ""
+    print(f"wrote {display_path(out)}, {display_path(stem + '.md')}, {display_path(stem + '.csv')}{also}")
     return 0
 
 

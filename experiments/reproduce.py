@@ -13,10 +13,9 @@ import os
 import sys
 
 
-from blocs.config import SEED_LIMIT
 from blocs.errors import SignalInterrupt, UsageError
 from experiments.cli import stopping
-from experiments.cli.arguments import ArgumentParser, display_path, int_list
+from experiments.cli.arguments import ArgumentParser, display_path
 from experiments.curves.results import machine_description, plot_curves, results_markdown, summarize
 
 STOPPED = "stopped by {signal}; the completed epochs are kept: the same command continues"
@@ -30,10 +29,15 @@ def build_parser() -> ArgumentParser:
 
     p = ArgumentParser(prog=PROG, description="Train every preset on several seeds; write a results table "
                                               "and learning curves.")
-    p.add_argument("--presets", default=",".join(PRESETS), metavar="A,B",
-                   help="comma-separated presets (default: all: %(default)s)")
-    p.add_argument("--seeds", type=int_list, default=DEFAULT_SEEDS, metavar="0,1,2",
-                   help="seeds of each preset (default: 0,1,2)")
+    p.add_argument("preset", nargs="*", metavar="PRESET",
+                   help="presets to reproduce, as --presets names them (the page is then results-<PRESET>.md)")
+    p.add_argument("--presets", default=None, metavar="A,B",
+                   help=f"comma-separated presets (default: all: {','.join(PRESETS)})")
+    p.add_argument("--seeds", default=",".join(map(str, DEFAULT_SEEDS)), metavar="0-9",
+                   help="seeds of each preset, such as 0,1,2 or 0-9 (default: 0,1,2)")
+    p.add_argument("--page", metavar="NAME",
+                   help="the results page's name, written as <out>/NAME.md (default: results for --presets, "
+                        "results-<PRESET>[+<PRESET>...] for presets named as arguments)")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="runs at a time, one worker process each (default: 1; wall-clock numbers are cleanest at 1)")
     p.add_argument("--epochs", type=int, metavar="N",
@@ -106,10 +110,17 @@ def finished_run(spec, result: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from experiments.presets import PRESETS
+    from experiments.sweep_lab.grid import parse_seeds
+
     args = build_parser().parse_args(argv)
-    presets = parse_presets(args.presets)
-    if not args.seeds or any(not 0 <= seed < SEED_LIMIT for seed in args.seeds):
-        raise UsageError(f"--seeds must be integers >= 0 and < 2**63 (an int64), got {args.seeds}")
+    if args.preset and args.presets is not None:
+        raise UsageError("name the presets either as arguments or with --presets, not both")
+    presets = parse_presets(",".join(args.preset) if args.preset else args.presets or ",".join(PRESETS))
+    args.seeds = parse_seeds(args.seeds)
+    page = args.page or ("results-" + "+".join(presets) if args.preset else "results")
+    if not page or "/" in page or page.startswith("."):
+        raise UsageError(f"--page {page!r}: expected a file name without '/', such as results-fast")
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs must be >= 1, got {args.epochs}")
     if args.jobs < 1:
@@ -141,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         plot_curves(preset, runs, os.path.join(curves, f"{preset}.png"))
     given = sys.argv[1:] if argv is None else list(argv)
     command = " ".join([PROG, *given])
-    path = os.path.join(args.out, "results.md")
+    path = os.path.join(args.out, page + ".md")
     with open(path, "w", encoding="utf-8") as f:
         f.write(results_markdown(summaries, machine_description(), command, args.jobs))
     print(f"wrote {display_path(path)} and {len(presets)} curve(s) in {display_path(curves)}")

@@ -16,14 +16,18 @@ T2 = 4.302652729911275  # t(0.975) with 2 degrees of freedom
 T1 = 12.706204736174707  # ... with 1
 
 
-def write_run(folder, returns, steps_per_epoch, seed):
+def write_run(folder, returns, steps_per_epoch, seed, solved=...):
+    """A run's files by hand; ``solved``: its ``solved_env_steps`` once solved (None: never), or ``...`` for a
+    run written before Gym's criterion was recorded (no such column)."""
     folder.mkdir(parents=True)
+    columns = [c for c in PROGRESS_COLUMNS if solved is not ... or c not in ("return_last100", "solved_env_steps")]
     with open(folder / "progress.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=PROGRESS_COLUMNS)
+        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
         for epoch, ret in enumerate(returns):
             row = dict.fromkeys(PROGRESS_COLUMNS, 0)
-            row.update(epoch=epoch, env_steps=steps_per_epoch * (epoch + 1), return_mean=ret)
+            row.update(epoch=epoch, env_steps=steps_per_epoch * (epoch + 1), return_mean=ret,
+                       solved_env_steps="nan" if solved in (None, ...) else solved)
             writer.writerow(row)
     (folder / "config.json").write_text(f'{{"seed": {seed}, "env_id": "CartPole-v0"}}')
 
@@ -167,3 +171,29 @@ def test_help_prints_percent_signs_once():
 
     text = build_parser().format_help()
     assert "95% confidence band" in text and "%%" not in text
+
+
+def test_the_env_steps_to_solve_per_variant_are_tabled_and_drawn(tmp_path):
+    """Runs that record Gym's criterion: the median and the largest env steps to solve over seeds, a seed that
+    never solved counting as later than any that did; and a picture of each seed's."""
+    root = tmp_path / "sweep"
+    for seed, solved in enumerate((21_000, 25_000, None)):
+        write_run(root / "fast" / f"seed-{seed}", [10, 20, 200, 200, 200, 200], 10_000, seed, solved)
+    for seed, solved in enumerate((30_000, 34_000)):
+        write_run(root / "slow" / f"seed-{seed}", [10, 20, 30, 200, 200, 200], 10_000, seed, solved)
+    out = tmp_path / "p.png"
+    result = run_cli("experiments.plot", str(root), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    table = (tmp_path / "p.md").read_text().splitlines()
+    assert table[2].endswith("| 25,000 / not solved | 2/3 |") and table[3].endswith("| 32,000 / 34,000 | 2/2 |")
+    with open(tmp_path / "p.csv", newline="") as f:
+        rows = {row["variant"]: row for row in csv.DictReader(f)}
+    assert (float(rows["slow"]["solved_median"]), float(rows["slow"]["solved_max"])) == (32000.0, 34000.0)
+    width, height = png_size(tmp_path / "p-solve.png")
+    assert width == 800 and height > 100
+
+
+def test_runs_written_before_the_criterion_was_recorded_get_no_solve_columns(hand_made, tmp_path):
+    result = run_cli("experiments.plot", str(hand_made), "--out", str(tmp_path / "p.png"))
+    assert result.returncode == 0, result.stderr
+    assert "solve" not in (tmp_path / "p.md").read_text() and not (tmp_path / "p-solve.png").exists()

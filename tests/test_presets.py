@@ -96,7 +96,8 @@ def test_reproduce_writes_the_table_and_curves(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (("--presets", "nope"), "unknown preset(s) nope"),
-    (("--seeds", "x"), "expected comma-separated integers"),
+    (("--seeds", "x"), "expected seeds >= 0 and < 2**63 such as 0-9"),
+    (("cartpole-v1", "--presets", "acrobot"), "either as arguments or with --presets, not both"),
     (("--jobs", "0"), "--jobs must be >= 1"),
 ])
 def test_reproduce_bad_input(tmp_path, args, message):

@@ -8,7 +8,8 @@ import platform
 
 import numpy as np
 
-from blocs.criterion import WINDOW
+from blocs.criterion import SOLVED_EPISODES, WINDOW
+from experiments.curves.statistics import solve_statistics, solved_env_steps
 
 
 def summarize(preset: str, runs: list[dict]) -> dict:
@@ -17,12 +18,14 @@ def summarize(preset: str, runs: list[dict]) -> dict:
     target = TARGETS[preset]
     finals = [target.criterion.moving_average([r["return_mean"] for r in run["rows"]])[-1] for run in runs]
     reached = [epoch_reaching(run["rows"], target) for run in runs]
+    solved = [solved_env_steps({key: [row[key] for row in run["rows"]] for key in ("solved_env_steps",)
+                                if run["rows"] and key in run["rows"][0]}) for run in runs]
     return {
         "preset": preset, "env_id": PRESETS[preset].env_id, "target": target,
         "seeds": [run["seed"] for run in runs],
         "env_steps": float(np.mean([run["rows"][-1]["env_steps"] for run in runs])),
         "final_mean": float(np.mean(finals)), "final_std": float(np.std(finals)),
-        "reached": reached,
+        "reached": reached, "solved": solved,
         "train_seconds": float(np.mean([run["rows"][-1]["seconds"] for run in runs])),
         "wall": float(np.mean(walls)) if (walls := [run["wall"] for run in runs if run["wall"] is not None]) else None,
     }
@@ -54,10 +57,13 @@ def results_markdown(summaries: list[dict], machine: str, command: str, jobs: in
         "target "
         "(– if never). Train s is the training wall-clock of one run (sampling, update, logging); wall s adds "
         "building the run's env and graph in a worker that has imported TensorFlow already (– for runs trained by "
-        "an earlier invocation). Both are means over the seeds.", "",
+        "an earlier invocation). Both are means over the seeds. Solved is Gym's criterion: the env steps at which "
+        f"the mean return of the last {SOLVED_EPISODES} completed episodes first reached the env's reward "
+        "threshold, per seed, then the median and the largest over the seeds (– for a seed that never solved, "
+        "which counts as later than any that did).", "",
         "| preset | env | target | seeds | env steps | final MA (mean ± std) | reached (epoch per seed) "
-        "| train s | wall s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| solved (env steps per seed; median / max) | train s | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
         target = s["target"]
@@ -67,12 +73,25 @@ def results_markdown(summaries: list[dict], machine: str, command: str, jobs: in
         lines.append(
             f"| `{s['preset']}` | {s['env_id']} | ≥ {target.threshold:g}{within} | "
             f"{','.join(map(str, s['seeds']))} | {s['env_steps']:,.0f} | {s['final_mean']:.1f} ± {s['final_std']:.1f} "
-            f"| {hits}/{len(s['reached'])}: {reached} | {s['train_seconds']:.0f} | "
+            f"| {hits}/{len(s['reached'])}: {reached} | {solved_cell(s['solved'])} | {s['train_seconds']:.0f} | "
             f"{'–' if s['wall'] is None else format(s['wall'], '.0f')} |")
     lines += ["", "Learning curves (batch mean return per epoch, one line per seed; the dashed line is the "
               "target):", ""]
     lines += [f"![{s['preset']}](curves/{s['preset']}.png)" for s in summaries]
     return "\n".join(lines) + "\n"
+
+
+def solved_cell(solved: list) -> str:
+    """``21,290, 19,850, – (median 21,290 / max –)``; ``–`` alone when the runs predate the column."""
+    if any(s is ... for s in solved):
+        return "–"
+    stats = solve_statistics(solved)
+
+    def steps(value):
+        return "–" if value is None or value == float("inf") else f"{value:,.0f}"
+
+    per_seed = ", ".join(steps(s) for s in solved)
+    return f"{per_seed} (median {steps(stats['solved_median'])} / max {steps(stats['solved_max'])})"
 
 
 def plot_curves(preset: str, runs: list[dict], path: str) -> None:

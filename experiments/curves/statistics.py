@@ -1,7 +1,8 @@
 """The statistics of learning curves over seeds: each run on a common x grid, the mean and its 95% band,
-the summary per variant (final average, epochs and env steps to a goal)."""
+the summary per variant (final average, epochs and env steps to a goal, env steps to solve Gym's way)."""
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -51,8 +52,29 @@ def summarize(variants: dict[str, list[Run]], metric: str, goal: float | None, w
             steps = np.array([np.inf if e is None else r.columns["env_steps"][e] for r, e in zip(runs, reached)])
             row.update(epochs_to_goal=float(np.median(epochs)), env_steps_to_goal=float(np.median(steps)),
                        reached=sum(e is not None for e in reached))
+        solved = [solved_env_steps(r.columns) for r in runs]
+        if all(s is not ... for s in solved):  # every run records Gym's criterion
+            row.update(solve_statistics(solved))
         rows.append(row)
     return rows
+
+
+def solved_env_steps(columns: dict):
+    """The env steps at which a run was solved Gym's way (its last ``solved_env_steps``), None if it was not,
+    ``...`` for a run written before that column existed."""
+    values = columns.get("solved_env_steps")
+    if values is None or not len(values):
+        return ...
+    last = float(values[-1])
+    return None if math.isnan(last) else int(last)
+
+
+def solve_statistics(solved: list) -> dict:
+    """Median and max over seeds of the env steps to solve, a seed that never solved counting as later than
+    any that did (so the median is infinite when half the seeds or more never solved)."""
+    steps = np.array([np.inf if s is None else s for s in solved], dtype=float)
+    return {"solved_median": float(np.median(steps)), "solved_max": float(steps.max()),
+            "solved": sum(s is not None for s in solved)}
 
 
 def default_goal(runs: list[Run], metric: str) -> float | None:

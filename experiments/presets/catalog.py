@@ -36,6 +36,15 @@ PRESETS: dict[str, Config] = {
         log_std_init=-0.5),
 }
 
+# Plain REINFORCE tuned for sample efficiency (docs/presets.md, "Solving CartPole in few env steps"): the
+# reward-to-go, no learned critic; small batches, a per-step mean baseline and normalised weights.
+FAST = dict(num_envs=2, lr=0.05, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=True,
+            baseline="mean", normalize_advantages=True)
+PRESETS["fast-cartpole"] = Config(name="fast-cartpole", env_id="CartPole-v0", epochs=120, batch_size=200, seed=0,
+                                  **FAST)
+PRESETS["fast-cartpole-v1"] = Config(name="fast-cartpole-v1", env_id="CartPole-v1", epochs=350, batch_size=300,
+                                     seed=0, **FAST)
+
 # Presets that differ from essay-cartpole only in the estimator, for comparing learning curves over seeds.
 _ESSAY = PRESETS["essay-cartpole"]
 for _name, _changes in (
@@ -51,11 +60,17 @@ for _name, _changes in (
 @dataclasses.dataclass(frozen=True)
 class Target:
     """A learning target: the ``window``-epoch moving average of the batch mean return reaches ``threshold``
-    within the preset's epochs, and, when ``max_env_steps`` is set, by then at most that many env steps."""
+    within the preset's epochs, and, when ``max_env_steps`` is set, by then at most that many env steps.
+
+    ``solve_median`` and ``solve_max`` hold a preset to Gym's criterion as well (the mean return of the last
+    100 episodes reaches the env's threshold: a run's ``solved_env_steps``): over seeds, the median env steps
+    to solve at most ``solve_median`` and every seed at most ``solve_max``."""
 
     threshold: float
     max_env_steps: int | None = None
     window: int = WINDOW
+    solve_median: int | None = None
+    solve_max: int | None = None
 
     @property
     def criterion(self) -> Criterion:
@@ -69,6 +84,8 @@ TARGETS: dict[str, Target] = {
     "acrobot": Target(-100.0),
     "lunarlander": Target(100.0, max_env_steps=2_000_000),
     "inverted-pendulum": Target(950.0),
+    "fast-cartpole": Target(195.0, solve_median=25_000, solve_max=40_000),
+    "fast-cartpole-v1": Target(475.0, solve_median=55_000, solve_max=80_000),
 }
 """The learning target of each preset."""
 TARGETS.update({name: Target(195.0) for name, preset in PRESETS.items()
