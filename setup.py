@@ -10,7 +10,8 @@ CONSOLE_SCRIPTS = [
     # reinforce-<tool> runs python -m experiments.<tool>; the same tools as experiments/cli/tools.py's table,
     # which a test holds this list to.
     f"reinforce-{tool}=experiments.cli.console:{tool}"
-    for tool in ("train", "play", "sweep", "plot", "variance", "bisect", "benchmark", "reproduce", "screenshots")
+    for tool in ("train", "play", "sweep", "plot", "variance", "bisect", "benchmark", "reproduce", "screenshots",
+                 "doctor")
 ]
 
 DOCS = [

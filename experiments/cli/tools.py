@@ -14,6 +14,7 @@ TOOLS = {
     "benchmark": "experiments.benchmark",
     "reproduce": "experiments.reproduce",
     "screenshots": "experiments.screenshots",
+    "doctor": "experiments.doctor",
 }
 """Tool name -> the module whose command line its script runs."""
 
