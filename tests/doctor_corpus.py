@@ -115,6 +115,10 @@ def _no_epsilon(w, rew, mask):
         return w / rew.sum(axis=1).std()  # BUG: no epsilon: Inf once every trajectory of a batch has one return
 
 
+def _exponentiated(w, rew, mask):
+    return np.exp(w) * mask  # BUG: exp of the reward-to-go: float32 overflows once a return passes 88
+
+
 def _shuffled(w, rew, mask):
     order = np.random.default_rng(int(w.sum()) % 1000).permutation(len(w))
     return w[order] * mask  # BUG: trajectories' weights handed to other trajectories
@@ -172,24 +176,30 @@ CASES = [
     Case("lr-100x-low", "learning-rate-too-low", "lr 2e-4", {"lr": 2e-4}),
     Case("no-signal-env", "not-learning", "an env whose reward ignores the action",
          {"env_id": "tests.doctor_envs:DoctorNoSignal-v0"}),
-    Case("no-epsilon", "numerics", "weights divided by the batch's return spread, without an epsilon",
-         patch=_weights_patch(_no_epsilon), fails=True),
+    Case("no-epsilon", "exploding-gradients", "weights divided by the batch's return spread, without an epsilon",
+         patch=_weights_patch(_no_epsilon)),
+    Case("exp-weights", "numerics", "the weights exponentiated: Inf once a return passes 88",
+         patch=_weights_patch(_exponentiated), fails=True),
+    Case("nan-reward", "numerics", "the env's reward turns NaN mid-run",
+         {"env_id": "tests.doctor_envs:DoctorCartPoleNan-v0"}, fails=True),
     Case("reward-1e3-value", "reward-scale", "rewards x1e3 with a value baseline",
          {"env_id": "tests.doctor_envs:DoctorCartPole1e3-v0", "baseline": "value"}),
     Case("reward-1e4-adam", None, "rewards x1e4, no baseline: Adam normalises the step",
          {"env_id": "tests.doctor_envs:DoctorCartPole1e4-v0"}),
     Case("value-healthy", None, "a value baseline that fits", {"baseline": "value"}),
-    Case("lr-5x", None, "lr 0.1", {"lr": 0.1}),
+    Case("lr-5x", "learning-rate-too-high", "lr 0.1", {"lr": 0.1}),
     Case("lr-2x", None, "lr 0.05", {"lr": 0.05}),
-    Case("full-return-small", None, "the full return, 500 steps a batch", {"reward_to_go": False, "batch_size": 500}),
-    Case("slow", "slow-but-learning", "lr 2e-3: learning, too slowly for 30 epochs", {"lr": 2e-3}),
+    Case("full-return-small", "slow-but-learning", "the full return, 500 steps a batch: learning, too slowly",
+         {"reward_to_go": False, "batch_size": 500}),
+    Case("lr-10x-low", "not-learning", "lr 2e-3: the return and the entropy move too little to be told from a "
+                                       "bug (the probes tell them apart)", {"lr": 2e-3}),
 ]
 BY_NAME = {case.name: case for case in CASES}
 
 
 def train(case: Case, folder: str, seed: int = 0) -> str:
     """Train ``case`` on ``seed`` into a new run folder under ``folder`` with its fault active; the folder."""
-    from blocs.errors import NumericsError
+    from blocs.errors import NumericsError, UserCodeError
     from experiments import runs
     from experiments.runs.training import Reporting
 
@@ -201,7 +211,7 @@ def train(case: Case, folder: str, seed: int = 0) -> str:
         trainer = runs.build_trainer(config)
         try:
             runs.train_in_folder(trainer, run_dir, reporting=Reporting(stream=io.StringIO(), progress_bar=False))
-        except NumericsError:
+        except (NumericsError, UserCodeError):
             if not case.fails:
                 raise
     return run_dir

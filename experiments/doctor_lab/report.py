@@ -122,8 +122,8 @@ def write_into_run(verdict: Verdict) -> None:
         summary_op = tf1.summary.text(TEXT_TAG, tf.constant(text))
         with tf1.Session(graph=graph) as session:
             serialized = session.run(summary_op)
-    writer = tf1.summary.FileWriter(run_dir, filename_suffix=".doctor")
-    try:
-        writer.add_summary(serialized, global_step=verdict.records.epochs - 1)
-    finally:
-        writer.close()
+        writer = tf1.summary.FileWriter(run_dir, filename_suffix=".doctor")  # graph mode: it refuses eager
+        try:
+            writer.add_summary(serialized, global_step=verdict.records.epochs - 1)
+        finally:
+            writer.close()

@@ -1,0 +1,191 @@
+"""The doctor on hand-written run folders: each rule on the records that should fire it and on healthy ones
+that must not, the report, --json, --write, sweep folders and every bad input (one line, exit 2, nothing
+written). Written records keep these fast; tests/test_doctor_corpus.py diagnoses real broken runs."""
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from blocs.config import Config
+from experiments.doctor_lab import rules
+from experiments.doctor_lab.random_policy import RandomReturn
+from experiments.doctor_lab.records import read_records
+from tests.helpers import assert_usage_error, run_cli, snapshot
+
+COLUMNS = ["epoch", "env_steps", "trajectories", "return_mean", "return_std", "return_min", "return_max",
+           "length_mean", "loss", "entropy", "seconds", "grad_norm"]
+RANDOM = RandomReturn(22.0, 12.0, 20)
+"""CartPole-v0's random policy, as the doctor measures it (21-23 over seeds)."""
+
+
+def healthy_curve(epochs=30):
+    returns = np.minimum(22 + 8 * np.arange(epochs), 200.0)
+    entropy = 0.693 - 0.004 * np.arange(epochs)
+    return returns, entropy, np.full(epochs, 1.5)
+
+
+def write_run(folder, returns, entropy, grad_norm, extra=None, status="finished", reason=None, **changes):
+    os.makedirs(folder, exist_ok=True)
+    config = Config(name="doctor-test", env_id="CartPole-v0", epochs=changes.pop("epochs", len(returns)),
+                    batch_size=1000, **changes)
+    with open(os.path.join(folder, "config.json"), "w") as f:
+        f.write(config.to_json())
+    extra = extra or {}
+    header = COLUMNS + list(extra)
+    lines = [",".join(header)]
+    for t, (r, h, g) in enumerate(zip(returns, entropy, grad_norm)):
+        values = [t, 1000 * (t + 1), 10, r, 1, r, r, r, 1.0, h, t, g] + [extra[k][t] for k in extra]
+        lines.append(",".join(str(v) for v in values))
+    with open(os.path.join(folder, "progress.csv"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    with open(os.path.join(folder, "run.json"), "w") as f:
+        json.dump({"sessions": [{"status": status, "reason": reason}]}, f)
+    return folder
+
+
+def findings_of(folder):
+    return [f.id for f in rules.diagnose(rules.Facts.of(read_records(str(folder)), RANDOM))]
+
+
+def test_healthy_records_have_no_finding(tmp_path):
+    assert findings_of(write_run(tmp_path / "run", *healthy_curve())) == []
+
+
+@pytest.mark.parametrize("name", ["not-learning", "learning-rate-too-high", "learning-rate-too-low",
+                                  "collapse-after-learning", "exploding-gradients", "no-gradient", "numerics",
+                                  "baseline-not-fitting", "reward-scale", "slow-but-learning"])
+def test_each_rule_finds_its_cause_first(tmp_path, name):
+    returns, entropy, grads = healthy_curve()
+    epochs = np.arange(30)
+    extra, kwargs = None, {}
+    if name == "not-learning":
+        returns = 22 + np.sin(epochs)  # random's level; the entropy moves
+        entropy = 0.693 - 0.01 * epochs
+    elif name == "learning-rate-too-high":
+        returns = np.full(30, 15.0)
+        entropy = np.r_[0.693, 0.2, 0.05, 0.01, np.full(26, 0.0)]
+    elif name == "learning-rate-too-low":
+        returns, entropy = np.full(30, 22.5), np.full(30, 0.693)
+    elif name in ("collapse-after-learning", "exploding-gradients"):
+        returns = np.r_[np.minimum(22 + 15 * epochs[:18], 200), np.full(12, 40.0)]
+        if name == "exploding-gradients":
+            grads = grads.copy()
+            grads[18] = 100.0
+    elif name == "no-gradient":
+        returns, entropy, grads = np.full(30, 22.0), np.full(30, 0.693), np.full(30, 1e-17)
+    elif name == "numerics":
+        kwargs = {"status": "failed", "reason": "NumericsError: epoch 30: NaN or Inf in loss/pseudo_loss"}
+    elif name in ("baseline-not-fitting", "reward-scale"):
+        extra = {"explained_variance": np.zeros(30)}
+        kwargs = {"baseline": "value"}
+        if name == "reward-scale":
+            returns = returns * 1000
+    elif name == "slow-but-learning":
+        returns = 22 + 3 * epochs
+        kwargs = {"epochs": 40}
+    found = findings_of(write_run(tmp_path / "run", returns, entropy, grads, extra, **kwargs))
+    assert found and found[0] == name, found
+
+
+def test_a_fitting_value_baseline_and_large_rewards_alone_are_no_finding(tmp_path):
+    returns, entropy, grads = healthy_curve()
+    fit = write_run(tmp_path / "fit", returns, entropy, grads, {"explained_variance": np.full(30, 0.5)},
+                    baseline="value")
+    large = write_run(tmp_path / "large", returns * 1e4, entropy, grads * 1e4)
+    assert findings_of(fit) == [] and findings_of(large) == []
+
+
+def test_too_early_to_tell_is_no_finding(tmp_path):
+    assert findings_of(write_run(tmp_path / "run", np.full(5, 22.0), np.full(5, 0.69), np.ones(5), epochs=50)) == []
+
+
+def test_command_report_json_and_nothing_written(tmp_path):
+    run = write_run(tmp_path / "run", np.full(30, 22.5), np.full(30, 0.693), np.ones(30), lr=1e-4)
+    before = snapshot(run)
+    out = tmp_path / "findings.json"
+    result = run_cli("experiments.doctor", run, "--json", out)
+    assert result.returncode == 1, result.stderr
+    assert "learning-rate-too-low" in result.stdout and "evidence: entropy within" in result.stdout
+    assert "--lr 0.001 (it is 0.0001)" in result.stdout
+    data = json.loads(out.read_text())
+    finding = data["runs"][0]["findings"][0]
+    assert finding["id"] == "learning-rate-too-low" and finding["severity"] == "error"
+    assert finding["evidence_numbers"]["lr"] == 1e-4 and math.isclose(finding["evidence_numbers"]["best"], 22.5)
+    assert snapshot(run) == before
+
+
+def test_healthy_run_says_why(tmp_path):
+    result = run_cli("experiments.doctor", write_run(tmp_path / "run", *healthy_curve()))
+    assert result.returncode == 0, result.stderr
+    assert "no finding: it looks healthy" in result.stdout and "reached at epoch" in result.stdout
+
+
+def test_write_puts_the_report_in_the_run(tmp_path):
+    run = write_run(tmp_path / "run", np.full(30, 22.5), np.full(30, 0.693), np.ones(30), lr=1e-4)
+    result = run_cli("experiments.doctor", run, "--write")
+    assert result.returncode == 1, result.stderr
+    assert "learning-rate-too-low" in (run / "doctor.md").read_text()
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = [name for name in os.listdir(run) if name.endswith(".doctor")]
+    accumulator = EventAccumulator(str(run / events[0]))
+    accumulator.Reload()
+    assert accumulator.Tags()["tensors"] == ["doctor/report"]
+    assert b"learning-rate-too-low" in accumulator.Tensors("doctor/report")[0].tensor_proto.string_val[0]
+
+
+def test_sweep_folder_one_verdict_per_run_and_a_summary(tmp_path):
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "sweep.json").write_text(json.dumps({"base_config": {}, "seeds": [0, 1, 2], "grid": {}}))
+    for seed in (0, 2):
+        write_run(sweep / "base" / f"seed-{seed}", *healthy_curve())
+    collapsing = np.r_[np.minimum(22 + 15 * np.arange(18), 200), np.full(12, 40.0)]
+    write_run(sweep / "base" / "seed-1", collapsing, healthy_curve()[1], np.ones(30))
+    result = run_cli("experiments.doctor", sweep)
+    assert result.returncode == 1, result.stderr
+    assert "base/seed-1: collapse-after-learning" in result.stdout
+    assert "summary: base/seed-1: collapse-after-learning; the others are healthy" in result.stdout
+
+
+def test_a_run_still_training_is_read_as_far_as_it_goes(tmp_path):
+    run = write_run(tmp_path / "run", *healthy_curve(), status="running", epochs=100)
+    with open(run / "progress.csv", "a") as f:
+        f.write("30,31000,10,2")  # the row being written
+    result = run_cli("experiments.doctor", run)
+    assert result.returncode == 0, result.stderr
+    assert "30 of 100 epoch(s), still training" in result.stdout
+
+
+def _bad(tmp_path, kind):
+    run = write_run(tmp_path / "run", *healthy_curve())
+    if kind == "not a run":
+        os.remove(run / "config.json")
+    elif kind == "empty":
+        (run / "progress.csv").write_text("")
+    elif kind == "damaged":
+        (run / "progress.csv").write_text("epoch,env_steps\n0,x,1\n")
+    elif kind == "one epoch":
+        write_run(run, np.full(1, 22.0), np.full(1, 0.69), np.ones(1))
+    elif kind == "sweep mid-write":
+        run = tmp_path / "sweep"
+        (run / "base").mkdir(parents=True)
+        (run / "sweep.json").write_text('{"base_config": {')
+    return run
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("not a run", "is not a run folder (it has no config.json)"),
+    ("empty", "progress.csv is empty"),
+    ("damaged", "is not a progress.csv header"),
+    ("one epoch", "has 1 epoch(s); the doctor needs at least 2"),
+    ("sweep mid-write", "cannot read"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, kind, message):
+    folder = _bad(tmp_path, kind)
+    before = snapshot(tmp_path)
+    result = run_cli("experiments.doctor", folder, "--json", tmp_path / "out.json", "--write")
+    assert_usage_error(result, message)
+    assert snapshot(tmp_path) == before
