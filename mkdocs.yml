@@ -44,10 +44,12 @@ markdown_extensions:
 # The math that arithmatex marks up is rendered to MathML when the site is built (docs_hooks/math.py): the
 # pages load no math script, from the project or from anywhere else. The source listings of the project's
 # own versions of the exercises' parts are folded and labelled as their solutions (docs_hooks/solutions.py).
+# A console sample in columns keeps them (docs_hooks/console.py).
 hooks:
   - docs_hooks/math.py
   - docs_hooks/solutions.py
   - docs_hooks/roles.py
+  - docs_hooks/console.py
 
 extra_javascript:
   - javascripts/essay-source.js
@@ -90,6 +92,7 @@ nav:
       - Performance: performance.md
   - Debugging:
       - Debugging by elimination: debugging.md
+      - The doctor: doctor.md
       - Exercises: exercises.md
   - The code:
       - How it is built: how-it-is-built.md

@@ -192,7 +192,7 @@ CASES = [
     Case("full-return-small", "slow-but-learning", "the full return, 500 steps a batch: learning, too slowly",
          {"reward_to_go": False, "batch_size": 500}),
     Case("lr-10x-low", "not-learning", "lr 2e-3: the return and the entropy move too little to be told from a "
-                                       "bug (the probes tell them apart)", {"lr": 2e-3}),
+                                       "bug from the records alone", {"lr": 2e-3}),
 ]
 BY_NAME = {case.name: case for case in CASES}
 

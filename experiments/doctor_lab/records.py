@@ -81,14 +81,20 @@ def read_records(run_dir: str) -> Records:
         raise UsageError(f"{shown!r} is not a run folder (it has no {CONFIG_FILE}); pass a folder written by "
                          f"experiments.train or a sweep folder")
     config = read_config(run_dir)
-    rows = read_progress(run_dir)
-    return Records(run_dir, config, rows, provenance.read(run_dir), find_target(config))
+    sessions = provenance.read(run_dir)
+    stopped_on_numerics = bool(sessions) and sessions[-1].get("status") == "failed" \
+        and "NaN or Inf" in str(sessions[-1].get("reason"))
+    rows = read_progress(run_dir, needed=0 if stopped_on_numerics else MIN_EPOCHS)
+    return Records(run_dir, config, rows, sessions, find_target(config))
 
 
-def read_progress(run_dir: str) -> list[dict]:
-    """The complete rows of ``progress.csv``, in epoch order; a torn last line (a run mid-write) left out."""
+def read_progress(run_dir: str, needed: int = MIN_EPOCHS) -> list[dict]:
+    """The complete rows of ``progress.csv``, in epoch order; a torn last line (a run mid-write) left out.
+    ``needed`` 0: a run stopped by a NaN/Inf before its first epoch, diagnosed from run.json alone."""
     path = os.path.join(run_dir, PROGRESS_FILE)
     shown = display_path(path)
+    if not os.path.isfile(path) and needed == 0:
+        return []
     if not os.path.isfile(path):
         raise UsageError(f"{shown} is missing: the run has not finished an epoch yet, nothing to diagnose")
     try:
@@ -100,6 +106,8 @@ def read_progress(run_dir: str) -> list[dict]:
     lines = text.splitlines(keepends=True)
     if lines and not lines[-1].endswith("\n"):
         lines = lines[:-1]  # the row being written
+    if not lines and needed == 0:
+        return []
     if not lines:
         raise UsageError(f"{shown} is empty: the run has not finished an epoch yet, nothing to diagnose")
     header = next(csv.reader([lines[0]]))
@@ -113,7 +121,7 @@ def read_progress(run_dir: str) -> list[dict]:
         if row is None or int(row["epoch"]) != len(rows):
             raise UsageError(f"{shown}: line {number} is not the row of epoch {len(rows)}; the file is damaged")
         rows.append(row)
-    if len(rows) < MIN_EPOCHS:
+    if len(rows) < needed:
         raise UsageError(f"{shown} has {len(rows)} epoch(s); the doctor needs at least {MIN_EPOCHS} to see a "
                          f"trend: train longer, then ask again")
     return rows

@@ -77,7 +77,7 @@ class Facts:
     @classmethod
     def of(cls, records: Records, random: RandomReturn) -> "Facts":
         returns = records.column("return_mean")
-        average = np.array([returns[max(0, i - WINDOW + 1):i + 1].mean() for i in range(len(returns))])
+        average = np.array([returns[max(0, i - WINDOW + 1):i + 1].mean() for i in range(len(returns))], dtype=float)
         return cls(records, random, returns, average, records.column("entropy"), records.column("grad_norm"))
 
     def progress(self, value: float) -> float:
@@ -126,8 +126,7 @@ def no_gradient(f: Facts) -> Finding | None:
                    f"grad_norm: median {median:.2g} over {f.epochs} epochs (below {NO_GRADIENT:g})",
                    {"grad_norm_median": median},
                    "print the weights of one batch: a baseline equal to the weights, or a broadcast that "
-                   "averages them away ([N] against [N, 1]), leaves nothing to learn from; python -m "
-                   "experiments.doctor --probe with the same flags names the broken capability")
+                   "averages them away ([N] against [N, 1]), leaves nothing to learn from")
 
 
 def _spike(f: Facts) -> tuple[float, int]:
@@ -249,8 +248,9 @@ def not_learning(f: Facts) -> Finding | None:
                    f"random policy {f.random.text()}"
                    + (f"; target {f.records.target.threshold:g}" if f.records.target else ""),
                    {"best": f.best, "random": f.random.mean, "epochs": f.epochs},
-                   f"the probes find which capability is broken: python -m experiments.doctor --probe --env "
-                   f"{config.env_id}; for the project's parts, python -m experiments.bisect")
+                   f"find the broken part by elimination: python -m experiments.bisect --env {config.env_id} (your "
+                   f"own parts with --part NAME=module:factory); if every part passes, the set-up is at fault: "
+                   f"the learning rate (it is {config.lr:g}), the batch, the env's rewards")
 
 
 def slow_but_learning(f: Facts) -> Finding | None:
@@ -292,7 +292,9 @@ HIDES = {"no-gradient": {"learning-rate-too-low", "not-learning"}, "learning-rat
 
 
 def diagnose(facts: Facts) -> list[Finding]:
-    """Every finding, the top one first."""
+    """Every finding, the top one first. A run stopped by a NaN/Inf before two epochs has only that one."""
+    if facts.epochs < 2:
+        return [finding for finding in [numerics(facts)] if finding is not None]
     found = [finding for rule in RULES if (finding := rule(facts)) is not None]
     hidden = set().union(*(HIDES.get(finding.id, set()) for finding in found))
     return [finding for finding in found if finding.id not in hidden]
