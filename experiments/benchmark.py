@@ -24,6 +24,7 @@ import json
 import os
 import sys
 
+from blocs.config import HYPERPARAMETERS
 from blocs.errors import UsageError
 from experiments.benchmark_lab.suite import SCALING_EPOCHS, run
 from experiments.cli import stopping
@@ -39,7 +40,9 @@ seed); the fastest run of each counts."""
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Measure sampling and training speed against the env's own limit.")
-    add_config_arguments(p, exclude=("num_envs",))
+    # What decides the numbers (num_envs is swept by --num-envs), the epochs and the histograms' cadence, which
+    # the timed runs pay for; the benchmark writes no run folder, so no checkpoint or recording flag.
+    add_config_arguments(p, only=tuple(n for n in HYPERPARAMETERS if n != "num_envs") + ("epochs", "histogram_every"))
     p.set_defaults(epochs=10)
     p.add_argument("--num-envs", dest="num_envs_list", type=int_list, default=DEFAULT_NUM_ENVS, metavar="1,16,32",
                    help="sub-env counts to measure (default: %s)" % ",".join(map(str, DEFAULT_NUM_ENVS)))

@@ -18,6 +18,7 @@ import signal
 import sys
 from typing import Sequence
 
+from blocs.config import HYPERPARAMETERS
 from blocs.errors import UsageError
 from experiments.cli import stopping
 from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
@@ -38,7 +39,8 @@ MIN_BATCHES_FOR_NORMAL = 30
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Measure the variance and bias of policy-gradient estimators on "
                                               "the same batches from a frozen policy.")
-    add_config_arguments(p, exclude=("epochs", "name"))  # the lab trains for --train-epochs; its name is fixed
+    # The lab trains for --train-epochs and writes no run folder: of the config, it honours what decides the numbers.
+    add_config_arguments(p, only=HYPERPARAMETERS)
     p.add_argument("--train-epochs", type=int_list, default=DEFAULT_TRAIN_EPOCHS, metavar="K[,K...]",
                    help="epochs of training before freezing the policy; several values measure at each "
                         "(training continues between them); default: 0,10")

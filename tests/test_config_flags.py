@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from blocs import config as config_module
-from blocs.config import Config, field_names
+from blocs.config import RUN_SETTINGS, Config, field_names
 from blocs.criterion import Criterion
 from blocs.errors import ConfigError, UsageError
 from experiments import benchmark, bisect, play, sweep, train, variance
@@ -15,11 +15,13 @@ from experiments.sweep_lab import grid as sweep_grid
 from experiments.presets import PRESETS, TARGETS
 from tests.helpers import assert_usage_error, run_cli
 
-COMMANDS = {  # command -> the fields it sets in its own way (the rest must all have a flag)
+COMMANDS = {  # command -> the fields it sets in its own way or does not honour (the rest must all have a flag)
     "train": (train.build_parser, ()),
     "sweep": (sweep.build_parser, ("name", "seed")),
-    "variance": (variance.build_parser, ("epochs", "name")),
-    "benchmark": (benchmark.build_parser, ("num_envs",)),
+    # The lab and the benchmark write no run folder: no flag of a run setting that would do nothing there.
+    "variance": (variance.build_parser, RUN_SETTINGS),
+    "benchmark": (benchmark.build_parser,
+                  ("num_envs", *(n for n in RUN_SETTINGS if n not in ("epochs", "histogram_every")))),
 }
 
 

@@ -162,3 +162,21 @@ def test_rgb_array_rendering_works_headless(env_id):
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.split() == ["3", "3", "True", "True"]
+
+
+FAST_SEEDS = (0, 1, 2)
+"""The fast presets' guard: three of the ten seeds whose median and largest steps to solve docs/presets.md
+reports; the run stops once solved."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["fast-cartpole", "fast-cartpole-v1"])
+def test_a_fast_preset_solves_cartpole_within_its_targets(preset):
+    target = TARGETS[preset]
+    solved = []
+    for seed in FAST_SEEDS:
+        with Trainer(PRESETS[preset].replace(seed=seed)) as trainer:
+            trainer.train(should_stop=lambda: trainer.solved.env_steps is not None)
+            solved.append(trainer.solved.env_steps)
+    assert None not in solved, f"{preset}: seeds {FAST_SEEDS} solved at {solved} (None: not within its epochs)"
+    assert max(solved) <= target.solve_max and np.median(solved) <= target.solve_median, solved
