@@ -272,8 +272,8 @@ def test_the_guard_changes_no_number_of_a_baseline_that_keeps_its_promises(name)
     for baseline in (name, f"tests.user_baselines:guarded_{name}"):
         with Trainer(config.replace(baseline=baseline)) as trainer:
             guarded = type(trainer.agent.baseline).__name__ == "GuardedBaseline"
-            rows[guarded] = [{k: v for k, v in row.items() if not k.startswith(("time_", "seconds"))}
-                             for row in trainer.train()]
+            rows[guarded] = [{k: "nan" if v != v else v for k, v in row.items()  # NaN: no value yet
+                              if not k.startswith(("time_", "seconds"))} for row in trainer.train()]
     assert rows[True] == rows[False]
 
 
