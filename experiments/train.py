@@ -185,7 +185,29 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, wa
               f"of training time")
         print(f"run folder: {shown}")
         print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
+        if trainer.epoch > 0 and below_target(config, run_dir):
+            print(f"diagnose it: {doctor_command(shown)}")
         return code
+
+
+def below_target(config, run_dir: str) -> bool:
+    """True when the run is a preset's with a learning target (on the preset's env) and ended below it."""
+    from experiments.presets import PRESETS, TARGETS, epoch_reaching
+    from experiments.runs.progress import read_rows
+
+    preset = PRESETS.get(config.name)
+    if config.name not in TARGETS or preset is None or preset.env_id != config.env_id:
+        return False
+    return epoch_reaching(read_rows(run_dir), TARGETS[config.name]) is None
+
+
+def doctor_command(run_dir: str) -> str:
+    """The doctor's command for ``run_dir``, with this environment's script."""
+    from blocs.commands import shell_path
+
+    exe = os.path.join(os.path.dirname(sys.executable), "reinforce-doctor")
+    exe = shell_path(exe) if os.path.exists(exe) else f"{shell_path(sys.executable)} -m experiments.doctor"
+    return f"{exe} {shell_path(run_dir)}"
 
 
 def user_failure_kept(checkpoints, shown: str) -> str:
