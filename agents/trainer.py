@@ -58,10 +58,8 @@ def reward_threshold(env) -> float | None:
 
 
 class Trainer:
-    """Trains one agent on one vector env.
-
-    ``env`` defaults to ``make_vector_env(config.env_id, config.num_envs)`` and is closed with the trainer;
-    ``session`` goes to the agent (for tests). If the agent cannot be built, the env is closed at once."""
+    """Trains one agent on one vector env: ``env`` (default: ``make_vector_env(config.env_id, config.num_envs)``)
+    is closed with the trainer, or at once if the agent cannot be built; ``session`` goes to the agent."""
 
     def __init__(self, config: Config, env: gym.vector.VectorEnv | None = None,
                  session: tf1.Session | None = None):
@@ -76,8 +74,7 @@ class Trainer:
         collector = OverlappedCollector if self.config.fast_paths else Collector
         self.collector = collector(self.env, seed=config.seed)
         self.epoch, self.env_steps, self.train_seconds = 0, 0, 0.0
-        self.solved = Solved(reward_threshold(self.env))
-        """Gym's "solved" over the run's episodes: the last 100 returns, and the env steps it first held at."""
+        self.solved = Solved(reward_threshold(self.env))  # Gym's criterion over the run's episodes
         self.completed_state = self.random_state()
         """:meth:`random_state` right after the last completed epoch (a dropped epoch is not in it)."""
         self.intact = True
@@ -92,12 +89,11 @@ class Trainer:
         """Run epochs up to ``epochs`` in total (default: the config's); returns their progress rows.
 
         ``checkpoints`` (an ``agents.checkpoints.Checkpoints``) is offered each batch for ``best`` before the
-        update and saves ``last`` after the epoch, with :attr:`completed_state`: a run stopped after epoch k
-        and resumed from that checkpoint gives the numbers of a run straight through. ``should_stop`` is
-        polled at every vector step and between epochs; when it answers True, training returns after the last
-        completed epoch (an epoch being collected is dropped, its random state rewound). A NaN or Inf in the
-        logits, the loss or a gradient (or, with the checks on, in the batch or the weights) raises
-        :class:`NumericsError` before any variable changes.
+        update and saves ``last`` after the epoch, with :attr:`completed_state`, so a resumed run gives the
+        numbers of a run straight through. ``should_stop`` is polled at every vector step and between epochs:
+        True returns after the last completed epoch (an epoch being collected is dropped, its random state
+        rewound). A NaN or Inf in the logits, the loss or a gradient (with the checks on, in the batch or the
+        weights too) raises :class:`NumericsError` before any variable changes.
         """
         total = self.config.epochs if epochs is None else epochs
         stop = should_stop if should_stop is not None else (lambda: False)
@@ -184,10 +180,9 @@ class Trainer:
                 raise
             raise NumericsError(self.epoch, exc.where, f" ({exc.got})") from None
 
-    # --- what a checkpoint holds besides the variables ----------------------------------------------------
     def random_state(self) -> dict:
-        """The random state the next epoch starts from (JSON-serialisable): the action sampler's counter and
-        the env's generators. With the variables of a checkpoint it is all a run needs to continue exactly."""
+        """The state the next epoch starts from (JSON): the action sampler's counter, the env's generators and
+        the last 100 episodes' returns. With a checkpoint's variables, all a run needs to continue exactly."""
         return {**self.agent.random_state(), "env": self.collector.random_state(), "episodes": self.solved.state()}
 
     def set_random_state(self, state: dict) -> None:
