@@ -92,7 +92,7 @@ def _joined(names: list[str]) -> str:
 
 
 def markdown(verdict: Verdict) -> str:
-    body = [f"# Doctor's report", "", f"`{header(verdict)}`", ""]
+    body = ["# Doctor's report", "", f"`{header(verdict)}`", ""]
     if not verdict.findings:
         body.append(f"No finding: it looks healthy: {verdict.healthy_evidence()}")
     for number, finding in enumerate(verdict.findings, start=1):
