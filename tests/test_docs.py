@@ -210,6 +210,32 @@ def test_no_page_shows_an_exercise_solution_outside_a_folded_labelled_block(site
         assert "details.solution" not in f.read()
 
 
+def block_of(page_html, first_line):
+    """The opening tag of the code block whose text starts with ``first_line``, and the block's text."""
+    for match in re.finditer(r'(<div class="[^"]*highlight[^"]*">)<pre><span></span><code>(.*?)</code>', page_html,
+                             flags=re.S):
+        text = html.unescape(re.sub(r"<[^>]+>", "", match.group(2)))
+        if text.startswith(first_line):
+            return match.group(1), text
+    raise AssertionError(f"no code block starts with {first_line!r}")
+
+
+def test_console_output_in_columns_keeps_its_columns_and_prose_samples_wrap(site):
+    """The benchmark's tables and ``make train``'s epoch rows are marked as columns, which the style sheet does
+    not wrap (a row split over two lines would break them); a command with its flags wraps as prose does."""
+    samples = (("performance", "env steps per second (steps that entered a batch)"),
+               ("training", "run folder: tb_logs/essay-cartpole/"), ("play", "playing tb_logs/"),
+               ("debugging", "$ python -m experiments.bisect\n"))
+    for page, first_line in samples:
+        opening, text = block_of(read(site / page / "index.html"), first_line)
+        assert "columns" in opening.split('"')[1].split(), f"{page}: the sample {first_line!r} wraps its rows"
+    opening, _ = block_of(read(site / "performance" / "index.html"), "python -m experiments.benchmark [--env")
+    assert "columns" not in opening, "a command with its flags is prose-like: it wraps"
+    css = read(os.path.join(ROOT, "docs", "stylesheets", "extra.css"))
+    rule = re.search(r"\.md-typeset \.columns pre > code \{([^}]*)\}", css)
+    assert rule and "white-space: pre;" in rule.group(1), "the style sheet wraps the samples in columns"
+
+
 PROBE = """<script>window.__errors = [];
 window.addEventListener("error", (e) => window.__errors.push(String(e.message)));
 window.addEventListener("load", () => setTimeout(() => {
