@@ -144,10 +144,10 @@ def test_hparams_summaries_are_in_each_run_event_file(local_sweep):
         values[metadata.SESSION_END_INFO_TAG].metadata.plugin_data.content)
     assert end.status == api_pb2.STATUS_SUCCESS
     rows = progress(run_dir)
-    assert values["final/return_average"].simple_value == pytest.approx(float(rows[-1]["return_mean"]))
-    assert values["final/return_moving_average"].simple_value == \
+    assert values["summary/return_average"].simple_value == pytest.approx(float(rows[-1]["return_mean"]))
+    assert values["summary/return_moving_average"].simple_value == \
         pytest.approx(sum(float(r["return_mean"]) for r in rows) / len(rows))
-    assert values["final/env_steps"].simple_value == float(rows[-1]["env_steps"])
+    assert values["summary/env_steps"].simple_value == float(rows[-1]["env_steps"])
 
 
 def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):

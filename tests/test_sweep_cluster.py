@@ -133,7 +133,7 @@ def test_a_local_sweep_stopped_by_ctrl_c_resumes_to_the_uninterrupted_result(uni
     stopped = root / RUNS[0]
     assert 3 <= rows_done(stopped) < EPOCHS and not (root / RUNS[1]).exists()
     assert [s["status"] for s in sessions(stopped)] == ["stopped"]
-    assert hparams_end_status(stopped) == "STATUS_RUNNING" and final_scalar(stopped, "final/interrupted") == 1.0
+    assert hparams_end_status(stopped) == "STATUS_RUNNING" and final_scalar(stopped, "summary/interrupted") == 1.0
 
     # A copy whose stopped run lost progress rows the checkpoint has: that run is refused with the check of
     # train --resume, and its progress.csv is left as it was; the other run starts.
@@ -158,8 +158,8 @@ def test_a_local_sweep_stopped_by_ctrl_c_resumes_to_the_uninterrupted_result(uni
     assert "0 finished run(s) kept, 1 continue from their last checkpoint, 1 start" in result.stdout
     assert_same_runs(root, uninterrupted, RUNS)
     assert [s["status"] for s in sessions(stopped)] == ["stopped", "finished"]
-    assert hparams_end_status(stopped) == "STATUS_SUCCESS" and final_scalar(stopped, "final/interrupted") == 0.0
-    assert final_scalar(stopped, "final/epochs") == EPOCHS
+    assert hparams_end_status(stopped) == "STATUS_SUCCESS" and final_scalar(stopped, "summary/interrupted") == 0.0
+    assert final_scalar(stopped, "summary/epochs") == EPOCHS
 
     again = run_cli("experiments.sweep", "--resume", root)  # nothing left to do: all kept
     assert again.returncode == 0 and "2 finished run(s) kept, 0 continue" in again.stdout

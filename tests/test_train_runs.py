@@ -38,8 +38,8 @@ def test_a_single_training_run_writes_hparams(finished_run):
     assert end.status == api_pb2.STATUS_SUCCESS
     with open(os.path.join(finished_run, "progress.csv"), newline="") as f:
         rows = list(csv.DictReader(f))
-    assert values["final/epochs"].simple_value == len(rows) == 3
-    assert values["final/return_average"].simple_value == pytest.approx(float(rows[-1]["return_mean"]))
+    assert values["summary/epochs"].simple_value == len(rows) == 3
+    assert values["summary/return_average"].simple_value == pytest.approx(float(rows[-1]["return_mean"]))
 
 
 def test_a_run_on_another_env_is_filed_under_a_name_that_says_so(tmp_path):

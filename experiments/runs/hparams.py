@@ -2,7 +2,8 @@
 
 No experiment summary is written: TensorBoard's HParams dashboard then builds its table from the runs it
 finds (one row per run, a column per hyperparameter and per scalar tag), so several sweeps under one log
-root each keep their own columns. The final metrics are ordinary scalars under ``final/``.
+root each keep their own columns. The final metrics are ordinary scalars under ``summary/``: after
+``returns/`` in TensorBoard's list of groups, so the learning curves come before these one-point charts.
 """
 from __future__ import annotations
 
@@ -15,9 +16,9 @@ from blocs.criterion import Criterion
 FINAL_AVERAGE = Criterion()
 """The final moving average is the learning criterion's (its window of epochs)."""
 
-FINAL_TAGS = ("final/return_moving_average", "final/return_average", "final/env_steps", "final/epochs",
-              "final/interrupted")
-"""Scalar tags written once at the end of a run, for the HParams table (``final/interrupted``: 1 when the
+FINAL_TAGS = ("summary/return_moving_average", "summary/return_average", "summary/env_steps", "summary/epochs",
+              "summary/interrupted")
+"""Scalar tags written once at the end of a run, for the HParams table (``summary/interrupted``: 1 when the
 run was stopped before its last epoch, 0 when it completed)."""
 
 
@@ -40,7 +41,7 @@ def session_end(status: str) -> bytes:
     """``status``: success, failure or aborted.
 
     The proto has no status for a stopped run: an aborted one is written as running (it is not over: it
-    can be continued with ``--resume``, whose end replaces it), and ``final/interrupted`` is 1.
+    can be continued with ``--resume``, whose end replaces it), and ``summary/interrupted`` is 1.
     """
     from tensorboard.plugins.hparams import api_pb2
     from tensorboard.plugins.hparams import summary as summary_v1
@@ -55,17 +56,17 @@ def final_values(rows: Sequence[dict]) -> dict:
     if not rows:
         return {}
     returns = [row["return_mean"] for row in rows]
-    return {"final/return_moving_average": FINAL_AVERAGE.final_average(returns),
-            "final/return_average": rows[-1]["return_mean"],
-            "final/env_steps": rows[-1]["env_steps"], "final/epochs": len(rows)}
+    return {"summary/return_moving_average": FINAL_AVERAGE.final_average(returns),
+            "summary/return_average": rows[-1]["return_mean"],
+            "summary/env_steps": rows[-1]["env_steps"], "summary/epochs": len(rows)}
 
 
 def final_metrics(rows: Sequence[dict], interrupted: bool = False) -> list[bytes]:
-    """Serialized scalar Summaries of :func:`final_values`, and ``final/interrupted``."""
+    """Serialized scalar Summaries of :func:`final_values`, and ``summary/interrupted``."""
     from tensorboard.compat.proto import summary_pb2
 
     finals = final_values(rows)
     if finals:
-        finals["final/interrupted"] = 1.0 if interrupted else 0.0
+        finals["summary/interrupted"] = 1.0 if interrupted else 0.0
     values = [summary_pb2.Summary.Value(tag=tag, simple_value=float(value)) for tag, value in finals.items()]
     return [summary_pb2.Summary(value=values).SerializeToString()] if values else []

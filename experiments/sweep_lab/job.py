@@ -106,8 +106,8 @@ def _train(spec: RunSpec, run_dir: str, resume: bool, on_saved, started: float) 
     final = hparams.final_values(runs.progress_numbers(run_dir) if resume else outcome.rows)
     return {"status": "interrupted" if outcome.interrupted else "done", "epochs": outcome.epochs,
             "env_steps": outcome.env_steps, "train_seconds": outcome.train_seconds,
-            "return_moving_average": final.get("final/return_moving_average"),
-            "return_last": final.get("final/return_average")}
+            "return_moving_average": final.get("summary/return_moving_average"),
+            "return_last": final.get("summary/return_average")}
 
 
 def _redirect_output(log):
