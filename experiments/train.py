@@ -23,19 +23,19 @@ STOPPED = "stopped by {signal} before training started; nothing was trained"
 """What a stop before training says (once training runs, it stops after its last completed epoch)."""
 
 
-EXAMPLES = f"""examples:
-  {PROG} --config essay-cartpole
+EXAMPLES = """examples:
+  {prog} --config essay-cartpole
       the essay's preset: REINFORCE with the reward-to-go on CartPole-v0, seed 0
-  {PROG} --config essay-cartpole --seed 1 --epochs 20 --run-name seed1
+  {prog} --config essay-cartpole --seed 1 --epochs 20 --run-name seed1
       the same preset on seed 1 for 20 epochs, into the run folder seed1
-  {PROG} --resume tb_logs/essay-cartpole/RUN --epochs 80
+  {prog} --resume tb_logs/essay-cartpole/RUN --epochs 80
       continue a stopped run from its last checkpoint, up to 80 epochs in all"""
-"""The epilog of ``train --help``: three commands a newcomer runs first."""
+"""The epilog of ``train --help``: three commands a newcomer runs first, spelled as the command was typed."""
 
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Train REINFORCE (basic policy gradient) as a TF1 graph.",
-                       epilog=EXAMPLES)
+                       epilog=EXAMPLES.format(prog=PROG))
     add_config_arguments(p)
     p.add_argument("--logdir", default="tb_logs", type=folder_path, metavar="DIR", help="log root (default: tb_logs)")
     p.add_argument("--run-name", type=folder_name, metavar="NAME",

@@ -123,3 +123,34 @@ def test_train_help_ends_with_three_examples_that_parse():
     assert len(examples) == 3, text
     for example in examples:
         parser.parse_args(example[len(train.PROG):].split())
+
+
+def test_play_given_an_experiment_folder_names_the_runs_it_holds(finished_run, tmp_path):
+    import shutil
+
+    experiment = tmp_path / "essay-cartpole"
+    for name in ("20260101-000000-seed0", "20260102-000000-seed1"):
+        shutil.copytree(finished_run, experiment / name)
+    result = run_cli("experiments.play", str(experiment))
+    assert_usage_error(result, "is not a run folder but holds runs: 20260101-000000-seed0, 20260102-000000-seed1; "
+                               f"pass one of them, such as {experiment / '20260102-000000-seed1'}")
+
+
+def test_an_unknown_preset_gets_the_closest_name():
+    assert_usage_error(run_cli("experiments.train", "--config", "essay-cartpol"),
+                       "unknown preset 'essay-cartpol'; did you mean essay-cartpole?")
+
+
+def test_a_command_without_presets_does_not_speak_of_one():
+    from experiments import play
+
+    text = play.build_parser().format_help()
+    assert "--config" not in text and "field of the run's config.json" in text
+
+
+def test_trains_examples_name_the_command_as_it_was_typed(monkeypatch):
+    from experiments import train
+
+    monkeypatch.setattr(train, "PROG", "reinforce-train")
+    epilog = train.build_parser().epilog
+    assert "reinforce-train --config essay-cartpole" in epilog and "python -m" not in epilog

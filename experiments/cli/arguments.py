@@ -275,7 +275,8 @@ def add_config_arguments(p: argparse.ArgumentParser, exclude: tuple[str, ...] = 
         p.add_argument("--config", default="essay-cartpole", metavar="NAME",
                        help=f"preset to start from: {', '.join(sorted(PRESETS))} (default: essay-cartpole)")
     group = p.add_argument_group("config fields", "each flag sets one field of the --config preset (not given: "
-                                                  "the preset's value)")
+                                                  "the preset's value)" if preset else
+                                 "each flag sets one field of the run's config.json (not given: the run's value)")
     names = [n for n in field_names() if n not in exclude and (only is None or n in only)]
     for name in names:
         on, off = flag_spellings(name)

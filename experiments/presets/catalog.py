@@ -114,4 +114,8 @@ def get_preset(name: str) -> Config:
     try:
         return PRESETS[name]
     except KeyError:
-        raise UsageError(f"unknown preset {name!r}; choose one of {', '.join(sorted(PRESETS))}") from None
+        import difflib
+
+        close = difflib.get_close_matches(name, list(PRESETS), n=1, cutoff=0.6)
+        hint = f"did you mean {close[0]}? " if close else ""
+        raise UsageError(f"unknown preset {name!r}; {hint}choose one of {', '.join(sorted(PRESETS))}") from None

@@ -52,6 +52,11 @@ def read_config(run_dir: str) -> Config:
     if not os.path.isdir(run_dir):
         raise UsageError(f"run folder {run_dir!r} does not exist; pass a folder such as tb_logs/<experiment>/<run>")
     if not os.path.isfile(path):
+        held = runs_below(run_dir)
+        if held:
+            more = f" and {len(held) - 3} more" if len(held) > 3 else ""
+            raise UsageError(f"{run_dir!r} is not a run folder but holds runs: {', '.join(held[:3])}{more}; pass "
+                             f"one of them, such as {os.path.join(run_dir, held[-1])}")
         raise UsageError(f"{run_dir!r} has no {CONFIG_FILE}; pass a run folder written by experiments.train")
     try:
         with open(path, encoding="utf-8") as f:
@@ -62,6 +67,25 @@ def read_config(run_dir: str) -> Config:
         return Config.from_json(text)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+def runs_below(folder: str, depth: int = 2) -> list[str]:
+    """The run folders (holding a ``config.json``) up to ``depth`` levels below ``folder``, relative to it, in
+    name order (the newest of dated runs last): what an experiment or a sweep folder holds."""
+    found = []
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError:
+        return found
+    for name in names:
+        path = os.path.join(folder, name)
+        if not os.path.isdir(path):
+            continue
+        if os.path.isfile(os.path.join(path, CONFIG_FILE)):
+            found.append(name)
+        elif depth > 1:
+            found += [os.path.join(name, below) for below in runs_below(path, depth - 1)]
+    return found
 
 
 def check_writable(run_dir: str) -> None:
