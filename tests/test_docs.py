@@ -239,13 +239,52 @@ def test_console_output_in_columns_keeps_its_columns_and_prose_samples_wrap(site
 PROBE = """<script>window.__errors = [];
 window.addEventListener("error", (e) => window.__errors.push(String(e.message)));
 window.addEventListener("load", () => setTimeout(() => {
-  const maths = [...document.querySelectorAll("math")];
+  // the formulas of the article and of the table of contents beside it (the navigation repeats the latter,
+  // folded away at this width)
+  const maths = [...document.querySelectorAll("article math, .md-sidebar--secondary math")];
   const text = document.body.innerText;
   document.body.setAttribute("data-probe", JSON.stringify({
     math: maths.length, drawn: maths.filter((m) => m.getBoundingClientRect().width > 0).length,
     raw: text.includes("\\\\(") || text.includes("\\\\["), errors: window.__errors,
-    height: document.documentElement.scrollHeight}));
-}, 300));</script>"""
+    height: document.documentElement.scrollHeight, wrapped: wrappedRows(), broken: brokenWords(),
+    unshaded: unshadedTables(), pictures: [...document.images].filter((i) => !i.naturalWidth).map((i) => i.src)}));
+}, 300));
+// A sample in columns whose rows take more lines than it has: a row wrapped.
+function wrappedRows() {
+  return [...document.querySelectorAll(".columns pre > code")].filter((code) => {
+    const style = getComputedStyle(code);
+    const height = code.clientHeight - parseFloat(style.paddingTop) - parseFloat(style.paddingBottom);
+    const lines = code.textContent.replace(/\\n$/, "").split("\\n").length;
+    return Math.round(height / parseFloat(style.lineHeight)) > lines;
+  }).map((code) => code.textContent.slice(0, 40));
+}
+// A word of a table cell (a file name, a flag, a number) drawn on two lines.
+function brokenWords() {
+  const broken = [];
+  for (const cell of document.querySelectorAll("article td, article th")) {
+    const walker = document.createTreeWalker(cell, NodeFilter.SHOW_TEXT);
+    for (let node = walker.nextNode(); node; node = walker.nextNode()) {
+      // in prose a line may end after a hyphen (comma-separated); a code span (a file, a flag) keeps it whole
+      const words = node.parentElement.closest("code") ? /\\S+/g : /[^\\s-]+-?/g;
+      for (const word of node.data.matchAll(words)) {
+        const range = document.createRange();
+        range.setStart(node, word.index);
+        range.setEnd(node, word.index + word[0].length);
+        if (new Set([...range.getClientRects()].map((r) => Math.round(r.top))).size > 1) broken.push(word[0]);
+      }
+    }
+  }
+  return broken;
+}
+// A table wider than its frame that does not scroll, or scrolls with no shade to say so.
+function unshadedTables() {
+  return [...document.querySelectorAll("article table")].filter((table) => {
+    const frame = table.closest(".md-typeset__scrollwrap");
+    if (!frame || frame.scrollWidth <= frame.clientWidth) return table.scrollWidth > table.parentElement.clientWidth;
+    const style = getComputedStyle(frame);
+    return style.overflowX !== "auto" || !style.backgroundImage.includes("gradient");
+  }).map((table) => table.rows[0].textContent.trim().slice(0, 40));
+}</script>"""
 
 
 def chromium():
@@ -260,8 +299,9 @@ def chromium():
 @pytest.mark.slow
 def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throws(site, tmp_path):
     """The built site served on loopback only, each page loaded in headless Chromium with a probe: the math
-    elements are laid out (not left as TeX), no script raises, and no page is taller than 10,000 px at
-    1280 px wide."""
+    elements are laid out (not left as TeX), no script raises, no page is taller than 10,000 px at 1280 px
+    wide, no sample in columns wraps a row, no table cell breaks a word, a table too wide for the page
+    scrolls with a shade on the side it hides, and every picture loads."""
     import json
     import shutil
     import socket
@@ -270,7 +310,8 @@ def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throw
     served = tmp_path / "served"
     shutil.copytree(site, served)
     names = ["index.html", "essay/index.html", "essay-baselines/index.html", "api/index.html",
-             "api/blocs-graph/index.html", "exercises/index.html"]
+             "api/blocs-graph/index.html", "exercises/index.html", "performance/index.html", "training/index.html",
+             "results/index.html", "tensorboard/index.html"]
     for name in names:
         path = served / name
         path.write_text(read(path).replace("<head>", "<head>" + PROBE, 1), encoding="utf-8")
@@ -303,6 +344,10 @@ def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throw
             assert not probe["raw"], f"{name} shows raw TeX"
             assert probe["drawn"] == probe["math"], (name, probe)
             assert probe["height"] <= 10_000, (name, probe)
+            assert probe["wrapped"] == [], f"{name}: a sample in columns wraps its rows: {probe['wrapped']}"
+            assert probe["broken"] == [], f"{name}: table cells break inside words: {probe['broken']}"
+            assert probe["unshaded"] == [], f"{name}: a table hides columns with no sign: {probe['unshaded']}"
+            assert probe["pictures"] == [], f"{name}: pictures that do not load: {probe['pictures']}"
             if name.startswith("essay"):
                 assert probe["math"] > 30, (name, probe)
     finally:
