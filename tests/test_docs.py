@@ -236,6 +236,24 @@ def test_console_output_in_columns_keeps_its_columns_and_prose_samples_wrap(site
     assert rule and "white-space: pre;" in rule.group(1), "the style sheet wraps the samples in columns"
 
 
+README_PICTURES = re.compile(r"!\[[^\]]*\]\(docs/(images/[\w.-]+\.png)\)")
+
+
+def test_the_pictures_of_the_readme_are_on_the_site(site):
+    """The README's pictures are on the home page; the film strip is on the pages about recording, and the
+    TensorBoard page shows its pictures itself."""
+    pictures = README_PICTURES.findall(read(os.path.join(ROOT, "README.md")))
+    assert "images/film-strip-essay-cartpole.png" in pictures and len(pictures) >= 3
+    shown = {page: re.findall(r'<img [^>]*src="([^"]+)"', read(site / page / "index.html"))
+             for page in ("", "training", "tensorboard")}
+    for page, picture in [("", p) for p in pictures] + [("training", pictures[0]), ("tensorboard", pictures[0])]:
+        wanted = picture if page == "" else "../" + picture
+        assert wanted in shown[page], f"the page /{page} does not show {picture}"
+        assert (site / picture).is_file(), picture
+    assert "README" not in visible_text(read(site / "tensorboard" / "index.html"), "solution")
+
+
+
 PROBE = """<script>window.__errors = [];
 window.addEventListener("error", (e) => window.__errors.push(String(e.message)));
 window.addEventListener("load", () => setTimeout(() => {
