@@ -52,7 +52,8 @@ class GaussianPolicy(NamedTuple):
 
 def categorical_policy(obs: tf.Tensor, act: tf.Tensor, num_actions: int, hidden_sizes: Sequence[int],
                        activation: str, check_numerics: bool = False) -> CategoricalPolicy:
-    """pi(a|s) = softmax(MLP(s)) in variable scope ``policy``; obs [N, T, D], act [N, T] int32.
+    """$\\pi_\\theta(a \\mid s) = \\mathrm{softmax}(\\mathrm{MLP}(s))$ in variable scope ``policy``; obs [N, T, D], act
+    [N, T] int32.
 
     With ``check_numerics`` a NaN or Inf in the logits stops the ``sess.run`` that computes them (acting or
     learning), with an error naming ``policy/logits``.
@@ -104,7 +105,8 @@ def checked(tensor: tf.Tensor, name: str) -> tf.Tensor:
 
 
 def categorical_logp(log_probs: tf.Tensor, act: tf.Tensor) -> tf.Tensor:
-    """log pi(a|s) of the fed actions: the entry of ``log_probs`` (log-softmax of the logits) at ``act``."""
+    """$\\log \\pi_\\theta(a \\mid s)$ of the fed actions: the entry of ``log_probs`` (log-softmax of the logits)
+    at ``act``."""
     return tf.reduce_sum(tf.one_hot(act, int(log_probs.shape[-1])) * log_probs, axis=-1)
 
 

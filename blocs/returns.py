@@ -5,10 +5,11 @@ import numpy as np
 
 
 def reward_to_go(rew: np.ndarray, mask: np.ndarray, gamma: float = 1.0) -> np.ndarray:
-    """Q_hat[i, t] = sum_{t' >= t} gamma^(t'-t) r[i, t'] on real steps, 0 on padding.
+    """$\\hat{Q}_{i,t} = \\sum_{t' \\ge t} \\gamma^{t'-t} r_{i,t'}$ on real steps, 0 on padding.
 
-    Computed by the backward recursion Q_t = r_t + gamma Q_{t+1}: one numpy operation per time step over all
-    N trajectories (O(N T)), so integer rewards stay exact and no power of gamma underflows.
+    Computed by the backward recursion $\\hat{Q}_{i,t} = r_{i,t} + \\gamma \\hat{Q}_{i,t+1}$: one numpy operation
+    per time step over all $N$ trajectories ($O(NT)$), so integer rewards stay exact and no power of $\\gamma$
+    underflows.
     """
     rew = np.asarray(rew, dtype=np.float64) * mask
     out = np.zeros_like(rew)
@@ -25,7 +26,7 @@ def reward_to_go(rew: np.ndarray, mask: np.ndarray, gamma: float = 1.0) -> np.nd
 
 
 def full_return(rew: np.ndarray, mask: np.ndarray, gamma: float = 1.0) -> np.ndarray:
-    """r(tau)[i] = sum_t gamma^t r[i, t], the same value on every real step of trajectory i, 0 on padding."""
+    """$r(\\tau_i) = \\sum_t \\gamma^t r_{i,t}$, the same value on every real step of trajectory $i$, 0 on padding."""
     totals = reward_to_go(rew, mask, gamma)[:, :1] if np.shape(rew)[1] else np.zeros((np.shape(rew)[0], 1))
     return totals * mask
 

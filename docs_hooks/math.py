@@ -19,6 +19,9 @@ from mkdocs.exceptions import PluginError
 INLINE = re.compile(r'<span class="arithmatex">\\\((.*?)\\\)</span>', re.S)
 ANNOTATION = re.compile(r'<annotation encoding="application/x-tex">.*?</annotation>', re.S)
 DISPLAY = re.compile(r'<div class="arithmatex">\\\[(.*?)\\\]</div>', re.S)
+RAW_INLINE = re.compile(r"\\\((.*?)\\\)", re.S)
+NAV_LABEL = re.compile(r'(<span class="md-ellipsis">)(.*?)(</span>)', re.S)
+ATTRIBUTE = re.compile(r'((?:aria-label|title)=")([^"]*?\\\([^"]*)(")')
 
 
 def katex_command():
@@ -62,3 +65,24 @@ def on_page_content(html_text, page, config, files):
         out += [html_text[last:match.start()], text]
         last = match.end()
     return "".join(out + [html_text[last:]])
+
+
+def as_text(tex):
+    """A formula as plain text, for an attribute: ``s_{t+1}`` becomes ``st+1``, as the search index has it."""
+    return re.sub(r"\\[A-Za-z]+\s*|[{}_^]", "", tex)
+
+
+def on_post_page(output, page, config):
+    if "\\(" not in output:
+        return output
+    command = katex_command()
+
+    def nav(match):
+        if "\\(" not in match.group(2):
+            return match.group(0)
+        label = RAW_INLINE.sub(lambda m: render(command, m.group(1), False, page.file.src_uri), match.group(2))
+        return match.group(1) + label + match.group(3)
+
+    output = NAV_LABEL.sub(nav, output)
+    return ATTRIBUTE.sub(lambda m: m.group(1) + RAW_INLINE.sub(lambda f: as_text(f.group(1)), m.group(2)) + m.group(3),
+                         output)

@@ -210,6 +210,7 @@ def test_no_page_shows_an_exercise_solution_outside_a_folded_labelled_block(site
         assert "details.solution" not in f.read()
 
 
+
 def block_of(page_html, first_line):
     """The opening tag of the code block whose text starts with ``first_line``, and the block's text."""
     for match in re.finditer(r'(<div class="[^"]*highlight[^"]*">)<pre><span></span><code>(.*?)</code>', page_html,
@@ -252,6 +253,50 @@ def test_the_pictures_of_the_readme_are_on_the_site(site):
         assert (site / picture).is_file(), picture
     assert "README" not in visible_text(read(site / "tensorboard" / "index.html"), "solution")
 
+
+
+TEX_LIKE = re.compile(r"\\[A-Za-z]+|\\[()\[\]]|\$\$|\w_\{|\^\{|\b[A-Za-z]_[A-Za-z0-9]\b|\b[A-Za-z]\^[A-Za-z0-9(]"
+                      r"|\b(?:pi|gamma|theta|alpha|nabla|grad|sum_t)\b|<-")
+"""What TeX (or TeX spelled out in words) looks like in a page's text: a command, a delimiter, a subscript or a
+superscript, a Greek letter or an operator written as a word, an arrow typed as two characters."""
+TEX_BEING_WRITTEN = ("presets", "doctor")
+"""Pages being written elsewhere: what the check finds there is reported as a warning, not a failure."""
+TEX_TO_CONVERT = ("baselines",)
+"""Pages whose formulas are still typed in Unicode text: reported as a warning until they are drawn as math."""
+
+
+def shown_text(page_html):
+    """The text a reader sees on a page, outside its formulas and its code: the article, the table of
+    contents and the navigation, with the labels that screen readers read (a link's title is its target's
+    signature: code)."""
+    body = page_html.split("<body", 1)[1]
+    labels = "\n".join(re.findall(r'aria-label="([^"]*)"', body))
+    body = re.sub(r"<(math|code|pre|script|style|svg)\b.*?</\1>", " ", body, flags=re.S)
+    return html.unescape(re.sub(r"<[^>]+>", " ", body) + "\n" + labels)
+
+
+def test_no_page_shows_tex_like_text_outside_its_formulas(site):
+    """A formula in a page, its headings and its table of contents is drawn as math, and a heading's anchor
+    reads as words: no page shows TeX's subscripts, commands or spelled-out Greek letters as text. The API
+    reference is left out: it shows the docstrings as ``help()`` does, in words, except those the essay's
+    pages render beside their formulas, which are checked there."""
+    import warnings
+
+    found, pending = [], []
+    for path in pages(site):
+        name = os.path.relpath(os.path.dirname(path), str(site)).replace(os.sep, "/")  # "." for the home page
+        if name.split("/")[0] == "api" or os.path.basename(path) == "404.html":
+            continue
+        page_html = read(path)
+        lines = [line.strip() for line in shown_text(page_html).splitlines() if TEX_LIKE.search(line)]
+        anchors = [a for a in re.findall(r'<h[1-6] id="([^"]+)"', page_html) if re.search(r"_t\d|\b[a-z]_[a-z]\b", a)]
+        hits = lines + [f"anchor #{a}" for a in anchors]
+        (pending if name in TEX_BEING_WRITTEN + TEX_TO_CONVERT else found).extend(f"{name}: {hit}" for hit in hits)
+    if pending:
+        warnings.warn("TeX-like text on the pages being written or still to convert: " + "; ".join(pending))
+    assert not found, "TeX-like text outside the formulas:\n" + "\n".join(found)
+    for page, formula in (("essay-baselines", "<msub><mi>s</mi>"), ("exercises", "<mi>γ</mi>")):
+        assert formula in read(site / page / "index.html"), f"{page} lost the formula the check is about"
 
 
 PROBE = """<script>window.__errors = [];
