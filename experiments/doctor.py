@@ -9,12 +9,14 @@ their thresholds and the runs that set them.
 """
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
 from blocs.errors import UsageError
 from experiments.cli import stopping
-from experiments.cli.arguments import ArgumentParser, display_path
+from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_overrides, display_path, int_list
+from experiments.doctor_lab.probe_command import PROBE_FIELDS
 
 PROG = "python -m experiments.doctor"
 STOPPED = "stopped by {signal}; nothing was written"
@@ -25,11 +27,60 @@ FINDINGS_EXIT = 1
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog=PROG, description="Diagnose a run (or every run of a sweep folder) from its records: "
                                               "a ranked list of findings, each with its evidence and what to do.")
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (tb_logs/<experiment>/<run>) or a sweep folder")
+    p.add_argument("run_dir", metavar="RUN_DIR", nargs="?",
+                   help="a run folder (tb_logs/<experiment>/<run>) or a sweep folder; with --probe, the run whose "
+                        "configuration is probed (optional)")
     p.add_argument("--json", metavar="OUT", help="also write the findings as JSON to OUT")
     p.add_argument("--write", action="store_true",
                    help="write the report into each run folder: doctor.md and a TensorBoard text summary")
+    probe = p.add_argument_group("the probe ladder", "--probe trains a configuration (the --config preset, or "
+                                 "RUN_DIR's, with the flags below) or parts for a few seconds on each of a ladder "
+                                 "of tiny envs, and names the first capability that fails")
+    probe.add_argument("--probe", action="store_true", help="run the probe ladder instead of reading a run's records")
+    probe.add_argument("--seeds", type=int_list, default=(0, 1, 2), metavar="0,1,2",
+                       help="seeds of every rung; each must pass (default: 0,1,2)")
+    probe.add_argument("--part", type=part_assignment, action="append", default=[], metavar="NAME=module:factory",
+                       help="probe your own part in the bisect's reference loop (repeatable), as bisect takes it")
+    probe.add_argument("--inject", metavar="BUG", help="probe a known-broken project part (bisect --inject list)")
+    add_config_arguments(probe, only=PROBE_FIELDS)
     return p
+
+
+def part_assignment(text: str) -> tuple[str, str]:
+    from agents.reference_names import PART_NAMES
+
+    name, sep, spec = text.partition("=")
+    if not sep or ":" not in spec:
+        raise argparse.ArgumentTypeError(f"expected NAME=module:factory such as collector=mypkg.parts:Collector, "
+                                         f"got {text!r}")
+    if name not in PART_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown part {name!r}; parts: {', '.join(PART_NAMES)}")
+    return name, spec
+
+
+def probe(args) -> int:
+    """``--probe``: the ladder on the configuration of the flags (on RUN_DIR's config when one is given)."""
+    from blocs.config import SEED_LIMIT
+    from experiments.cli.arguments import config_from_args, config_from_run
+    from experiments.doctor_lab import probe_command
+
+    seeds = tuple(args.seeds)
+    if not seeds or min(seeds) < 0 or max(seeds) >= SEED_LIMIT or len(set(seeds)) != len(seeds):
+        shown = ",".join(map(str, seeds)) or "none"
+        raise UsageError(f"--seeds: expected distinct seeds >= 0 and < 2**63, got {shown}")
+    if args.write:
+        raise UsageError("--write writes a run's report; the probe ladder writes only --json")
+    if args.run_dir is not None:
+        from experiments.doctor_lab.records import is_run
+        from experiments.runs.layout import read_config
+
+        if not is_run(args.run_dir):
+            raise UsageError(f"{display_path(args.run_dir)!r} is not a run folder (it has no config.json); --probe "
+                             f"takes a run folder, or no folder and the train flags")
+        config = config_from_run(read_config(args.run_dir), args)
+    else:
+        config = config_from_args(args)
+    return probe_command.run(args, config, seeds, sys.stdout)
 
 
 def run_folders(folder: str) -> tuple[list[str], list[str], bool]:
@@ -73,6 +124,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.json:
         check_json_out(args.json)
+    if args.probe:
+        return probe(args)
+    given = [flag for flag, value in (("--part", args.part), ("--inject", args.inject)) if value] + \
+        [f"--{name.replace('_', '-')}" for name in config_overrides(args)]
+    if given or args.seeds != (0, 1, 2) or args.config != "essay-cartpole":
+        raise UsageError(f"{', '.join(given) or '--seeds/--config'} only with --probe: a run is diagnosed from its "
+                         f"records as it ran")
+    if args.run_dir is None:
+        raise UsageError("pass RUN_DIR (a run folder or a sweep folder), or --probe to run the probe ladder")
     names, folders, is_sweep = run_folders(args.run_dir)
     randoms: dict = {}
     verdicts, diagnosed = [], []

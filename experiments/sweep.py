@@ -197,6 +197,16 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str,
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
     from blocs.commands import path_argument, python_module
 
+    finished = [results[s.key] for s in specs if s.key in results and results[s.key]["status"] != "failed"]
+    if finished:
+        from experiments.doctor_lab.marks import top_findings
+        from experiments.sweep_lab.display import final_table
+
+        marks = top_findings({s.key: s.run_dir for s in specs if s.key in results})
+        print("\n".join(final_table(finished, marks)))
+        if any(marks.values()):
+            print(f"runs marked ! have a doctor's finding: {python_module('experiments.doctor', path_argument(shown))}")
+
     if len(failed) < len(results):
         from experiments.train import tensorboard_command
 

@@ -189,3 +189,78 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, kind, message):
     result = run_cli("experiments.doctor", folder, "--json", tmp_path / "out.json", "--write")
     assert_usage_error(result, message)
     assert snapshot(tmp_path) == before
+
+
+# --- the probe ladder ---------------------------------------------------------------------------------------
+def _episode(env_name, actions, seed=0):
+    import gymnasium as gym
+
+    from experiments.doctor_lab import probe_envs
+
+    env = gym.make(probe_envs.env_id(env_name))
+    obs, _ = env.reset(seed=seed)
+    seen, rewards = [float(obs[0])], []
+    for action in actions:
+        obs, reward, terminated, truncated, _ = env.step(action)
+        seen.append(float(obs[0]))
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    env.close()
+    return seen, rewards
+
+
+def test_probe_envs_pay_what_they_isolate():
+    assert _episode("ProbeOneAction-v0", [1])[1] == [1.0] and _episode("ProbeOneAction-v0", [0])[1] == [0.0]
+    for seed in range(4):
+        seen, _ = _episode("ProbeObsAction-v0", [0], seed)
+        right = int(seen[0] > 0)
+        assert _episode("ProbeObsAction-v0", [right], seed) == ([seen[0], 0.0], [1.0])  # s_{t+1} carries nothing
+        assert _episode("ProbeObsAction-v0", [1 - right], seed)[1] == [0.0]
+        cue = _episode("ProbeDelayed-v0", [0], seed)[0][0]
+        seen, rewards = _episode("ProbeDelayed-v0", [int(cue > 0)] + [0] * 9, seed)
+        assert rewards == [0.0] * 4 + [1.0] and seen[1:] == [0.0] * 5  # paid at the end, the cue shown once
+        assert _episode("ProbeDelayed-v0", [int(cue < 0)] + [1] * 9, seed)[1] == [0.0] * 5
+    lengths = set()
+    for seed in range(20):  # action 0 is right while the cue is negative; the first wrong one ends it, or step 8
+        seen, rewards = _episode("ProbeSurvive-v0", [0] * 10, seed)
+        cues = seen[:len(rewards)]
+        assert all(c < 0 for c in cues[:-1]) and (cues[-1] > 0 or len(rewards) == 8) and set(rewards) == {1.0}
+        lengths.add(len(rewards))
+    assert len(lengths) >= 3  # episodes of unequal length
+    _, rewards = _episode("ProbeSurvive1e3-v0", [0] * 10, 3)
+    assert set(rewards) == {1e3}
+
+
+def test_a_probe_that_fails_names_its_capability_parts_and_bisect_command():
+    from experiments import bisect
+
+    result = run_cli("experiments.doctor", "--probe", "--inject", "loss-sign", "--seeds", "0")
+    assert result.returncode == 1, result.stdout + result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[-4] == "failed: one-action: the sign of the loss and the log-probability of the action taken"
+    assert "goal is 0.9, a random policy gets 0.5" in lines[-3]
+    assert lines[-2] == "  implicates: loss, policy, optimizer, returns"
+    words = lines[-1].split("do: localise it: ", 1)[1].split()
+    assert words[:3] == ["python", "-m", "experiments.bisect"] and words[-2:] == ["--inject", "loss-sign"]
+    args = bisect.build_parser().parse_args(words[3:])  # a command that exists, with flags it takes
+    assert (args.env_id, args.goal, args.order[0]) == ("experiments.doctor_lab.probe_envs:ProbeOneAction-v0", 0.9,
+                                                       "loss")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--probe", "--part", "loss=tests.exercise_solutions:loss", "--baseline", "mean"], "drop --baseline"),
+    (["--probe", "--inject", "no-such-bug"], "unknown bug 'no-such-bug'"),
+    (["--probe", "--inject", "loss-sign", "--part", "loss=tests.exercise_solutions:loss"], "which --part replaces"),
+    (["--probe", "--write"], "the probe ladder writes only --json"),
+    (["--probe", "--seeds", "1,1"], "--seeds: expected distinct seeds"),
+    (["--probe", "--env", "NoSuchEnv-v0"], "unknown env id 'NoSuchEnv-v0'"),
+    ([], "pass RUN_DIR"),
+])
+def test_probe_bad_input_is_one_line(args, message):
+    assert_usage_error(run_cli("experiments.doctor", *args), message)
+
+
+def test_probe_flags_without_probe_are_refused(tmp_path):
+    run = write_run(tmp_path / "run", *healthy_curve())
+    assert_usage_error(run_cli("experiments.doctor", run, "--lr", "0.1"), "--lr only with --probe")

@@ -282,3 +282,33 @@ def test_a_sweep_run_refused_by_its_lock_writes_nothing_into_the_run(local_sweep
         holder.wait()
     assert result["status"] == "failed" and "is being written by another process" in result["error"]
     assert snapshot(run) == before
+
+
+def test_the_final_table_lists_every_run_and_marks_none_of_a_healthy_sweep(local_sweep):
+    _, result = local_sweep
+    lines = result.stdout.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("run ") and line.endswith("doctor"))
+    rows = lines[header + 2:header + 6]
+    assert [row.split()[0] for row in rows] == ["lr=0.01/seed-0", "lr=0.01/seed-1", "lr=0.02/seed-0",
+                                                "lr=0.02/seed-1"]
+    assert all(row.split()[1:3] == ["done", "2"] and row.endswith(" -") for row in rows), rows
+    assert "have a doctor's finding" not in result.stdout
+
+
+def test_the_final_table_marks_a_run_the_doctor_has_a_finding_for(tmp_path):
+    import numpy as np
+
+    from experiments.doctor_lab.marks import top_findings
+    from experiments.sweep_lab.display import final_table
+    from tests.test_doctor import healthy_curve, write_run
+
+    write_run(tmp_path / "base" / "seed-0", *healthy_curve())
+    write_run(tmp_path / "base" / "seed-1", np.full(30, 21.0), np.full(30, 0.69), np.full(30, 1.5))
+    write_run(tmp_path / "base" / "seed-2", np.full(1, 21.0), np.full(1, 0.69), np.ones(1))  # too short to tell
+    keys = [f"base/seed-{s}" for s in range(3)]
+    marks = top_findings({key: str(tmp_path / key) for key in keys})
+    assert marks == {"base/seed-0": None, "base/seed-1": "not-learning", "base/seed-2": None}
+    results = [{"key": key, "status": "done", "epochs": 30, "return_moving_average": 21.0} for key in keys]
+    rows = final_table(results, marks)[2:]
+    assert [row.split()[-1] for row in rows] == ["-", "not-learning", "-"]
+    assert rows[1].endswith("! not-learning")

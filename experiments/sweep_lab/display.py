@@ -80,3 +80,20 @@ def describe(result: dict) -> str:
         from experiments.runs.provenance import where
         text += f", on {where(result)}"
     return text
+
+
+def final_table(results: list[dict], marks: dict) -> list[str]:
+    """The sweep's last table: one row per run with its epochs, its last moving average and, for a run the
+    doctor has a finding for, that finding (``marks``: key -> the top finding's id, or None)."""
+    if not results:
+        return []
+    width = max(len("run"), *(len(r["key"]) for r in results))
+    lines = [f"{'run':<{width}}  {'status':<8}  {'epochs':>6}  {'last-' + str(WINDOW) + ' avg':>10}  doctor",
+             "-" * (width + 44)]
+    for r in results:
+        average = r.get("return_moving_average")
+        shown = f"{average:.1f}" if average is not None else "-"
+        mark = marks.get(r["key"])
+        lines.append(f"{r['key']:<{width}}  {r['status']:<8}  {r.get('epochs') or 0:>6}  {shown:>10}  "
+                     f"{'! ' + mark if mark else '-'}")
+    return lines
