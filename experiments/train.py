@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import sys
 
+from blocs.commands import shell_path
 from experiments.cli import stopping
 from experiments.cli.arguments import (ArgumentParser, add_config_arguments, config_from_args, display_path,
                                       folder_name, folder_path)
@@ -185,6 +186,10 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, wa
               f"of training time")
         print(f"run folder: {shown}")
         print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
+        if config.record_every and trainer.epoch > 0:
+            strip = os.path.join(shown, "film-strip.png")
+            print(f"its recorded episodes: {os.path.join(shown, 'videos')} (all on one picture: "
+                  f"{tool_command('play', 'experiments.play')} {shell_path(shown)} --film-strip {shell_path(strip)})")
         if trainer.epoch > 0 and below_target(config, run_dir):
             print(f"diagnose it: {doctor_command(shown)}")
         return code
@@ -203,11 +208,13 @@ def below_target(config, run_dir: str) -> bool:
 
 def doctor_command(run_dir: str) -> str:
     """The doctor's command for ``run_dir``, with this environment's script."""
-    from blocs.commands import shell_path
+    return f"{tool_command('doctor', 'experiments.doctor')} {shell_path(run_dir)}"
 
-    exe = os.path.join(os.path.dirname(sys.executable), "reinforce-doctor")
-    exe = shell_path(exe) if os.path.exists(exe) else f"{shell_path(sys.executable)} -m experiments.doctor"
-    return f"{exe} {shell_path(run_dir)}"
+
+def tool_command(tool: str, module: str) -> str:
+    """This environment's ``reinforce-<tool>`` script, or ``python -m <module>`` with this interpreter."""
+    exe = os.path.join(os.path.dirname(sys.executable), f"reinforce-{tool}")
+    return shell_path(exe) if os.path.exists(exe) else f"{shell_path(sys.executable)} -m {module}"
 
 
 def user_failure_kept(checkpoints, shown: str) -> str:

@@ -22,3 +22,35 @@ class EmptyObservationEnv(gym.Env):
 if "EmptyObservation-v0" not in gym.registry:
     gym.register("EmptyObservation-v0", entry_point=EmptyObservationEnv)
     gym.register("EmptyAction-v0", entry_point=EmptyObservationEnv, kwargs={"obs_dim": 2, "act_dim": 0})
+
+
+class BlockingRenderEnv(gym.Env):
+    """A CartPole whose ``render()`` never returns from its second episode on: a renderer that stops
+    answering (the films of a recording run are made in a process of their own, one env for all of them)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, render_mode=None):
+        from gymnasium.envs.classic_control import CartPoleEnv
+
+        self.inner = CartPoleEnv(render_mode=render_mode)
+        self.observation_space, self.action_space = self.inner.observation_space, self.inner.action_space
+        self.render_mode = render_mode
+        self.episodes = 0
+
+    def reset(self, *, seed=None, options=None):
+        self.episodes += 1
+        return self.inner.reset(seed=seed, options=options)
+
+    def step(self, action):
+        return self.inner.step(action)
+
+    def render(self):
+        if self.episodes >= 2:
+            import time
+
+            time.sleep(3600)
+        return self.inner.render()
+
+
+gym.register("BlockingRender-v0", entry_point=BlockingRenderEnv, max_episode_steps=200)

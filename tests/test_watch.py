@@ -206,3 +206,34 @@ def test_a_mujoco_env_records_headless_next_to_tensorflow(tmp_path):
     frames = iio.imread(videos / "epoch-00000.gif")
     assert len(frames) == record["frames"] == record["length"] + 1
     assert frames[:, 20:].std() > 0  # a scene was drawn, not a blank
+
+
+def test_a_renderer_that_stops_answering_ends_the_run_in_one_line_with_its_training_kept(tmp_path, monkeypatch):
+    """The second recorded episode's render() never returns: training finishes, then the wait for its film has a
+    limit, says what it waits for, and ends in one line naming the env; every epoch is in the run's files."""
+    from experiments.episodes import play_env
+
+    monkeypatch.setattr(play_env, "FILM_SECONDS", 3.0)
+    started = time.monotonic()
+    result = run_cli("experiments.train", *SMALL, "--env", "tests.odd_envs:BlockingRender-v0", "--epochs", "3",
+                     "--record-every", "1", "--logdir", str(tmp_path), "--run-name", "r")
+    assert time.monotonic() - started < 60
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert lines[-2].startswith("filming the recorded episode(s) of epoch(s) ")
+    assert "'BlockingRender-v0': its rendering process gave no answer in 3 s while filming an episode" in lines[-1]
+    assert "the training is kept; the films of epoch(s) 1, 2 were not written" in lines[-1]
+    run = tmp_path / "essay-cartpole@tests.odd_envs-BlockingRender-v0" / "r"
+    assert len(progress_without_time(run)) == 3
+    assert json.loads((run / "checkpoints" / "last.json").read_text())["epochs_done"] == 3
+    assert (run / "videos" / "epoch-00000.gif").exists() and not (run / "videos" / "epoch-00001.gif").exists()
+
+
+def test_a_recording_run_says_where_its_films_are_and_how_to_see_them_at_once(tmp_path):
+    result = run_cli("experiments.train", *SMALL, "--epochs", "2", "--record-every", "1", "--logdir", str(tmp_path),
+                     "--run-name", "r")
+    assert result.returncode == 0, result.stderr
+    run = tmp_path / "essay-cartpole" / "r"
+    (line,) = [ln for ln in result.stdout.splitlines() if ln.startswith("its recorded episodes: ")]
+    assert f"{run / 'videos'} (all on one picture: " in line and f"{run} --film-strip {run / 'film-strip.png'})" in line
+    assert (run / "videos" / "epoch-00001.gif").exists()

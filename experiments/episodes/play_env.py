@@ -28,6 +28,10 @@ import threading
 from experiments.episodes import frames
 
 JOIN_SECONDS = 5.0
+FILM_SECONDS = 120.0
+"""The longest the rendering process may go without an answer while it films one recorded episode (a film of
+a thousand MuJoCo frames takes a few seconds): past it, a render() that blocks or a stopped process is named
+in one line instead of a wait without end."""
 """Seconds the parent gives the child to close its env and exit before it is terminated."""
 
 
@@ -109,6 +113,10 @@ class InProcessEnv:
         if not self._closed:
             self._closed = True
             self.env.close()
+
+
+class FilmOverdue(Exception):
+    """The rendering process did not answer in time (:data:`FILM_SECONDS`); the message names the env."""
 
 
 class ChildProcessEnv:
@@ -215,9 +223,14 @@ class ChildProcessEnv:
             pass
 
     def receive_film(self, block: bool = True):
-        """The next film asked for (:func:`film`'s payload), or None when ``block`` is False and it is not ready."""
+        """The next film asked for (:func:`film`'s payload), or None when ``block`` is False and it is not ready;
+        :class:`FilmOverdue` when no answer came within :data:`FILM_SECONDS`."""
         if not block and not self._conn.poll():
             return None
+        if not self._conn.poll(FILM_SECONDS):
+            name = self.env_id.split(":", 1)[-1]
+            raise FilmOverdue(f"env {name!r}: its rendering process gave no answer in {FILM_SECONDS:g} s while "
+                              f"filming an episode (its render() blocks, or the process was stopped)")
         return self._receive("filming an episode")
 
     def close(self) -> None:

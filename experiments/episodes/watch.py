@@ -23,6 +23,8 @@ import json
 import os
 import sys
 
+from blocs.errors import UsageError
+
 VIDEOS_DIR = "videos"
 IMAGE_TAG = "watch/episode"
 RETURN_TAG = "watch/return"
@@ -164,15 +166,27 @@ class Watcher:
 
     def close(self) -> None:
         """Collect the films asked for (unless a child failed), then end the children and the env; closing again
-        does nothing."""
+        does nothing. A film overdue (:data:`~experiments.episodes.play_env.FILM_SECONDS`) is one UsageError
+        naming the env and the films not written; the run's training is kept as it is."""
+        from experiments.episodes.play_env import FilmOverdue
+
         if self._closed:
             return
         self._closed = True
         try:
             if self.writer is not None:
-                self._collect(block=True)
-                if self._window_busy:
-                    self.window_env.receive_film(block=True)
+                if self._pending:
+                    epochs = ", ".join(str(epoch) for epoch, *_ in self._pending)
+                    print(f"filming the recorded episode(s) of epoch(s) {epochs} into "
+                          f"{os.path.join(self.run_dir, VIDEOS_DIR)}...", file=sys.stderr, flush=True)
+                try:
+                    self._collect(block=True)
+                    if self._window_busy:
+                        self.window_env.receive_film(block=True)
+                except FilmOverdue as exc:
+                    left = ", ".join(str(epoch) for epoch, *_ in self._pending) or "none"
+                    raise UsageError(f"{exc}; the training is kept; the films of epoch(s) {left} were not "
+                                     f"written") from None
         finally:
             for each in (self.film_env, self.window_env, self.env):
                 if each is not None:
