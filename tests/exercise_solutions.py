@@ -448,3 +448,11 @@ class CollectorSwappedFlags(_Edited):
 
     def edit(self, obs, act, rew, terminated, truncated):
         return [obs, act, rew, truncated, terminated]
+
+
+def loss_per_trajectory(logp, q_values, mask):
+    """Right too: the essay's normaliser, 1/|D|, the number of trajectories."""
+    from blocs.tf1 import tf
+
+    return tf.reduce_sum(-logp * tf.stop_gradient(q_values) * mask) / tf.cast(tf.shape(mask)[0], tf.float32)
+

@@ -47,8 +47,8 @@ WRONG = [
     ("loss", "loss_exp_logp", "with log pi set to 123 on the padding (where mask is 0) it came back"),
     ("loss", "loss_gradient_on_padding", "the gradient with respect to logp on the padding steps"),
     ("loss", "loss_ascending", "its gradient points the wrong way"),
-    ("loss", "loss_unweighted", "proportional to -mask * q_values"),
-    ("loss", "loss_mean_over_all_steps", "divide by sum(mask)"),
+    ("loss", "loss_unweighted", "on the real steps it must be the same negative multiple of each step's weight"),
+    ("loss", "loss_mean_over_all_steps", "divides the real steps' sum by 6, not by 3 or 2 (the number of real steps"),
     ("placeholders", "placeholders_float_actions", "placeholders.act: expected dtype int32"),
     ("placeholders", "placeholders_identity",
      "placeholders.obs: expected a tf.compat.v1.placeholder (fed each update), got the output of an op of type"),
@@ -191,6 +191,7 @@ def test_the_command_names_the_contract_a_wrong_solution_breaks(capsys):
     code, out, err = run_exercise(capsys, *QUICK, "--exercise", "returns=tests.exercise_solutions:returns_full")
     assert code == 1, (out, err)
     assert "contract: FAIL: returns: step t must be weighted by the rewards from t on" in out
+    assert "contract: ok    zero on padding\ncontract: FAIL: " in out  # the checks passed before it, listed
     assert "learning:" not in out  # a broken contract is reported before any training
 
 
@@ -244,3 +245,17 @@ def test_a_solution_that_raises_keyboard_interrupt_or_exits_fails_its_contract(p
     assert message in result.stdout.splitlines(), result.stdout
     assert f"verdict: your {part} does not honour its contract yet" in result.stdout
     assert result.stderr == "" and "learning:" not in result.stdout
+
+
+def test_the_loss_may_divide_by_the_trajectories_as_the_essay_does():
+    report = contracts.check_contract("loss", solutions.loss_per_trajectory)
+    assert report.passed[-1] == "its gradient's size divides by the number of trajectories"
+    assert contracts.check_contract("loss", solutions.loss).passed[-1] == \
+        "its gradient's size divides by the number of real steps"
+
+
+@pytest.mark.parametrize("wrong", ["loss_ascending", "loss_unweighted", "loss_mean_over_all_steps"])
+def test_a_wrong_loss_hears_its_symptom_not_the_formula(wrong):
+    with pytest.raises(contracts.ContractFailure) as failure:
+        contracts.check_contract("loss", getattr(solutions, wrong))
+    assert "sum(" not in str(failure.value) and "-mask *" not in str(failure.value), str(failure.value)

@@ -15,12 +15,14 @@ loss(logp, q_values, mask) -> a scalar float32 graph tensor, to be minimised
             function of the parameters: no gradient should flow into it.
 - mask:     [N, T] float32 placeholder, 1 on real steps and 0 on padding.
 
-Minimising the loss must move the parameters along the estimate of grad J, the mean over the real steps of
-grad log pi(a_t|s_t) * Q_t. Padding must count for nothing, whatever logp holds there. Its value on its own
-says little about learning: only its gradient matters.
+Minimising the loss must move the parameters along the estimate of grad J: the sum over the real steps of
+grad log pi(a_t|s_t) * Q_t, divided either by the number of real steps (this project's choice: the step size
+then does not grow with the length of the trajectories) or by the number of trajectories (the essay's 1/|D|);
+the check accepts both, and nothing else. Padding must count for nothing, whatever logp holds there. Its value
+on its own says little about learning: only its gradient matters.
 """
 from blocs.tf1 import tf, tf1  # noqa: F401  (TensorFlow as the project imports it: tf.compat.v1 is tf1)
 
 
 def loss(logp, q_values, mask):
-    raise NotImplementedError("-(sum over the real steps of logp * q_values) / (number of real steps)")
+    raise NotImplementedError("the pseudo-loss of the contract above is not written yet")

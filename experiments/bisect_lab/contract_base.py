@@ -19,6 +19,8 @@ class ContractFailure(Exception):
     def __init__(self, message: str, expected: str | None = None, got: str | None = None):
         super().__init__(message)
         self.expected, self.got = expected, got
+        self.passed: list = []
+        """The checks passed before this one failed (set by ``check_contract``)."""
 
 
 @dataclasses.dataclass

@@ -150,7 +150,6 @@ def check_loss(fn: Callable, report: Report) -> None:
 
 def _judge_loss(report: Report, inputs: str, logp0, q, mask, got_value, got_grad, padded_value) -> None:
     """The loss part's value and gradient on the probe, and its value with log pi changed on the padding."""
-    want_value = -float(np.sum(mask * logp0 * q) / np.sum(mask))
     want_grad = -mask * q / np.sum(mask)
     if not close(padded_value, got_value):
         expected, came = pair(got_value, padded_value)
@@ -160,7 +159,7 @@ def _judge_loss(report: Report, inputs: str, logp0, q, mask, got_value, got_grad
                 f"loss: for {inputs}, the loss was {expected}; with log pi set to {PADDING_PROBE:g} on the padding "
                 f"(where mask is 0) it came back {came}, where a loss that ignores the padding stays "
                 f"{expected}: something your loss computes from logp overflows there before the mask can "
-                f"cancel it (the pseudo-loss uses logp itself, times mask and q_values)", expected, came)
+                f"cancel it", expected, came)
         raise ContractFailure(f"loss: changing log pi on the padding changed the loss from {expected} to {came} "
                               f"(for {inputs}, then log pi {PADDING_PROBE:g} where mask is 0): multiply by the "
                               f"mask so that padding counts for nothing", expected, came)
@@ -171,20 +170,41 @@ def _judge_loss(report: Report, inputs: str, logp0, q, mask, got_value, got_grad
                               f"should be {expected}, got {came}", expected, came)
     scale = np.sum(got_grad * want_grad) / np.sum(want_grad * want_grad)
     if scale < 0 and close(got_grad, scale * want_grad, atol=1e-4):
-        expected, came = pair(want_value, got_value)
-        raise ContractFailure(f"loss: its gradient points the wrong way: minimising it must raise log pi of "
-                              f"actions with a positive weight (for {inputs} expected "
-                              f"-sum(mask * logp * q) / sum(mask) = {expected}, got {came})", expected, came)
+        expected, came = pair(-got_grad, got_grad)
+        raise ContractFailure(f"loss: its gradient points the wrong way: for {inputs}, the gradient with respect "
+                              f"to logp came back {came}, so a step that lowers the loss makes the actions with a "
+                              f"positive weight less likely, where minimising it must make them more likely (a "
+                              f"gradient of the other sign, {expected})", expected, came)
     if not (scale > 0 and close(got_grad, scale * want_grad, atol=1e-4)):
         expected, came = pair(want_grad, got_grad)
-        raise ContractFailure(f"loss: for {inputs} expected a gradient with respect to logp proportional to "
-                              f"-mask * q_values ({expected}), got {came}", expected, came)
-    report.passed.append("its gradient is -mask * q_values / sum(mask) (up to a positive factor)")
-    expected, came = pair(want_value, got_value)
-    expect(close(got_value, want_value, atol=1e-4),
-            f"loss: for {inputs} expected -sum(mask * logp * q_values) / sum(mask) = {expected}, got {came}"
-            + (" (divide by sum(mask), the number of real steps)" if scale > 0 else ""), expected, came)
-    report.passed.append("its value is -sum(mask * logp * q_values) / sum(mask)")
+        raise ContractFailure(f"loss: for {inputs}, the gradient with respect to logp came back {came}: on the real "
+                              f"steps it must be the same negative multiple of each step's weight in q_values "
+                              f"(such as {expected}), so that each action's log pi moves by its weight", expected,
+                              came)
+    report.passed.append("its gradient weighs each real step by q_values and the padding by nothing")
+    _judge_normaliser(report, inputs, mask, scale)
+
+
+ACCEPTED_NORMALISERS = ("the number of real steps", "the number of trajectories")
+"""What the loss may divide its sum over the real steps by: the real steps (the project's choice, so that the
+step size does not grow with the batch's length) or the trajectories (the essay's 1/|D|). Both give the same
+direction; one that counts the padding makes the step size depend on how the batch happens to be padded."""
+
+
+def _judge_normaliser(report: Report, inputs: str, mask, scale: float) -> None:
+    """The loss's normaliser, read off its gradient (``scale`` times the real-steps one), must be one of
+    :data:`ACCEPTED_NORMALISERS`. Its value is not judged: only its gradient moves the parameters."""
+    counts = {ACCEPTED_NORMALISERS[0]: float(np.sum(mask)), ACCEPTED_NORMALISERS[1]: float(mask.shape[0])}
+    normaliser = float(np.sum(mask)) / scale
+    chosen = [name for name, count in counts.items() if close(normaliser, count, atol=1e-3)]
+    if not chosen:
+        accepted = " or ".join(f"{count:g}" for count in counts.values())
+        raise ContractFailure(
+            f"loss: for {inputs}, the gradient has the right direction but a size that divides the real steps' "
+            f"sum by {normaliser:.4g}, not by {accepted} (the number of real steps, or of trajectories): a "
+            f"normaliser that counts the padding (or none) makes the step size depend on how the batch is padded",
+            accepted, f"{normaliser:.4g}")
+    report.passed.append(f"its gradient's size divides by {chosen[0]}")
 
 
 # --- placeholders -------------------------------------------------------------------------------------------
@@ -313,5 +333,9 @@ CHECKS = {"returns": check_returns, "batching": check_batching, "loss": check_lo
 def check_contract(part: str, fn: Callable) -> Report:
     """Every contract check of ``part`` on ``fn``; ContractFailure at the first that fails."""
     report = Report(part)
-    CHECKS[part](fn, report)
+    try:
+        CHECKS[part](fn, report)
+    except ContractFailure as exc:
+        exc.passed = list(report.passed)
+        raise
     return report

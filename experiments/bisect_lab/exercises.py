@@ -51,6 +51,8 @@ def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stre
     except (ContractFailure, limits.TimeLimitExceeded) as exc:
         text = str(exc) if isinstance(exc, ContractFailure) else limits.overdue(
             f"the contract checks of your {part}", exc.seconds, [Source("user", spec).label()])
+        for name in getattr(exc, "passed", ()):
+            print(f"contract: ok    {name}", file=stream)
         print(f"contract: FAIL: {text}", file=stream)
         print(f"\nverdict: your {part} does not honour its contract yet; fix what the line above says and run the "
               f"same command again.", file=stream)
