@@ -1,13 +1,15 @@
 """The measurements behind the probe ladder's goals and budgets (docs/doctor.md, "The probe ladder").
 
-``python -m tests.doctor_probes GROUP [SEEDS]`` trains every rung of the ladder, without stopping at a failure,
-for one group of set-ups, and prints one line per set-up, rung and seed: passed or not, the epoch it passed
+``python -m tests.doctor_probes GROUP [SEEDS [LABELS [RUNGS]]]`` trains every rung of the ladder (or the RUNGS
+named), without stopping at a failure, for one group of set-ups (those whose label holds one of the words of
+LABELS, or all), and prints one line per set-up, rung and seed: passed or not, the epoch it passed
 at, the best moving average and the seconds. Groups:
 
 - ``healthy``: the project's own configuration (the essay-cartpole preset's hyperparameters) in the Trainer,
   the project's parts and the reference's own in the bisect's loop;
 - ``bugs``: each of ``agents.injected_bugs.BUGS`` in the project's parts, and wrong parts a user might write
   (``tests/exercise_solutions.py``);
+- ``benchmark [TIMES [FLAGS...]]``: the whole ladder as a user runs it, timed in fresh processes;
 - ``corpus``: the corpus's broken set-ups (``tests/doctor_corpus.py``) whose fault a probe can hold: the
   project's Trainer with the fault patched in.
 """
@@ -90,14 +92,37 @@ def measure(label: str, parts, patch, seeds, probe_names=None) -> list:
     return rows
 
 
+def benchmark(times: int, more: list[str]) -> int:
+    """The whole ladder as a user runs it, ``python -m experiments.doctor --probe`` in a fresh process (importing
+    TensorFlow included), ``times`` times: each wall time, then the median."""
+    import statistics
+    import subprocess
+    import time
+
+    walls = []
+    for _ in range(times):
+        start = time.perf_counter()
+        result = subprocess.run([sys.executable, "-m", "experiments.doctor", "--probe", *more], capture_output=True,
+                                text=True)
+        walls.append(time.perf_counter() - start)
+        rungs = [line for line in result.stdout.splitlines() if line.startswith("[")]
+        said = "" if rungs else f" ({(result.stderr.strip().splitlines() or [''])[-1]})"
+        print(f"exit {result.returncode}, {len(rungs)} rung(s), {walls[-1]:.1f} s wall{said}", flush=True)
+    print(f"median {statistics.median(walls):.1f} s, min {min(walls):.1f} s, max {max(walls):.1f} s over {times} runs")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     group = argv[0]
+    if group == "benchmark":
+        return benchmark(int(argv[1]) if len(argv) > 1 else 3, argv[2:])
     seeds = [int(s) for s in argv[1].split(",")] if len(argv) > 1 else [0, 1, 2]
-    only = argv[2].split(",") if len(argv) > 2 else None
+    only = argv[2].split(",") if len(argv) > 2 and argv[2] != "all" else None
+    rungs = argv[3].split(",") if len(argv) > 3 else None
     for label, parts, patch in setups(group):
         if only and not any(word in label for word in only):
             continue
-        measure(label, parts, patch, seeds)
+        measure(label, parts, patch, seeds, rungs)
     return 0
 
 

@@ -222,10 +222,11 @@ def test_probe_envs_pay_what_they_isolate():
         assert rewards == [0.0] * 4 + [1.0] and seen[1:] == [0.0] * 5  # paid at the end, the cue shown once
         assert _episode("ProbeDelayed-v0", [int(cue < 0)] + [1] * 9, seed)[1] == [0.0] * 5
     lengths = set()
-    for seed in range(20):  # action 0 is right while the cue is negative; the first wrong one ends it, or step 8
+    for seed in range(20):  # action 0 is right while the cue is 1; the first wrong one ends it, or step 8
         seen, rewards = _episode("ProbeSurvive-v0", [0] * 10, seed)
         cues = seen[:len(rewards)]
-        assert all(c < 0 for c in cues[:-1]) and (cues[-1] > 0 or len(rewards) == 8) and set(rewards) == {1.0}
+        assert all(c == 1 for c in cues[:-1]) and (cues[-1] == 0 or len(rewards) == 8) and set(rewards) == {1.0}
+        assert seen[-1] == 0.5  # no cue after the last step
         lengths.add(len(rewards))
     assert len(lengths) >= 3  # episodes of unequal length
     _, rewards = _episode("ProbeSurvive1e3-v0", [0] * 10, 3)

@@ -14,8 +14,9 @@ FAILS_AT = {"loss-sign": "one-action", "stale-policy": "one-action", "next-obs":
 """Each injected bug and the first rung it fails."""
 CORPUS_FAILS_AT = {"loss-sign": "one-action", "batch-averaged": "one-action", "broadcast": "one-action",
                    "shuffled": "one-action", "next-obs": "observation", "own-reward": "delayed-reward",
-                   "front-padded": "unequal-lengths", "mask-ignored": "unequal-lengths"}
-"""Each corpus set-up whose fault a probe isolates, patched into the Trainer, and the first rung it fails."""
+                   "mask-ignored": "unequal-lengths"}
+"""Each corpus set-up whose fault a probe isolates, patched into the Trainer, and the first rung it fails
+(front-padded, the weights right-aligned, passes every rung: docs/doctor.md says so with its numbers)."""
 
 
 def failed_rung(outcomes):
@@ -43,8 +44,10 @@ def test_each_injected_bug_fails_the_rung_that_isolates_it(bug):
 @pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(CORPUS_FAILS_AT))
 def test_each_corpus_fault_a_probe_isolates_fails_its_rung(case):
-    with doctor_corpus.BY_NAME[case].patch():
-        outcomes = probes.ladder(doctor_probes.project_config(), (0,))
+    fault = doctor_corpus.BY_NAME[case]
+    config = doctor_probes.project_config().replace(**fault.changes)  # next-obs patches the plain collector
+    with fault.patch():
+        outcomes = probes.ladder(config, (0,))
     assert failed_rung(outcomes) == CORPUS_FAILS_AT[case], [(o.probe.name, o.best) for o in outcomes]
 
 

@@ -95,7 +95,7 @@ def rung_line(index: int, total: int, probe: Probe, outcomes: list[Outcome], see
 def bisect_command(probe: Probe, subject: Subject, seeds: tuple) -> str:
     """The bisect on the failing rung's env and budget, its parts in the order the rung suspects them."""
     config = subject.config
-    words = [BISECT, "--env", probe.env_id, "--goal", f"{probe.goal:g}", "--window", str(probe.window),
+    words = [*BISECT.split(), "--env", probe.env_id, "--goal", f"{probe.goal:g}", "--window", str(probe.window),
              "--epochs", str(probe.epochs), "--batch-size", str(probe.batch_size), "--num-envs",
              str(probe.num_envs), "--lr", f"{config.lr:g}", "--hidden", ",".join(map(str, config.hidden_sizes)),
              "--gamma", f"{config.gamma:g}", "--seeds", ",".join(map(str, seeds))]

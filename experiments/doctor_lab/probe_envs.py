@@ -10,9 +10,10 @@ cannot learn names what is broken (docs/doctor.md, "The probe ladder"):
   after the step is all zeros, so the s_{t+1} of the essay's silent bug carries nothing.
 - ``ProbeDelayed-v0``: five steps; the cue is shown at the first step only, the action taken there decides
   the one reward, paid at the last step. The credit must travel back: returns, reward-to-go, discounting.
-- ``ProbeSurvive-v0``: a cue at every step, the right action earns 1 and the episode goes on, the wrong one
-  earns 1 and ends it, at most eight steps (CartPole in miniature). Episodes of every length share a batch,
-  and what is learned is carried by their lengths alone: the padding and the mask must be right.
+- ``ProbeSurvive-v0``: a cue of 0 or 1 at every step, the other action earns 1 and the episode goes on, the
+  wrong one earns 1 and ends it, at most eight steps (CartPole in miniature). Episodes of every length share
+  a batch, what is learned is carried by their lengths alone, and an observation of zeros is a real cue:
+  padding counted as steps, or steps shifted onto the padding, teach the wrong action.
 - ``ProbeContinuous-v0``: one step, a cue in [-1, 1], a one-dimensional action paid minus its squared
   distance to the cue: the Gaussian policy's log-probability and sampling.
 - ``ProbeSurvive1e3-v0``: ``ProbeSurvive-v0`` with every reward multiplied by 1e3: what normalisation, a
@@ -86,17 +87,27 @@ class Delayed(_Probe):
 
 
 class Survive(_Probe):
+    """The cue is 0 or 1 and the action that pays is the other one: an observation of zeros is a real one here,
+    and action 0 is wrong for it, so zero padding taken for steps (or steps moved onto it) teaches the wrong
+    action. The observation after the last step is 0.5, which is no cue."""
+
     LENGTH = 8
 
     def __init__(self, scale: float = 1.0):
         super().__init__()
         self.scale = scale
 
+    def _draw(self) -> float:
+        return float(self.np_random.integers(0, 2))
+
+    def _paid(self, action) -> bool:
+        return int(action) == 1 - int(self._cue)
+
     def step(self, action):
         paid = self._paid(action)
         self._t += 1
         done = not paid or self._t >= self.LENGTH
-        self._cue = 0.0 if done else self._draw()
+        self._cue = 0.5 if done else self._draw()
         return self._obs(self._cue), self.scale, done, False, {}
 
 

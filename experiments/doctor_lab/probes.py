@@ -46,22 +46,22 @@ class Probe:
 
 LADDER = (
     Probe("one-action", "ProbeOneAction-v0", "the sign of the loss and the log-probability of the action taken",
-          ("loss", "policy", "optimizer", "returns"), goal=0.9, window=3, epochs=40, batch_size=64, num_envs=8,
+          ("loss", "policy", "optimizer", "returns"), goal=0.9, window=3, epochs=25, batch_size=64, num_envs=8,
           random=0.5),
     Probe("observation", "ProbeObsAction-v0", "observations aligned with their actions (s_t stored with a_t, not "
-          "s_{t+1})", ("collector", "batching", "placeholders", "policy"), goal=0.9, window=3, epochs=40,
+          "s_{t+1})", ("collector", "batching", "placeholders", "policy"), goal=0.9, window=3, epochs=25,
           batch_size=64, num_envs=8, random=0.5),
     Probe("delayed-reward", "ProbeDelayed-v0", "the credit of a reward paid at the end reaching the step that "
           "earned it (returns, reward-to-go, discounting)", ("returns", "collector", "batching"), goal=0.9,
-          window=3, epochs=40, batch_size=160, num_envs=8, random=0.5),
+          window=3, epochs=25, batch_size=160, num_envs=8, random=0.5),
     Probe("unequal-lengths", "ProbeSurvive-v0", "episodes of unequal length in one batch (the padding and the "
-          "mask)", ("batching", "loss", "returns", "collector"), goal=6.0, window=3, epochs=60, batch_size=160,
+          "mask)", ("batching", "loss", "returns", "collector"), goal=6.0, window=3, epochs=40, batch_size=160,
           num_envs=8, random=1.99),
     Probe("continuous", "ProbeContinuous-v0", "a Gaussian policy's log-probability and sampling (continuous "
           "actions)", (), goal=-0.25, window=3, epochs=60, batch_size=64, num_envs=8, random=-0.69,
           discrete=False),
     Probe("reward-scale", "ProbeSurvive1e3-v0", "rewards 1e3 times larger (what normalisation, a baseline and "
-          "the optimizer should absorb)", ("optimizer", "returns", "loss"), goal=6e3, window=3, epochs=60,
+          "the optimizer should absorb)", ("optimizer", "returns", "loss"), goal=6e3, window=3, epochs=40,
           batch_size=160, num_envs=8, random=1.99e3),
 )
 BY_NAME = {probe.name: probe for probe in LADDER}
