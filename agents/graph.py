@@ -61,7 +61,8 @@ def build_graph(config: Config, observation_space: gym.Space, action_space: gym.
     observations = normalizer.normalized if normalizer else inputs.obs
     policy, rows = _policy(config, observations, inputs, action_space, check_numerics)
     actions = policy_actions(policy, inputs.sample_seed)
-    loss = pseudo_loss(policy.logp, inputs.q_values, inputs.mask, policy.entropy, check_numerics)
+    loss = pseudo_loss(policy.logp, inputs.q_values, inputs.mask, policy.entropy, check_numerics,
+                       config.entropy_coef)
     so_far = PolicyGraph(inputs, observations, policy, rows, loss)
     gradients = baseline.policy_gradients(so_far)  # the optimal baseline acts on the gradient: before Adam
     optimizer = adam_train_op(loss.total, policy.variables, config.lr, gradients, check_numerics)

@@ -57,6 +57,8 @@ class Hyperparameters:
     """mean/optimal only: trajectory i's baseline is computed from the other trajectories (removes the O(1/N) bias)."""
     normalize_advantages: bool = False
     """Rescale the weights after the baseline to zero mean and unit std over the real steps of the batch."""
+    entropy_coef: float = 0.0
+    """Entropy bonus: the optimizer minimises the pseudo-loss minus this times the mean entropy of pi over the real steps; 0 (default) is the essay's plain loss; >= 0."""
     value_hidden_sizes: tuple[int, ...] = (64,)
     """Units of each hidden layer of the value MLP (baseline=value); at least one layer, each >= 1."""
     value_lr: float = 1e-2
@@ -92,6 +94,8 @@ class Hyperparameters:
         _require(self, "value_lr", math.isfinite(self.value_lr) and self.value_lr > 0, "> 0 and finite")
         _require(self, "value_iters", self.value_iters >= 1, ">= 1")
         _require(self, "tf_threads", self.tf_threads >= 1, ">= 1")
+        _require(self, "entropy_coef", math.isfinite(self.entropy_coef) and self.entropy_coef >= 0,
+                 ">= 0 and finite (0: no entropy bonus)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -210,7 +214,7 @@ HYPERPARAMETERS = tuple(f.name for f in dataclasses.fields(Hyperparameters))
 """The fields that decide a run's numbers."""
 RUN_SETTINGS = tuple(f.name for f in dataclasses.fields(RunSettings))
 """The fields that may change between a checkpoint and its resume."""
-ADDED_FIELDS = ("fast_paths", "record_every", "record_deterministic", "render_training")
+ADDED_FIELDS = ("fast_paths", "record_every", "record_deterministic", "render_training", "entropy_coef")
 """Fields added after config.json files were first written: a file without them gets the default, which is
 how those runs ran."""
 
@@ -231,6 +235,8 @@ def _check_baseline(config: Hyperparameters) -> None:
     _require(config, "baseline_leave_one_out",
              not (config.baseline_leave_one_out and entry and not entry.leave_one_out),
              "False unless baseline is " + " or ".join(with_loo))
+    _require(config, "entropy_coef", not (config.entropy_coef > 0 and entry and entry.acts_on_gradient),
+             f"0 with baseline={config.baseline}, which builds the policy gradient itself, without the bonus")
     _require(config, "normalize_advantages", not (config.normalize_advantages and entry and entry.acts_on_gradient),
              f"False with baseline={config.baseline}, which acts per parameter component, not on the per-step "
              f"weights")

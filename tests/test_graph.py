@@ -133,3 +133,27 @@ def test_sampling_follows_the_policy_and_the_seed(agent):
 def test_act_deterministic_is_the_mode(agent):
     obs = np.random.default_rng(4).normal(size=(50, 4)).astype(np.float32)
     np.testing.assert_array_equal(agent.act_deterministic(obs), agent.action_probabilities(obs).argmax(1))
+
+
+def test_the_entropy_bonus_is_subtracted_from_the_loss_and_absent_at_zero():
+    """total = pseudo_loss - coef * mean entropy over the real steps; at coef 0 the graph is the plain one."""
+    import numpy as np
+
+    from blocs.loss import pseudo_loss
+    from blocs.tf1 import tf, tf1
+
+    logp = np.array([[-0.5, -1.0], [-2.0, -3.0]], np.float32)
+    q = np.array([[2.0, 1.0], [4.0, 0.0]], np.float32)
+    mask = np.array([[1.0, 1.0], [1.0, 0.0]], np.float32)
+    entropy = np.array([[0.6, 0.4], [0.2, 9.0]], np.float32)  # 9 on the padding: never counted
+    for coef in (0.0, 0.5):
+        graph = tf.Graph()
+        with graph.as_default(), tf1.Session() as session:
+            terms = pseudo_loss(tf.constant(logp), tf.constant(q), tf.constant(mask), tf.constant(entropy),
+                                entropy_coef=coef)
+            total, plain, mean_entropy = session.run([terms.total, terms.pseudo_loss, terms.entropy])
+            kinds = {op.type for op in graph.get_operations() if op.name.startswith("loss/total")}
+        # by hand: pseudo-loss -(0.5*2 + 1*1 + 2*4) / 3 = 10/3; mean entropy (0.6 + 0.4 + 0.2) / 3 = 0.4
+        assert np.isclose(plain, 10 / 3) and np.isclose(mean_entropy, 0.4)
+        assert np.isclose(total, 10 / 3 - coef * 0.4)
+        assert kinds == ({"Identity"} if coef == 0 else {"Sub"})
