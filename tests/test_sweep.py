@@ -307,8 +307,8 @@ def test_the_final_table_marks_a_run_the_doctor_has_a_finding_for(tmp_path):
     write_run(tmp_path / "base" / "seed-2", np.full(1, 21.0), np.full(1, 0.69), np.ones(1))  # too short to tell
     keys = [f"base/seed-{s}" for s in range(3)]
     marks = top_findings({key: str(tmp_path / key) for key in keys})
-    assert marks == {"base/seed-0": None, "base/seed-1": "not-learning", "base/seed-2": None}
+    assert marks == {"base/seed-0": None, "base/seed-1": "learning-rate-too-low", "base/seed-2": None}
     results = [{"key": key, "status": "done", "epochs": 30, "return_moving_average": 21.0} for key in keys]
     rows = final_table(results, marks)[2:]
-    assert [row.split()[-1] for row in rows] == ["-", "not-learning", "-"]
-    assert rows[1].endswith("! not-learning")
+    assert [row.split()[-1] for row in rows] == ["-", "learning-rate-too-low", "-"]
+    assert rows[1].endswith("! learning-rate-too-low")
