@@ -48,8 +48,8 @@ def _weights_patch(transform):
 def _loss_sign():
     from agents import graph
 
-    return patched(graph, "pseudo_loss", lambda original: lambda logp, q, mask, entropy, check=True:
-                   original(logp, -q, mask, entropy, check))  # BUG: the minus sign lost
+    return patched(graph, "pseudo_loss", lambda original: lambda logp, q, *rest, **options:
+                   original(logp, -q, *rest, **options))  # BUG: the minus sign lost
 
 
 def _next_obs():
