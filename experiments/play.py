@@ -253,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     from experiments import runs
 
     config = config_from_run(runs.read_config(args.run_dir), args)  # a missing or bad config.json: UsageError
-    if args.film_strip:
+    if args.film_strip is not None:
+        check_film_strip_flags(args)
         return draw_film_strip(args)
     check_args(args)
     if args.record:
@@ -266,9 +267,25 @@ def draw_film_strip(args) -> int:
     """``--film-strip``: draw the run's recorded epochs to one image instead of playing."""
     from experiments.episodes.film_strip import write_film_strip
 
-    rows = write_film_strip(args.run_dir, args.film_strip)
+    rows, damaged = write_film_strip(args.run_dir, args.film_strip)
     print(f"drew {rows} recorded epoch(s) to {display_path(args.film_strip)}")
+    if damaged:
+        print(f"{PROG}: error: left out of the strip, as they cannot be read: {'; '.join(damaged)}",
+              file=sys.stderr)
+        return 2
     return 0
+
+
+def check_film_strip_flags(args) -> None:
+    """``--film-strip`` draws what the run recorded; the flags that play it are refused beside it."""
+    from blocs.errors import UsageError
+
+    if not args.film_strip:
+        raise UsageError("--film-strip needs a file name: --film-strip OUT.png")
+    playing = [flag for flag, given in (("--record", args.record), ("--render", args.render)) if given]
+    if playing:
+        raise UsageError(f"--film-strip draws the recordings the run made while it trained; {' and '.join(playing)} "
+                         f"play the run again: give one or the other")
 
 
 def play_run(args, config) -> int:

@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
                             ignore=shutil.ignore_patterns("checkpoints", "*.gif", "*.mp4"))
         from experiments.episodes.film_strip import recorded_epochs, write_film_strip
 
-        recorded = bool(recorded_epochs(run))
+        recorded = bool(recorded_epochs(run)[0])
         port = free_port()
         proc = serve(logdir, port)
         try:

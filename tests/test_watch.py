@@ -122,7 +122,7 @@ def test_the_film_strip_has_one_row_per_recorded_epoch(tmp_path):
     assert row_height == int(row_height) and row_height > film_strip.GAP
     assert image.width == film_strip.LABEL_WIDTH + film_strip.FRAMES_ACROSS * (film_strip.FRAME_WIDTH + film_strip.GAP)
     empty = run_cli("experiments.play", str(train(tmp_path, "none", "--epochs", "1")), "--film-strip", str(out))
-    assert empty.returncode == 2 and "has no recorded episodes" in empty.stderr
+    assert empty.returncode == 2 and "has no recorded episode that can be drawn" in empty.stderr
     assert len(empty.stderr.strip().splitlines()) == 1
 
 
@@ -237,3 +237,63 @@ def test_a_recording_run_says_where_its_films_are_and_how_to_see_them_at_once(tm
     (line,) = [ln for ln in result.stdout.splitlines() if ln.startswith("its recorded episodes: ")]
     assert f"{run / 'videos'} (all on one picture: " in line and f"{run} --film-strip {run / 'film-strip.png'})" in line
     assert (run / "videos" / "epoch-00001.gif").exists()
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    """A run with three recorded epochs (0, 1, 2). Copy it to damage anything."""
+    return train(tmp_path_factory.mktemp("recorded"), "r", "--epochs", "3", "--record-every", "1")
+
+
+DAMAGES = {  # what is done to epoch 1's files -> what the line says of them
+    "json-truncated": ("epoch-00001.json", lambda p: p.write_text(p.read_text()[:20]), "is not JSON"),
+    "json-empty": ("epoch-00001.json", lambda p: p.write_text(""), "is not JSON"),
+    "json-binary": ("epoch-00001.json", lambda p: p.write_bytes(b"\xff\xfe\x00GIF"), "cannot be read"),
+    "json-list": ("epoch-00001.json", lambda p: p.write_text("[1, 2]"), "holds a JSON list, not an object"),
+    "json-no-return": ("epoch-00001.json", lambda p: p.write_text('{"epoch": 1, "length": 9}'), "has no 'return'"),
+    "json-text-length": ("epoch-00001.json", lambda p: p.write_text('{"epoch": 1, "return": 9, "length": "9"}'),
+                         "has length='9', not a number"),
+    "json-folder": ("epoch-00001.json", lambda p: (p.unlink(), p.mkdir()), "is a folder, not a file"),
+    "gif-empty": ("epoch-00001.gif", lambda p: p.write_bytes(b""), "cannot be read as a GIF"),
+    "gif-truncated": ("epoch-00001.gif", lambda p: p.write_bytes(p.read_bytes()[:200]), "cannot be read as a GIF"),
+    "gif-garbage": ("epoch-00001.gif", lambda p: p.write_bytes(b"not a picture" * 10), "cannot be read as a GIF"),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(DAMAGES))
+def test_a_damaged_recording_is_left_out_of_the_strip_in_one_line(recorded_run, tmp_path, damage):
+    from PIL import Image
+
+    name, spoil, said = DAMAGES[damage]
+    run = tmp_path / "run"
+    shutil.copytree(recorded_run, run)
+    spoil(run / "videos" / name)
+    out = tmp_path / "strip.png"
+    result = run_cli("experiments.play", str(run), "--film-strip", str(out))
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    assert f"left out of the strip, as they cannot be read: videos/{name} {said}" in line, line
+    assert "drew 2 recorded epoch(s)" in result.stdout  # what can be read is drawn
+    assert Image.open(out).height > 0
+
+
+@pytest.mark.parametrize("flags, message", [
+    (("--film-strip", ""), "--film-strip needs a file name"),
+    (("--film-strip", "s.png", "--record", "x.gif"), "--record play the run again: give one or the other"),
+    (("--film-strip", "s.png", "--render", "human"), "--render play the run again"),
+])
+def test_the_film_strip_refuses_what_it_would_ignore(recorded_run, tmp_path, flags, message):
+    result = run_cli("experiments.play", str(recorded_run), *flags, cwd=tmp_path)
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_the_film_strip_takes_a_long_name_and_refuses_a_folder(recorded_run, tmp_path):
+    long_name = tmp_path / ("s" * 246 + ".png")  # 250 characters: its temporary name must still fit
+    result = run_cli("experiments.play", str(recorded_run), "--film-strip", str(long_name))
+    assert result.returncode == 0 and long_name.exists(), result.stderr
+    folder = tmp_path / "taken.png"
+    folder.mkdir()
+    refused = run_cli("experiments.play", str(recorded_run), "--film-strip", str(folder))
+    assert refused.returncode == 2 and "is a folder; give a .png file name inside it" in refused.stderr
+    assert sorted(os.listdir(tmp_path)) == sorted([long_name.name, "taken.png"])

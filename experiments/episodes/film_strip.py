@@ -20,21 +20,51 @@ STEP_HEIGHT = 13
 VIDEO_NAME = re.compile(r"epoch-([0-9]+)\.json")
 
 
-def recorded_epochs(run_dir: str) -> list[dict]:
-    """The recorded episodes of ``run_dir`` with a GIF, by epoch: their ``videos/epoch-N.json`` records,
-    each with ``gif`` (its path) added."""
+RECORD_FIELDS = {"epoch": int, "return": (int, float), "length": int}
+"""The fields of ``videos/epoch-N.json`` a strip reads, and their types."""
+
+
+def recorded_epochs(run_dir: str) -> tuple[list[dict], list[str]]:
+    """The recorded episodes of ``run_dir`` with a GIF, by epoch (their ``videos/epoch-N.json`` records, each
+    with ``gif``, its path, added), and one line for each record that cannot be read (which is left out)."""
     from experiments.episodes.watch import VIDEOS_DIR, video_path
 
     folder = os.path.join(run_dir, VIDEOS_DIR)
-    records = []
+    records, damaged = [], []
     for name in sorted(os.listdir(folder)) if os.path.isdir(folder) else ():
         match = VIDEO_NAME.fullmatch(name)
         gif = video_path(run_dir, int(match.group(1))) if match else None
         if gif is None or not os.path.exists(gif):
             continue
-        with open(os.path.join(folder, name), encoding="utf-8") as f:
-            records.append({**json.load(f), "gif": gif})
-    return sorted(records, key=lambda record: record["epoch"])
+        record, problem = read_record(os.path.join(folder, name))
+        if problem:
+            damaged.append(f"{os.path.join(VIDEOS_DIR, name)} {problem}")
+        else:
+            records.append({**record, "gif": gif})
+    return sorted(records, key=lambda record: record["epoch"]), damaged
+
+
+def read_record(path: str) -> tuple[dict | None, str | None]:
+    """A recorded episode's JSON record, or what is wrong with it (a folder, not UTF-8 JSON, not an object, a
+    field missing or of another type)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            record = json.load(f)
+    except IsADirectoryError:
+        return None, "is a folder, not a file"
+    except (OSError, UnicodeDecodeError) as exc:
+        return None, f"cannot be read ({getattr(exc, 'strerror', None) or type(exc).__name__})"
+    except json.JSONDecodeError as exc:
+        return None, f"is not JSON ({exc.msg} at line {exc.lineno})"
+    if not isinstance(record, dict):
+        return None, f"holds a JSON {type(record).__name__}, not an object"
+    for field, kinds in RECORD_FIELDS.items():
+        value = record.get(field)
+        if field not in record:
+            return None, f"has no {field!r}"
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            return None, f"has {field}={value!r}, not a number"
+    return record, None
 
 
 def pick_steps(count: int, across: int = FRAMES_ACROSS) -> list[int]:
@@ -54,6 +84,8 @@ def row_image(record: dict, caption_height: int):
     from PIL import Image, ImageDraw
 
     frames = iio.imread(record["gif"])
+    if frames.ndim == 3:  # a GIF of one frame
+        frames = frames[None]
     steps = pick_steps(len(frames))
     pictures = [Image.fromarray(frames[i][caption_height:]).convert("RGB") for i in steps]
     height = max(1, round(pictures[0].height * FRAME_WIDTH / pictures[0].width))
@@ -69,9 +101,10 @@ def row_image(record: dict, caption_height: int):
     return row
 
 
-def write_film_strip(run_dir: str, out: str) -> int:
-    """Draw the film strip of ``run_dir`` into the PNG ``out``; returns the number of rows. UsageError when the
-    run recorded nothing or ``out`` cannot be written (checked before anything is drawn)."""
+def write_film_strip(run_dir: str, out: str) -> tuple[int, list[str]]:
+    """Draw the film strip of ``run_dir`` into the PNG ``out``: (the number of rows, one line for each recorded
+    episode left out because its record or its GIF cannot be read). UsageError when nothing can be drawn or
+    ``out`` cannot be written (checked before anything is drawn; nothing partial is left)."""
     from PIL import Image
 
     from blocs.errors import UsageError
@@ -79,18 +112,29 @@ def write_film_strip(run_dir: str, out: str) -> int:
     from experiments.episodes.frames import CAPTION_HEIGHT
 
     check_out_path(out)
-    records = recorded_epochs(run_dir)
-    if not records:
-        raise UsageError(f"{run_dir!r} has no recorded episodes (videos/ holds none): train it with "
-                         f"--record-every K to record some")
-    rows = [row_image(record, CAPTION_HEIGHT) for record in records]
+    records, damaged = recorded_epochs(run_dir)
+    rows = []
+    for record in records:
+        try:
+            rows.append(row_image(record, CAPTION_HEIGHT))
+        except Exception as exc:  # a damaged GIF (empty, cut short, not a GIF): left out, named
+            damaged.append(f"{os.path.relpath(record['gif'], run_dir)} cannot be read as a GIF "
+                           f"({type(exc).__name__})")
+    if not rows:
+        found = f"; {'; '.join(damaged)}" if damaged else ""
+        raise UsageError(f"{run_dir!r} has no recorded episode that can be drawn (videos/ holds none{found}): "
+                         f"train it with --record-every K to record some")
     strip = Image.new("RGB", (max(r.width for r in rows), sum(r.height for r in rows) + GAP), (255, 255, 255))
     top = GAP
     for row in rows:
         strip.paste(row, (0, top))
         top += row.height
-    write_via_temporary(out, lambda tmp: strip.save(tmp, format="PNG"))
-    return len(rows)
+    try:
+        write_via_temporary(out, lambda tmp: strip.save(tmp, format="PNG"))
+    except OSError as exc:
+        raise UsageError(f"--film-strip {out!r}: cannot write it ({exc.strerror or exc}); nothing was written, "
+                         f"choose another path or free the disk") from None
+    return len(rows), damaged
 
 
 def check_out_path(out: str) -> None:
@@ -98,6 +142,11 @@ def check_out_path(out: str) -> None:
 
     if os.path.splitext(out)[1].lower() != ".png":
         raise UsageError(f"--film-strip {out!r}: give a .png file name")
+    if os.path.isdir(out):
+        raise UsageError(f"--film-strip {out!r} is a folder; give a .png file name inside it")
+    if len(os.path.basename(out)) > 255:
+        raise UsageError(f"--film-strip: the file name is {len(os.path.basename(out))} characters long, more "
+                         f"than a file system takes (255); choose a shorter one")
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
         raise UsageError(f"--film-strip {out!r}: folder {folder!r} does not exist")
