@@ -13,7 +13,7 @@ from experiments.doctor_lab.probes import LADDER, Outcome, Probe
 
 PROBE_FIELDS = ("lr", "gamma", "hidden_sizes", "activation", "reward_to_go", "log_std_init", "normalize_obs",
                 "baseline", "baseline_leave_one_out", "normalize_advantages", "value_hidden_sizes", "value_lr",
-                "value_iters", "check_numerics", "fast_paths", "env_id")
+                "value_iters", "entropy_coef", "check_numerics", "fast_paths", "env_id")
 """The train flags ``--probe`` honours: the hyperparameters, but the env, the batch and the seed, which each
 rung sets itself (the env given is made once, for its module and spaces to be checked)."""
 PARTS_FIELDS = ("lr", "gamma", "hidden_sizes", "check_numerics")
