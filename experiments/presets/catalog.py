@@ -40,9 +40,9 @@ PRESETS: dict[str, Config] = {
 # reward-to-go, no learned critic; small batches, a per-step mean baseline and normalised weights.
 FAST = dict(num_envs=2, lr=0.05, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=True,
             baseline="mean", normalize_advantages=True)
-PRESETS["fast-cartpole"] = Config(name="fast-cartpole", env_id="CartPole-v0", epochs=120, batch_size=200, seed=0,
+PRESETS["fast-cartpole"] = Config(name="fast-cartpole", env_id="CartPole-v0", epochs=120, batch_size=300, seed=0,
                                   **FAST)
-PRESETS["fast-cartpole-v1"] = Config(name="fast-cartpole-v1", env_id="CartPole-v1", epochs=350, batch_size=300,
+PRESETS["fast-cartpole-v1"] = Config(name="fast-cartpole-v1", env_id="CartPole-v1", epochs=200, batch_size=200,
                                      seed=0, **FAST)
 
 # Presets that differ from essay-cartpole only in the estimator, for comparing learning curves over seeds.
