@@ -120,3 +120,31 @@ def _alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_a_warmed_pool_starts_its_workers_before_any_job_and_preloads_their_modules():
+    """``warm()`` starts every worker at once (each one's start then overlaps its owner's own work); each imports
+    the ``preload`` modules before its first job; a worker that never got a job is not waited for at shutdown."""
+    pool = WorkerPool(2, preload=("tests.envs",)).warm()
+    try:
+        deadline = time.monotonic() + 30
+        while len(pool._workers) < 2:
+            assert time.monotonic() < deadline, "the warmed pool did not start its workers"
+            time.sleep(0.05)
+        pids = [worker.process.pid for worker in pool._workers]
+        assert pool.busy == 0 and all(_alive(pid) for pid in pids)  # started with no job
+        loaded = pool.submit(eval, "'tests.envs' in __import__('sys').modules").result(timeout=120)
+        assert loaded is True
+    finally:
+        pool.shutdown(wait=True)
+    assert not any(_alive(pid) for pid in pids)
+    idle = WorkerPool(2).warm()
+    deadline = time.monotonic() + 30
+    while len(idle._workers) < 2:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    pids = [worker.process.pid for worker in idle._workers]
+    start = time.monotonic()
+    idle.shutdown(wait=True)  # both still importing TensorFlow: ended, not waited for
+    assert time.monotonic() - start < 2.0
+    assert not any(_alive(pid) for pid in pids)

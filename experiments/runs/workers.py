@@ -23,6 +23,7 @@ gone (its pipe closes, and on Linux the kernel sends it SIGTERM), so no run trai
 from __future__ import annotations
 
 import concurrent.futures
+import importlib
 import multiprocessing
 import os
 import queue
@@ -84,12 +85,14 @@ def _interrupt_once(signum, frame):
     raise SignalInterrupt
 
 
-def _worker_main(connection, parent_pid: int) -> None:
+def _worker_main(connection, parent_pid: int, preload: tuple = ()) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _end_with_parent()
     if os.getppid() != parent_pid:  # the parent died before the request above was made
         return
     first_session_as_a_command()
+    for name in preload:  # the modules the jobs will import, while the pool's owner is still busy elsewhere
+        importlib.import_module(name)
     while True:
         try:
             message = connection.recv()
@@ -126,17 +129,19 @@ class _Worker:
     """One worker process and the pipe to it; ``job`` is the (future, function, args, time limit) it runs, if
     any, and ``deadline`` the monotonic time past which it is killed (once the job has started, with a limit)."""
 
-    def __init__(self, context):
+    def __init__(self, context, preload: tuple = ()):
         self.connection, child = context.Pipe(duplex=True)
-        self.process = context.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
+        self.process = context.Process(target=_worker_main, args=(child, os.getpid(), preload), daemon=True,
                                        name="reinforce-blocs worker")
         self.process.start()
         child.close()
         self.job = None
         self.deadline = None
+        self.used = False
+        """Whether a job was ever sent to it (an unused worker may still be starting: it is not waited for)."""
 
     def send(self, job) -> None:
-        self.job, self.deadline = job, None
+        self.job, self.deadline, self.used = job, None, True
         self.connection.send((job[1], job[2]))
 
     def start_clock(self) -> None:
@@ -168,12 +173,15 @@ class _Worker:
 
 class WorkerPool(concurrent.futures.Executor):
     """``workers`` spawned processes (TensorFlow does not survive a fork) that run submitted jobs one after
-    another. Started lazily: a worker starts when there is a job for it."""
+    another. Started lazily, a worker when there is a job for it, unless :meth:`warm` starts them all at once.
+    Each worker imports the modules of ``preload`` after its first session, before its first job."""
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, preload: tuple = ()):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.size = workers
+        self._preload = tuple(preload)
+        self._warm = False
         self._context = multiprocessing.get_context("spawn")
         self._workers: list[_Worker] = []
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -201,6 +209,15 @@ class WorkerPool(concurrent.futures.Executor):
             self._queue.put((future, function, args, seconds))
             self._wake()
         return future
+
+    def warm(self) -> "WorkerPool":
+        """Start every worker now, without waiting for a job: their start (an interpreter, TensorFlow's import,
+        the first session, ``preload``) then overlaps what the pool's owner does before it submits. A worker
+        that never gets a job is ended at shutdown without being waited for."""
+        with self._lock:
+            self._warm = True
+            self._wake()
+        return self
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         with self._lock:
@@ -263,7 +280,11 @@ class WorkerPool(concurrent.futures.Executor):
             _cancel_all(self._queue)
 
     def _dispatch(self) -> None:
-        """Hand queued jobs to idle workers, starting workers up to the pool's size."""
+        """Hand queued jobs to idle workers, starting workers up to the pool's size (all of them once warmed)."""
+        if self._warm:
+            self._warm = False
+            while len(self._workers) < self.size and not self._closing:
+                self._start_worker()
         while True:
             idle = [w for w in self._workers if w.job is None]
             if not idle and len(self._workers) >= self.size:
@@ -282,7 +303,7 @@ class WorkerPool(concurrent.futures.Executor):
                 job[0].set_exception(WorkerDied(worker.process.exitcode))
 
     def _start_worker(self) -> _Worker:
-        worker = _Worker(self._context)
+        worker = _Worker(self._context, self._preload)
         self._workers.append(worker)
         return worker
 
@@ -332,8 +353,12 @@ def _first_deadline(busy: list[_Worker]) -> float | None:
 
 
 def _stop(workers: list[_Worker]) -> None:
-    """Ask each worker to end, and wait for it (at most 10 s before it is terminated)."""
+    """Ask each worker to end, and wait for it (at most 10 s before it is terminated); one that never had a job
+    may still be importing TensorFlow, and is terminated at once."""
     for worker in workers:
+        if not worker.used and worker.process.is_alive():
+            worker.process.terminate()
+            continue
         try:
             worker.connection.send(None)
         except (BrokenPipeError, OSError):
