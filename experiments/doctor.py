@@ -4,7 +4,9 @@ It reads the run's config.json, progress.csv and run.json (a finished run, a sto
 training, as far as its rows go), measures the env's random policy in a few episodes, and prints a ranked
 list of findings: what is wrong, the evidence, what to do. On a sweep folder it gives one verdict per run and
 a summary. It writes nothing unless asked: ``--json OUT`` (the findings), ``--write`` (``doctor.md`` in the run
-folder and a TensorBoard text summary). The rules are :mod:`experiments.doctor_lab.rules`; docs/doctor.md has
+folder and a TensorBoard text summary). A run its records leave stalled below its target with no other cause
+gets its gradient's signal-to-noise measured from its last checkpoint (TensorFlow and a few batches). The
+rules are :mod:`experiments.doctor_lab.rules`; docs/doctor.md has
 their thresholds and the runs that set them.
 """
 from __future__ import annotations
@@ -99,7 +101,7 @@ def run_folders(folder: str) -> tuple[list[str], list[str], bool]:
 
 
 def diagnose_folder(run_dir: str, randoms: dict):
-    from experiments.doctor_lab import random_policy
+    from experiments.doctor_lab import gradient_noise, random_policy
     from experiments.doctor_lab.records import read_records
     from experiments.doctor_lab.report import Verdict
     from experiments.doctor_lab.rules import Facts, diagnose
@@ -109,7 +111,7 @@ def diagnose_folder(run_dir: str, randoms: dict):
     if env_id not in randoms:
         randoms[env_id] = random_policy.measure(env_id, records.config.seed)
     facts = Facts.of(records, randoms[env_id])
-    return Verdict(facts, diagnose(facts))
+    return Verdict(facts, diagnose(facts, gradient_noise.of_records))
 
 
 def check_json_out(path: str) -> None:

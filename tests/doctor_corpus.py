@@ -188,8 +188,10 @@ CASES = [
     Case("value-healthy", None, "a value baseline that fits", {"baseline": "value"}),
     Case("lr-5x", "learning-rate-too-high", "lr 0.1", {"lr": 0.1}),
     Case("lr-2x", None, "lr 0.05", {"lr": 0.05}),
-    Case("full-return-small", "slow-but-learning", "the full return, 500 steps a batch: learning, too slowly",
-         {"reward_to_go": False, "batch_size": 500}),
+    Case("full-return-small", "high-variance-gradient", "the full return, 500 steps a batch: learning too slowly, "
+         "its gradient mostly noise", {"reward_to_go": False, "batch_size": 500}),
+    Case("short-budget", "slow-but-learning", "the base set-up with 10 epochs: learning, its budget too short for "
+         "the target (its gradient's signal-to-noise is healthy)", {"epochs": 10}),
     Case("lr-10x-low", "not-learning", "lr 2e-3: the return and the entropy move too little to be told from a "
                                        "bug from the records alone", {"lr": 2e-3}),
 ]

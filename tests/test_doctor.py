@@ -265,3 +265,74 @@ def test_probe_bad_input_is_one_line(args, message):
 def test_probe_flags_without_probe_are_refused(tmp_path):
     run = write_run(tmp_path / "run", *healthy_curve())
     assert_usage_error(run_cli("experiments.doctor", run, "--lr", "0.1"), "--lr only with --probe")
+
+
+def test_signal_to_noise_on_hand_made_gradients():
+    from experiments.doctor_lab.gradient_noise import signal_to_noise
+
+    # mean (2, 1): |mean|^2 = 5; per-component variances (ddof 1) 2 and 2: trace 4; 5 - 4 / 2 = 3; 3 / 4
+    two = signal_to_noise([[1.0, 0.0], [3.0, 2.0]])
+    assert (two.signal, two.noise, two.ratio, two.batches) == (3.0, 4.0, 0.75, 2)
+    # opposite gradients: mean 0, trace 4 - the mean's own noise taken off leaves -2: no signal detected
+    opposite = signal_to_noise([[1.0, 1.0], [-1.0, -1.0]])
+    assert (opposite.signal, opposite.noise, opposite.ratio) == (-2.0, 4.0, -0.5)
+    # four batches (1, 2, 3, 6) of one parameter: mean 3, variance 14 / 3; 9 - (14 / 3) / 4 = 47 / 6
+    four = signal_to_noise([[1.0], [2.0], [3.0], [6.0]])
+    assert math.isclose(four.noise, 14 / 3) and math.isclose(four.signal, 47 / 6)
+    assert math.isclose(four.ratio, (47 / 6) / (14 / 3))
+    with pytest.raises(ValueError):
+        signal_to_noise([[1.0, 2.0]])
+
+
+def test_the_run_s_own_estimator_is_measured():
+    from experiments.doctor_lab.gradient_noise import estimator_name
+
+    assert estimator_name(Config()) == "rtg"
+    assert estimator_name(Config(reward_to_go=False)) == "full"
+    assert estimator_name(Config(reward_to_go=False, baseline="mean", baseline_leave_one_out=True)) == "full+mean-loo"
+    assert estimator_name(Config(baseline="value")) == "rtg+value"
+
+
+def _measurement(ratio, estimator="full"):
+    from experiments.doctor_lab.gradient_noise import Measurement, Ratio
+
+    return Measurement(estimator, Ratio(ratio * 100.0, 100.0, ratio, 16), Ratio(0.4 * 100, 100.0, 0.4, 16), 500,
+                       540.0, 9.4, 30, 90.0, 2.0)
+
+
+def _stalled_run(tmp_path, **changes):
+    returns = np.r_[np.linspace(22, 80, 20), np.full(10, 80.0)] + np.sin(np.arange(30))  # up, then flat at 80
+    return write_run(tmp_path / "run", returns, 0.693 - 0.003 * np.arange(30), np.full(30, 1.5), epochs=30,
+                     **changes)
+
+
+def test_high_variance_gradient_fires_below_its_threshold_with_the_flags_to_try(tmp_path):
+    facts = rules.Facts.of(read_records(str(_stalled_run(tmp_path, reward_to_go=False))), RANDOM)
+    asked = []
+    found = rules.diagnose(facts, lambda records: asked.append(records) or _measurement(rules.LOW_SIGNAL / 2))
+    assert len(asked) == 1 and [f.id for f in found][:1] == ["high-variance-gradient"]
+    top = found[0]
+    assert "signal-to-noise 0.025" in top.evidence and "16 batches" in top.evidence and "full" in top.evidence
+    assert "--batch-size 10000 (it is 1000;" in top.suggestion and "--reward-to-go" in top.suggestion
+    assert "--baseline mean" in top.suggestion and top.evidence_numbers["signal_to_noise"] == rules.LOW_SIGNAL / 2
+    healthy = rules.diagnose(facts, lambda records: _measurement(rules.LOW_SIGNAL * 3))
+    assert "high-variance-gradient" not in [f.id for f in healthy]
+    assert "high-variance-gradient" not in [f.id for f in rules.diagnose(facts, lambda records: None)]
+
+
+def test_high_variance_gradient_is_measured_only_for_a_run_stalled_without_another_cause(tmp_path):
+    def never(records):
+        raise AssertionError("measured")
+
+    for name, (returns, entropy) in {"reached": healthy_curve()[:2],
+                                     "not-learning": (22 + np.sin(np.arange(30)), 0.693 - 0.01 * np.arange(30)),
+                                     "lr-too-low": (np.full(30, 22.5), np.full(30, 0.693))}.items():
+        facts = rules.Facts.of(read_records(str(write_run(tmp_path / name, returns, entropy, np.ones(30)))), RANDOM)
+        rules.diagnose(facts, never)
+
+
+def test_a_stalled_run_without_a_checkpoint_is_not_measured(tmp_path):
+    from experiments.doctor_lab import gradient_noise
+
+    records = read_records(str(_stalled_run(tmp_path)))
+    assert gradient_noise.of_records(records) is None

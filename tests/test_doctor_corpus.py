@@ -1,9 +1,10 @@
 """The doctor on its corpus of faults (tests/doctor_corpus.py): every set-up trained small with its fault
-active, then diagnosed. The top finding must name the right cause for at least 90% of the broken set-ups, and
+active, then diagnosed as the command does (the gradient's signal-to-noise measured where the records leave a
+run stalled). The top finding must name the right cause for at least 90% of the broken set-ups, and
 the healthy ones (and the odd ones that learn) must have no finding at all."""
 import pytest
 
-from experiments.doctor_lab import random_policy, rules
+from experiments.doctor_lab import gradient_noise, random_policy, rules
 from experiments.doctor_lab.records import read_records
 from tests import doctor_corpus
 
@@ -21,7 +22,7 @@ def test_corpus_rates(tmp_path):
         env_id = records.config.env_id
         if env_id not in randoms:
             randoms[env_id] = random_policy.measure(env_id)
-        found = [f.id for f in rules.diagnose(rules.Facts.of(records, randoms[env_id]))]
+        found = [f.id for f in rules.diagnose(rules.Facts.of(records, randoms[env_id]), gradient_noise.of_records)]
         if case.expected is None and found:
             false_alarms.append((case.name, found))
         elif case.expected is not None and (not found or found[0] != case.expected):

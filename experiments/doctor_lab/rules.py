@@ -45,6 +45,10 @@ not fit (corpus: 0.00 broken, 0.50 healthy)."""
 LARGE_RETURNS = 1e3
 """Returns this large make a value net's squared-error fit, under Adam at its default step, hopeless in the
 corpus (rewards x1e3: explained variance 0.00); the policy's own step is normalised by Adam and still learns."""
+LOW_SIGNAL = 0.05
+"""Signal-to-noise ratio of the run's own estimator (||E g||^2 over one batch's covariance trace, on
+:data:`experiments.doctor_lab.gradient_noise.BATCHES` batches at the last checkpoint) below which a stalled
+run is starved of signal (full return, tiny batches: at most 0.04; healthy runs still learning: at least 0.12)."""
 WINDOW = 5
 
 
@@ -280,6 +284,43 @@ def slow_but_learning(f: Facts) -> Finding | None:
                    f"the reward-to-go, a baseline")
 
 
+def stalls_unexplained(f: Facts, found: list[Finding]) -> bool:
+    """The records leave the run below its target with no cause but slowness: the gradient's noise is worth
+    measuring. A run that never learned (best progress under :data:`NOT_LEARNING`) is not-learning's, whose
+    bisect tells a broken part from a set-up: with no signal at all (rewards that ignore the actions) or a
+    policy driven below random by a bug, the ratio is as low as a starved run's."""
+    target = f.records.target
+    return target is not None and f.epochs >= ENOUGH_EPOCHS and f.best < target.threshold \
+        and f.progress(f.best) >= NOT_LEARNING and all(finding.id == "slow-but-learning" for finding in found)
+
+
+def high_variance_gradient(f: Facts, m) -> Finding | None:
+    """``m``: the :class:`experiments.doctor_lab.gradient_noise.Measurement` at the run's last checkpoint."""
+    ratio = m.ratio.ratio
+    if not ratio < LOW_SIGNAL:
+        return None
+    config = f.records.config
+    advice = [f"a larger batch: --batch-size {config.batch_size * 10} (it is {config.batch_size}; the ratio grows "
+              f"with the batch's trajectories)"]
+    if not config.reward_to_go:
+        advice.append("the reward-to-go (--reward-to-go, the default; the run uses --full-return)")
+    if config.baseline == "none":
+        advice.append("a baseline (--baseline mean)")
+    return Finding("high-variance-gradient", "error", "The gradient is mostly noise: one batch's estimate points "
+                   "nowhere in particular, so the updates wander instead of climbing.",
+                   f"signal-to-noise {ratio:.3f} (||E g||^2 / trace of one batch's covariance, below {LOW_SIGNAL}) "
+                   f"of the run's estimator {m.estimator}, measured on {m.ratio.batches} batches of "
+                   f"{m.steps_per_batch:.0f} steps ({m.trajectories_per_batch:.1f} trajectories) from the last "
+                   f"checkpoint (epoch {m.epochs_done}, return {m.return_mean:.1f}); rtg+mean on the same "
+                   f"batches: {m.reference.ratio:.3f}; best {WINDOW}-epoch average return {f.best:.1f}, target "
+                   f"{f.records.target.threshold:g}",
+                   {"signal_to_noise": ratio, "signal": m.ratio.signal, "noise": m.ratio.noise,
+                    "batches": m.ratio.batches, "estimator": m.estimator, "steps_per_batch": m.steps_per_batch,
+                    "trajectories_per_batch": m.trajectories_per_batch, "reference_signal_to_noise":
+                    m.reference.ratio, "epochs_done": m.epochs_done},
+                   "lower the gradient's variance: " + "; ".join(advice))
+
+
 RULES: tuple[Callable[[Facts], Finding | None], ...] = (
     numerics, no_gradient, exploding_gradients, learning_rate_too_high, collapse_after_learning, reward_scale,
     baseline_not_fitting, learning_rate_too_low, not_learning, slow_but_learning)
@@ -291,10 +332,19 @@ HIDES = {"no-gradient": {"learning-rate-too-low", "not-learning"}, "learning-rat
 """A cause that explains another one's symptom hides it: the lower one would only restate it."""
 
 
-def diagnose(facts: Facts) -> list[Finding]:
-    """Every finding, the top one first. A run stopped by a NaN/Inf before two epochs has only that one."""
+def diagnose(facts: Facts, measure: Callable | None = None) -> list[Finding]:
+    """Every finding, the top one first. A run stopped by a NaN/Inf before two epochs has only that one.
+
+    ``measure(records)`` gives the gradient's signal-to-noise at the run's last checkpoint (a
+    :class:`experiments.doctor_lab.gradient_noise.Measurement`, or None when it cannot be measured); it is
+    called only for a run :func:`stalls_unexplained` (it costs TensorFlow and a few batches), and a
+    ``high-variance-gradient`` finding ranks above slow-but-learning. Without it that rule is not run."""
     if facts.epochs < 2:
         return [finding for finding in [numerics(facts)] if finding is not None]
     found = [finding for rule in RULES if (finding := rule(facts)) is not None]
+    if measure is not None and stalls_unexplained(facts, found):
+        measured = measure(facts.records)
+        finding = high_variance_gradient(facts, measured) if measured is not None else None
+        found = ([finding] if finding is not None else []) + found
     hidden = set().union(*(HIDES.get(finding.id, set()) for finding in found))
     return [finding for finding in found if finding.id not in hidden]
