@@ -215,7 +215,7 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str,
     if not complete or interrupted or stopped or missing:
         print(f"stopped: {len(results) - len(failed)} of {len(specs)} runs finished; resume with: "
               f"{resume_command(path_argument(shown))}", file=sys.stderr)
-        return 130
+        return stopping.STOP_EXIT.get(progress.stopped_by, 130)  # 143 for SIGTERM
     if any(result.get("lost") for result in failed):
         print(f"runs lost with their node or worker continue with: {resume_command(path_argument(shown))}",
               file=sys.stderr)

@@ -338,3 +338,26 @@ def test_ray_trials_of_the_sweep_script_import_an_env_of_the_folder_it_was_typed
                         env=ray_env(ray_tmp))
     assert result.returncode == 0, result.stderr
     assert len(sorted((tmp_path / "logs" / "mine").glob("*/seed-*/progress.csv"))) == 2
+
+
+@pytest.mark.slow
+def test_a_local_sweep_stopped_by_sigterm_exits_143_and_speaks_of_sigterm(tmp_path):
+    root = tmp_path / "s"
+    proc = subprocess.Popen(sweep_command(*SMALL, "--epochs", str(EPOCHS), "--seeds", "0", "--workers", "1",
+                                          "--logdir", str(tmp_path), "--name", "s"),
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        while rows_done(root / "base" / "seed-0") < 2:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the sweep made no progress in time"
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143, (out, err)
+    assert "interrupted by SIGTERM" in err and "Ctrl-C" not in err and "Traceback" not in err, err
+    assert "--resume" in err.strip().splitlines()[-1]

@@ -22,6 +22,8 @@ class Progress:
         self.total = total
         self.stream = stream if stream is not None else sys.stdout
         self.running: set[str] = set()
+        self.stopped_by = None
+        """The signal that stopped the sweep (SIGINT or SIGTERM), None while none has."""
         self.results: dict[str, dict] = {}
         self.start = time.monotonic()
         self._bar = tqdm(total=total, unit="run", file=sys.stderr, leave=False, dynamic_ncols=True, disable=None)

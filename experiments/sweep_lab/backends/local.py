@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import os
+import signal
 import sys
 
 from experiments.sweep_lab.backends import Backend
@@ -63,14 +64,18 @@ def _run_on(pool, jobs: list, workers: int, progress) -> bool:
                 progress.finished(result)
             if not interrupts:
                 progress.refresh()
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             interrupts += 1
             pending.clear()
+            signum = getattr(exc, "signum", signal.SIGINT)  # SIGTERM raises a Stopped, Ctrl-C a SignalInterrupt
+            progress.stopped_by = signum
             if interrupts == 1:
                 pool.interrupt()  # also when only this process got the Ctrl-C
             else:
                 pool.terminate()
-            print(f"\ninterrupted: no new runs; {len(running)} running run(s) keep their completed epochs"
-                  + (" (stopping them now)" if interrupts > 1 else "; Ctrl-C again to stop them at once"),
+            again = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+            print(f"\ninterrupted by {signal.Signals(signum).name}: no new runs; {len(running)} running run(s) keep "
+                  f"their completed epochs"
+                  + (" (stopping them now)" if interrupts > 1 else f"; {again} again to stop them at once"),
                   file=sys.stderr, flush=True)
     return not interrupts
