@@ -104,6 +104,7 @@ nav:
           - api/index.md
           - The configuration: api/config.md
           - Blocs, the graph: api/blocs-graph.md
+          - Blocs, metrics and columns: api/blocs-metrics.md
           - Blocs, the data: api/blocs-data.md
           - Baselines: api/baselines.md
           - Agents: api/agents.md
