@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents import Trainer
-from blocs.logger import ProgressCsv, TensorBoardWriter
+from experiments.runs.logger import ProgressCsv, TensorBoardWriter
 from blocs.metrics import PROGRESS_COLUMNS, SCALAR_TAGS
 from blocs.tf1 import tf1
 

@@ -2,7 +2,7 @@
 import csv
 import io
 
-from blocs.logger import CONSOLE_COLUMNS, PROGRESS_COLUMNS, ConsolePrinter, ProgressCsv
+from experiments.runs.logger import CONSOLE_COLUMNS, PROGRESS_COLUMNS, ConsolePrinter, ProgressCsv
 
 
 def row(epoch, ret):

@@ -107,7 +107,7 @@ class _Timed:
 def bench_train(config, epochs: int, logdir: str) -> dict:
     """``Trainer.train`` with the real loggers (console to nowhere, progress.csv, event file)."""
     from agents import Trainer
-    from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
+    from experiments.runs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
     with Trainer(config) as trainer, open(os.devnull, "w") as null:
         os.makedirs(logdir, exist_ok=True)

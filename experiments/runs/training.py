@@ -138,7 +138,7 @@ def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, wa
     """The run's session of ``run.json``, ``config.json`` (a new run), and its loggers: the console table,
     ``progress.csv``, the recorder of episodes (if on; closed before the event file it writes to), the event
     file. Closes the trainer and what was opened when one of them fails."""
-    from blocs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
+    from experiments.runs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
     from experiments.runs import provenance
     from experiments.episodes.watch import start_watcher
 

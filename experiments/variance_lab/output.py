@@ -101,7 +101,7 @@ def tensorboard_scalars(row: dict) -> dict:
 def write_results(out_dir: str, command: str, args, config, estimators, rows: Sequence[dict]) -> None:
     """Every file of the lab in ``out_dir``: ``variance.csv``, ``variance.json`` (with ``command``, the config
     and the lab's flags), ``variance.png`` and one TensorBoard run per estimator."""
-    from blocs.logger import TensorBoardWriter
+    from experiments.runs.logger import TensorBoardWriter
     from blocs.summaries import python_scalars
 
     write_csv(os.path.join(out_dir, "variance.csv"), rows)
