@@ -259,7 +259,7 @@ TEX_LIKE = re.compile(r"\\[A-Za-z]+|\\[()\[\]]|\$\$|\w_\{|\^\{|\b[A-Za-z]_[A-Za-
                       r"|\b(?:pi|gamma|theta|alpha|nabla|grad|sum_t)\b|<-")
 """What TeX (or TeX spelled out in words) looks like in a page's text: a command, a delimiter, a subscript or a
 superscript, a Greek letter or an operator written as a word, an arrow typed as two characters."""
-TEX_BEING_WRITTEN = ("presets", "doctor")
+TEX_BEING_WRITTEN = ()
 """Pages being written elsewhere: what the check finds there is reported as a warning, not a failure."""
 TEX_TO_CONVERT = ("baselines",)
 """Pages whose formulas are still typed in Unicode text: reported as a warning until they are drawn as math."""
