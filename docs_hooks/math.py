@@ -45,11 +45,19 @@ def render(command, tex, display, where):
     result = subprocess.run(command + (["--display-mode"] if display else []), input=source,
                             capture_output=True, text=True, timeout=60)
     if result.returncode != 0:
-        raise PluginError(f"{where}: KaTeX could not render {source!r}: {result.stderr.strip()}")
+        raise PluginError(f"{where}: KaTeX could not render {source!r}: {katex_reason(result.stderr)}")
     tag, kind = ("div", "math-display") if display else ("span", "math-inline")
     # KaTeX keeps the TeX source in an annotation; the site's search would index it, and show it, as text.
     mathml = ANNOTATION.sub("", result.stdout.strip())
     return f'<{tag} class="{kind}">{mathml}</{tag}>'
+
+
+def katex_reason(stderr):
+    """The line of KaTeX's error output that says what is wrong (its ``ParseError: ...``), without the
+    JavaScript stack around it."""
+    lines = [line.strip() for line in stderr.splitlines() if line.strip()]
+    said = next((line for line in lines if "Error:" in line), lines[0] if lines else "no message")
+    return said.split("KaTeX parse error: ", 1)[-1]
 
 
 def on_page_content(html_text, page, config, files):

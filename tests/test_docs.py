@@ -416,3 +416,17 @@ def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throw
     finally:
         server.terminate()
         server.wait(timeout=10)
+
+
+def test_a_formula_katex_cannot_parse_fails_the_build_in_one_line_naming_the_page():
+    """KaTeX's JavaScript stack is left out: the page, the formula and what is wrong with it."""
+    pytest.importorskip("markdown_katex")
+    from mkdocs.exceptions import PluginError
+
+    from docs_hooks import math as math_hook
+
+    with pytest.raises(PluginError) as failure:
+        math_hook.render(math_hook.katex_command(), r"\frac{1}{", False, "training.md")
+    message = str(failure.value)
+    assert "\n" not in message and "katex.js" not in message, message
+    assert message.startswith("training.md: KaTeX could not render '\\\\frac{1}{': Unexpected end of input")
