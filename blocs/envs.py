@@ -122,12 +122,32 @@ def env_failure(env, call: str, exc: BaseException) -> UsageError:
     to check when it is a shape the vector env could not take."""
     from blocs.errors import user_failure
 
+    returned = returned_value_problem(exc)
+    if returned:
+        return UserCodeError(f"{env_label(env)}: {call} returned {returned}")
     error = user_failure(env_label(env), call, exc)
     if isinstance(exc, ValueError) and ("broadcast" in str(exc) or "shape" in str(exc)):
         space = getattr(env, "single_observation_space", None)
         error = UserCodeError(f"{error}; it must return observations of its observation space's shape "
                               f"{getattr(space, 'shape', '?')}")
     return error
+
+
+def returned_value_problem(exc: BaseException) -> str | None:
+    """What was wrong with what the env's code returned, when ``exc`` was raised by gymnasium's vector env
+    storing it (a reward that is an array, say) rather than by the env's own code; None otherwise."""
+    import traceback
+
+    if not isinstance(exc, (ValueError, TypeError)) or exc.__traceback__ is None:
+        return None
+    last = traceback.extract_tb(exc.__traceback__)[-1]
+    if "gymnasium" not in last.filename.replace("\\", "/").split("/") or not last.line:
+        return None
+    for name, what in (("reward", "a reward"), ("terminat", "a terminated flag"), ("truncat", "a truncated flag")):
+        if name in last.line:
+            return (f"{what} that is not a single number, which its vector env cannot store ({exc}); step() must "
+                    f"return a float reward and bool flags")
+    return None
 
 
 def stepping_call(exc: BaseException) -> str:

@@ -351,3 +351,15 @@ class HangingEnv(CounterEnv):
 
 if "HangingStep-v0" not in gym.registry:
     gym.register("HangingStep-v0", entry_point=HangingEnv)
+
+
+class ArrayRewardEnv(CounterEnv):
+    """Counter-v0 whose ``step()`` returns its reward as an array of two: its vector env cannot store it."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        return obs, np.array([reward, reward]), terminated, truncated, info
+
+
+if "ArrayReward-v0" not in gym.registry:
+    gym.register("ArrayReward-v0", entry_point=ArrayRewardEnv)
