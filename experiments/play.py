@@ -301,7 +301,9 @@ def play_run(args, config) -> int:
         from agents import ReinforceAgent  # noqa: F401 - TensorFlow loads here, while the child starts
         from experiments.runs.checkpoints import of_run
 
-        prefix = of_run(args.run_dir).resolve(args.checkpoint)
+        from experiments.runs.checkpoints import INSTEAD
+
+        prefix = of_run(args.run_dir, instead=INSTEAD).resolve(args.checkpoint)
         if env is None:
             env = InProcessEnv(config.env_id)
         else:

@@ -333,17 +333,21 @@ def test_of_run_is_the_run_folders_store(tmp_path):
     assert (of_run(str(tmp_path)).every, of_run(str(tmp_path)).keep) == (1, 2)
 
 
-@pytest.mark.parametrize("content, commands_end, plain_end", [
-    ("{broken", "(char 1)); pass --checkpoint with a checkpoint path instead", "line 1 column 2 (char 1))"),
+@pytest.mark.parametrize("content, play_end, resume_end, plain_end", [
+    ("{broken", "(char 1)); pass --checkpoint with a checkpoint path instead",
+     "(char 1)); the run cannot be continued: move its folder away and start it again", "line 1 column 2 (char 1))"),
     ("[]", "; it is not used (pass --checkpoint with a checkpoint path instead)",
+     "; it is not used (the run cannot be continued: move its folder away and start it again)",
      "expected a JSON object, got list; it is not used"),
 ])
-def test_an_unusable_index_says_what_to_do_instead_only_to_the_commands(tmp_path, content, commands_end, plain_end):
-    from experiments.runs.checkpoints import of_run
+def test_an_unusable_index_says_what_to_do_instead_only_to_the_commands(tmp_path, content, play_end, resume_end,
+                                                                       plain_end):
+    """play has --checkpoint; train --resume and sweep --resume do not, so they never name it."""
+    from experiments.runs.checkpoints import INSTEAD, of_run
 
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "last.json").write_text(content)
-    for checkpoints, end in ((of_run(str(tmp_path)), commands_end),
+    for checkpoints, end in ((of_run(str(tmp_path), instead=INSTEAD), play_end), (of_run(str(tmp_path)), resume_end),
                              (Checkpoints(str(tmp_path / "checkpoints"), instead=None), plain_end)):
         with pytest.raises(CheckpointError) as caught:
             checkpoints.latest("last")

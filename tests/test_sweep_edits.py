@@ -136,3 +136,16 @@ def test_plot_of_a_sweep_whose_grid_only_adds_values_shows_its_runs(local_sweep,
     result = run_cli("experiments.plot", str(root), "--out", str(tmp_path / "curves.png"))
     assert result.returncode == 0, result.stderr
     assert "| lr=0.01 | 2 |" in result.stdout and "| lr=0.02 | 2 |" in result.stdout
+
+
+def test_a_damaged_checkpoint_index_fails_only_its_run_and_names_no_flag_sweep_lacks(local_sweep, tmp_path):
+    """One rule for a run's damaged files: a damaged last.json fails that run (as a damaged run.json does), in one
+    line that says what to do with it; the other runs are kept."""
+    root = copied(local_sweep, tmp_path)
+    (root / RUNS[0] / "checkpoints" / "last.json").write_text("{not json")
+    result = run_cli("experiments.sweep", "--resume", str(root))
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "3 finished run(s) kept, 1 continue from their last checkpoint, 0 start" in result.stdout
+    (line,) = [ln for ln in result.stderr.splitlines() if ln.startswith("FAILED ")]
+    assert line.startswith(f"FAILED {RUNS[0]}: ") and "last.json" in line, line
+    assert "--checkpoint" not in result.stderr and "move its folder away and start it again" in line, line

@@ -11,17 +11,21 @@ import os
 from experiments.runs.layout import CHECKPOINT_DIR
 
 INSTEAD = "pass --checkpoint with a checkpoint path instead"
-"""What a message about an index that cannot be used tells the reader to do instead."""
+"""What ``play``'s message about an index that cannot be used tells the reader to do instead."""
+START_AGAIN = "the run cannot be continued: move its folder away and start it again"
+"""The same for a command that continues the run (``train --resume``, ``sweep --resume``), which has no
+``--checkpoint`` flag."""
 
 
-def of_run(run_dir: str, config=None, on_saved=None):
+def of_run(run_dir: str, config=None, on_saved=None, instead: str = START_AGAIN):
     """The store of ``run_dir``'s checkpoints folder, saving ``last`` every ``config.checkpoint_every`` epochs and
     keeping ``config.keep_checkpoints`` of each kind (the store's defaults without ``config``: enough to read
-    one); ``on_saved(epochs_done)`` is called after each ``last`` checkpoint is on disk."""
+    one); ``on_saved(epochs_done)`` is called after each ``last`` checkpoint is on disk; ``instead`` ends the
+    message of an index that cannot be used."""
     from agents.checkpoints import Checkpoints
 
     counts = {} if config is None else {"every": config.checkpoint_every, "keep": config.keep_checkpoints}
-    return Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), **counts, on_saved=on_saved, instead=INSTEAD)
+    return Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), **counts, on_saved=on_saved, instead=instead)
 
 
 def after_numerics(checkpoints, exc, show=str) -> str:

@@ -9,7 +9,7 @@ import os
 from typing import NamedTuple
 
 from blocs.config import Config
-from blocs.errors import UsageError
+from blocs.errors import CheckpointError, UsageError
 from experiments.cli.arguments import display_path
 from experiments.runs import CHECKPOINT_DIR, of_run
 from experiments.sweep_lab.grid import RunSpec, parse_grid, run_keys
@@ -39,7 +39,10 @@ def run_state(spec: RunSpec) -> RunState:
     checkpoints = os.path.join(spec.run_dir, CHECKPOINT_DIR)
     if not os.path.isdir(spec.run_dir) or not os.path.exists(os.path.join(checkpoints, "last.json")):
         return RunState("missing")
-    last = of_run(spec.run_dir, Config.from_dict(spec.config)).latest("last")
+    try:
+        last = of_run(spec.run_dir, Config.from_dict(spec.config)).latest("last")
+    except CheckpointError:  # a damaged index fails this run only, in its own job, as a damaged run.json does
+        return RunState("partial")
     epochs = spec.config["epochs"]
     kind = "finished" if last.epochs_done >= epochs else "partial"
     return RunState(kind, last.epochs_done, last.env_steps)
