@@ -23,8 +23,9 @@ from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments.cli import stopping
-from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, int_list
+from experiments.cli.arguments import ArgumentParser, add_config_arguments, int_list
 from experiments.bisect_lab import engine, limits
+from experiments.bisect_lab.criteria import CHECKS, DEFAULT_CHECK
 from experiments.bisect_lab.plan import candidate_sources, plan_checks
 from experiments.bisect_lab.report import EXIT_PASS
 
@@ -65,13 +66,17 @@ def build_parser() -> ArgumentParser:
         "The essay's debugging procedure: run a plain reference REINFORCE as an integration test, then insert "
         "parts into it (cumulatively, or one at a time) until the test fails; the last part inserted is the "
         "suspect."))
-    p.add_argument("--seeds", type=int_list, default=(0, 1, 2), metavar="0,1,2",
-                   help="seeds; every one must pass (default: 0,1,2)")
+    p.add_argument("--check", choices=tuple(CHECKS), default=None,
+                   help="the learning check's budget and criterion: " + "; ".join(
+                       f"{name}, {check.summary}" for name, check in CHECKS.items())
+                   + f" (default: {DEFAULT_CHECK}; see docs/debugging.md)")
+    p.add_argument("--seeds", type=int_list, default=None, metavar="0,1,2",
+                   help="seeds; every one must pass (default: the check's, 0,1,2)")
     p.add_argument("--goal", type=float, metavar="R",
-                   help="the moving average of the batch mean return must reach this (default: the preset's "
-                        "learning target, 195 for essay-cartpole)")
+                   help="the moving average of the batch mean return must reach this (default: the check's, or "
+                        "the --config preset's learning target; 195 for both checks)")
     p.add_argument("--window", type=int, metavar="N",
-                   help=f"epochs in the moving average (default: the preset's target's, {WINDOW})")
+                   help=f"epochs in the moving average (default: the check's or the preset's target's, {WINDOW})")
     p.add_argument("--order", type=name_list, default=PART_NAMES, metavar="PARTS",
                    help=f"parts to insert, in order (default: {','.join(PART_NAMES)})")
     p.add_argument("--one-at-a-time", action="store_true",
@@ -88,7 +93,28 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--time-limit", type=float, default=limits.DEFAULT_TIME_LIMIT, metavar="SECONDS",
                    help=limits.FLAG_HELP)
     add_config_arguments(p, only=REFERENCE_FIELDS + ("check_numerics",))
+    p.set_defaults(config=None)  # not given: the --check's settings
+    for action in p._actions:
+        if action.dest == "config":
+            action.help = (f"start from this preset, with its learning target, instead of a --check's settings "
+                           f"(default: the check's; {CHECKS[DEFAULT_CHECK].preset} with fewer env steps for "
+                           f"{DEFAULT_CHECK})")
     return p
+
+
+def learning_check(args):
+    """(the check's settings as a preset with its changes, its criterion, its seeds) from ``--check`` and
+    ``--config``; UsageError when both are given."""
+    from blocs.criterion import Criterion
+    from experiments.presets import TARGETS, get_preset
+
+    if args.config is not None:
+        if args.check is not None:
+            raise UsageError(f"--check {args.check} and --config {args.config}: choose one (a preset brings its "
+                             f"own budget and learning target)")
+        return get_preset(args.config), TARGETS[args.config].criterion, CHECKS[DEFAULT_CHECK].seeds
+    check = CHECKS[args.check or DEFAULT_CHECK]
+    return (get_preset(check.preset).replace(**check.changes), Criterion(check.goal, check.window), check.seeds)
 
 
 def settings_from_args(args):
@@ -96,14 +122,14 @@ def settings_from_args(args):
     (``--goal``, ``--window`` override it); UsageError if the preset is not the reference's algorithm."""
     from agents.reference import ALGORITHM, Settings
     from blocs.criterion import Criterion
-    from experiments.presets import TARGETS
+    from experiments.cli.arguments import config_from_run
 
-    config = config_from_args(args)
+    base, target, _ = learning_check(args)
+    config = config_from_run(base, args)
     other = [f"{name}={getattr(config, name)!r}" for name, value in ALGORITHM.items() if getattr(config, name) != value]
     if other:
         raise UsageError(f"preset {args.config!r} has {', '.join(other)}, which the reference (plain REINFORCE with "
                          f"reward-to-go, a tanh MLP, no baseline) has no part for; choose another --config")
-    target = TARGETS[args.config].criterion
     goal = target.goal if args.goal is None else args.goal
     window = target.window if args.window is None else args.window
     if not math.isfinite(goal):
@@ -116,8 +142,13 @@ def settings_from_args(args):
 
 
 def default_settings():
-    """The settings of ``python -m experiments.bisect`` without flags (the essay-cartpole preset)."""
+    """The settings of ``python -m experiments.bisect`` without flags (the default --check)."""
     return settings_from_args(build_parser().parse_args([]))
+
+
+def essay_settings():
+    """The settings of ``python -m experiments.bisect --check essay``."""
+    return settings_from_args(build_parser().parse_args(["--check", "essay"]))
 
 
 def main(argv: list[str] | None = None, pool: futures.Executor | None = None, cache: dict | None = None) -> int:
@@ -127,21 +158,33 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     if args.inject == "list":
         print(bug_list())
         return EXIT_PASS
-    seeds, settings, user_parts = checked_args(args)
-    workers = args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
-    if args.exercise is not None:
-        from experiments.bisect_lab import exercises
+    # The workers start now, while the flags, the env and the user's modules (an exercise's contract checks
+    # too) are checked in this process: a worker's start is paid before the first run is queued, not after.
+    with engine.worker_pool(planned_workers(args), pool) as runs:
+        seeds, settings, user_parts = checked_args(args)
+        workers = planned_workers(args)
+        if args.exercise is not None:
+            from experiments.bisect_lab import exercises
 
-        part, spec = args.exercise
-        return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=pool, time_limit=args.time_limit)
-    candidates = candidate_sources(user_parts, args.inject)
-    plan = plan_checks(args.order, candidates, args.one_at_a_time)
-    mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
-    print(f"bisect on {settings.env_id}: {mode}; pass = {settings.criterion.describe()} within "
-          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
-    code, _ = engine.bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=pool,
-                            cache=cache, time_limit=args.time_limit)  # Ctrl-C: see entry()
+            part, spec = args.exercise
+            return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=runs,
+                                 time_limit=args.time_limit)
+        candidates = candidate_sources(user_parts, args.inject)
+        plan = plan_checks(args.order, candidates, args.one_at_a_time)
+        mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
+        print(f"bisect on {settings.env_id}: {mode}; pass = {settings.criterion.describe()} within "
+              f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
+        code, _ = engine.bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=runs,
+                                cache=cache, time_limit=args.time_limit)  # Ctrl-C: see entry()
     return code
+
+
+def planned_workers(args) -> int:
+    """The worker processes: ``--workers``, or one per seed, at most one per CPU."""
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"invalid --workers {args.workers}: must be >= 1")
+    seeds = args.seeds if args.seeds is not None else learning_check(args)[2]
+    return args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
 
 
 def checked_args(args) -> tuple:
@@ -150,13 +193,11 @@ def checked_args(args) -> tuple:
 
     if args.inject is not None and args.inject not in BUGS:
         raise UsageError(f"unknown bug {args.inject!r}; choose one of {', '.join(BUGS)} (or list)")
-    seeds = tuple(args.seeds)
+    seeds = tuple(args.seeds) if args.seeds is not None else learning_check(args)[2]
     if not seeds or min(seeds) < 0 or max(seeds) >= SEED_LIMIT or len(set(seeds)) != len(seeds):
         raise UsageError(f"--seeds: expected distinct seeds >= 0 and < 2**63, "
                          f"got {','.join(map(str, seeds)) or 'none'}")
     settings = settings_from_args(args)
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"invalid --workers {args.workers}: must be >= 1")
     if not 0 < args.time_limit <= limits.MAX_TIME_LIMIT:
         raise UsageError(f"invalid --time-limit {args.time_limit:.12g}: must be > 0 and at most "
                          f"{limits.MAX_TIME_LIMIT:,.0f} seconds")

@@ -37,6 +37,20 @@ def _signal_dispositions_are_kept():
         yield
 
 
+@pytest.fixture(scope="session")
+def pool():
+    """The bisect's worker processes, shared by every test of this test process that runs checks on them: their
+    start (TensorFlow's import) is paid once per test process. Under pytest-xdist each test process gets its
+    share of the CPUs (one each on 2 cores with 2 test workers), so the processes never outnumber the cores."""
+    import os
+
+    from experiments.bisect_lab import engine
+
+    test_workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    with engine.worker_pool(max(1, (os.cpu_count() or 1) // test_workers)) as executor:
+        yield executor
+
+
 @pytest.fixture
 def small_config():
     return Config(name="test", env_id="CartPole-v0", epochs=3, batch_size=400, num_envs=4, seed=7,

@@ -91,6 +91,30 @@ def test_verdicts():
     assert text == "verdict: suspects: policy, returns (fail alone in the reference); loss pass alone."
 
 
+def test_the_default_check_is_quick_and_the_essays_is_an_option():
+    """No flag: the quick check's budget and criterion; ``--check essay``: the essay's own (50 epochs of 5000
+    env steps, 25 sub-envs, a 5-epoch average of 195), as the essay-cartpole preset and its target give it."""
+    from experiments.bisect_lab.criteria import CHECKS, DEFAULT_CHECK
+    from experiments.presets import PRESETS, TARGETS
+
+    quick, essay = bisect.default_settings(), bisect.essay_settings()
+    assert DEFAULT_CHECK == "quick"
+    assert {name: getattr(quick, name) for name in CHECKS["quick"].changes} == CHECKS["quick"].changes
+    assert (quick.criterion.goal, quick.criterion.window) == (CHECKS["quick"].goal, CHECKS["quick"].window)
+    assert quick.epochs * quick.batch_size < essay.epochs * essay.batch_size / 3  # a fraction of the env steps
+    assert (essay.epochs, essay.batch_size, essay.num_envs, essay.lr) == (50, 5000, 25, 0.01)
+    assert (essay.criterion.goal, essay.criterion.window) == (195.0, 5)
+    from_preset = bisect.settings_from_args(bisect.build_parser().parse_args(["--config", "essay-cartpole"]))
+    assert from_preset == essay and TARGETS["essay-cartpole"].criterion == essay.criterion
+    assert PRESETS["essay-cartpole"].epochs == essay.epochs
+
+
+def test_check_and_config_together_are_refused(capsys):
+    code, out, err = run_command(capsys, "--check", "essay", "--config", "essay-cartpole")
+    assert code == 2 and len(err) == 1
+    assert "--check essay and --config essay-cartpole: choose one" in err[0]
+
+
 def test_inject_list_names_every_bug_and_its_part():
     out = run_cli("experiments.bisect", "--inject", "list")
     assert out.returncode == 0, out.stderr
@@ -129,12 +153,6 @@ def test_a_users_part_from_the_working_directory_is_used(user_folder):
     assert (user_folder / "collected.txt").read_text().splitlines() == ["batch"] * 5
     assert "user myparts:CountingCollector" in out.stdout
     assert "verdict: all parts pass." in out.stdout
-
-
-@pytest.fixture(scope="module")
-def pool():
-    with engine.worker_pool(2) as executor:
-        yield executor
 
 
 class SharedCache(collections.abc.MutableMapping):

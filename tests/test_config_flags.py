@@ -157,7 +157,7 @@ def test_criterion_by_hand():
 def test_targets_and_bisect_use_the_criterion():
     assert TARGETS["cartpole-v1"].criterion == Criterion(475.0, 5)
     from agents.reference import Settings
-    assert bisect.default_settings() == Settings.from_config(PRESETS["essay-cartpole"], Criterion(195.0, 5))
+    assert bisect.essay_settings() == Settings.from_config(PRESETS["essay-cartpole"], Criterion(195.0, 5))
     settings = bisect.settings_from_args(parse("--config", "cartpole-v1", "--window", "3", "--lr", "0.02",
                                                command=bisect))
     assert (settings.env_id, settings.epochs, settings.criterion, settings.lr) == \

@@ -20,6 +20,7 @@ from agents.reference.parts import (Collector, PartError, as_trajectories, batch
                                     returns)
 from agents.reference_names import REFERENCE_FIELDS
 from blocs import checks
+from blocs.callables import SessionCallable
 from blocs.errors import message_line, stopped_by_signal
 from blocs.config import Config
 from blocs.criterion import Criterion
@@ -90,6 +91,8 @@ class Result:
     returns: list
     """Batch mean return of each epoch run."""
     seconds: float
+    env_steps: int = 0
+    """Env steps taken over the epochs run (every sub-env's, counted on the env like the returns)."""
 
 
 class EpisodeReturns(gym.vector.VectorWrapper):
@@ -98,6 +101,7 @@ class EpisodeReturns(gym.vector.VectorWrapper):
     def __init__(self, env: gym.vector.VectorEnv):
         super().__init__(env)
         self.completed: list[float] = []
+        self.steps = 0
         self._running = np.zeros(env.num_envs)
 
     def reset(self, **kwargs):
@@ -106,6 +110,7 @@ class EpisodeReturns(gym.vector.VectorWrapper):
 
     def step(self, actions):
         obs, rew, terminated, truncated, info = self.env.step(actions)
+        self.steps += self.num_envs
         self._running += rew  # the autoreset step pays 0, so it changes nothing
         for i in np.nonzero(terminated | truncated)[0]:
             self.completed.append(float(self._running[i]))
@@ -167,10 +172,12 @@ def train(parts: Parts, settings: Settings, seed: int,
     session = tf1.Session(graph=g.graph, config=tf1.ConfigProto(intra_op_parallelism_threads=1,
                                                                  inter_op_parallelism_threads=-1))
     session.run(g.init)
-    sample = session.make_callable(g.pi.action, [g.ph.obs])
+    # The acting call, once per vector step, through TF's C++ callable (a plain session.run costs several
+    # times as much a call); it runs the same ops, so it samples the same actions.
+    sample = SessionCallable(session, [g.ph.obs], {"action": g.pi.action})
 
     def act(obs: np.ndarray) -> np.ndarray:
-        return sample(obs[:, None, :])[:, 0]
+        return sample(np.asarray(obs, np.float32)[:, None, :])[0][:, 0]
 
     collector = _call("collector", parts.collector, env, seed)
     with blame("collector"):
@@ -199,12 +206,12 @@ def train(parts: Parts, settings: Settings, seed: int,
                 average = float(np.mean(history[-window:]))
                 best = max(best, average) if np.isfinite(average) else best
                 if average >= settings.criterion.goal:
-                    return Result(seed, True, epoch, average, history, time.perf_counter() - start)
+                    return Result(seed, True, epoch, average, history, time.perf_counter() - start, env.steps)
     finally:
         session.close()
         env.close()
     return Result(seed, False, None, float(best) if np.isfinite(best) else float("nan"), history,
-                  time.perf_counter() - start)
+                  time.perf_counter() - start, env.steps)
 
 
 def _checked_batch(parts: Parts, trajectories: list, obs_dim: int, check: bool):

@@ -98,15 +98,20 @@ def user_code(check: Check, settings) -> list[str]:
     return user_labels(check.assignment) + ([f"env {settings.env_id!r}"] if ":" in settings.env_id else [])
 
 
+RUN_MODULES = ("agents.reference", "agents.project_parts", "agents.injected_bugs")
+"""What :func:`run_one` imports, imported by each worker as it starts (before its first run)."""
+
+
 @contextlib.contextmanager
 def worker_pool(workers: int, pool: futures.Executor | None = None) -> Iterator[futures.Executor]:
     """The processes the runs go to: ``pool`` when the caller shares one (it stays open), else ``workers``
-    workers of :class:`experiments.runs.workers.WorkerPool` of their own, shut down on leaving and ended at once on
-    Ctrl-C or an error (a broken part, a run past the time limit: the runs still going are moot)."""
+    workers of :class:`experiments.runs.workers.WorkerPool` of their own, started at once (their start overlaps
+    what the command does before its first run), shut down on leaving and ended at once on Ctrl-C or an error
+    (a broken part, a run past the time limit: the runs still going are moot)."""
     if pool is not None:
         yield pool
         return
-    own = WorkerPool(workers)
+    own = WorkerPool(workers, preload=RUN_MODULES).warm()
     try:
         yield own
     except BaseException:
