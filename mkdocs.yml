@@ -87,6 +87,7 @@ nav:
   - Experiments:
       - Presets and results: presets.md
       - Reproduction results: results.md
+      - "Fast presets on seeds 0-9": results-fast-cartpole+fast-cartpole-v1.md
       - Sweeps, plots and Ray: sweeps.md
       - Baselines and the variance lab: baselines.md
       - Performance: performance.md
