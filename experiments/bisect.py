@@ -30,6 +30,8 @@ from experiments.bisect_lab.plan import candidate_sources, plan_checks
 from experiments.bisect_lab.report import EXIT_PASS
 
 PROG = "python -m experiments.bisect"
+EXERCISE_WARM = None
+"""Workers started with an exercise's contract checks (None: all); the others start with its learning check."""
 
 
 def bug_list() -> str:
@@ -160,7 +162,8 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
         return EXIT_PASS
     # The workers start now, while the flags, the env and the user's modules (an exercise's contract checks
     # too) are checked in this process: a worker's start is paid before the first run is queued, not after.
-    with engine.worker_pool(planned_workers(args), pool) as runs:
+    with engine.worker_pool(planned_workers(args), pool,
+                            warm=EXERCISE_WARM if args.exercise is not None else None) as runs:
         seeds, settings, user_parts = checked_args(args)
         workers = planned_workers(args)
         if args.exercise is not None:

@@ -203,7 +203,8 @@ def test_exercise_is_one_part_alone(capsys):
 
 @pytest.mark.slow
 def test_a_correct_solution_passes_the_real_criterion(capsys):
-    """The default learning check: the part alone in the reference reaches 195 within 50 epochs on seeds 0-2."""
+    """The default learning check (--check quick): the part alone in the reference reaches a 5-epoch average of
+    195 within 80 epochs of 1000 env steps on seeds 0-2."""
     code, out, err = run_exercise(capsys, "--workers", "2", "--exercise", "policy=tests.exercise_solutions:policy")
     assert code == 0, (out, err)
     assert "verdict: PASS" in out and "seeds 0,1,2" in out

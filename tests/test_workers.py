@@ -138,13 +138,15 @@ def test_a_warmed_pool_starts_its_workers_before_any_job_and_preloads_their_modu
     finally:
         pool.shutdown(wait=True)
     assert not any(_alive(pid) for pid in pids)
-    idle = WorkerPool(2).warm()
+    idle = WorkerPool(2).warm(1)  # one of the two now, the other when a job needs it
     deadline = time.monotonic() + 30
-    while len(idle._workers) < 2:
+    while len(idle._workers) < 1:
         assert time.monotonic() < deadline
         time.sleep(0.05)
+    time.sleep(0.5)
+    assert len(idle._workers) == 1
     pids = [worker.process.pid for worker in idle._workers]
     start = time.monotonic()
-    idle.shutdown(wait=True)  # both still importing TensorFlow: ended, not waited for
+    idle.shutdown(wait=True)  # still importing TensorFlow: ended, not waited for
     assert time.monotonic() - start < 2.0
     assert not any(_alive(pid) for pid in pids)

@@ -103,15 +103,16 @@ RUN_MODULES = ("agents.reference", "agents.project_parts", "agents.injected_bugs
 
 
 @contextlib.contextmanager
-def worker_pool(workers: int, pool: futures.Executor | None = None) -> Iterator[futures.Executor]:
+def worker_pool(workers: int, pool: futures.Executor | None = None,
+                warm: int | None = None) -> Iterator[futures.Executor]:
     """The processes the runs go to: ``pool`` when the caller shares one (it stays open), else ``workers``
-    workers of :class:`experiments.runs.workers.WorkerPool` of their own, started at once (their start overlaps
-    what the command does before its first run), shut down on leaving and ended at once on Ctrl-C or an error
-    (a broken part, a run past the time limit: the runs still going are moot)."""
+    workers of :class:`experiments.runs.workers.WorkerPool` of their own, ``warm`` of them (None: all) started
+    at once (their start overlaps what the command does before its first run), shut down on leaving and ended
+    at once on Ctrl-C or an error (a broken part, a run past the time limit: the runs still going are moot)."""
     if pool is not None:
         yield pool
         return
-    own = WorkerPool(workers, preload=RUN_MODULES).warm()
+    own = WorkerPool(workers, preload=RUN_MODULES).warm(warm)
     try:
         yield own
     except BaseException:

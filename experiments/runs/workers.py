@@ -181,7 +181,8 @@ class WorkerPool(concurrent.futures.Executor):
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.size = workers
         self._preload = tuple(preload)
-        self._warm = False
+        self._warm = 0
+        """Workers :meth:`warm` asked for that the pool's thread has not started yet."""
         self._context = multiprocessing.get_context("spawn")
         self._workers: list[_Worker] = []
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -210,12 +211,13 @@ class WorkerPool(concurrent.futures.Executor):
             self._wake()
         return future
 
-    def warm(self) -> "WorkerPool":
-        """Start every worker now, without waiting for a job: their start (an interpreter, TensorFlow's import,
-        the first session, ``preload``) then overlaps what the pool's owner does before it submits. A worker
-        that never gets a job is ended at shutdown without being waited for."""
+    def warm(self, count: int | None = None) -> "WorkerPool":
+        """Start ``count`` workers (None: all of them) now, without waiting for a job: their start (an
+        interpreter, TensorFlow's import, the first session, ``preload``) then overlaps what the pool's owner
+        does before it submits; the others start when there is a job for them. A worker that never gets a job
+        is ended at shutdown without being waited for."""
         with self._lock:
-            self._warm = True
+            self._warm = self.size if count is None else max(0, min(count, self.size))
             self._wake()
         return self
 
@@ -280,10 +282,11 @@ class WorkerPool(concurrent.futures.Executor):
             _cancel_all(self._queue)
 
     def _dispatch(self) -> None:
-        """Hand queued jobs to idle workers, starting workers up to the pool's size (all of them once warmed)."""
+        """Hand queued jobs to idle workers, starting workers up to the pool's size (first those :meth:`warm`
+        asked for)."""
         if self._warm:
-            self._warm = False
-            while len(self._workers) < self.size and not self._closing:
+            wanted, self._warm = self._warm, 0
+            while len(self._workers) < wanted and not self._closing:
                 self._start_worker()
         while True:
             idle = [w for w in self._workers if w.job is None]
