@@ -30,8 +30,11 @@ from experiments.bisect_lab.plan import candidate_sources, plan_checks
 from experiments.bisect_lab.report import EXIT_PASS
 
 PROG = "python -m experiments.bisect"
-EXERCISE_WARM = None
-"""Workers started with an exercise's contract checks (None: all); the others start with its learning check."""
+EXERCISE_WARM = 0
+"""Workers started with an exercise's contract checks (None: all); the others start with its learning check.
+Measured on 2 shared cores (docs/performance.md, "The learner's loop"), workers started beside the
+contract checks took the cores those need: a wrong answer came back in 15-16 s instead of 6, and a right one
+no sooner; so none start before the contract checks are passed."""
 
 
 def bug_list() -> str:
@@ -160,8 +163,8 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     if args.inject == "list":
         print(bug_list())
         return EXIT_PASS
-    # The workers start now, while the flags, the env and the user's modules (an exercise's contract checks
-    # too) are checked in this process: a worker's start is paid before the first run is queued, not after.
+    # The workers start now, while the flags, the env and the user's modules are checked in this process: a
+    # worker's start is paid before the first run is queued, not after (an exercise's: see EXERCISE_WARM).
     with engine.worker_pool(planned_workers(args), pool,
                             warm=EXERCISE_WARM if args.exercise is not None else None) as runs:
         seeds, settings, user_parts = checked_args(args)
