@@ -99,11 +99,12 @@ def build_parser() -> ArgumentParser:
                    help=limits.FLAG_HELP)
     add_config_arguments(p, only=REFERENCE_FIELDS + ("check_numerics",))
     p.set_defaults(config=None)  # not given: the --check's settings
+    from experiments.presets import PRESETS
+
     for action in p._actions:
         if action.dest == "config":
-            action.help = (f"start from this preset, with its learning target, instead of a --check's settings "
-                           f"(default: the check's; {CHECKS[DEFAULT_CHECK].preset} with fewer env steps for "
-                           f"{DEFAULT_CHECK})")
+            action.help = (f"start from this preset and its learning target instead of a --check's settings: "
+                           f"{', '.join(sorted(PRESETS))} (default: none, the --check's)")
     return p
 
 
