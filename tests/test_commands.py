@@ -36,7 +36,8 @@ def test_the_sweeps_closing_lines_are_commands_of_this_environment():
                                      start=0.0, status=lambda: "1 done, 0 running, 0 failed of 1; elapsed 0:01")
     out = io.StringIO()
     with redirect_stdout(out):
-        code = sweep.report([types.SimpleNamespace(key="base/seed-0")], progress, True, "tb_logs/s")
+        code = sweep.report([types.SimpleNamespace(key="base/seed-0", run_dir="tb_logs/s/base/seed-0")], progress,
+                            True, "tb_logs/s")
     assert code == 0
     lines = out.getvalue().splitlines()
     plot = lines[-2].split(":", 1)[1].strip()

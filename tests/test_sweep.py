@@ -70,7 +70,7 @@ def test_local_sweep_writes_one_complete_run_folder_per_run(local_sweep):
     sweep = json.loads((root / "sweep.json").read_text())
     assert sweep["variants"] == ["lr=0.01", "lr=0.02"] and sweep["seeds"] == [0, 1]
     out = result.stdout
-    assert out.count("done ") == 4 and "[4/4]" in out
+    assert out.count("] done ") == 4 and "[4/4]" in out  # one line per run as it ends
     assert "sweep finished: 4 done, 0 running, 0 failed of 4" in out
     assert "Traceback" not in result.stderr
 

@@ -74,8 +74,8 @@ def _run_on(pool, jobs: list, workers: int, progress) -> bool:
             else:
                 pool.terminate()
             again = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
-            print(f"\ninterrupted by {signal.Signals(signum).name}: no new runs; {len(running)} running run(s) keep "
-                  f"their completed epochs"
+            by = "" if signum == signal.SIGINT else f" by {signal.Signals(signum).name}"
+            print(f"\ninterrupted{by}: no new runs; {len(running)} running run(s) keep their completed epochs"
                   + (" (stopping them now)" if interrupts > 1 else f"; {again} again to stop them at once"),
                   file=sys.stderr, flush=True)
     return not interrupts
