@@ -91,6 +91,7 @@ nav:
       - Sweeps, plots and Ray: sweeps.md
       - Baselines and the variance lab: baselines.md
       - Performance: performance.md
+      - "The learner's loop": learners-loop.md
   - Debugging:
       - Debugging by elimination: debugging.md
       - The doctor: doctor.md
