@@ -26,7 +26,7 @@ from experiments.cli import stopping
 from experiments.cli.arguments import ArgumentParser, add_config_arguments, int_list
 from experiments.bisect_lab import engine, limits
 from experiments.bisect_lab.criteria import CHECKS, DEFAULT_CHECK
-from experiments.bisect_lab.plan import candidate_sources, plan_checks
+from experiments.bisect_lab.plan import candidate_sources, part_assignment, plan_checks
 from experiments.bisect_lab.report import EXIT_PASS
 
 PROG = "python -m experiments.bisect"
@@ -42,16 +42,6 @@ def bug_list() -> str:
     width = max(len(name) for name in BUGS)
     return "\n".join(f"{name:<{width}}  {bug.part:<10}  {bug.summary}" for name, bug in BUGS.items())
 
-
-
-def part_assignment(text: str) -> tuple[str, str]:
-    name, sep, spec = text.partition("=")
-    if not sep or ":" not in spec:
-        raise argparse.ArgumentTypeError(f"expected NAME=module:factory such as collector=mypkg.parts:Collector, "
-                                         f"got {text!r}")
-    if name not in PART_NAMES:
-        raise argparse.ArgumentTypeError(f"unknown part {name!r}; parts: {', '.join(PART_NAMES)}")
-    return name, spec
 
 
 def name_list(text: str) -> tuple[str, ...]:

@@ -11,13 +11,13 @@ their thresholds and the runs that set them.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
 from blocs.errors import UsageError
 from experiments.cli import stopping
 from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_overrides, display_path, int_list
+from experiments.bisect_lab.plan import part_assignment
 from experiments.doctor_lab.probe_command import PROBE_FIELDS
 
 PROG = "python -m experiments.doctor"
@@ -46,18 +46,6 @@ def build_parser() -> ArgumentParser:
     probe.add_argument("--inject", metavar="BUG", help="probe a known-broken project part (bisect --inject list)")
     add_config_arguments(probe, only=PROBE_FIELDS)
     return p
-
-
-def part_assignment(text: str) -> tuple[str, str]:
-    from agents.reference_names import PART_NAMES
-
-    name, sep, spec = text.partition("=")
-    if not sep or ":" not in spec:
-        raise argparse.ArgumentTypeError(f"expected NAME=module:factory such as collector=mypkg.parts:Collector, "
-                                         f"got {text!r}")
-    if name not in PART_NAMES:
-        raise argparse.ArgumentTypeError(f"unknown part {name!r}; parts: {', '.join(PART_NAMES)}")
-    return name, spec
 
 
 def probe(args) -> int:

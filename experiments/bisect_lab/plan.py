@@ -2,10 +2,23 @@
 (:class:`Check`, :func:`plan_checks`) and what a check gave (:class:`CheckResult`)."""
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from typing import NamedTuple, Sequence
 
 from agents.reference_names import PART_NAMES
+
+
+def part_assignment(text: str) -> tuple[str, str]:
+    """``NAME=module:factory`` (``--part``, ``--exercise``) as (part name, spec) for argparse; the one parser of
+    a part given on a command line, for the bisect and the doctor's probes."""
+    name, sep, spec = text.partition("=")
+    if not sep or ":" not in spec:
+        raise argparse.ArgumentTypeError(f"expected NAME=module:factory such as collector=mypkg.parts:Collector, "
+                                         f"got {text!r}")
+    if name not in PART_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown part {name!r}; parts: {', '.join(PART_NAMES)}")
+    return name, spec
 
 
 class Source(NamedTuple):
