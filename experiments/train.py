@@ -182,17 +182,23 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, wa
             if last is not None:
                 print(f"resume with: {resume_command(shown)}", file=sys.stderr)
             code = stop.exit_code
-        print(f"trained {trainer.epoch} epochs, {trainer.env_steps} env steps in {trainer.train_seconds:.1f} s "
-              f"of training time")
-        print(f"run folder: {shown}")
-        print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
-        if config.record_every and trainer.epoch > 0:
-            strip = os.path.join(shown, "film-strip.png")
-            print(f"its recorded episodes: {os.path.join(shown, 'videos')} (all on one picture: "
-                  f"{tool_command('play', 'experiments.play')} {shell_path(shown)} --film-strip {shell_path(strip)})")
-        if trainer.epoch > 0 and below_target(config, run_dir):
-            print(f"diagnose it: {doctor_command(shown)}")
+        print_what_next(trainer, run_dir, shown)
         return code
+
+
+def print_what_next(trainer, run_dir: str, shown: str) -> None:
+    """The closing lines of a run: what it did, where it is, and the commands that look at it."""
+    config = trainer.config
+    print(f"trained {trainer.epoch} epochs, {trainer.env_steps} env steps in {trainer.train_seconds:.1f} s "
+          f"of training time")
+    print(f"run folder: {shown}")
+    print(f"look at it: {tensorboard_command(os.path.dirname(shown))}")
+    if config.record_every and trainer.epoch > 0:
+        strip = os.path.join(shown, "film-strip.png")
+        print(f"its recorded episodes: {os.path.join(shown, 'videos')} (all on one picture: "
+              f"{tool_command('play', 'experiments.play')} {shell_path(shown)} --film-strip {shell_path(strip)})")
+    if trainer.epoch > 0 and below_target(config, run_dir):
+        print(f"diagnose it: {doctor_command(shown)}")
 
 
 def below_target(config, run_dir: str) -> bool:
