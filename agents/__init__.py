@@ -1,16 +1,9 @@
-"""The agent (runs one REINFORCE graph in a Session) and the trainer (the epoch loop around it).
+"""The agent and what runs it: :mod:`agents.graph` builds one REINFORCE graph, :mod:`agents.reinforce` runs it
+in a Session, :mod:`agents.trainer` is the epoch loop around it, and :mod:`agents.checkpoint_store` with
+:mod:`agents.checkpoint_index` keeps a run's checkpoints. :mod:`agents.reference` is the plain reference the
+bisect compares the project's parts with, and everything that only the bisect uses.
 
-``from agents import Trainer`` imports them (and TensorFlow) when they are first asked for, so that a module
-of this package that needs neither, such as :mod:`agents.reference_names`, imports without them.
+The package exports nothing itself: import from the module that holds a name (``from agents.trainer import
+Trainer``), so that importing a module that needs no TensorFlow, such as :mod:`agents.reference.names`, does
+not load it.
 """
-import importlib
-
-__all__ = ["ReinforceAgent", "Trainer"]
-
-_HOMES = {"ReinforceAgent": "agents.reinforce", "Trainer": "agents.trainer"}
-
-
-def __getattr__(name: str):
-    if name in _HOMES:
-        return getattr(importlib.import_module(_HOMES[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -10,7 +10,7 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 
-from agents.checkpoints import check_checkpoint, first_line
+from agents.checkpoint_store import check_checkpoint, first_line
 from agents.graph import ReinforceGraph, build_graph
 from blocs import checks, returns
 from blocs.baselines import make_baseline, normalize_advantages
@@ -164,7 +164,7 @@ class ReinforceAgent:
     def save(self, path: str) -> str:
         """Write the variables (policy, Adam slots and any baseline or normaliser state) to a ``Saver``
         checkpoint at ``path``; no ``checkpoint`` state file, nothing deleted (that is
-        :class:`agents.checkpoints.Checkpoints`' business)."""
+        :class:`agents.checkpoint_store.Checkpoints`' business)."""
         with self.graph.as_default():
             return self.saver.save(self.session, path, write_meta_graph=False, write_state=False)
 

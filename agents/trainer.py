@@ -88,7 +88,7 @@ class Trainer:
               checkpoints=None, should_stop: Callable[[], bool] | None = None) -> list[dict]:
         """Run epochs up to ``epochs`` in total (default: the config's); returns their progress rows.
 
-        ``checkpoints`` (an ``agents.checkpoints.Checkpoints``) is offered each batch for ``best`` before the
+        ``checkpoints`` (an ``agents.checkpoint_store.Checkpoints``) is offered each batch for ``best`` before the
         update and saves ``last`` after the epoch, with :attr:`completed_state`, so a resumed run gives the
         numbers of a run straight through. ``should_stop`` is polled at every vector step and between epochs:
         True returns after the last completed epoch (an epoch being collected is dropped, its random state

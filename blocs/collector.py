@@ -134,7 +134,7 @@ class Collector:
 
     def _after_step(self, v: int, next_obs: np.ndarray) -> None:
         """Called with s_{t+1} once vector step ``v`` is recorded. The collector keeps nothing of it (s_{t+1}
-        is the next step's s_t); ``agents.injected_bugs`` overrides this to store it with a_t instead."""
+        is the next step's s_t); ``agents.reference.injected_bugs`` overrides this to store it with a_t instead."""
 
     def _gather(self, ends: list, vector_steps: int, idle_steps: int) -> PaddedBatch:
         """The trajectories listed in ``ends`` as a PaddedBatch, in the order they ended (then by sub-env).

@@ -87,7 +87,7 @@ def check_args(args) -> tuple:
 def check_agent(config) -> None:
     """Build the agent once and close it, so that a user's baseline whose factory, ``build()`` or ``start()``
     fails is refused (exit code 2) before any measurement; a failure during the measurements is exit code 3."""
-    from agents import Trainer
+    from agents.trainer import Trainer
 
     with Trainer(config):
         pass

@@ -4,7 +4,7 @@
 2. Substitute your parts into it one at a time, re-running the test after each, until it fails: the last
    part inserted is the suspect. ``--one-at-a-time`` tries each part alone in the reference instead.
 
-The parts inserted are the project's (:mod:`agents.project_parts`), a user's (``--part NAME=module:factory``)
+The parts inserted are the project's (:mod:`agents.reference.project_parts`), a user's (``--part NAME=module:factory``)
 or a known-broken one (``--inject BUG``). Every check runs the criterion on every seed, seeds in parallel
 processes. Exit code 0: all parts pass; 1: a suspect is named; 2: bad usage, or a part that does not honour
 its signature (one that raised, exited, or did not finish within ``--time-limit``); 3: the reference itself
@@ -18,7 +18,7 @@ import math
 import os
 import sys
 
-from agents.reference_names import PART_NAMES, REFERENCE_FIELDS
+from agents.reference.names import PART_NAMES, REFERENCE_FIELDS
 from blocs.config import SEED_LIMIT
 from blocs.criterion import WINDOW
 from blocs.errors import UsageError
@@ -38,7 +38,7 @@ no sooner; so none start before the contract checks are passed."""
 
 
 def bug_list() -> str:
-    from agents.injected_bugs import BUGS
+    from agents.reference.injected_bugs import BUGS
     width = max(len(name) for name in BUGS)
     return "\n".join(f"{name:<{width}}  {bug.part:<10}  {bug.summary}" for name, bug in BUGS.items())
 
@@ -116,7 +116,7 @@ def learning_check(args):
 def settings_from_args(args):
     """The reference's settings: the ``--config`` preset with the flags given, and its target's criterion
     (``--goal``, ``--window`` override it); UsageError if the preset is not the reference's algorithm."""
-    from agents.reference import ALGORITHM, Settings
+    from agents.reference.harness import ALGORITHM, Settings
     from blocs.criterion import Criterion
     from experiments.cli.arguments import config_from_run
 
@@ -186,7 +186,7 @@ def planned_workers(args) -> int:
 
 def checked_args(args) -> tuple:
     """(seeds, the reference's settings, part -> module:factory) from the flags; UsageError for what cannot run."""
-    from agents.injected_bugs import BUGS
+    from agents.reference.injected_bugs import BUGS
 
     if args.inject is not None and args.inject not in BUGS:
         raise UsageError(f"unknown bug {args.inject!r}; choose one of {', '.join(BUGS)} (or list)")

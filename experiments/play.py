@@ -298,10 +298,10 @@ def play_run(args, config) -> int:
     render_mode = args.render or ("rgb_array" if args.record else None)
     env = ChildProcessEnv(config.env_id, render_mode, args.scale) if render_mode else None
     try:
-        from agents import ReinforceAgent  # noqa: F401 - TensorFlow loads here, while the child starts
-        from experiments.runs.checkpoints import of_run
+        from agents.reinforce import ReinforceAgent  # noqa: F401 - TensorFlow loads here, while the child starts
+        from experiments.runs.run_checkpoints import of_run
 
-        from experiments.runs.checkpoints import INSTEAD
+        from experiments.runs.run_checkpoints import INSTEAD
 
         prefix = of_run(args.run_dir, instead=INSTEAD).resolve(args.checkpoint)
         if env is None:
@@ -327,7 +327,7 @@ def play_run(args, config) -> int:
 def play_checkpoint(args, config, env, prefix: str) -> tuple:
     """The agent restored from ``prefix`` (checked finite) playing its episodes on ``env``: their results and
     the frame recorder (None without ``--record``), whose frames are not written yet."""
-    from agents import ReinforceAgent
+    from agents.reinforce import ReinforceAgent
     from blocs.envs import make_vector_env
 
     spaces = make_vector_env(config.env_id, 1)  # the agent is built from the single-env spaces

@@ -234,7 +234,7 @@ def user_failure_kept(checkpoints, shown: str) -> str:
 
 def write_failure(exc: OSError, checkpoints, shown: str) -> str:
     """One line for a file training could not write: which and why, what is kept, and how to go on."""
-    from agents.checkpoints import CheckpointError
+    from agents.checkpoint_store import CheckpointError
 
     if isinstance(exc, OSError):
         where = f"cannot write {exc.filename}" if exc.filename else "cannot write the run's files"

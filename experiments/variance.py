@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None and os.path.exists(os.path.join(args.out, "variance.csv")):
         raise UsageError(f"{args.out!r} already holds variance.csv; choose another --out")
 
-    from agents import Trainer
+    from agents.trainer import Trainer
     from blocs.envs import make_vector_env
 
     check_out(args.out)

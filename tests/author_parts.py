@@ -1,7 +1,7 @@
 """Parts a part author might write, for the bisect's tests of what it accepts and how it names a fault.
 Importable by the bisect's worker processes."""
-from agents import reference
-from agents.reference import Collector
+from agents.reference import parts as reference_parts
+from agents.reference.parts import Collector
 
 
 class ListCollector(Collector):
@@ -22,8 +22,8 @@ def policy_without_gradient(obs, act, num_actions, hidden_sizes):
     """The reference's policy with its log-probabilities cut off from the variables."""
     from blocs.tf1 import tf
 
-    pi = reference.policy(obs, act, num_actions, hidden_sizes)
-    return reference.Policy(logp=tf.stop_gradient(pi.logp), action=pi.action, variables=pi.variables)
+    pi = reference_parts.policy(obs, act, num_actions, hidden_sizes)
+    return reference_parts.Policy(logp=tf.stop_gradient(pi.logp), action=pi.action, variables=pi.variables)
 
 
 def optimizer_without_variables(loss_value, variables, lr):

@@ -7,7 +7,7 @@ at, the best moving average and the seconds. Groups:
 
 - ``healthy``: the project's own configuration (the essay-cartpole preset's hyperparameters) in the Trainer,
   the project's parts and the reference's own in the bisect's loop;
-- ``bugs``: each of ``agents.injected_bugs.BUGS`` in the project's parts, and wrong parts a user might write
+- ``bugs``: each of ``agents.reference.injected_bugs.BUGS`` in the project's parts, and wrong parts a user might write
   (``tests/exercise_solutions.py``);
 - ``benchmark [TIMES [FLAGS...]]``: the whole ladder as a user runs it, timed in fresh processes;
 - ``corpus``: the corpus's broken set-ups (``tests/doctor_corpus.py``) whose fault a probe can hold: the
@@ -38,13 +38,14 @@ def project_config():
 
 
 def project_parts(**replaced):
-    from agents import project_parts as own, reference
+    from agents.reference import project_parts as own
+    from agents.reference import harness
 
-    return reference.Parts(**{**own.parts(True), **replaced})
+    return harness.Parts(**{**own.parts(True), **replaced})
 
 
 def bug_parts(name: str):
-    from agents.injected_bugs import BUGS
+    from agents.reference.injected_bugs import BUGS
 
     bug = BUGS[name]
     return project_parts(**{bug.part: bug.make(True)})
@@ -59,12 +60,12 @@ def user_parts(assignment: str):
 
 def setups(group: str):
     """(label, parts or None, a context manager factory or None) for ``group``."""
-    from agents import reference
-    from agents.injected_bugs import BUGS
+    from agents.reference import harness
+    from agents.reference.injected_bugs import BUGS
 
     if group == "healthy":
         return [("config essay-cartpole", None, None), ("project parts", project_parts(), None),
-                ("reference parts", reference.Parts(), None)]
+                ("reference parts", harness.Parts(), None)]
     if group == "bugs":
         return [(f"inject {name}", bug_parts(name), None) for name in BUGS] + \
                [(f"part {spec}", user_parts(spec), None) for spec in USER_PARTS]

@@ -2,7 +2,7 @@
 right and one with a typical mistake. Importable by the bisect's worker processes."""
 import numpy as np
 
-from agents import reference
+from agents.reference import parts as reference_parts
 
 
 # --- returns ----------------------------------------------------------------------------------------------
@@ -30,7 +30,7 @@ def batching(trajectories, obs_dim):
     for i, tr in enumerate(trajectories):
         steps = len(tr[1])
         obs[i, :steps], act[i, :steps], rew[i, :steps], mask[i, :steps] = tr[0], tr[1], tr[2], 1
-    return reference.Batch(obs, act, rew, mask)
+    return reference_parts.Batch(obs, act, rew, mask)
 
 
 def batching_front_padded(trajectories, obs_dim):
@@ -41,7 +41,7 @@ def batching_front_padded(trajectories, obs_dim):
         steps = len(tr[1])
         obs[i, -steps:], act[i, -steps:] = tr[0], tr[1]
         rew[i, :steps] = tr[2]
-    return reference.Batch(obs, act, rew, good.mask)
+    return reference_parts.Batch(obs, act, rew, good.mask)
 
 
 # --- loss -------------------------------------------------------------------------------------------------
@@ -64,8 +64,9 @@ def placeholders(observation_space, action_space):
 
     dim = observation_space.shape[0]
     steps = [None, None]
-    return reference.Placeholders(tf1.placeholder(tf.float32, [None, None, dim]), tf1.placeholder(tf.int32, steps),
-                                  tf1.placeholder(tf.float32, steps), tf1.placeholder(tf.float32, steps))
+    return reference_parts.Placeholders(tf1.placeholder(tf.float32, [None, None, dim]),
+                                        tf1.placeholder(tf.int32, steps), tf1.placeholder(tf.float32, steps),
+                                        tf1.placeholder(tf.float32, steps))
 
 
 def placeholders_float_actions(observation_space, action_space):
@@ -128,7 +129,7 @@ def _policy(obs, act, num_actions, hidden_sizes, normalise=True, stale=False, gr
             action = tf.reshape(tf.argmax(sampling_logits, axis=-1, output_type=tf.int32), shape)
         else:
             action = tf.reshape(tf.random.categorical(sampling_logits, 1, dtype=tf.int32), shape)
-    return reference.Policy(logp, action, tf1.trainable_variables(scope.name + "/"))
+    return reference_parts.Policy(logp, action, tf1.trainable_variables(scope.name + "/"))
 
 
 def policy(obs, act, num_actions, hidden_sizes):

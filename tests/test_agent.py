@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from agents import Trainer
+from agents.trainer import Trainer
 from experiments.runs.logger import ProgressCsv, TensorBoardWriter
 from blocs.metrics import PROGRESS_COLUMNS, SCALAR_TAGS
 from blocs.tf1 import tf1

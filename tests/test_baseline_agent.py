@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from agents import Trainer
+from agents.trainer import Trainer
 from blocs.metrics import BASELINE_METRICS, SCALAR_TAGS
 from tests.test_agent import read_events, train_into
 

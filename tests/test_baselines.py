@@ -3,7 +3,7 @@ tf.gradients taken one trajectory at a time."""
 import numpy as np
 import pytest
 
-from agents import Trainer
+from agents.trainer import Trainer
 from blocs import baselines, returns
 from blocs.baselines.mean import mean_baseline
 from blocs.baselines.value import ValueBaseline

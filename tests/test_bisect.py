@@ -12,9 +12,9 @@ import textwrap
 
 import pytest
 
-from agents import reference
-from agents.injected_bugs import BUGS
-from agents.reference_names import PART_NAMES
+from agents.reference import harness
+from agents.reference.injected_bugs import BUGS
+from agents.reference.names import PART_NAMES
 from experiments import bisect
 from experiments.bisect_lab import engine, limits, report
 from experiments.bisect_lab.plan import CheckResult, Source, candidate_sources, plan_checks
@@ -28,11 +28,11 @@ SEEDS = (0, 1)
 # --- plan and verdict, without training ------------------------------------------------------------------
 
 def result(passed, seed=0, epoch=20, best=196.0):
-    return reference.Result(seed, passed, epoch if passed else None, best, [], 1.0)
+    return harness.Result(seed, passed, epoch if passed else None, best, [], 1.0)
 
 
 def test_the_part_names_are_the_fields_of_parts():
-    assert PART_NAMES == tuple(f.name for f in dataclasses.fields(reference.Parts))
+    assert PART_NAMES == tuple(f.name for f in dataclasses.fields(harness.Parts))
 
 
 WITHOUT_TENSORFLOW = ("import runpy, sys; sys.modules['tensorflow'] = None; sys.argv[0] = 'bisect'; "
@@ -126,7 +126,7 @@ def test_inject_list_names_every_bug_and_its_part():
 
 USER_MODULE = textwrap.dedent('''
     """A user's own collector: the reference's, leaving a mark for every batch it collects."""
-    from agents.reference import Collector
+    from agents.reference.parts import Collector
 
     class CountingCollector(Collector):
         def collect(self, act, batch_size):

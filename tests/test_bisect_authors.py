@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from agents import reference
+from agents.reference import harness
 from experiments import bisect
 from experiments.bisect_lab import engine, report
 from experiments.bisect_lab.plan import candidate_sources, plan_checks
@@ -17,7 +17,7 @@ def test_the_seconds_column_adds_up_to_the_bisect(monkeypatch):
     the seeds overlapped in the workers."""
     def fake_run(assignment, settings, seed):
         time.sleep(0.3)
-        return {"seed": seed, "result": reference.Result(seed, True, 20, 196.0, [], 0.3), "start": 0, "end": 0.3}
+        return {"seed": seed, "result": harness.Result(seed, True, 20, 196.0, [], 0.3), "start": 0, "end": 0.3}
 
     monkeypatch.setattr(engine, "run_one", fake_run)
     plan = plan_checks(("policy", "loss"), candidate_sources({}, None), one_at_a_time=False)

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers the purpose-built envs)
-from agents import Trainer
-from agents.checkpoints import Checkpoints
+from agents.trainer import Trainer
+from agents.checkpoint_store import Checkpoints
 from blocs.config import Config
 from blocs.errors import CheckpointError, NumericsError
 from blocs.tf1 import tf1
 from experiments import runs
-from experiments.runs.checkpoints import of_run
+from experiments.runs.run_checkpoints import of_run
 
 TIMING = ("seconds", "time_sampling", "time_weights", "time_update")
 OBS = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)

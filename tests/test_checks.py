@@ -121,7 +121,7 @@ def tripwires(monkeypatch):
 
 
 def test_checks_off_means_the_agent_calls_none_of_them(small_config, tripwires, monkeypatch):
-    from agents import Trainer
+    from agents.trainer import Trainer
     monkeypatch.delenv(checks.ENV_VAR, raising=False)
     with Trainer(small_config.replace(check_numerics=False, epochs=2)) as trainer:
         agent = trainer.agent
@@ -132,7 +132,7 @@ def test_checks_off_means_the_agent_calls_none_of_them(small_config, tripwires, 
 
 
 def test_checks_on_are_called_at_every_update(small_config, tripwires, monkeypatch):
-    from agents import Trainer
+    from agents.trainer import Trainer
     monkeypatch.delenv(checks.ENV_VAR, raising=False)
     with Trainer(small_config) as trainer:
         agent = trainer.agent
@@ -144,7 +144,7 @@ def test_checks_on_are_called_at_every_update(small_config, tripwires, monkeypat
 
 
 def test_the_environment_variable_wins_over_the_config(small_config, tripwires, monkeypatch):
-    from agents import Trainer
+    from agents.trainer import Trainer
     monkeypatch.setenv(checks.ENV_VAR, "0")
     with Trainer(small_config.replace(epochs=1)) as trainer:
         agent = trainer.agent
@@ -155,7 +155,7 @@ def test_the_environment_variable_wins_over_the_config(small_config, tripwires, 
 
 
 def test_the_agent_stops_on_a_broken_batch_with_the_message(small_config):
-    from agents import Trainer
+    from agents.trainer import Trainer
     with Trainer(small_config) as trainer:
         agent = trainer.agent
         batch = trainer.collector.collect(agent.act, 50)

@@ -101,7 +101,7 @@ def test_help_is_wrapped_between_words_only(module, columns, monkeypatch):
     width: never cut at a hyphen or in the middle."""
     import importlib
 
-    from agents.reference_names import PART_NAMES
+    from agents.reference.names import PART_NAMES
     from experiments.presets import PRESETS
 
     monkeypatch.setenv("COLUMNS", str(columns))

@@ -156,7 +156,7 @@ def test_criterion_by_hand():
 
 def test_targets_and_bisect_use_the_criterion():
     assert TARGETS["cartpole-v1"].criterion == Criterion(475.0, 5)
-    from agents.reference import Settings
+    from agents.reference.harness import Settings
     assert bisect.essay_settings() == Settings.from_config(PRESETS["essay-cartpole"], Criterion(195.0, 5))
     settings = bisect.settings_from_args(parse("--config", "cartpole-v1", "--window", "3", "--lr", "0.02",
                                                command=bisect))
@@ -169,8 +169,8 @@ def test_targets_and_bisect_use_the_criterion():
 
 
 def test_the_reference_takes_its_fields_from_config():
-    from agents.reference import Settings
-    from agents.reference_names import REFERENCE_FIELDS
+    from agents.reference.harness import Settings
+    from agents.reference.names import REFERENCE_FIELDS
     assert set(REFERENCE_FIELDS) <= set(field_names())
     assert [f.name for f in dataclasses.fields(Settings) if f.name not in REFERENCE_FIELDS] == ["criterion", "checks"]
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers ConstantChain-v0)
-from agents import Trainer
+from agents.trainer import Trainer
 from blocs.config import Config
 from blocs.tf1 import tf, tf1
 from experiments.variance_lab.estimators import parse_estimators

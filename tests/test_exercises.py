@@ -9,7 +9,7 @@ import os
 
 import pytest
 
-from agents.reference_names import PART_NAMES
+from agents.reference.names import PART_NAMES
 from experiments import bisect
 from experiments.bisect_lab import collector_contract, contracts, exercises
 from experiments.cli.arguments import run_main
@@ -139,9 +139,10 @@ def test_every_check_of_the_contracts_has_a_wrong_part_that_reaches_it():
 @pytest.mark.parametrize("part", list(CASES))
 def test_the_reference_and_project_parts_honour_the_contracts(part):
     """The contracts are the signatures the bisect already holds every part to, so its own parts meet them."""
-    from agents import project_parts, reference
+    from agents.reference import project_parts
+    from agents.reference import parts as reference_parts
 
-    ours = {"collector": reference.Collector, **{p: getattr(reference, p) for p in CASES if p != "collector"}}
+    ours = {p: getattr(reference_parts, "Collector" if p == "collector" else p) for p in CASES}
     contracts.check_contract(part, ours[part])
     contracts.check_contract(part, project_parts.parts()[part])
 

@@ -102,7 +102,7 @@ def test_a_full_disk_during_training_is_one_line_with_the_resume_command(tmpfs):
     assert "Traceback" not in result.stderr
     (line,) = [ln for ln in result.stderr.splitlines() if "error:" in ln]
     assert "No space left on device" in line and "the last complete checkpoint is" in line
-    from agents.checkpoints import Checkpoints
+    from agents.checkpoint_store import Checkpoints
     last = Checkpoints(str(run / "checkpoints")).latest("last")
     assert os.path.exists(last.prefix + ".index")
     # Free the space: the printed command continues the run from that checkpoint.
@@ -125,7 +125,7 @@ def test_a_run_started_on_a_full_disk_says_it_cannot_be_resumed(tmpfs):
 
 
 def test_a_first_checkpoint_that_cannot_be_written_says_the_run_cannot_be_resumed(tmp_path, monkeypatch, capsys):
-    from agents.checkpoints import Checkpoints
+    from agents.checkpoint_store import Checkpoints
     from blocs.errors import WriteError
     from experiments import train
 

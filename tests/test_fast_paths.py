@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from agents import ReinforceAgent
+from agents.reinforce import ReinforceAgent
 from blocs.config import Config
 from blocs.envs import make_vector_env
 from blocs.tf1 import tf
@@ -94,7 +94,7 @@ def test_lean_acting_draws_the_plain_actions(tmp_path, env_id, changes):
 
 
 def test_fast_paths_off_is_the_plain_collector_and_the_same_batches():
-    from agents import Trainer
+    from agents.trainer import Trainer
     from blocs.collector import Collector
     from blocs.overlapped import OverlappedCollector
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers BoxEcho-v0)
-from agents import Trainer
+from agents.trainer import Trainer
 from blocs.collector import Collector
 from blocs.config import Config
 from blocs.envs import check_spaces

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from agents import Trainer
+from agents.trainer import Trainer
 from blocs.tf1 import tf
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from agents import Trainer
+from agents.trainer import Trainer
 from experiments.presets import first_epoch_reaching, get_preset
 
 GOAL = 195.0

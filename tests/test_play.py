@@ -48,7 +48,7 @@ def test_deterministic_play_takes_the_mode_and_the_seed_decides_sampling(finishe
 
 def test_the_most_probable_action_is_played(finished_run, monkeypatch):
     """--deterministic goes through act_deterministic (the mode) and never samples."""
-    from agents import ReinforceAgent
+    from agents.reinforce import ReinforceAgent
     from experiments import play
 
     calls = {"mode": 0}

@@ -5,7 +5,7 @@ import struct
 import numpy as np
 import pytest
 
-from agents import Trainer
+from agents.trainer import Trainer
 from experiments.presets import PRESETS, TARGETS, Target, epoch_reaching, first_epoch_reaching, get_preset, \
     moving_average
 from tests.helpers import assert_usage_error, run_cli, run_module

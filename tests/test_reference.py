@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 import tests.envs  # noqa: F401  (registers Counter-v0)
-from agents import injected_bugs, project_parts, reference
+from agents.reference import injected_bugs, project_parts
+from agents.reference import harness, parts as reference_parts
+from agents.reference.names import PART_NAMES
 from blocs import checks
 from blocs.config import Config
 from blocs.criterion import Criterion
@@ -26,23 +28,23 @@ def random_act(obs):
 def test_reference_returns_by_hand():
     rew = np.array([[1.0, 0.0, 2.0], [5.0, 0.0, 0.0]])
     mask = np.array([[1, 1, 1], [1, 0, 0]], np.float32)
-    np.testing.assert_allclose(reference.returns(rew, mask, 0.5), [[1.5, 1.0, 2.0], [5.0, 0.0, 0.0]])
-    np.testing.assert_allclose(reference.returns(rew, mask, 1.0), [[3.0, 2.0, 2.0], [5.0, 0.0, 0.0]])
+    np.testing.assert_allclose(reference_parts.returns(rew, mask, 0.5), [[1.5, 1.0, 2.0], [5.0, 0.0, 0.0]])
+    np.testing.assert_allclose(reference_parts.returns(rew, mask, 1.0), [[3.0, 2.0, 2.0], [5.0, 0.0, 0.0]])
 
 
 def test_reference_batching_pads_with_zeros_and_masks():
-    trajectories = [reference.Trajectory(np.full((2, 2), 7, np.float32), np.array([1, 1], np.int32),
+    trajectories = [reference_parts.Trajectory(np.full((2, 2), 7, np.float32), np.array([1, 1], np.int32),
                                          np.array([1.0, 2.0]), True, False),
-                    reference.Trajectory(np.full((1, 2), 3, np.float32), np.array([1], np.int32),
+                    reference_parts.Trajectory(np.full((1, 2), 3, np.float32), np.array([1], np.int32),
                                          np.array([4.0]), False, True)]
-    batch = reference.batching(trajectories, 2)
+    batch = reference_parts.batching(trajectories, 2)
     np.testing.assert_array_equal(batch.mask, [[1, 1], [1, 0]])
     np.testing.assert_array_equal(batch.rew, [[1, 2], [4, 0]])
     np.testing.assert_array_equal(batch.act, [[1, 1], [1, 0]])
     np.testing.assert_array_equal(batch.obs[1], [[3, 3], [0, 0]])
 
 
-@pytest.mark.parametrize("collector_class", [reference.Collector, project_parts.Collector])
+@pytest.mark.parametrize("collector_class", [reference_parts.Collector, project_parts.Collector])
 def test_collectors_store_s_t_with_a_t_and_complete_trajectories(collector_class):
     env = counter_env()
     trajectories = collector_class(env, seed=3).collect(random_act, 40)
@@ -67,7 +69,7 @@ def test_the_next_obs_bug_stores_the_following_observation():
 
 def some_trajectories():
     env = counter_env()
-    trajectories = reference.Collector(env, seed=1).collect(random_act, 30)
+    trajectories = reference_parts.Collector(env, seed=1).collect(random_act, 30)
     env.close()
     assert len({len(tr[1]) for tr in trajectories}) > 1, "the test needs unequal lengths"
     return trajectories
@@ -75,11 +77,11 @@ def some_trajectories():
 
 def test_project_batching_and_returns_match_the_reference():
     trajectories = some_trajectories()
-    ref, proj = reference.batching(trajectories, 2), project_parts.batching(trajectories, 2)
+    ref, proj = reference_parts.batching(trajectories, 2), project_parts.batching(trajectories, 2)
     for field in ("obs", "act", "rew", "mask"):
         np.testing.assert_array_equal(getattr(ref, field), getattr(proj, field))
     for gamma in (1.0, 0.9):
-        np.testing.assert_allclose(reference.returns(ref.rew, ref.mask, gamma),
+        np.testing.assert_allclose(reference_parts.returns(ref.rew, ref.mask, gamma),
                                    project_parts.returns(proj.rew, proj.mask, gamma))
 
 
@@ -115,7 +117,7 @@ def feed_graph(build, steps=3):
     graph = tf.Graph()
     with graph.as_default():
         tf1.set_random_seed(0)
-        ph = reference.placeholders(*_spaces())
+        ph = reference_parts.placeholders(*_spaces())
         pi = build["policy"](ph.obs, ph.act, 2, (8,))
         value = build["loss"](pi.logp, ph.q_values, ph.mask)
         init = tf1.global_variables_initializer()
@@ -134,9 +136,9 @@ def _spaces():
 
 
 def test_project_loss_equals_the_reference_loss_and_the_sign_bug_flips_it():
-    session, ph, pi, _, feed = feed_graph({"policy": project_parts.policy, "loss": reference.loss})
+    session, ph, pi, _, feed = feed_graph({"policy": project_parts.policy, "loss": reference_parts.loss})
     with session.graph.as_default():
-        ref_value = reference.loss(pi.logp, ph.q_values, ph.mask)
+        ref_value = reference_parts.loss(pi.logp, ph.q_values, ph.mask)
         proj_value = project_parts.make_loss()(pi.logp, ph.q_values, ph.mask)
         bug_value = injected_bugs.make_loss_sign()(pi.logp, ph.q_values, ph.mask)
     logp = session.run(pi.logp, feed)
@@ -146,9 +148,9 @@ def test_project_loss_equals_the_reference_loss_and_the_sign_bug_flips_it():
     assert b == pytest.approx(-by_hand, rel=1e-5)
 
 
-@pytest.mark.parametrize("policy", [reference.policy, project_parts.policy, injected_bugs.stale_policy])
+@pytest.mark.parametrize("policy", [reference_parts.policy, project_parts.policy, injected_bugs.stale_policy])
 def test_policies_sample_valid_actions_and_give_log_probabilities(policy):
-    session, ph, pi, _, feed = feed_graph({"policy": policy, "loss": reference.loss})
+    session, ph, pi, _, feed = feed_graph({"policy": policy, "loss": reference_parts.loss})
     logp, action = session.run([pi.logp, pi.action], feed)
     assert logp.shape == (2, 3) and (logp < 0).all()
     assert action.shape == (2, 3) and set(np.unique(action)) <= {0, 1}
@@ -172,7 +174,7 @@ def variables_behind(tensor):
 def test_the_stale_policy_samples_from_variables_the_optimizer_never_updates():
     for policy, stale in ((project_parts.policy, False), (injected_bugs.stale_policy, True)):
         with tf.Graph().as_default():
-            ph = reference.placeholders(*_spaces())
+            ph = reference_parts.placeholders(*_spaces())
             pi = policy(ph.obs, ph.act, 2, (8,))
             behind_action = variables_behind(pi.action) - {"sample_counter/calls"}
             trained = {v.op.name for v in pi.variables}
@@ -184,15 +186,15 @@ def test_every_bug_names_a_part_of_the_reference():
     assert set(injected_bugs.BUGS) >= {"next-obs", "ragged-batch", "rtg-off-by-one", "loss-sign", "mask-ignored",
                                         "stale-policy"}
     for bug in injected_bugs.BUGS.values():
-        assert bug.part in reference.PART_NAMES
+        assert bug.part in PART_NAMES
         assert callable(bug.make(True))
 
 
 def test_a_short_reference_run_reports_the_returns_counted_on_the_env():
-    settings = reference.Settings.from_config(Config(epochs=5, batch_size=200, num_envs=4), Criterion(1e9))
-    result = reference.train(reference.Parts(), settings, seed=0)
+    settings = harness.Settings.from_config(Config(epochs=5, batch_size=200, num_envs=4), Criterion(1e9))
+    result = harness.train(harness.Parts(), settings, seed=0)
     assert not result.passed and result.epoch is None and len(result.returns) == 5
     assert all(8 <= r <= 200 for r in result.returns)
     assert result.best_average == pytest.approx(np.mean(result.returns))
-    again = reference.train(reference.Parts(), settings, seed=0)
+    again = harness.train(harness.Parts(), settings, seed=0)
     assert again.returns == result.returns  # deterministic for a seed

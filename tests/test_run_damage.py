@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from agents.checkpoints import Checkpoints
+from agents.checkpoint_store import Checkpoints
 from blocs.config import Config
 from blocs.errors import CheckpointError
 from tests.helpers import ROOT, assert_usage_error, run_cli, snapshot
@@ -326,7 +326,7 @@ def test_on_saved_hears_each_last_checkpoint_once_it_is_on_disk(tmp_path):
 
 
 def test_of_run_is_the_run_folders_store(tmp_path):
-    from experiments.runs.checkpoints import of_run
+    from experiments.runs.run_checkpoints import of_run
 
     checkpoints = of_run(str(tmp_path), Config(checkpoint_every=3, keep_checkpoints=4))
     assert (checkpoints.directory, checkpoints.every, checkpoints.keep) == (str(tmp_path / "checkpoints"), 3, 4)
@@ -343,7 +343,7 @@ def test_of_run_is_the_run_folders_store(tmp_path):
 def test_an_unusable_index_says_what_to_do_instead_only_to_the_commands(tmp_path, content, play_end, resume_end,
                                                                        plain_end):
     """play has --checkpoint; train --resume and sweep --resume do not, so they never name it."""
-    from experiments.runs.checkpoints import INSTEAD, of_run
+    from experiments.runs.run_checkpoints import INSTEAD, of_run
 
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "last.json").write_text(content)
@@ -356,7 +356,7 @@ def test_an_unusable_index_says_what_to_do_instead_only_to_the_commands(tmp_path
 
 def test_after_a_nan_stop_an_unreadable_last_is_not_called_good(tmp_path):
     from blocs.errors import NumericsError
-    from experiments.runs.checkpoints import after_numerics
+    from experiments.runs.run_checkpoints import after_numerics
 
     folder = tmp_path / "checkpoints"
     exc = NumericsError(3, "loss/pseudo_loss")

@@ -2,7 +2,7 @@
 that records it in every progress row and carries it over a resume."""
 import math
 
-from agents import Trainer
+from agents.trainer import Trainer
 from blocs.criterion import SOLVED_EPISODES, Solved
 
 

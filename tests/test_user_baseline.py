@@ -43,7 +43,7 @@ def event_scalars(run_dir) -> dict:
 
 
 def test_a_user_baseline_in_process():
-    from agents import Trainer
+    from agents.trainer import Trainer
 
     with Trainer(Config(epochs=1, batch_size=100, num_envs=2, hidden_sizes=(4,),
                         baseline="tests.user_baselines:median")) as trainer:
@@ -58,7 +58,7 @@ def test_a_user_baseline_in_process():
     ("tests.user_baselines:not_a_baseline", "returned str, not a blocs.baselines.Baseline"),
 ])
 def test_a_bad_user_baseline_is_one_line(name, message):
-    from agents import Trainer
+    from agents.trainer import Trainer
 
     with pytest.raises(UsageError, match=message):
         Trainer(Config(baseline=name, num_envs=1))
@@ -265,7 +265,7 @@ def test_the_guard_changes_no_number_of_a_baseline_that_keeps_its_promises(name)
     """The read-only views the guard hands a user's hooks (the batch, the raw weights) feed the graph and the
     value net's fit as the arrays themselves do: the built-in baseline loaded as a user's trains to the same
     numbers, and the project writes into none of the arrays it handed out."""
-    from agents import Trainer
+    from agents.trainer import Trainer
 
     config = Config(epochs=3, batch_size=200, num_envs=4, hidden_sizes=(8,), value_iters=3, seed=5)
     rows = {}
@@ -278,7 +278,7 @@ def test_the_guard_changes_no_number_of_a_baseline_that_keeps_its_promises(name)
 
 
 def test_the_built_in_baselines_are_not_handed_read_only_arrays():
-    from agents import Trainer
+    from agents.trainer import Trainer
 
     seen = []
     with Trainer(Config(epochs=1, batch_size=100, num_envs=2, hidden_sizes=(4,), baseline="mean")) as trainer:

@@ -1,6 +1,6 @@
 """Parts as a user might write them for ``experiments.bisect --part NAME=module:factory``: one honest, the
 others each breaking the part's signature in one way. Importable by the bisect's worker processes."""
-from agents.reference import Collector
+from agents.reference.parts import Collector
 
 
 class WrongShapeCollector(Collector):

@@ -18,7 +18,7 @@ import numpy as np
 from agents.reference.parts import (Collector, PartError, as_trajectories, batching, blame, check_batch,
                                     check_placeholders, check_policy, loss, optimizer, placeholders, policy,
                                     returns)
-from agents.reference_names import REFERENCE_FIELDS
+from agents.reference.names import REFERENCE_FIELDS
 from blocs import checks
 from blocs.callables import SessionCallable
 from blocs.errors import message_line, stopped_by_signal
@@ -72,7 +72,7 @@ class Settings:
 
     @classmethod
     def from_config(cls, config: Config, criterion: Criterion) -> "Settings":
-        """The reference's settings from ``config`` (its :data:`~agents.reference_names.REFERENCE_FIELDS`;
+        """The reference's settings from ``config`` (its :data:`~agents.reference.names.REFERENCE_FIELDS`;
         ``check_numerics`` gives ``checks``)."""
         return cls(**{name: getattr(config, name) for name in REFERENCE_FIELDS}, criterion=criterion,
                    checks=config.check_numerics)

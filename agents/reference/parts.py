@@ -19,7 +19,7 @@ batching        ``(trajectories, obs_dim) -> obj`` with numpy ``obs`` [N, T, D] 
                 int, ``rew`` [N, T] float and ``mask`` [N, T] float32 (1 on real steps, 0 on padding)
 ==============  ===================================================================================
 
-The names of the parts, in the bisect's default order, are :data:`agents.reference_names.PART_NAMES`.
+The names of the parts, in the bisect's default order, are :data:`agents.reference.names.PART_NAMES`.
 """
 from __future__ import annotations
 

@@ -45,7 +45,7 @@ def bench_random(env_id: str, num_envs: int, env_steps: int, seed: int) -> dict:
 
 
 def bench_acting(config, env_steps: int) -> dict:
-    from agents import Trainer
+    from agents.trainer import Trainer
 
     with Trainer(config) as trainer:
         env, agent = trainer.env, trainer.agent
@@ -72,7 +72,7 @@ def bench_acting(config, env_steps: int) -> dict:
 
 # --- (b) and (c): the project's collector and training loop -----------------------------------------------
 def bench_collect(config, epochs: int) -> dict:
-    from agents import Trainer
+    from agents.trainer import Trainer
 
     with Trainer(config) as trainer:
         agent = trainer.agent
@@ -106,7 +106,7 @@ class _Timed:
 
 def bench_train(config, epochs: int, logdir: str) -> dict:
     """``Trainer.train`` with the real loggers (console to nowhere, progress.csv, event file)."""
-    from agents import Trainer
+    from agents.trainer import Trainer
     from experiments.runs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
 
     with Trainer(config) as trainer, open(os.devnull, "w") as null:

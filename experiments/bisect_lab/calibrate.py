@@ -22,8 +22,8 @@ SUBJECTS_HELP = ("reference, project (the seven project parts together, the bise
 
 def subjects_from(items: list[str]) -> list[tuple[str, tuple]]:
     """(label, assignment) for every subject named."""
-    from agents.injected_bugs import BUGS
-    from agents.reference_names import PART_NAMES
+    from agents.reference.injected_bugs import BUGS
+    from agents.reference.names import PART_NAMES
     from experiments.bisect_lab.plan import Source
 
     out: list[tuple[str, tuple]] = []

@@ -47,10 +47,10 @@ def load_factory(spec: str, time_limit: float | None = None) -> Callable:
 
 def resolve(name: str, source: Source, check_numerics: bool) -> Callable:
     if source.kind == "project":
-        from agents import project_parts
+        from agents.reference import project_parts
         return project_parts.parts(check_numerics)[name]
     if source.kind == "bug":
-        from agents.injected_bugs import BUGS
+        from agents.reference.injected_bugs import BUGS
         return BUGS[source.spec].make(check_numerics)
     if source.kind == "user":
         return load_factory(source.spec)
@@ -59,14 +59,14 @@ def resolve(name: str, source: Source, check_numerics: bool) -> Callable:
 
 def run_one(assignment: tuple, settings, seed: int) -> dict:
     """Worker: build the parts of ``assignment`` into the reference and run the criterion on one seed."""
-    from agents import reference
+    from agents.reference import harness, parts as reference_parts
 
     start = time.time()
     hint = "" if settings.checks else " (checks are off: without --no-checks the part at fault is named)"
     try:
-        parts = reference.Parts(**{name: resolve(name, source, settings.checks) for name, source in assignment})
-        result = reference.train(parts, settings, seed)
-    except reference.PartError as exc:
+        parts = harness.Parts(**{name: resolve(name, source, settings.checks) for name, source in assignment})
+        result = harness.train(parts, settings, seed)
+    except reference_parts.PartError as exc:
         sources = dict(assignment)
         where = f" ({sources[exc.part].label()})" if exc.part in sources else ""
         return {"seed": seed, "error": f"{exc}{where}{hint}", "start": start, "end": time.time()}
@@ -98,7 +98,7 @@ def user_code(check: Check, settings) -> list[str]:
     return user_labels(check.assignment) + ([f"env {settings.env_id!r}"] if ":" in settings.env_id else [])
 
 
-RUN_MODULES = ("agents.reference", "agents.project_parts", "agents.injected_bugs")
+RUN_MODULES = ("agents.reference.harness", "agents.reference.project_parts", "agents.reference.injected_bugs")
 """What :func:`run_one` imports, imported by each worker as it starts (before its first run)."""
 
 

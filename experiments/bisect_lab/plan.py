@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from typing import NamedTuple, Sequence
 
-from agents.reference_names import PART_NAMES
+from agents.reference.names import PART_NAMES
 
 
 def part_assignment(text: str) -> tuple[str, str]:
@@ -78,7 +78,7 @@ def candidate_sources(parts: dict[str, str], inject: str | None) -> dict[str, So
     """Part -> the implementation under test: the project's, unless ``--part`` or ``--inject`` says otherwise."""
     candidates = {name: Source("project") for name in PART_NAMES}
     if inject is not None:
-        from agents.injected_bugs import BUGS
+        from agents.reference.injected_bugs import BUGS
         candidates[BUGS[inject].part] = Source("bug", inject)
     for name, spec in parts.items():
         candidates[name] = Source("user", spec)

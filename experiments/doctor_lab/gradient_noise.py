@@ -91,8 +91,8 @@ def measure(run_dir: str, config, batches: int = BATCHES) -> Measurement:
     t0 = time.perf_counter()
     if not os.path.isfile(os.path.join(run_dir, CHECKPOINT_DIR, "last.json")):
         raise NotMeasured("it has no checkpoint")  # before TensorFlow is imported
-    from agents.checkpoints import CheckpointError
-    from experiments.runs.checkpoints import of_run
+    from agents.checkpoint_store import CheckpointError
+    from experiments.runs.run_checkpoints import of_run
 
     store = of_run(run_dir)
     try:

@@ -34,7 +34,7 @@ class Subject:
 
 def subject(args, config) -> Subject:
     """The config and parts of ``--probe``'s flags; UsageError for parts or flags it cannot honour."""
-    from agents.reference_names import PART_NAMES
+    from agents.reference.names import PART_NAMES
 
     given = [f"--{name}" for name in ("part", "inject")]
     user_parts = dict(args.part)
@@ -63,8 +63,9 @@ def _check_env(env_id: str) -> None:
 
 
 def _parts(user_parts: dict, inject: str | None):
-    from agents import project_parts, reference
-    from agents.injected_bugs import BUGS
+    from agents.reference import project_parts
+    from agents.reference import harness
+    from agents.reference.injected_bugs import BUGS
     from experiments.bisect_lab.engine import load_factory
 
     chosen = dict(project_parts.parts(True))
@@ -79,7 +80,7 @@ def _parts(user_parts: dict, inject: str | None):
     for name, spec in user_parts.items():
         chosen[name] = load_factory(spec)
         flags.append((name, f"--part {name}={spec}"))
-    return reference.Parts(**chosen), flags
+    return harness.Parts(**chosen), flags
 
 
 def rung_line(index: int, total: int, probe: Probe, outcomes: list[Outcome], seeds: tuple) -> str:

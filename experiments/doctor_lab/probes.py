@@ -10,7 +10,7 @@ Two ways of training, one criterion:
 - a :class:`blocs.config.Config` (the train flags, a plug-in ``--baseline``): the project's
   :class:`agents.trainer.Trainer`, every rung;
 - parts (``--part NAME=module:factory``, ``--inject BUG``): the bisect's reference loop
-  (:func:`agents.reference.train`) with those parts in it; its policy is categorical, so the continuous rung
+  (:func:`agents.reference.harness.train`) with those parts in it; its policy is categorical, so the continuous rung
   is left out.
 """
 from __future__ import annotations
@@ -124,20 +124,20 @@ def _outcome(probe: Probe, returns: list, start: float, error: str) -> Outcome:
 
 
 def train_parts(probe: Probe, parts, config, seed: int) -> Outcome:
-    """``parts`` (an :class:`agents.reference.Parts`) in the bisect's reference loop on ``probe``'s env, with
+    """``parts`` (an :class:`agents.reference.harness.Parts`) in the bisect's reference loop on ``probe``'s env, with
     ``config``'s network, learning rate and discount."""
-    from agents import reference
+    from agents.reference import harness, parts as reference_parts
     from blocs.criterion import Criterion
     from blocs.errors import NumericsError, UserCodeError
 
     start = time.perf_counter()
-    settings = reference.Settings(env_id=probe.env_id, epochs=probe.epochs,
+    settings = harness.Settings(env_id=probe.env_id, epochs=probe.epochs,
                                   criterion=Criterion(probe.goal, probe.window), batch_size=probe.batch_size,
                                   num_envs=probe.num_envs, hidden_sizes=tuple(config.hidden_sizes), lr=config.lr,
                                   gamma=config.gamma, checks=config.check_numerics)
     try:
-        result = reference.train(parts, settings, seed)
-    except (reference.PartError, NumericsError, UserCodeError) as exc:
+        result = harness.train(parts, settings, seed)
+    except (reference_parts.PartError, NumericsError, UserCodeError) as exc:
         return _outcome(probe, [], start, str(exc))
     return _outcome(probe, [float(r) for r in result.returns], start, "")
 

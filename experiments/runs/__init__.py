@@ -1,10 +1,10 @@
 """Run folders, one concept a module: :mod:`~experiments.runs.layout` (the folder and its files),
 :mod:`~experiments.runs.progress` (reading and checking ``progress.csv``), :mod:`~experiments.runs.lock` (one
-writer per folder), :mod:`~experiments.runs.checkpoints` (the folder's checkpoint store),
+writer per folder), :mod:`~experiments.runs.run_checkpoints` (the folder's checkpoint store),
 :mod:`~experiments.runs.training` (building a trainer and training it into a folder) and
 :mod:`~experiments.runs.resume` (the one way a run continues), :mod:`~experiments.episodes.watch` (episodes
 recorded as a run learns). The names every tool uses are here."""
-from experiments.runs.checkpoints import after_numerics, of_run
+from experiments.runs.run_checkpoints import after_numerics, of_run
 from experiments.runs.layout import (CHECKPOINT_DIR, CONFIG_FILE, PROGRESS_FILE, check_writable, create_run_dir,
                                      default_run_name, read_config, write_config)
 from experiments.runs.lock import RunLock

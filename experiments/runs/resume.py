@@ -17,7 +17,7 @@ from blocs.config import Config
 from blocs.errors import UsageError
 from experiments.runs.layout import CONFIG_FILE, check_writable, write_config
 from experiments.runs.progress import check_progress, keep_progress_rows
-from experiments.runs.checkpoints import of_run
+from experiments.runs.run_checkpoints import of_run
 from experiments.runs.training import announce_env_module, build_trainer, progress_columns
 
 
@@ -28,7 +28,7 @@ class Resumed:
     trainer: object
     """The ``agents.trainer.Trainer``, at the checkpoint's epoch."""
     checkpoints: object
-    """The folder's ``agents.checkpoints.Checkpoints``, to keep saving into."""
+    """The folder's ``agents.checkpoint_store.Checkpoints``, to keep saving into."""
     epochs_done: int
 
 
@@ -47,7 +47,7 @@ def resume_trainer(run_dir: str, config: Config, epochs: int | None = None, on_s
     if last.epochs_done >= total:
         raise UsageError(f"run {run_dir!r} has completed {last.epochs_done} of {total} epochs; pass --epochs TOTAL "
                          f"with TOTAL > {last.epochs_done} to train it further")
-    from agents.checkpoints import check_config
+    from agents.checkpoint_store import check_config
 
     check_config(last, config.to_dict(), os.path.join(run_dir, CONFIG_FILE))
     check_writable(run_dir)

@@ -5,7 +5,7 @@ import dataclasses
 import os
 
 from blocs.config import Config
-from experiments.runs.checkpoints import of_run
+from experiments.runs.run_checkpoints import of_run
 from experiments.runs.layout import PROGRESS_FILE, write_config
 from experiments.runs.lock import RunLock
 from experiments.runs.progress import progress_numbers
@@ -108,7 +108,7 @@ def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = 
 
     Writes ``config.json`` (unless ``resumed``: then the folder's files are continued, and the event file is
     a new one whose steps continue), then trains with the console table, ``progress.csv``, the event file and
-    the ``last``/``best`` checkpoints (``checkpoints``: an ``agents.checkpoints.Checkpoints``, by default the
+    the ``last``/``best`` checkpoints (``checkpoints``: an ``agents.checkpoint_store.Checkpoints``, by default the
     folder's). ``should_stop`` (polled during training) stops it after the last completed epoch, whose
     ``last`` checkpoint is then saved; Ctrl-C (KeyboardInterrupt) stops it at once, and the epochs already
     checkpointed are kept (all of them with ``checkpoint_every`` 1). Other exceptions (a NumericsError among

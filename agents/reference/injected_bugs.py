@@ -11,7 +11,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from agents import project_parts
+from agents.reference import project_parts
 from blocs.batch import PaddedBatch, pad_trajectories
 from blocs.collector import Collector
 from blocs.policy import categorical_policy, sample_action

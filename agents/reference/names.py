@@ -6,8 +6,8 @@ importing TensorFlow: they read them here, and so does :mod:`agents.reference`.
 
 PART_NAMES = ("placeholders", "policy", "loss", "optimizer", "collector", "returns", "batching")
 """The parts of the reference, in the order the essay's procedure inserts them by default (the fields of
-``agents.reference.Parts``)."""
+``agents.reference.harness.Parts``)."""
 
 REFERENCE_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "hidden_sizes", "lr", "gamma")
-"""The Config fields the reference takes (the fields of ``agents.reference.Settings`` that are Config fields;
+"""The Config fields the reference takes (the fields of ``agents.reference.harness.Settings`` that are Config fields;
 ``check_numerics`` gives its ``checks``)."""

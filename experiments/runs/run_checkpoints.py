@@ -1,7 +1,7 @@
 """A run folder's checkpoints as the commands use them: the store of ``<run>/checkpoints/`` and the wording of
 what is left to use, for the console.
 
-The store itself (:class:`agents.checkpoints.Checkpoints`) knows only its folder; the run-folder layout and
+The store itself (:class:`agents.checkpoint_store.Checkpoints`) knows only its folder; the run-folder layout and
 the flags a message may name are the commands' business, so they live here.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ def of_run(run_dir: str, config=None, on_saved=None, instead: str = START_AGAIN)
     keeping ``config.keep_checkpoints`` of each kind (the store's defaults without ``config``: enough to read
     one); ``on_saved(epochs_done)`` is called after each ``last`` checkpoint is on disk; ``instead`` ends the
     message of an index that cannot be used."""
-    from agents.checkpoints import Checkpoints
+    from agents.checkpoint_store import Checkpoints
 
     counts = {} if config is None else {"every": config.checkpoint_every, "keep": config.keep_checkpoints}
     return Checkpoints(os.path.join(run_dir, CHECKPOINT_DIR), **counts, on_saved=on_saved, instead=instead)
@@ -32,10 +32,10 @@ def after_numerics(checkpoints, exc, show=str) -> str:
     """What is left to use after a NaN/Inf stop (``exc``: a :class:`blocs.errors.NumericsError`), as a clause;
     ``show`` formats a path (``experiments.cli.arguments.display_path`` on the console).
 
-    Which checkpoint is still good is :func:`agents.checkpoints.numerics_verdict`'s answer: ``last`` is not when
+    Which checkpoint is still good is :func:`agents.checkpoint_store.numerics_verdict`'s answer: ``last`` is not when
     its parameters produced the NaN/Inf, and then ``best`` is offered instead when it is finite.
     """
-    from agents.checkpoints import numerics_verdict
+    from agents.checkpoint_store import numerics_verdict
 
     last, good, best = numerics_verdict(checkpoints, exc)
     if last is None:
