@@ -67,17 +67,16 @@ def line(row: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments import bisect
-    from experiments.bisect_lab import engine
+    from experiments.bisect_lab import engine, flags
     from experiments.runs.workers import WorkerPool
 
-    parser = bisect.build_parser()
+    parser = flags.build_parser()
     parser.prog = "python -m experiments.bisect_lab.calibrate"
     parser.add_argument("--subject", action="append", default=[], help=SUBJECTS_HELP)
     parser.add_argument("--json", metavar="OUT.json", help="append one JSON line per subject to this file")
     parser.set_defaults(seeds=tuple(range(32)))
     args = parser.parse_args(argv)
-    seeds, settings, _ = bisect.checked_args(args)
+    seeds, settings, _ = flags.checked_args(args)
     workers = args.workers or 2
     check = args.check or (f"--config {args.config}" if args.config else DEFAULT_CHECK)
     print(f"{check}: {settings.criterion.describe()} within {settings.epochs} epochs of {settings.batch_size} "
