@@ -172,13 +172,7 @@ def train(parts: Parts, settings: Settings, seed: int,
     session = tf1.Session(graph=g.graph, config=tf1.ConfigProto(intra_op_parallelism_threads=1,
                                                                  inter_op_parallelism_threads=-1))
     session.run(g.init)
-    # The acting call, once per vector step, through TF's C++ callable (a plain session.run costs several
-    # times as much a call); it runs the same ops, so it samples the same actions.
-    sample = SessionCallable(session, [g.ph.obs], {"action": g.pi.action})
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        return sample(np.asarray(obs, np.float32)[:, None, :])[0][:, 0]
-
+    act = _acting(session, g)
     collector = _call("collector", parts.collector, env, seed)
     with blame("collector"):
         checks.attributes("collector", collector, (), ("collect",))
@@ -212,6 +206,17 @@ def train(parts: Parts, settings: Settings, seed: int,
         env.close()
     return Result(seed, False, None, float(best) if np.isfinite(best) else float("nan"), history,
                   time.perf_counter() - start, env.steps)
+
+
+def _acting(session, g: Graph) -> Callable[[np.ndarray], np.ndarray]:
+    """The acting call, once per vector step, through TF's C++ callable (a plain ``session.run`` costs several
+    times as much a call); it runs the same ops, so it samples the same actions."""
+    sample = SessionCallable(session, [g.ph.obs], {"action": g.pi.action})
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return sample(np.asarray(obs, np.float32)[:, None, :])[0][:, 0]
+
+    return act
 
 
 def _checked_batch(parts: Parts, trajectories: list, obs_dim: int, check: bool):

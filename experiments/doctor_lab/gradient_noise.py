@@ -83,25 +83,10 @@ class NotMeasured(Exception):
 def measure(run_dir: str, config, batches: int = BATCHES) -> Measurement:
     """The ratio of the run's estimator at ``run_dir``'s last checkpoint (``config``: the run's), on ``batches``
     batches of its batch size; NotMeasured when there is no checkpoint or it does not fit the config."""
-    import os
     import time
 
-    from experiments.runs.layout import CHECKPOINT_DIR
-
     t0 = time.perf_counter()
-    if not os.path.isfile(os.path.join(run_dir, CHECKPOINT_DIR, "last.json")):
-        raise NotMeasured("it has no checkpoint")  # before TensorFlow is imported
-    from agents.checkpoint_store import CheckpointError
-    from experiments.runs.run_checkpoints import of_run
-
-    store = of_run(run_dir)
-    try:
-        info = store.latest("last")
-        prefix = store.resolve("last")
-    except CheckpointError as exc:
-        raise NotMeasured(f"its last checkpoint cannot be read ({exc})") from None
-    if info is None:
-        raise NotMeasured("it has no checkpoint")
+    info, prefix = _last_checkpoint(run_dir)
     from experiments.runs.training import build_trainer
     from experiments.variance_lab.estimators import parse_estimators
     from experiments.variance_lab.lab import GradientLab, draw_samples
@@ -133,6 +118,28 @@ def measure(run_dir: str, config, batches: int = BATCHES) -> Measurement:
     return Measurement(name, ratio[name], ratio[REFERENCE], config.batch_size,
                        float(np.mean(steps)), float(np.mean(trajectories)), info.epochs_done,
                        float(np.mean(returns)), time.perf_counter() - t0)
+
+
+def _last_checkpoint(run_dir: str) -> tuple:
+    """(the index entry, the ``Saver`` prefix) of ``run_dir``'s last checkpoint; NotMeasured without one."""
+    import os
+
+    from experiments.runs.layout import CHECKPOINT_DIR
+
+    if not os.path.isfile(os.path.join(run_dir, CHECKPOINT_DIR, "last.json")):
+        raise NotMeasured("it has no checkpoint")  # before TensorFlow is imported
+    from agents.checkpoint_store import CheckpointError
+    from experiments.runs.run_checkpoints import of_run
+
+    store = of_run(run_dir)
+    try:
+        info = store.latest("last")
+        prefix = store.resolve("last")
+    except CheckpointError as exc:
+        raise NotMeasured(f"its last checkpoint cannot be read ({exc})") from None
+    if info is None:
+        raise NotMeasured("it has no checkpoint")
+    return info, prefix
 
 
 def of_records(records) -> Measurement | None:

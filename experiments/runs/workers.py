@@ -208,7 +208,7 @@ class WorkerPool(concurrent.futures.Executor):
             if self._closing:
                 raise RuntimeError("cannot submit to a pool that is shut down")
             self._queue.put((future, function, args, seconds))
-            self._wake()
+            _wake(self._wake_writer)
         return future
 
     def warm(self, count: int | None = None) -> "WorkerPool":
@@ -218,7 +218,7 @@ class WorkerPool(concurrent.futures.Executor):
         is ended at shutdown without being waited for."""
         with self._lock:
             self._warm = self.size if count is None else max(0, min(count, self.size))
-            self._wake()
+            _wake(self._wake_writer)
         return self
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
@@ -226,7 +226,7 @@ class WorkerPool(concurrent.futures.Executor):
             self._closing = True
             if cancel_futures:
                 _cancel_all(self._queue)
-            self._wake()
+            _wake(self._wake_writer)
         if wait:
             self._thread.join()
 
@@ -239,27 +239,19 @@ class WorkerPool(concurrent.futures.Executor):
         """Cancel the queued jobs and pass a SIGINT to every busy worker: each job stops as Ctrl-C stops it."""
         with self._lock:
             _cancel_all(self._queue)
-        for worker in list(self._workers):
-            if worker.job is not None and worker.process.is_alive():
-                os.kill(worker.process.pid, signal.SIGINT)
+        for worker in [w for w in list(self._workers) if w.job is not None and w.process.is_alive()]:
+            os.kill(worker.process.pid, signal.SIGINT)
 
     def terminate(self) -> None:
         """End every worker now, without waiting for its job (whose future fails with WorkerDied)."""
         with self._lock:
             self._closing = True
             _cancel_all(self._queue)
-        for worker in list(self._workers):
-            if worker.process.is_alive():
-                worker.process.terminate()
-        self._wake()
+        for worker in [w for w in list(self._workers) if w.process.is_alive()]:
+            worker.process.terminate()
+        _wake(self._wake_writer)
 
     # --- the pool's own thread ---------------------------------------------------------------------------------
-    def _wake(self) -> None:
-        try:
-            os.write(self._wake_writer.fileno(), b"!")
-        except OSError:
-            pass
-
     def _serve(self) -> None:
         try:
             while True:
@@ -302,7 +294,7 @@ class WorkerPool(concurrent.futures.Executor):
             try:
                 worker.send(job)
             except (BrokenPipeError, OSError):
-                self._replace(worker)
+                _drop(self._workers, worker)
                 job[0].set_exception(WorkerDied(worker.process.exitcode))
 
     def _start_worker(self) -> _Worker:
@@ -315,7 +307,7 @@ class WorkerPool(concurrent.futures.Executor):
         now = time.monotonic()
         for worker in [w for w in self._workers if w.end_if_overdue(now)]:
             future, seconds = worker.job[0], worker.job[3]
-            self._replace(worker)
+            _drop(self._workers, worker)
             future.set_exception(JobTimedOut(seconds))
 
     def _collect(self, worker: _Worker) -> None:
@@ -326,17 +318,33 @@ class WorkerPool(concurrent.futures.Executor):
             worker.start_clock()
             return
         if kind == "died":
-            self._replace(worker)
+            _drop(self._workers, worker)
         worker.job = None
-        if kind == "ok":
-            future.set_result(value)
-        else:
-            future.set_exception(JobInterrupted("the job was stopped by Ctrl-C") if kind == "interrupted" else value)
+        _settle(future, kind, value)
 
-    def _replace(self, worker: _Worker) -> None:
-        worker.job = None
-        worker.connection.close()
-        self._workers.remove(worker)  # a new one starts when a job needs it
+
+def _drop(workers: list, worker: _Worker) -> None:
+    """Take ``worker`` (dead, or killed past its deadline) out of ``workers``: a new one starts when a job needs
+    it."""
+    worker.job = None
+    worker.connection.close()
+    workers.remove(worker)
+
+
+def _wake(writer) -> None:
+    """Wake the pool's thread from its wait (a byte on its pipe)."""
+    try:
+        os.write(writer.fileno(), b"!")
+    except OSError:
+        pass
+
+
+def _settle(future: concurrent.futures.Future, kind: str, value) -> None:
+    """Settle ``future`` with what its job ended with (a :meth:`_Worker.reply` other than ``started``)."""
+    if kind == "ok":
+        future.set_result(value)
+    else:
+        future.set_exception(JobInterrupted("the job was stopped by Ctrl-C") if kind == "interrupted" else value)
 
 
 def _cancel_all(jobs: queue.SimpleQueue) -> None:
