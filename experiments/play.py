@@ -108,8 +108,8 @@ class FrameRecorder:
     """Collects rendered frames (already scaled, see :mod:`experiments.episodes.play_env`) under a caption strip; writes
     them to a GIF or an MP4 at the end.
 
-    The caption (episode, step, return so far) changes every frame, so no two consecutive frames are equal
-    and a GIF keeps one image per frame (GIF writers merge repeated frames).
+    The GIF keeps one image per frame, also where two frames are equal (Pillow's writer would merge them):
+    see :func:`experiments.episodes.frames.encode_gif`.
     """
 
     def __init__(self, path: str, fps: float):

@@ -37,27 +37,57 @@ def caption_frame(frame, caption: str):
 
 
 def gif_bytes(frames, fps: float) -> bytes:
-    """``frames`` (uint8 arrays of one size) as an animated GIF that loops, at ``fps`` frames per second."""
-    import imageio.v3 as iio
-    import numpy as np
+    """``frames`` (uint8 arrays of one size) as an animated GIF that loops, at ``fps`` frames per second: each
+    frame with a palette of its own (Pillow's adaptive one)."""
+    from PIL import Image
 
-    return iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=round(1000 / fps), loop=0)
+    images = [Image.fromarray(frame).convert("P", palette=Image.Palette.ADAPTIVE) for frame in frames]
+    return encode_gif(images, fps, own_palettes=True)
 
 
 def palette_gif_bytes(frames, fps: float) -> bytes:
     """As :func:`gif_bytes`, several times faster: one palette of 256 colours, taken from the first frame
     (an env's scene keeps its colours), mapped onto every frame without dithering."""
-    import io
-
     from PIL import Image
 
     images = [Image.fromarray(frame) for frame in frames]
     palette = images[0].quantize(colors=256, method=Image.Quantize.FASTOCTREE)
     indexed = [palette] + [image.quantize(palette=palette, dither=Image.Dither.NONE) for image in images[1:]]
-    buffer = io.BytesIO()
-    indexed[0].save(buffer, format="GIF", save_all=True, append_images=indexed[1:], duration=round(1000 / fps),
-                    loop=0)
-    return buffer.getvalue()
+    return encode_gif(indexed, fps, own_palettes=False)
+
+
+def encode_gif(images, fps: float, own_palettes: bool) -> bytes:
+    """The looping GIF of ``images`` (palette images of one size), one GIF frame for each, identical ones too.
+
+    Pillow's own writer (and imageio's, which is Pillow's) merges a frame equal to the one before into it, so
+    an episode whose scene stands still would have fewer frames in its GIF than its record says. Here each
+    frame after the first is written as the box where it differs from the one before (one pixel when it does
+    not), as Pillow writes them, with a palette of its own when ``own_palettes`` (else the first's)."""
+    from PIL import GifImagePlugin
+
+    duration = round(1000 / fps)
+    header, _ = GifImagePlugin.getheader(images[0], info={"loop": 0, "duration": duration})
+    parts = list(header)
+    for i, image in enumerate(images):
+        box = (0, 0, *image.size) if i == 0 else changed_box(images[i - 1], image)
+        part = image.crop(box)
+        if own_palettes and i > 0:  # the box's colours only: a smaller palette
+            used = sorted(index for _, index in part.getcolors(256))
+            part = part.remap_palette(used)
+            part.putpalette(part.getpalette()[:3 * len(used)])
+        parts += GifImagePlugin.getdata(part, offset=box[:2], duration=duration,
+                                        include_color_table=own_palettes and i > 0)
+    return b"".join(parts) + b";"
+
+
+def changed_box(before, after) -> tuple[int, int, int, int]:
+    """The smallest box (left, top, right, bottom) holding every pixel where two palette images differ (in
+    colour, or in index when they share a palette); the top-left pixel when none does."""
+    from PIL import ImageChops
+
+    if before.getpalette() != after.getpalette():
+        before, after = before.convert("RGB"), after.convert("RGB")
+    return ImageChops.subtract_modulo(after, before).getbbox() or (0, 0, 1, 1)
 
 
 def shrink_frame(frame, scale: float):
