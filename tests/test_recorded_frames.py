@@ -1,4 +1,5 @@
-"""Recordings that are what they say: every frame is kept in the GIF, identical ones too.
+"""Recordings that are what they say: the frames an env's ``render()`` returns are checked (converted, or
+refused in one line), and every frame is kept in the GIF (identical ones too).
 
 The envs below are registered on import (``tests.test_recorded_frames:ID``, their module named from
 ``__name__``): each renders one kind of frame."""
@@ -109,3 +110,146 @@ def test_a_still_episode_has_as_many_frames_in_its_gif_as_its_record_says(tmp_pa
     strip = tmp_path / "strip.png"
     drawn = run_cli("experiments.play", run, "--film-strip", str(strip))
     assert drawn.returncode == 0 and strip.exists(), drawn.stderr
+
+
+# The frames a recording takes, converts and refuses.
+
+
+class FloatEnv(StillEnv):
+    """``Float-v0``: float frames in [0, 1], a grey of 0.8 (204 once made uint8)."""
+
+    def render(self):
+        return np.full((16, 24, 3), 0.8, np.float32)
+
+
+class HotFloatEnv(StillEnv):
+    """``HotFloat-v0``: float frames in [0, 255], not [0, 1]."""
+
+    def render(self):
+        return np.full((16, 24, 3), 200.0)
+
+
+class GrowingEnv(StillEnv):
+    """``Growing-v0``: its frames grow taller from step 3 on."""
+
+    def render(self):
+        return np.zeros((16 + 4 * (self.t >= 3), 24, 3), np.uint8)
+
+
+if "Float-v0" not in gym.registry:
+    gym.register("Float-v0", entry_point=FloatEnv)
+    gym.register("HotFloat-v0", entry_point=HotFloatEnv)
+    gym.register("Growing-v0", entry_point=GrowingEnv)
+
+
+class Rendered:
+    """An object standing for an env in :class:`FrameCheck`'s messages."""
+
+    spec = gym.spec("Still-v0")
+
+
+@pytest.mark.parametrize("frame, expected", [
+    (np.full((3, 4, 3), 7, np.uint8), np.full((3, 4, 3), 7, np.uint8)),
+    (np.full((3, 4, 4), 7, np.uint8), np.full((3, 4, 3), 7, np.uint8)),
+    (np.full((3, 4), 7, np.uint8), np.full((3, 4, 3), 7, np.uint8)),
+    (np.full((3, 4, 1), 7, np.uint8), np.full((3, 4, 3), 7, np.uint8)),
+    (np.full((3, 4, 3), 0.8, np.float32), np.full((3, 4, 3), 204, np.uint8)),
+    (np.ones((3, 4, 3)), np.full((3, 4, 3), 255, np.uint8)),
+])
+def test_frames_are_made_rgb_uint8(frame, expected):
+    from experiments.episodes.frames import FrameCheck
+
+    made = FrameCheck(Rendered())(frame)
+    assert made.dtype == np.uint8 and made.shape == expected.shape and np.array_equal(made, expected)
+
+
+@pytest.mark.parametrize("frame, message", [
+    (None, "render() returned None, not a frame"),
+    (np.zeros((3, 4, 2), np.uint8), "render() returned a frame of shape (3, 4, 2); a frame is H x W x 3 (RGB)"),
+    (np.zeros((0, 4, 3), np.uint8), "render() returned a frame of shape (0, 4, 3)"),
+    (np.zeros(5, np.uint8), "render() returned a frame of shape (5,)"),
+    (np.full((3, 4, 3), 200.0), "render() returned a float64 frame with values in [200, 200]; float frames must "
+                                "be in [0, 1] (or return uint8 in [0, 255])"),
+    (np.full((3, 4, 3), -0.5, np.float32), "values in [-0.5, -0.5]"),
+    (np.full((3, 4, 3), np.nan), "values in [nan, nan]"),
+    (np.zeros((3, 4, 3), np.int64), "render() returned a frame of dtype int64; frames must be uint8 in [0, 255] "
+                                    "or floats in [0, 1] (convert it with .astype(np.uint8))"),
+    (np.zeros((3, 4, 3), bool), "a frame of dtype bool"),
+])
+def test_frames_that_cannot_be_recorded_are_refused_in_one_line(frame, message):
+    from blocs.errors import UserCodeError
+    from experiments.episodes.frames import FrameCheck
+
+    with pytest.raises(UserCodeError) as caught:
+        FrameCheck(Rendered())(frame)
+    assert str(caught.value).startswith("env 'Still-v0': render() returned ")
+    assert message in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_a_frame_of_another_shape_than_the_first_is_refused():
+    from blocs.errors import UserCodeError
+    from experiments.episodes.frames import FrameCheck
+
+    check = FrameCheck(Rendered())
+    check(np.zeros((300, 400, 3), np.uint8))
+    check(np.zeros((300, 400, 3), np.uint8))
+    with pytest.raises(UserCodeError, match=r"^env 'Still-v0': render\(\) returned a frame of shape \(400, 600, 3\) "
+                                            r"after frames of shape \(300, 400, 3\): every frame of a recording must "
+                                            r"have one shape$"):
+        check(np.zeros((400, 600, 3), np.uint8))
+
+
+def test_float_frames_in_zero_one_are_recorded_as_they_look(tmp_path):
+    result, run = train(tmp_path, "Float-v0")
+    assert result.returncode == 0, result.stderr
+    frames = gif_frames(os.path.join(run, "videos", "epoch-00000.gif"))
+    from experiments.episodes.frames import CAPTION_HEIGHT
+
+    scene = np.stack(frames)[:, CAPTION_HEIGHT:CAPTION_HEIGHT + 8, :12]  # the 16 x 24 frame at scale 0.5
+    assert len(frames) == 16 and abs(float(scene.mean()) - 204) <= 2  # 0.8 x 255, not black
+
+
+@pytest.mark.parametrize("name, message", [
+    ("Growing-v0", "env 'Growing-v0': render() returned a frame of shape (20, 24, 3) after frames of shape "
+                   "(16, 24, 3): every frame of a recording must have one shape"),
+    ("HotFloat-v0", "env 'HotFloat-v0': render() returned a float64 frame with values in [200, 200]; float frames "
+                    "must be in [0, 1] (or return uint8 in [0, 255])"),
+])
+def test_a_recording_run_refuses_frames_it_cannot_record_in_one_line(tmp_path, name, message):
+    """As a renderer that fails while it films: one line, exit code 2, no GIF that cannot be read."""
+    result, run = train(tmp_path, name)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert result.stderr.strip().splitlines()[-1] == f"python -m experiments.train: error: {message}"
+    assert result.stderr.count("error") == 1  # before it, at most the line that says the films are being made
+    assert glob.glob(os.path.join(run, "videos", "*.gif")) == []
+
+
+def test_play_refuses_a_frame_of_another_shape_in_one_line():
+    """``play --record``: all its episodes go to one GIF, so every frame of the recording has the first's
+    shape; the frame that has not is refused where it is rendered."""
+    from blocs.errors import UsageError
+    from experiments.episodes.play_env import ChildProcessEnv
+
+    env = ChildProcessEnv(env_id("Growing-v0"), "rgb_array")
+    try:
+        _, frame = env.reset(0)
+        assert frame.shape == (16, 24, 3) and frame.dtype == np.uint8
+        env.step(0)
+        env.step(0)
+        with pytest.raises(UsageError, match=r"^env 'Growing-v0': render\(\) returned a frame of shape \(20, 24, "
+                                             r"3\) after frames of shape \(16, 24, 3\)"):
+            env.step(0)
+    finally:
+        env.close()
+
+
+def test_play_records_float_frames_as_uint8():
+    from experiments.episodes.play_env import ChildProcessEnv
+
+    env = ChildProcessEnv(env_id("Float-v0"), "rgb_array")
+    try:
+        _, frame = env.reset(0)
+        *_, frame = env.step(1)
+        assert frame.dtype == np.uint8 and frame.shape == (16, 24, 3) and (frame == 204).all()
+    finally:
+        env.close()

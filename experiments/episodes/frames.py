@@ -9,6 +9,55 @@ CAPTION_HEIGHT = 14
 """Pixels of the caption strip added above each recorded frame."""
 
 
+class FrameCheck:
+    """The frames an env's ``render()`` returns for one recording, checked and made RGB uint8 arrays of one
+    shape (what the GIF writers, imageio and the film strip read).
+
+    Taken as they are: H x W x 3 uint8. Converted: H x W x 4 (the alpha channel dropped), H x W and H x W x 1
+    (grey, made RGB), floats in [0, 1] (times 255, rounded). Refused in one line (a UserCodeError naming the
+    env's render() and what is wrong): any other shape or dtype, floats outside [0, 1] (or NaN), a frame whose
+    shape is not the recording's first frame's.
+    """
+
+    def __init__(self, env):
+        from blocs.envs import env_label
+
+        self.label = env_label(env)
+        self.shape = None
+
+    def __call__(self, frame):
+        import numpy as np
+
+        if frame is None:
+            self.refuse("None, not a frame (an env rendering rgb_array returns an H x W x 3 array)")
+        array = np.asarray(frame)
+        if not (array.ndim == 2 or (array.ndim == 3 and array.shape[2] in (1, 3, 4))) or 0 in array.shape:
+            self.refuse(f"a frame of shape {array.shape}; a frame is H x W x 3 (RGB), H x W x 4 (RGBA) or H x W "
+                        f"(grey)")
+        if self.shape is None:
+            self.shape = array.shape
+        elif array.shape != self.shape:
+            self.refuse(f"a frame of shape {array.shape} after frames of shape {self.shape}: every frame of a "
+                        f"recording must have one shape")
+        if array.dtype.kind == "f":
+            low, high = float(array.min()), float(array.max())
+            if not 0 <= low <= high <= 1:  # NaN compares False: refused too
+                self.refuse(f"a {array.dtype} frame with values in [{low:g}, {high:g}]; float frames must be in "
+                            f"[0, 1] (or return uint8 in [0, 255])")
+            array = np.rint(array * 255).astype(np.uint8)
+        elif array.dtype != np.uint8:
+            self.refuse(f"a frame of dtype {array.dtype}; frames must be uint8 in [0, 255] or floats in [0, 1] "
+                        f"(convert it with .astype(np.uint8))")
+        if array.ndim == 2 or array.shape[2] == 1:
+            array = np.repeat(array.reshape(array.shape[0], array.shape[1], 1), 3, axis=2)
+        return np.ascontiguousarray(array[:, :, :3])
+
+    def refuse(self, what: str):
+        from blocs.errors import UserCodeError
+
+        raise UserCodeError(f"{self.label}: render() returned {what}")
+
+
 def scale_frame(frame, scale: float):
     """An ``rgb_array`` frame resized by ``scale`` (bilinear), as a uint8 array; unchanged for scale 1."""
     import numpy as np
@@ -104,15 +153,17 @@ def shrink_frame(frame, scale: float):
 def film(env, render_mode: str, scale: float, seed: int, actions, title: str):
     """Replay ``actions`` from ``env.reset(seed)``: the env is deterministic given its seed, so this is the
     episode the parent played. ``human`` shows it and returns ``{"frames"}``; ``rgb_array`` returns ``{"gif":
-    bytes, "width", "height", "frames"}``, each frame captioned with ``title``, the step and the return so far."""
+    bytes, "width", "height", "frames"}``, each frame (checked by :class:`FrameCheck`) captioned with ``title``,
+    the step and the return so far."""
     env.reset(seed=seed)
     fps = env.metadata.get("render_fps") or 30
-    frames, total, shown = [], 0.0, [0]
+    frames, total, shown, check = [], 0.0, [0], FrameCheck(env)
 
     def shoot(step: int) -> None:
         shown[0] += 1
         if render_mode == "rgb_array":
-            frames.append(caption_frame(shrink_frame(env.render(), scale), f"{title}  step {step}  return {total:g}"))
+            frame = shrink_frame(check(env.render()), scale)
+            frames.append(caption_frame(frame, f"{title}  step {step}  return {total:g}"))
 
     shoot(0)
     for step, action in enumerate(actions, start=1):

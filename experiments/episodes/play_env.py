@@ -276,6 +276,7 @@ def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) 
         except Exception as exc:
             conn.send(("error", failure_message(env_id, render_mode, "making the env", exc)))
             return
+        check = frames.FrameCheck(env)  # play's frames: one recording, of one shape
 
         while True:
             try:
@@ -284,7 +285,7 @@ def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) 
                 return
             if kind == "close":
                 return
-            reply = _answer(env, env_id, render_mode, scale, kind, argument)
+            reply = _answer(env, env_id, render_mode, scale, kind, argument, check)
             conn.send(reply)
             if reply[0] == "error":
                 return
@@ -299,8 +300,10 @@ def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) 
         conn.close()
 
 
-def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argument) -> tuple:
-    """One reset or step of the child's env, and its frame: ``("ok", (obs, ..., frame))`` or ``("error", line)``."""
+def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argument, check) -> tuple:
+    """One reset or step of the child's env, and its frame (checked by ``check``, a
+    :class:`~experiments.episodes.frames.FrameCheck`): ``("ok", (obs, ..., frame))`` or ``("error", line)``;
+    or a film (:func:`~experiments.episodes.frames.film`)."""
     doing = {"reset": "resetting the env", "film": "filming an episode"}.get(kind, "stepping the env")
     try:
         if kind == "film":
@@ -313,7 +316,7 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
             reply = (obs, float(reward), bool(terminated), bool(truncated))
         if render_mode == "rgb_array":
             doing = "rendering a frame"
-            frame = frames.scale_frame(env.render(), scale)
+            frame = frames.scale_frame(check(env.render()), scale)
         else:
             frame = None  # "human" draws its window inside reset and step
     except Exception as exc:

@@ -149,7 +149,11 @@ class Watcher:
         from blocs.files import write_atomic, write_via_temporary
 
         while self._pending:
-            film = self.film_env.receive_film(block)
+            try:
+                film = self.film_env.receive_film(block)
+            except UsageError:  # the child failed and is gone: no film will come (nor a wait for one at close)
+                self._pending.clear()
+                raise
             if film is None:
                 return
             epoch, seed, total, length = self._pending.popleft()
