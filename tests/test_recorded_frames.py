@@ -1,12 +1,14 @@
 """Recordings that are what they say: the frames an env's ``render()`` returns are checked (converted, or
-refused in one line), and every frame is kept in the GIF (identical ones too).
+refused in one line), every frame is kept in the GIF (identical ones too), and a film whose replay is not the
+episode played says so in its record and on the console.
 
 The envs below are registered on import (``tests.test_recorded_frames:ID``, their module named from
-``__name__``): each renders one kind of frame."""
+``__name__``): each renders one kind of frame, or does not replay its episodes."""
 import glob
 import io
 import json
 import os
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -253,3 +255,63 @@ def test_play_records_float_frames_as_uint8():
         assert frame.dtype == np.uint8 and frame.shape == (16, 24, 3) and (frame == 204).all()
     finally:
         env.close()
+
+
+# Films that do not replay the episode played.
+
+
+class DriftingEnv(StillEnv):
+    """``Drifting-v0`` (and its variants): episodes whose length or rewards depend on the process the env runs
+    in (TensorFlow loaded or not), not on the seed alone: replayed in the rendering process (no TensorFlow
+    there), an episode played in the training process comes out another."""
+
+    def __init__(self, render_mode=None, played=(12, 1.0), replayed=(7, 1.0)):
+        super().__init__(render_mode)
+        self.played, self.replayed = played, replayed
+
+    def length(self) -> int:
+        return (self.played if "tensorflow" in sys.modules else self.replayed)[0]
+
+    def reward(self) -> float:
+        return (self.played if "tensorflow" in sys.modules else self.replayed)[1]
+
+    def render(self):
+        return np.full((16, 24, 3), 10 * self.t, np.uint8)
+
+
+if "Drifting-v0" not in gym.registry:
+    gym.register("Drifting-v0", entry_point=DriftingEnv)
+    gym.register("DriftingLonger-v0", entry_point=DriftingEnv, kwargs={"played": (7, 1.0), "replayed": (12, 1.0)})
+    gym.register("DriftingRewards-v0", entry_point=DriftingEnv, kwargs={"played": (9, 1.0), "replayed": (9, 0.5)})
+
+
+def test_a_deterministic_env_records_that_its_films_replayed_it(tmp_path):
+    result, run = train(tmp_path, "Still-v0")
+    assert result.returncode == 0, result.stderr
+    assert record(run, 0)["replay"] == {"diverged": False} and "warning" not in result.stderr
+
+
+@pytest.mark.parametrize("name, played, replayed, ended", [
+    ("Drifting-v0", (12, 12.0), (7, 7.0), True),  # the replay ends before the actions do
+    ("DriftingLonger-v0", (7, 7.0), (7, 7.0), False),  # the actions end before the replay does
+    ("DriftingRewards-v0", (9, 9.0), (9, 4.5), True),  # as long, other rewards
+])
+def test_a_film_that_does_not_replay_its_episode_says_so(tmp_path, name, played, replayed, ended):
+    """The film is still written, of the episode the replay gave; its record and one console line per recorded
+    epoch say that it is not the episode played."""
+    result, run = train(tmp_path, name)
+    assert result.returncode == 0, result.stderr
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning: ")]
+    assert len(warnings) == 2, result.stderr
+    for epoch in (0, 1):
+        saved = record(run, epoch)
+        assert (saved["length"], saved["return"]) == played
+        assert saved["replay"] == {"diverged": True, "length": played[0], "return": played[1],
+                                   "replayed_length": replayed[0], "replayed_return": replayed[1],
+                                   "replayed_ended": ended}
+        assert len(gif_frames(os.path.join(run, "videos", f"epoch-{epoch:05d}.gif"))) == replayed[0] + 1
+    assert warnings[0].startswith(f"warning: the episode recorded after epoch 0 did not replay as it was played "
+                                  f"(played {played[0]} steps, return {played[1]:g}; replayed {replayed[0]} steps, "
+                                  f"return {replayed[1]:g}")
+    assert f"env {name!r} is not deterministic given its seed, so videos/epoch-00000.gif shows another " \
+           f"episode than its .json describes" in warnings[0]

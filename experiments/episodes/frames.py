@@ -151,13 +151,14 @@ def shrink_frame(frame, scale: float):
 
 
 def film(env, render_mode: str, scale: float, seed: int, actions, title: str):
-    """Replay ``actions`` from ``env.reset(seed)``: the env is deterministic given its seed, so this is the
-    episode the parent played. ``human`` shows it and returns ``{"frames"}``; ``rgb_array`` returns ``{"gif":
-    bytes, "width", "height", "frames"}``, each frame (checked by :class:`FrameCheck`) captioned with ``title``,
-    the step and the return so far."""
+    """Replay ``actions`` from ``env.reset(seed)``: for an env deterministic given its seed this is the episode
+    the parent played. The payload says what the replay gave, for the parent to compare: ``return``,
+    ``length``, ``ended`` (False when the actions ran out before the episode ended), and ``frames``, the
+    number of frames shown. ``human`` shows it; ``rgb_array`` adds ``{"gif": bytes, "width", "height"}``, each
+    frame (checked by :class:`FrameCheck`) captioned with ``title``, the step and the return so far."""
     env.reset(seed=seed)
     fps = env.metadata.get("render_fps") or 30
-    frames, total, shown, check = [], 0.0, [0], FrameCheck(env)
+    frames, total, shown, ended, check = [], 0.0, [0], False, FrameCheck(env)
 
     def shoot(step: int) -> None:
         shown[0] += 1
@@ -166,13 +167,16 @@ def film(env, render_mode: str, scale: float, seed: int, actions, title: str):
             frames.append(caption_frame(frame, f"{title}  step {step}  return {total:g}"))
 
     shoot(0)
+    step = 0
     for step, action in enumerate(actions, start=1):
         _, reward, terminated, truncated, _ = env.step(action.item() if action.ndim == 0 else action)
         total += float(reward)
         shoot(step)
         if terminated or truncated:
+            ended = True
             break
+    replayed = {"frames": shown[0], "return": total, "length": step, "ended": ended}
     if render_mode != "rgb_array":
-        return {"frames": shown[0]}
+        return replayed
     height, width = frames[0].shape[:2]
-    return {"gif": palette_gif_bytes(frames, fps), "width": width, "height": height, "frames": len(frames)}
+    return {**replayed, "gif": palette_gif_bytes(frames, fps), "width": width, "height": height}

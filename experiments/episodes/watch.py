@@ -8,7 +8,8 @@ The actions then go to the play tool's rendering child (:class:`experiments.epis
 TensorFlow there), which replays them from the same seed, films them and encodes the GIF while the next
 epochs train; the films are collected at the following epochs and at the end. What a recorded epoch leaves:
 
-- ``videos/epoch-00010.gif`` and ``videos/epoch-00010.json`` (epoch, seed, return, length, frames);
+- ``videos/epoch-00010.gif`` and ``videos/epoch-00010.json`` (epoch, seed, return, length, frames, and
+  ``replay``: whether the film diverged from the episode played, see :func:`replay_record`);
 - in the event file at step = epoch: the animation under :data:`IMAGE_TAG` (an image summary whose encoded
   bytes are a GIF: TensorBoard's Images dashboard plays it), and the scalars ``watch/return`` and
   ``watch/length``.
@@ -157,6 +158,9 @@ class Watcher:
             if film is None:
                 return
             epoch, seed, total, length = self._pending.popleft()
+            replay = replay_record(film, total, length)
+            if replay["diverged"]:
+                print(diverged_warning(self.config.env_id, epoch, replay), file=sys.stderr, flush=True)
 
             def write(tmp: str) -> None:
                 with open(tmp, "wb") as f:
@@ -165,7 +169,7 @@ class Watcher:
             write_via_temporary(video_path(self.run_dir, epoch), write)
             write_atomic(video_path(self.run_dir, epoch, ".json"), json.dumps(
                 {"epoch": epoch, "seed": seed, "return": total, "length": length, "frames": film["frames"],
-                 "deterministic": self.config.record_deterministic}, indent=2) + "\n")
+                 "deterministic": self.config.record_deterministic, "replay": replay}, indent=2) + "\n")
             self.writer.add_summary(_image(IMAGE_TAG, film), epoch)
 
     def close(self) -> None:
@@ -195,6 +199,26 @@ class Watcher:
             for each in (self.film_env, self.window_env, self.env):
                 if each is not None:
                     each.close()
+
+
+def replay_record(film: dict, total: float, length: int) -> dict:
+    """The ``replay`` field of an episode's record: ``{"diverged": false}`` when the film replayed the episode
+    played (the same length and return, the replay ending with the last action played); else what each gave."""
+    if film["length"] == length and film["return"] == total and film["ended"]:
+        return {"diverged": False}
+    return {"diverged": True, "length": length, "return": total, "replayed_length": film["length"],
+            "replayed_return": film["return"], "replayed_ended": film["ended"]}
+
+
+def diverged_warning(env_id: str, epoch: int, replay: dict) -> str:
+    """The console's line for a film that is not the episode its record describes."""
+    name = env_id.split(":", 1)[-1]
+    ended = "" if replay["replayed_ended"] else ", not ended when the actions ran out"
+    return (f"warning: the episode recorded after epoch {epoch} did not replay as it was played (played "
+            f"{replay['length']} steps, return {replay['return']:g}; replayed {replay['replayed_length']} steps, "
+            f"return {replay['replayed_return']:g}{ended}): env {name!r} is not deterministic given its seed, so "
+            f"{VIDEOS_DIR}/epoch-{epoch:05d}.gif shows another episode than its .json describes (its \"replay\" "
+            f"field says so)")
 
 
 def _scalars(values: dict):
