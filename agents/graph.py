@@ -1,7 +1,7 @@
 """The REINFORCE graph, built in the order of the essay's algorithm: one function, one line per step.
 
 The order of the steps is also the order in which ops are created, which is what the initialisers' seeds
-come from under ``set_random_seed``: moving a step changes every number of a run (``tests/test_golden.py``).
+come from under ``set_random_seed``: moving a step changes every number of a run (``tests/learning/test_golden.py``).
 """
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ kept folded, under a summary that says which exercise it solves.
 mkdocstrings renders a function's source in a ``details.mkdocstrings-source`` block after the function's
 heading. For the functions of :data:`SOLUTIONS`, this hook gives the block the class ``solution`` in place
 of ``mkdocstrings-source`` (the essay page's script opens only the latter), drops any ``open`` attribute and
-names the exercise in the summary; the site's search does not index it. tests/test_docs.py checks the
+names the exercise in the summary; the site's search does not index it. tests/pages/test_docs.py checks the
 built site: no line of these functions' bodies is shown anywhere outside such a block.
 """
 import re

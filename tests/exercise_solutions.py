@@ -193,7 +193,7 @@ class CollectorNextObs(Collector):
 
 
 
-# --- more wrong parts: one for every contract check (tests/test_exercises.py, WRONG) --------------------------
+# --- more wrong parts: one for every contract check (tests/commands/test_exercises.py, WRONG) -------------------
 def returns_one_column(rew, mask, gamma):
     """Wrong: one weight per trajectory, [N, 1]."""
     return returns_full(rew, mask, gamma)[:, :1]

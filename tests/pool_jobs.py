@@ -1,4 +1,4 @@
-"""Jobs for the worker-pool tests (tests/test_workers.py): module-level, so a spawned worker can import them."""
+"""Jobs for the worker-pool tests (tests/units/test_workers.py): module-level, so a spawned worker can import them."""
 import os
 import signal
 import time

@@ -1,8 +1,8 @@
 """A KeyboardInterrupt is a stop only when a signal raised it: the project's handlers raise a marked one
 (blocs.errors.SignalInterrupt), and a plain one caught around user code is that code's own raise, its failure.
 Where no command set the handlers up (Python's own SIGINT handler, as in a library call), a plain one may be a
-Ctrl-C and is let through as one. The commands' own tests are in test_user_baseline.py, test_bad_runs.py,
-test_bisect.py, test_exercises.py and test_one_line_errors.py."""
+Ctrl-C and is let through as one. The commands' own tests are in test_user_baseline.py, test_bad_run_folders.py,
+test_bisect.py, test_exercises.py and test_bad_input.py."""
 import os
 import signal
 import threading

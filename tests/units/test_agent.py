@@ -1,49 +1,15 @@
 """The agent end to end in-process: event file contents, progress rows, determinism, save/restore."""
-import glob
 import os
 
 import numpy as np
 import pytest
 
 from agents.trainer import Trainer
-from experiments.runs.logger import ProgressCsv, TensorBoardWriter
 from blocs.metrics import PROGRESS_COLUMNS, SCALAR_TAGS
 from blocs.tf1 import tf1
+from tests.event_files import read_events, train_into
 
 TIMING = {"seconds", "time_sampling", "time_weights", "time_update"}
-
-
-def train_into(run_dir, config):
-    with Trainer(config) as trainer:
-        agent = trainer.agent
-        writers = [ProgressCsv(os.path.join(run_dir, "progress.csv")),
-                   TensorBoardWriter(run_dir, agent.graph, config.markdown_table())]
-        rows = trainer.train(callbacks=writers)
-        for w in writers:
-            w.close()
-    return rows
-
-
-def read_events(run_dir):
-    (path,) = glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))
-    events = list(tf1.train.summary_iterator(path))
-    tags = {}
-    graph_def = None
-    for event in events:
-        if event.HasField("graph_def"):
-            graph_def = tf1.GraphDef.FromString(event.graph_def)
-        for value in event.summary.value:
-            tags.setdefault(value.tag, []).append((event.step, value))
-    return graph_def, tags
-
-
-def read_events_steps(run_dir, tag):
-    """The steps at which ``tag`` was logged, over every event file of the run (a resumed run has several)."""
-    steps = []
-    for path in sorted(glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))):
-        for event in tf1.train.summary_iterator(path):
-            steps += [event.step for value in event.summary.value if value.tag == tag]
-    return steps
 
 
 def test_event_file_holds_graph_and_every_tag(tmp_path, small_config):

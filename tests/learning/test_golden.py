@@ -4,7 +4,7 @@ The graph's initialisers draw their seeds from the order in which ops are create
 a refactor that moves a line can change every number silently. ``golden_rows.json`` holds the progress rows
 (without the wall-clock columns) of these runs as the code produced them; a change that alters one number
 fails here with the first epoch and column that differ. If a number must change on purpose, regenerate the
-file (``python -m tests.test_golden``) and say why in the commit.
+file (``python -m tests.learning.test_golden``) and say why in the commit.
 
 What is exact, and where (:func:`row_differences`):
 
@@ -100,7 +100,7 @@ def golden(name: str) -> list[dict]:
 def fresh_process_rows(tmp_path_factory, name: str, env=None) -> dict:
     """:func:`all_rows` from a new process (with ``env``), made once per test run."""
     def make(folder):
-        result = run_module("tests.test_golden", "--print", timeout=600, env=env)
+        result = run_module("tests.learning.test_golden", "--print", timeout=600, env=env)
         assert result.returncode == 0, result.stderr
         return json.loads(result.stdout)
 

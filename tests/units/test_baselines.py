@@ -9,7 +9,7 @@ from blocs.baselines.mean import mean_baseline
 from blocs.baselines.value import ValueBaseline
 from blocs.batch import pad_trajectories
 from blocs.tf1 import tf
-from tests.test_graph import random_batch_arrays
+from tests.batches import random_batch_arrays
 
 MASK = np.array([[1, 1], [1, 0]], np.float32)
 

@@ -4,6 +4,7 @@ import pytest
 
 from agents.trainer import Trainer
 from blocs.tf1 import tf
+from tests.batches import random_batch_arrays
 
 
 @pytest.fixture
@@ -38,15 +39,6 @@ def test_scopes_exist_in_build_order(agent):
     variables = [v.op.name for v in agent.net.policy.variables]
     assert variables == ["policy/dense_0/kernel", "policy/dense_0/bias", "policy/out/kernel", "policy/out/bias"]
     assert not any(op.name.startswith("Placeholder") for op in agent.graph.get_operations())
-
-
-def random_batch_arrays(rng, lengths, t_max, obs_dim=4):
-    n = len(lengths)
-    mask = (np.arange(t_max)[None, :] < np.asarray(lengths)[:, None]).astype(np.float32)
-    obs = rng.normal(size=(n, t_max, obs_dim)).astype(np.float32)
-    act = rng.integers(0, 2, size=(n, t_max)).astype(np.int32)
-    w = rng.normal(size=(n, t_max)).astype(np.float32)
-    return obs, act, w, mask
 
 
 def loss_and_grads(agent, obs, act, w, mask):

@@ -69,7 +69,7 @@ def test_sigint_then_the_printed_resume_command_gives_the_uninterrupted_numbers(
     assert deterministic_rows(run / PROGRESS_FILE) == \
         deterministic_rows(tmp_path / "b" / "essay-cartpole" / "r" / PROGRESS_FILE)
     # The TensorBoard run continues: a second event file whose steps start where the first stopped.
-    from tests.test_agent import read_events_steps
+    from tests.event_files import read_events_steps
     steps = read_events_steps(run, "returns/average")
     assert sorted(steps) == list(range(total))
     assert json.loads((run / "config.json").read_text())["epochs"] == total

@@ -2,7 +2,7 @@
 refused in one line), every frame is kept in the GIF (identical ones too), and a film whose replay is not the
 episode played says so in its record and on the console.
 
-The envs below are registered on import (``tests.test_recorded_frames:ID``, their module named from
+The envs below are registered on import (``tests.commands.test_recorded_frames:ID``, their module named from
 ``__name__``): each renders one kind of frame, or does not replay its episodes."""
 import glob
 import io

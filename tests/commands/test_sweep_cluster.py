@@ -328,7 +328,7 @@ def test_bad_cluster_flags_are_one_line_exit_2_nothing_written(tmp_path, args, m
 def test_ray_trials_of_the_sweep_script_import_an_env_of_the_folder_it_was_typed_in(tmp_path, ray_tmp):
     """``reinforce-sweep --backend ray`` from a user's folder: the trials, in Ray's worker processes, import the
     user's env package from there, as they do under ``python -m``."""
-    from tests.test_console import MY_ENV, run_script
+    from tests.scripts import MY_ENV, run_script
 
     (tmp_path / "mypkg").mkdir()
     (tmp_path / "mypkg" / "__init__.py").write_text("")

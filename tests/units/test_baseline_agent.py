@@ -4,7 +4,7 @@ import pytest
 
 from agents.trainer import Trainer
 from blocs.metrics import BASELINE_METRICS, SCALAR_TAGS
-from tests.test_agent import read_events, train_into
+from tests.event_files import read_events, train_into
 
 EXPECTED_TAGS = {
     "none": set(),

@@ -9,11 +9,47 @@ from blocs.errors import ConfigError
 from tests.helpers import assert_usage_error, run_cli, run_module
 
 HUGE = str(2 ** 70)
+TRAIN_SHORT = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 SMALL = ("--epochs", "1", "--batch-size", "100", "--num-envs", "2", "--hidden", "8")
 
 
 def nothing_in(folder):
     return not os.path.exists(folder) or not any(files for _, _, files in os.walk(folder))
+
+
+# --- the training command's flags ----------------------------------------------------------------------------
+@pytest.mark.parametrize("args, message", [
+    (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'; did you mean CartPole-v"),
+    (("--env", "no_such_module_xyz:Foo-v0"), "cannot import module 'no_such_module_xyz'"),
+    (("--env", "tests.envs:NoSuchEnv-v0"), "unknown env id 'NoSuchEnv-v0' after importing 'tests.envs'"),
+    (("--lr", "0"), "invalid lr=0.0: must be > 0"),
+    (("--lr=-1e-3",), "invalid lr=-0.001: must be > 0"),
+    (("--batch-size", "0"), "invalid batch_size=0: must be >= 1"),
+    (("--gamma", "1.5"), "invalid gamma=1.5: must be in (0, 1]"),
+    (("--gamma", "0"), "invalid gamma=0.0: must be in (0, 1]"),
+    (("--hidden", ""), "invalid hidden_sizes=(): must be at least one layer"),
+    (("--hidden", "32,x"), "expected comma-separated integers"),
+    (("--num-envs", "0"), "invalid num_envs=0: must be >= 1"),
+    (("--epochs", "0"), "invalid epochs=0: must be >= 1"),
+    (("--config", "nope"), "unknown preset 'nope'"),
+    (("--env", "tests.envs:MultiDiscrete-v0"), "action space MultiDiscrete([2 3])"),
+    (("--run-name", "a/b"), "expected a plain folder name"),
+    (("--epochs", "two"), "invalid int value"),
+])
+def test_trains_bad_flags_are_one_line_exit_2_nothing_written(tmp_path, args, message):
+    logdir = tmp_path / "logs"
+    result = run_cli("experiments.train", *TRAIN_SHORT, *args, "--logdir", str(logdir))
+    assert_usage_error(result, message)
+    assert not logdir.exists()
+
+
+def test_unwritable_logdir_is_a_usage_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    result = run_cli("experiments.train", *TRAIN_SHORT, "--logdir", str(blocker / "sub"))
+    assert result.returncode == 2
+    assert "cannot create log folder" in result.stderr and "Traceback" not in result.stderr
+    assert blocker.read_text() == "not a folder"
 
 
 # --- 6. seeds that do not fit int64 -----------------------------------------------------------------------

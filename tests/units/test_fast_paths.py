@@ -6,7 +6,7 @@ from agents.reinforce import ReinforceAgent
 from blocs.config import Config
 from blocs.envs import make_vector_env
 from blocs.tf1 import tf
-from tests.test_graph import random_batch_arrays
+from tests.batches import random_batch_arrays
 
 
 def agents_on_and_off(config, tmp_path):

@@ -1,6 +1,6 @@
 """The doctor on hand-written run folders: each rule on the records that should fire it and on healthy ones
 that must not, the report, --json, --write, sweep folders and every bad input (one line, exit 2, nothing
-written). Written records keep these fast; tests/test_doctor_corpus.py diagnoses real broken runs."""
+written). Written records keep these fast; tests/commands/test_doctor_corpus.py diagnoses real broken runs."""
 import json
 import math
 import os
@@ -13,36 +13,10 @@ from experiments.doctor_lab import rules
 from experiments.doctor_lab.random_policy import RandomReturn
 from experiments.doctor_lab.records import read_records
 from tests.helpers import assert_usage_error, run_cli, snapshot
+from tests.doctor_records import healthy_curve, write_run
 
-COLUMNS = ["epoch", "env_steps", "trajectories", "return_mean", "return_std", "return_min", "return_max",
-           "length_mean", "loss", "entropy", "seconds", "grad_norm"]
 RANDOM = RandomReturn(22.0, 12.0, 20)
 """CartPole-v0's random policy, as the doctor measures it (21-23 over seeds)."""
-
-
-def healthy_curve(epochs=30):
-    returns = np.minimum(22 + 8 * np.arange(epochs), 200.0)
-    entropy = 0.693 - 0.004 * np.arange(epochs)
-    return returns, entropy, np.full(epochs, 1.5)
-
-
-def write_run(folder, returns, entropy, grad_norm, extra=None, status="finished", reason=None, **changes):
-    os.makedirs(folder, exist_ok=True)
-    config = Config(name="doctor-test", env_id="CartPole-v0", epochs=changes.pop("epochs", len(returns)),
-                    batch_size=1000, **changes)
-    with open(os.path.join(folder, "config.json"), "w") as f:
-        f.write(config.to_json())
-    extra = extra or {}
-    header = COLUMNS + list(extra)
-    lines = [",".join(header)]
-    for t, (r, h, g) in enumerate(zip(returns, entropy, grad_norm)):
-        values = [t, 1000 * (t + 1), 10, r, 1, r, r, r, 1.0, h, t, g] + [extra[k][t] for k in extra]
-        lines.append(",".join(str(v) for v in values))
-    with open(os.path.join(folder, "progress.csv"), "w") as f:
-        f.write("\n".join(lines) + "\n")
-    with open(os.path.join(folder, "run.json"), "w") as f:
-        json.dump({"sessions": [{"status": status, "reason": reason}]}, f)
-    return folder
 
 
 def findings_of(folder):

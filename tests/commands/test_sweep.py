@@ -300,7 +300,7 @@ def test_the_final_table_marks_a_run_the_doctor_has_a_finding_for(tmp_path):
 
     from experiments.doctor_lab.marks import top_findings
     from experiments.sweep_lab.display import final_table
-    from tests.test_doctor import healthy_curve, write_run
+    from tests.doctor_records import healthy_curve, write_run
 
     write_run(tmp_path / "base" / "seed-0", *healthy_curve())
     write_run(tmp_path / "base" / "seed-1", np.full(30, 21.0), np.full(30, 0.69), np.full(30, 1.5))

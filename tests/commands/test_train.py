@@ -1,4 +1,5 @@
-"""``python -m experiments.train`` as a user runs it: a short run, a user's own env, and every bad input."""
+"""``python -m experiments.train`` as a user runs it: a short run, a user's own env, its help and its examples
+(its bad input is in tests/failures/test_bad_input.py)."""
 import os
 
 import pytest
@@ -50,40 +51,6 @@ def test_users_own_env_by_module_path(tmp_path):
                         "--run-name", "counter")
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "essay-cartpole@tests.envs-Counter-v0" / "counter" / PROGRESS_FILE).exists()
-
-
-@pytest.mark.parametrize("args, message", [
-    (("--env", "CartPole-v9"), "unknown env id 'CartPole-v9'; did you mean CartPole-v"),
-    (("--env", "no_such_module_xyz:Foo-v0"), "cannot import module 'no_such_module_xyz'"),
-    (("--env", "tests.envs:NoSuchEnv-v0"), "unknown env id 'NoSuchEnv-v0' after importing 'tests.envs'"),
-    (("--lr", "0"), "invalid lr=0.0: must be > 0"),
-    (("--lr=-1e-3",), "invalid lr=-0.001: must be > 0"),
-    (("--batch-size", "0"), "invalid batch_size=0: must be >= 1"),
-    (("--gamma", "1.5"), "invalid gamma=1.5: must be in (0, 1]"),
-    (("--gamma", "0"), "invalid gamma=0.0: must be in (0, 1]"),
-    (("--hidden", ""), "invalid hidden_sizes=(): must be at least one layer"),
-    (("--hidden", "32,x"), "expected comma-separated integers"),
-    (("--num-envs", "0"), "invalid num_envs=0: must be >= 1"),
-    (("--epochs", "0"), "invalid epochs=0: must be >= 1"),
-    (("--config", "nope"), "unknown preset 'nope'"),
-    (("--env", "tests.envs:MultiDiscrete-v0"), "action space MultiDiscrete([2 3])"),
-    (("--run-name", "a/b"), "expected a plain folder name"),
-    (("--epochs", "two"), "invalid int value"),
-])
-def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, args, message):
-    logdir = tmp_path / "logs"
-    result = run_cli("experiments.train", *SHORT, *args, "--logdir", str(logdir))
-    assert_usage_error(result, message)
-    assert not logdir.exists()
-
-
-def test_unwritable_logdir_is_a_usage_error(tmp_path):
-    blocker = tmp_path / "file"
-    blocker.write_text("not a folder")
-    result = run_cli("experiments.train", *SHORT, "--logdir", str(blocker / "sub"))
-    assert result.returncode == 2
-    assert "cannot create log folder" in result.stderr and "Traceback" not in result.stderr
-    assert blocker.read_text() == "not a folder"
 
 
 def test_help_documents_every_flag():
