@@ -18,16 +18,24 @@ import sys
 from agents.reference.names import PART_NAMES, REFERENCE_FIELDS  # noqa: F401 - the names the tests read here
 from experiments.cli import stopping
 from experiments.bisect_lab import engine
-from experiments.bisect_lab.flags import (PROG, bug_list, build_parser, checked_args,  # noqa: F401
-                                          default_settings, essay_settings, planned_workers, settings_from_args)
+from experiments.bisect_lab import flags
+from experiments.bisect_lab.flags import (bug_list, checked_args, default_settings, essay_settings,  # noqa: F401
+                                          planned_workers, settings_from_args)
 from experiments.bisect_lab.plan import candidate_sources, plan_checks
 from experiments.bisect_lab.report import EXIT_PASS
 
+PROG = flags.PROG
+"""The command's name in its usage line and errors (the console script sets its own)."""
 EXERCISE_WARM = 0
 """Workers started with an exercise's contract checks (None: all); the others start with its learning check.
 Measured on 2 shared cores (docs/performance.md, "The learner's loop"), workers started beside the
 contract checks took the cores those need: a wrong answer came back in 15-16 s instead of 6, and a right one
 no sooner; so none start before the contract checks are passed."""
+
+
+def build_parser():
+    """The bisect's parser (:func:`experiments.bisect_lab.flags.build_parser`), named :data:`PROG`."""
+    return flags.build_parser(PROG)
 
 
 def main(argv: list[str] | None = None, pool: futures.Executor | None = None, cache: dict | None = None) -> int:

@@ -10,15 +10,11 @@ import sys
 
 from blocs.commands import shell_path
 from experiments.cli import stopping
-from experiments.cli.arguments import (ArgumentParser, add_config_arguments, config_from_args, display_path,
-                                      folder_name, folder_path)
+from experiments.cli.arguments import (USAGE_EXIT, ArgumentParser, RunFailed, add_config_arguments,
+                                      config_from_args, display_path, folder_name, folder_path)
 from experiments.cli.stopping import StopSignals
 
 PROG = "python -m experiments.train"
-
-USAGE_EXIT = 2
-TRAINING_FAILED_EXIT = 3
-"""Exit code when training stopped by a failure: a NaN or Inf, or the user's code (a baseline, an env)."""
 
 STOPPED = "stopped by {signal} before training started; nothing was trained"
 """What a stop before training says (once training runs, it stops after its last completed epoch)."""
@@ -116,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         with runs.RunLock(run_dir):  # from its first moment: a --resume of it is refused while it trains
             print(f"run folder: {display_path(run_dir)}")
-            return train_run(trainer, run_dir, watcher=watcher)
+            return train_run(trainer, run_dir, runs.of_run(run_dir, config), watcher=watcher)
     finally:
         if watcher is not None:
             watcher.close()  # closing again does nothing
@@ -135,19 +131,18 @@ def resume(args) -> int:
                                       announce=os.path.join(display_path(run_dir), runs.CONFIG_FILE))
         print(f"run folder: {display_path(run_dir)} (resumed after epoch {resumed.epochs_done - 1}, "
               f"training to {total} epochs)")
-        return train_run(resumed.trainer, run_dir, checkpoints=resumed.checkpoints, resumed=True)
+        return train_run(resumed.trainer, run_dir, resumed.checkpoints, resumed=True)
 
 
-def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, watcher=None) -> int:
-    """Train ``trainer`` to its config's epochs into ``run_dir``; report stops by signal, NaN/Inf stops and
-    files that cannot be written (a full disk...), each with what is kept and how to go on."""
+def train_run(trainer, run_dir: str, checkpoints, resumed: bool = False, watcher=None) -> int:
+    """Train ``trainer`` to its config's epochs into ``run_dir`` (whose lock the caller holds) with
+    ``checkpoints``, the folder's store; report stops by signal, and raise :class:`RunFailed` for NaN/Inf stops
+    and files that cannot be written (a full disk...), each saying what is kept and how to go on."""
     from blocs.errors import NumericsError, UserCodeError, WriteError, numerics_hint
     from experiments import runs
 
     config = trainer.config
     shown = display_path(run_dir)
-    if checkpoints is None:
-        checkpoints = runs.of_run(run_dir, config)
     reporting = runs.Reporting(hparams=run_hparams(config), trial_id=os.path.relpath(
         os.path.abspath(run_dir), os.path.dirname(os.path.dirname(os.path.abspath(run_dir)))))
     interrupted = False
@@ -161,17 +156,14 @@ def train_run(trainer, run_dir: str, checkpoints=None, resumed: bool = False, wa
             interrupted = True
         except NumericsError as exc:
             stop.armed = False
-            print(f"{PROG}: error: {exc}; training stopped, {runs.after_numerics(checkpoints, exc, display_path)}; "
-                  f"{numerics_hint(exc.tensor)}", file=sys.stderr)
-            return TRAINING_FAILED_EXIT
+            raise RunFailed(f"{exc}; training stopped, {runs.after_numerics(checkpoints, exc, display_path)}; "
+                            f"{numerics_hint(exc.tensor)}") from None
         except UserCodeError as exc:
             stop.armed = False
-            print(f"{PROG}: error: {exc}; training stopped, {user_failure_kept(checkpoints, shown)}", file=sys.stderr)
-            return TRAINING_FAILED_EXIT
+            raise RunFailed(f"{exc}; training stopped, {user_failure_kept(checkpoints, shown)}") from None
         except (WriteError, OSError) as exc:
             stop.armed = False
-            print(f"{PROG}: error: {write_failure(exc, checkpoints, shown)}", file=sys.stderr)
-            return USAGE_EXIT
+            raise RunFailed(write_failure(exc, checkpoints, shown), exit_code=USAGE_EXIT) from None
         finally:
             stop.armed = False
         code = 0

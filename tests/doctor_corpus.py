@@ -211,7 +211,9 @@ def train(case: Case, folder: str, seed: int = 0) -> str:
     with case.patch() if case.patch else contextlib.nullcontext():
         trainer = runs.build_trainer(config)
         try:
-            runs.train_in_folder(trainer, run_dir, reporting=Reporting(stream=io.StringIO(), progress_bar=False))
+            with runs.RunLock(run_dir):
+                runs.train_in_folder(trainer, run_dir, checkpoints=runs.of_run(run_dir, config),
+                                     reporting=Reporting(stream=io.StringIO(), progress_bar=False))
         except (NumericsError, UserCodeError):
             if not case.fails:
                 raise

@@ -38,8 +38,8 @@ def name_list(text: str) -> tuple[str, ...]:
     return names
 
 
-def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog=PROG, description=(
+def build_parser(prog: str = PROG) -> ArgumentParser:
+    p = ArgumentParser(prog=prog, description=(
         "The essay's debugging procedure: run a plain reference REINFORCE as an integration test, then insert "
         "parts into it (cumulatively, or one at a time) until the test fails; the last part inserted is the "
         "suspect."))

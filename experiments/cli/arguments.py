@@ -21,7 +21,13 @@ INTERRUPTED_EXIT = 130
 
 
 class RunFailed(Exception):
-    """A measurement or training under way stopped by a failure; its text is the whole one-line report."""
+    """A measurement or training under way stopped by a failure; its text is the whole one-line report, and
+    ``exit_code`` the command's (:data:`RUN_FAILED_EXIT`; :data:`USAGE_EXIT` for a file that cannot be
+    written, which the user fixes as a refusal)."""
+
+    def __init__(self, message: str, exit_code: int = RUN_FAILED_EXIT):
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 def failure_line(exc: BaseException, stopped: str) -> str:
@@ -119,7 +125,7 @@ class ArgumentParser(argparse.ArgumentParser):
 
 def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = None, prog: str = "") -> int:
     """Call ``main``; a UsageError becomes one line on stderr and exit code 2, a :class:`RunFailed` one line
-    and exit code 3."""
+    and its exit code (3 unless it says otherwise). Every command's failures end here."""
     try:
         return main(argv)
     except UsageError as exc:
@@ -127,7 +133,7 @@ def run_main(main: Callable[[list[str] | None], int], argv: list[str] | None = N
         return USAGE_EXIT
     except RunFailed as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
-        return RUN_FAILED_EXIT
+        return exc.exit_code
     except BrokenPipeError:
         # The reader of our output went away (e.g. `| head`): stop quietly, as shell tools do.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -11,8 +11,9 @@ class RunLock:
     same run (a fresh training, a resume, a sweep's run).
 
     The lock is an ``flock`` on the folder itself: nothing is written, and it goes away with the process.
-    Within one process it is re-entrant (a second ``RunLock`` of the same folder counts up), so every layer
-    that writes a run folder may take it. A refusal names the other process where the system tells it
+    Within one process it is re-entrant (a second ``RunLock`` of the same folder counts up). The command that
+    opens a run (creates its folder or resumes it) takes it; what trains into the folder checks that it is
+    held. A refusal names the other process where the system tells it
     (``/proc/locks``).
     """
 
@@ -39,6 +40,11 @@ class RunLock:
             raise UsageError(f"{what} {run_dir!r} is being written by another process{holder}; wait for it "
                              f"to end") from None
         RunLock._held[self._key] = [fd, 1]
+
+    @staticmethod
+    def holds(run_dir: str) -> bool:
+        """Whether this process holds ``run_dir``'s lock."""
+        return os.path.realpath(run_dir) in RunLock._held
 
     def release(self) -> None:
         held = RunLock._held.get(self._key) if self._key is not None else None

@@ -5,7 +5,6 @@ import dataclasses
 import os
 
 from blocs.config import Config
-from experiments.runs.run_checkpoints import of_run
 from experiments.runs.layout import PROGRESS_FILE, write_config
 from experiments.runs.lock import RunLock
 from experiments.runs.progress import progress_numbers
@@ -101,37 +100,30 @@ class Reporting:
     """Keys added to this session of ``run.json``."""
 
 
-def train_in_folder(trainer, run_dir: str, *, checkpoints=None, resumed: bool = False, should_stop=None,
+def train_in_folder(trainer, run_dir: str, *, checkpoints, resumed: bool = False, should_stop=None,
                     reporting: Reporting = Reporting(), watcher=None) -> RunOutcome:
     """One run of ``trainer`` (an ``agents.trainer.Trainer``) into the existing folder ``run_dir``, to
     ``trainer.config.epochs``, with every file of the contract.
 
-    Writes ``config.json`` (unless ``resumed``: then the folder's files are continued, and the event file is
-    a new one whose steps continue), then trains with the console table, ``progress.csv``, the event file and
-    the ``last``/``best`` checkpoints (``checkpoints``: an ``agents.checkpoint_store.Checkpoints``, by default the
-    folder's). ``should_stop`` (polled during training) stops it after the last completed epoch, whose
-    ``last`` checkpoint is then saved; Ctrl-C (KeyboardInterrupt) stops it at once, and the epochs already
-    checkpointed are kept (all of them with ``checkpoint_every`` 1). Other exceptions (a NumericsError among
-    them) propagate after the same clean-up; the trainer is closed in every case. The folder's
-    :class:`RunLock` is held throughout (UsageError, before anything is written, when another process holds
-    it). Every call appends one session to the folder's ``run.json`` (:mod:`experiments.runs.provenance`).
+    Writes ``config.json`` (unless ``resumed``: then the folder's files are continued, and the event file is a
+    new one whose steps continue), then trains with the console table, ``progress.csv``, the event file and the
+    ``last``/``best`` checkpoints (``checkpoints``: the folder's ``agents.checkpoint_store.Checkpoints``, built
+    by the caller, :func:`~experiments.runs.of_run` or a resume's). ``should_stop`` (polled during training)
+    stops it after the last completed epoch, whose ``last`` checkpoint is then saved; Ctrl-C (KeyboardInterrupt)
+    stops it at once, and the epochs already checkpointed are kept (all of them with ``checkpoint_every`` 1).
+    Other exceptions (a NumericsError among them) propagate after the same clean-up; the trainer is closed in
+    every case. The caller holds the folder's :class:`RunLock` from before it creates or reads the folder (the
+    command that opens a run owns its lock and its checkpoints; this function only trains). Every call appends
+    one session to the folder's ``run.json`` (:mod:`experiments.runs.provenance`).
     With ``record_every`` on, the recorded episodes go to ``videos/`` and the event file
     (:mod:`experiments.episodes.watch`); ``watcher`` is one started earlier (default: started here), and an env
     that cannot render is refused (UsageError) before the first epoch.
     """
-    if checkpoints is None:
-        checkpoints = of_run(run_dir, trainer.config)
-    try:
-        lock = RunLock(run_dir)  # this process may hold it already: then it counts up
-    except BaseException:
+    if not RunLock.holds(run_dir):
         trainer.close()
-        raise
-    try:
-        loggers, board, session = _open_loggers(trainer, run_dir, resumed, reporting, watcher)
-        return _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting, loggers, board,
-                             session)
-    finally:
-        lock.release()
+        raise RuntimeError(f"train_in_folder({run_dir!r}): the caller takes the folder's RunLock first")
+    loggers, board, session = _open_loggers(trainer, run_dir, resumed, reporting, watcher)
+    return _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting, loggers, board, session)
 
 
 def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, watcher) -> tuple:
@@ -162,7 +154,7 @@ def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, wa
         if watcher is not None:
             watcher.attach(trainer, run_dir, board.writer)
     except BaseException:
-        _close_all(loggers + [trainer], failing=True)
+        _close_all(_closers(loggers + [trainer]), failing=True)
         raise
     return loggers, board, session
 
@@ -200,15 +192,15 @@ def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting
     finally:
         # While an error propagates, a second one of the clean-up (the same full disk) must not replace it.
         ending = {"success": "finished", "aborted": "stopped"}.get(status, "failed")
-        closing = [_Call(lambda: session.end(ending, reason))]
+        closing = [lambda: session.end(ending, reason)]
         if reporting.hparams is not None:
             def final_summaries():
                 every = earlier + rows
                 for summary in hp.final_metrics(every, interrupted=interrupted):
                     board.writer.add_summary(summary, every[-1]["epoch"] if every else 0)
                 board.writer.add_summary(hp.session_end(status))
-            closing.append(_Call(final_summaries))
-        _close_all(closing + loggers + [trainer], failing=failing)
+            closing.append(final_summaries)
+        _close_all(closing + _closers(loggers + [trainer]), failing=failing)
     return RunOutcome(epochs=trainer.epoch, env_steps=trainer.env_steps, train_seconds=trainer.train_seconds,
                       interrupted=interrupted, rows=tuple(rows))
 
@@ -221,22 +213,21 @@ def saves_after(exc: BaseException) -> bool:
     return isinstance(exc, Exception) and not isinstance(exc, (NumericsError, WriteError, OSError))
 
 
-class _Call:
-    """A clean-up step for :func:`_close_all`."""
-
-    def __init__(self, function):
-        self.close = function
+def _closers(objects) -> list:
+    """The ``close`` of each of ``objects`` that has one (a logger may be a plain function)."""
+    return [each.close for each in objects if hasattr(each, "close")]
 
 
-def _close_all(closables, failing: bool) -> None:
-    """Close each in turn, all of them; the first error is raised after, unless another one is already
-    propagating (``failing``)."""
+def _close_all(closers, failing: bool) -> None:
+    """Call each clean-up in turn, all of them; the first error is raised after, unless another one is already
+    propagating (``failing``), which a second error of the clean-up (the same full disk) must not replace.
+    (``contextlib.ExitStack`` would raise the last error of the clean-up instead of the first, and replace the
+    propagating one.)"""
     first = None
-    for each in closables:
-        if hasattr(each, "close"):
-            try:
-                each.close()
-            except Exception as exc:  # noqa: BLE001 - every logger gets its close, whatever the first did
-                first = first or exc
+    for close in closers:
+        try:
+            close()
+        except Exception as exc:  # noqa: BLE001 - every logger gets its close, whatever the first did
+            first = first or exc
     if first is not None and not failing:
         raise first
