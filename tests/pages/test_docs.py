@@ -261,7 +261,7 @@ TEX_LIKE = re.compile(r"\\[A-Za-z]+|\\[()\[\]]|\$\$|\w_\{|\^\{|\b[A-Za-z]_[A-Za-
 superscript, a Greek letter or an operator written as a word, an arrow typed as two characters."""
 TEX_BEING_WRITTEN = ()
 """Pages being written elsewhere: what the check finds there is reported as a warning, not a failure."""
-TEX_TO_CONVERT = ("baselines",)
+TEX_TO_CONVERT = ()
 """Pages whose formulas are still typed in Unicode text: reported as a warning until they are drawn as math."""
 
 
