@@ -265,10 +265,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def draw_film_strip(args) -> int:
     """``--film-strip``: draw the run's recorded epochs to one image instead of playing."""
-    from experiments.episodes.film_strip import write_film_strip
+    from experiments.episodes.film_strip import owed_note, write_film_strip
 
     rows, damaged = write_film_strip(args.run_dir, args.film_strip)
     print(f"drew {rows} recorded epoch(s) to {display_path(args.film_strip)}")
+    owed = owed_note(args.run_dir)
+    if owed:
+        print(f"note: {owed}", file=sys.stderr)
     if damaged:
         print(f"{PROG}: error: left out of the strip, as they cannot be read: {'; '.join(damaged)}",
               file=sys.stderr)

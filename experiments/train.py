@@ -10,7 +10,7 @@ import sys
 
 from blocs.commands import shell_path
 from experiments.cli import stopping
-from experiments.cli.arguments import (USAGE_EXIT, ArgumentParser, RunFailed, add_config_arguments,
+from experiments.cli.arguments import (RUN_FAILED_EXIT, USAGE_EXIT, ArgumentParser, RunFailed, add_config_arguments,
                                       config_from_args, display_path, folder_name, folder_path)
 from experiments.cli.stopping import StopSignals
 
@@ -129,8 +129,9 @@ def resume(args) -> int:
     with runs.RunLock(run_dir):  # before anything is read for good: another writer would change it
         resumed = runs.resume_trainer(run_dir, config, total,
                                       announce=os.path.join(display_path(run_dir), runs.CONFIG_FILE))
-        print(f"run folder: {display_path(run_dir)} (resumed after epoch {resumed.epochs_done - 1}, "
-              f"training to {total} epochs)")
+        going = f"training to {total} epochs" if resumed.epochs_done < total else \
+            f"all {total} epochs are trained: it films the episodes it owes"
+        print(f"run folder: {display_path(run_dir)} (resumed after epoch {resumed.epochs_done - 1}, {going})")
         return train_run(resumed.trainer, run_dir, resumed.checkpoints, resumed=True)
 
 
@@ -140,6 +141,7 @@ def train_run(trainer, run_dir: str, checkpoints, resumed: bool = False, watcher
     and files that cannot be written (a full disk...), each saying what is kept and how to go on."""
     from blocs.errors import NumericsError, UserCodeError, WriteError, numerics_hint
     from experiments import runs
+    from experiments.episodes.watch import RecordingFailed
 
     config = trainer.config
     shown = display_path(run_dir)
@@ -158,6 +160,10 @@ def train_run(trainer, run_dir: str, checkpoints, resumed: bool = False, watcher
             stop.armed = False
             raise RunFailed(f"{exc}; training stopped, {runs.after_numerics(checkpoints, exc, display_path)}; "
                             f"{numerics_hint(exc.tensor)}") from None
+        except RecordingFailed as exc:
+            stop.armed = False
+            raise RunFailed(recording_failure(exc, config, checkpoints, run_dir, shown),
+                            exit_code=RUN_FAILED_EXIT if exc.user_code else USAGE_EXIT) from None
         except UserCodeError as exc:
             stop.armed = False
             raise RunFailed(f"{exc}; training stopped, {user_failure_kept(checkpoints, shown)}") from None
@@ -222,6 +228,29 @@ def user_failure_kept(checkpoints, shown: str) -> str:
         return "no epoch completed, so the run cannot be resumed: fix it, then start the run again"
     return (f"{last.epochs_done} completed epoch(s) are saved in {shown}; fix it, then resume with: "
             f"{resume_command(shown)}")
+
+
+def recording_failure(exc, config, checkpoints, run_dir: str, shown: str) -> str:
+    """One line for a recording that failed (``exc`` a RecordingFailed): what failed, what is kept, the films
+    not written (they are owed), and the command that makes them (and trains on)."""
+    from agents.checkpoint_store import CheckpointError
+    from experiments.episodes.owed import epochs_text, owed_epochs
+
+    try:
+        last = checkpoints.latest("last")
+    except CheckpointError:
+        last = None
+    fix = "fix the disk (free space, a writable folder)" if isinstance(exc.cause, OSError) else "fix it"
+    if last is None:
+        return (f"{exc}; training stopped and no epoch completed, so the run cannot be resumed: {fix}, then start "
+                f"it again")
+    done = last.epochs_done >= config.epochs
+    kept = "the training is kept" if done else \
+        f"training stopped, {last.epochs_done} completed epoch(s) are saved in {shown}"
+    owed = owed_epochs(run_dir, config, last.epochs_done)
+    films = f"the films of epoch(s) {epochs_text(owed)} were not written" if owed else "no film is owed"
+    then = "make them" if done else ("make them and train on" if owed else "train on")
+    return f"{exc}; {kept}; {films}: {fix}, then {then} with: {resume_command(shown)}"
 
 
 def write_failure(exc: OSError, checkpoints, shown: str) -> str:

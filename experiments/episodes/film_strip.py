@@ -27,6 +27,7 @@ RECORD_FIELDS = {"epoch": int, "return": (int, float), "length": int}
 def recorded_epochs(run_dir: str) -> tuple[list[dict], list[str]]:
     """The recorded episodes of ``run_dir`` with a GIF, by epoch (their ``videos/epoch-N.json`` records, each
     with ``gif``, its path, added), and one line for each record that cannot be read (which is left out)."""
+    from experiments.episodes.owed import FILM_OWED
     from experiments.episodes.watch import VIDEOS_DIR, video_path
 
     folder = os.path.join(run_dir, VIDEOS_DIR)
@@ -39,7 +40,7 @@ def recorded_epochs(run_dir: str) -> tuple[list[dict], list[str]]:
         record, problem = read_record(os.path.join(folder, name))
         if problem:
             damaged.append(f"{os.path.join(VIDEOS_DIR, name)} {problem}")
-        else:
+        elif record.get("film") != FILM_OWED:  # an owed film's GIF, if any, is not of this record
             records.append({**record, "gif": gif})
     return sorted(records, key=lambda record: record["epoch"]), damaged
 
@@ -122,8 +123,9 @@ def write_film_strip(run_dir: str, out: str) -> tuple[int, list[str]]:
                            f"({type(exc).__name__})")
     if not rows:
         found = f"; {'; '.join(damaged)}" if damaged else ""
+        owed = owed_note(run_dir)
         raise UsageError(f"{run_dir!r} has no recorded episode that can be drawn (videos/ holds none{found}): "
-                         f"train it with --record-every K to record some")
+                         + (owed or "train it with --record-every K to record some"))
     strip = Image.new("RGB", (max(r.width for r in rows), sum(r.height for r in rows) + GAP), (255, 255, 255))
     top = GAP
     for row in rows:
@@ -152,3 +154,17 @@ def check_out_path(out: str) -> None:
         raise UsageError(f"--film-strip {out!r}: folder {folder!r} does not exist")
     if not os.access(folder, os.W_OK):
         raise UsageError(f"--film-strip {out!r}: folder {folder!r} is not writable; choose another path")
+
+
+def owed_note(run_dir: str) -> str | None:
+    """What a strip says of the recorded episodes whose films were never written, or None when none is owed."""
+    import sys
+
+    from blocs.commands import shell_path
+    from experiments.episodes.owed import epochs_text, is_owed, read_records
+
+    owed = [epoch for epoch, record in read_records(run_dir).items() if is_owed(record)]
+    if not owed:
+        return None
+    return (f"the recorded episode(s) of epoch(s) {epochs_text(owed)} have no film yet (they are owed): make them "
+            f"with: {shell_path(sys.executable)} -m experiments.train --resume {shell_path(run_dir)}")

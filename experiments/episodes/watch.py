@@ -8,8 +8,11 @@ The actions then go to the play tool's rendering child (:class:`experiments.epis
 TensorFlow there), which replays them from the same seed, films them and encodes the GIF while the next
 epochs train; the films are collected at the following epochs and at the end. What a recorded epoch leaves:
 
-- ``videos/epoch-00010.gif`` and ``videos/epoch-00010.json`` (epoch, seed, return, length, frames, and
-  ``replay``: whether the film diverged from the episode played, see :func:`replay_record`);
+- ``videos/epoch-00010.json``, written as soon as the episode is played (before the epoch's checkpoint) with
+  its seed and actions and ``"film": "owed"``, then ``videos/epoch-00010.gif`` and the record again, filmed
+  (``frames``, and ``replay``: whether the film diverged from the episode played, see :func:`replay_record`):
+  an episode whose film was not written is owed, and the next resume films it
+  (:mod:`experiments.episodes.owed`);
 - in the event file at step = epoch: the animation under :data:`IMAGE_TAG` (an image summary whose encoded
   bytes are a GIF: TensorBoard's Images dashboard plays it), and the scalars ``watch/return`` and
   ``watch/length``.
@@ -20,7 +23,6 @@ the latest one whenever the window is free.
 from __future__ import annotations
 
 import collections
-import json
 import os
 import sys
 
@@ -81,8 +83,10 @@ class Watcher:
             check_display()
         self.film_env = ChildProcessEnv(config.env_id, "rgb_array", SCALE, niceness=NICENESS)
         self.window_env = ChildProcessEnv(config.env_id, "human") if config.render_training else None
-        self._pending: collections.deque = collections.deque()  # (epoch, seed, return, length) being filmed
+        self._pending: collections.deque = collections.deque()  # the records being filmed, in order
         self._window_busy = self._closed = False
+        self.failure: RecordingFailed | None = None
+        """What made recording fail during training (raised once the epoch it failed after is saved)."""
         self.env = self.trainer = self.run_dir = self.writer = None
 
     def wait_ready(self) -> None:
@@ -98,84 +102,98 @@ class Watcher:
         os.makedirs(os.path.join(run_dir, VIDEOS_DIR), exist_ok=True)
         if self.env is None:
             self.env = InProcessEnv(self.config.env_id)
+        self._catch_up()
 
     def __call__(self, row: dict, summaries=()) -> None:
-        self._collect(block=False)
-        epoch = row["epoch"]
-        if not is_recorded(epoch, self.config.record_every, self.config.epochs):
+        """After each epoch: write the films that are ready and, at a recorded epoch, play its episode, write
+        its record (before the epoch's checkpoint) and send it to be filmed. A failure is kept in
+        :attr:`failure` (which asks the training to stop after this epoch, see :meth:`stop_asked`), not raised
+        here: the epoch is complete, and its checkpoint is saved before the failure is reported."""
+        if self.failure is not None:
             return
+        epoch = row["epoch"]
+        try:
+            self._collect(block=False)
+            if is_recorded(epoch, self.config.record_every, self.config.epochs):
+                self._record(epoch)
+        except Exception as exc:  # noqa: BLE001 - raised again once the epoch is saved (a signal goes through)
+            self.failure = exc if isinstance(exc, RecordingFailed) else RecordingFailed(exc, epoch)
+
+    def stop_asked(self) -> bool:
+        """True once recording failed: the training stops after the epoch it failed in."""
+        return self.failure is not None
+
+    def _record(self, epoch: int) -> None:
+        """Play epoch ``epoch``'s episode with the current policy, write its record, send it to be filmed."""
+        from experiments.episodes import owed
+
         seed = episode_seed(self.config.seed, epoch)
         actions, total = self._play(seed)
+        record = owed.episode_record(epoch, seed, total, actions, self.config.record_deterministic)
+        owed.write_record(self.run_dir, record)
         self.writer.add_summary(_scalars({RETURN_TAG: total, LENGTH_TAG: len(actions)}), epoch)
-        title = f"epoch {epoch}"
-        self.film_env.send_film(seed, actions, title)
-        self._pending.append((epoch, seed, total, len(actions)))
-        if self.window_env is not None:
+        self._send(record, actions, window=True)
+
+    def _play(self, seed: int):
+        return play_episode(self.trainer.agent, self.env, self.config, seed)
+
+    def _send(self, record: dict, actions, window: bool) -> None:
+        title = f"epoch {record['epoch']}"
+        self.film_env.send_film(record["seed"], actions, title)
+        self._pending.append(record)
+        if window and self.window_env is not None:
             if self._window_busy:
                 self._window_busy = self.window_env.receive_film(block=False) is None
             if not self._window_busy:
-                self.window_env.send_film(seed, actions, title)
+                self.window_env.send_film(record["seed"], actions, title)
                 self._window_busy = True
 
-    def _play(self, seed: int):
-        """One episode of the current policy from ``seed``: its actions (an array) and its return."""
-        import numpy as np
+    def _catch_up(self) -> None:
+        """Film what the run owes (:func:`~experiments.episodes.owed.owed_films`) before it trains on: the owed
+        records are sent to be filmed, and the episode of the checkpoint's last epoch that has no record is
+        played again, from the restored policy."""
+        from experiments.episodes import owed
 
-        from blocs.collector import EpisodeCap
-
-        agent = self.trainer.agent
-        cap = EpisodeCap.of(self.config.env_id, self.config.batch_size)
-        saved = agent.random_state()
-        agent.set_sampling_stream(seed, 0)
-        try:
-            obs, _ = self.env.reset(seed)
-            actions, total, done = [], 0.0, False
-            while not done:
-                batch = np.asarray(obs, np.float32).reshape(1, -1)
-                action = (agent.act_deterministic(batch) if self.config.record_deterministic else agent.act(batch))[0]
-                if not agent.discrete:  # clipped as the env receives it, as in training
-                    space = self.env.action_space
-                    action = np.clip(action, space.low, space.high)
-                obs, reward, terminated, truncated, _ = self.env.step(int(action) if agent.discrete else action)
-                actions.append(action)
-                total += reward
-                done = terminated or truncated
-                cap.check(len(actions), done)
-        finally:
-            agent.set_random_state(saved)
-        return np.asarray(actions), total
+        records, again = owed.owed_films(self.run_dir, self.config, self.trainer.epoch)
+        epochs = owed.owed_epochs(self.run_dir, self.config, self.trainer.epoch)
+        if not epochs:
+            return
+        print(owed.owed_line(epochs), file=sys.stderr, flush=True)
+        for record in records:
+            self._send(record, owed.record_actions(record), window=False)
+        if again is not None:
+            try:
+                self._record(again)
+            except Exception as exc:  # noqa: BLE001 - one line naming the recording
+                raise RecordingFailed(exc, again) from None
 
     def _collect(self, block: bool) -> None:
-        """Write the films that are ready (all of them when ``block``)."""
-        from blocs.files import write_atomic, write_via_temporary
-
+        """Write the films that are ready (all of them when ``block``); RecordingFailed when the renderer failed
+        (no film will come, nor a wait for one at close) or a film cannot be written."""
         while self._pending:
             try:
                 film = self.film_env.receive_film(block)
-            except UsageError:  # the child failed and is gone: no film will come (nor a wait for one at close)
+            except UsageError as exc:
+                epoch = self._pending[0]["epoch"]
                 self._pending.clear()
-                raise
+                raise RecordingFailed(exc, epoch) from None
             if film is None:
                 return
-            epoch, seed, total, length = self._pending.popleft()
-            replay = replay_record(film, total, length)
-            if replay["diverged"]:
-                print(diverged_warning(self.config.env_id, epoch, replay), file=sys.stderr, flush=True)
+            record = self._pending.popleft()
+            try:
+                self._write_film(record, film)
+            except OSError as exc:
+                raise RecordingFailed(exc, record["epoch"]) from None
 
-            def write(tmp: str) -> None:
-                with open(tmp, "wb") as f:
-                    f.write(film["gif"])
-
-            write_via_temporary(video_path(self.run_dir, epoch), write)
-            write_atomic(video_path(self.run_dir, epoch, ".json"), json.dumps(
-                {"epoch": epoch, "seed": seed, "return": total, "length": length, "frames": film["frames"],
-                 "deterministic": self.config.record_deterministic, "replay": replay}, indent=2) + "\n")
-            self.writer.add_summary(_image(IMAGE_TAG, film), epoch)
+    def _write_film(self, record: dict, film: dict) -> None:
+        write_film(self.run_dir, self.config.env_id, record, film)
+        self.writer.add_summary(_image(IMAGE_TAG, film), record["epoch"])
 
     def close(self) -> None:
-        """Collect the films asked for (unless a child failed), then end the children and the env; closing again
-        does nothing. A film overdue (:data:`~experiments.episodes.play_env.FILM_SECONDS`) is one UsageError
-        naming the env and the films not written; the run's training is kept as it is."""
+        """Collect the films asked for (unless the renderer failed), then end the children and the env; closing
+        again does nothing. A film overdue (:data:`~experiments.episodes.play_env.FILM_SECONDS`), a renderer that
+        fails or a film that cannot be written is one RecordingFailed; the run's training is kept as it is, and
+        the films not written stay owed."""
         from experiments.episodes.play_env import FilmOverdue
 
         if self._closed:
@@ -184,7 +202,7 @@ class Watcher:
         try:
             if self.writer is not None:
                 if self._pending:
-                    epochs = ", ".join(str(epoch) for epoch, *_ in self._pending)
+                    epochs = ", ".join(str(record["epoch"]) for record in self._pending)
                     print(f"filming the recorded episode(s) of epoch(s) {epochs} into "
                           f"{os.path.join(self.run_dir, VIDEOS_DIR)}...", file=sys.stderr, flush=True)
                 try:
@@ -192,13 +210,84 @@ class Watcher:
                     if self._window_busy:
                         self.window_env.receive_film(block=True)
                 except FilmOverdue as exc:
-                    left = ", ".join(str(epoch) for epoch, *_ in self._pending) or "none"
-                    raise UsageError(f"{exc}; the training is kept; the films of epoch(s) {left} were not "
-                                     f"written") from None
+                    raise RecordingFailed(exc, self._pending[0]["epoch"] if self._pending else None) from None
         finally:
             for each in (self.film_env, self.window_env, self.env):
                 if each is not None:
                     each.close()
+
+
+class RecordingFailed(Exception):
+    """Recording an episode failed: playing it (the env's code: ``cause`` a UserCodeError), writing its record
+    or its film (an OSError), or filming it (the renderer: a UsageError, or a film overdue). ``epoch`` is the
+    recorded epoch it failed on (None when not known). The episodes recorded and not filmed stay owed."""
+
+    def __init__(self, cause: BaseException, epoch: int | None):
+        where = f"the episode recorded after epoch {epoch}" if epoch is not None else "the recorded episodes"
+        super().__init__(f"{where}: {cause_text(cause)}")
+        self.cause, self.epoch = cause, epoch
+
+    @property
+    def user_code(self) -> bool:
+        """Whether the env's own code failed while the episode was played (not its renderer)."""
+        from blocs.errors import UserCodeError
+
+        return isinstance(self.cause, UserCodeError)
+
+
+def cause_text(exc: BaseException) -> str:
+    """One line for what made a recording fail: a file that cannot be written is named with the reason."""
+    if isinstance(exc, OSError) and exc.filename:
+        return f"cannot write {exc.filename}: {exc.strerror or exc}"
+    return str(exc) or type(exc).__name__
+
+
+def play_episode(agent, env, config, seed: int):
+    """One episode of ``agent``'s current policy on ``env`` (an InProcessEnv) from ``seed``: its actions (an
+    array) and its return. The agent's sampling stream is that of the seed meanwhile, and put back after."""
+    import numpy as np
+
+    from blocs.collector import EpisodeCap
+
+    cap = EpisodeCap.of(config.env_id, config.batch_size)
+    saved = agent.random_state()
+    agent.set_sampling_stream(seed, 0)
+    try:
+        obs, _ = env.reset(seed)
+        actions, total, done = [], 0.0, False
+        while not done:
+            batch = np.asarray(obs, np.float32).reshape(1, -1)
+            action = (agent.act_deterministic(batch) if config.record_deterministic else agent.act(batch))[0]
+            if not agent.discrete:  # clipped as the env receives it, as in training
+                action = np.clip(action, env.action_space.low, env.action_space.high)
+            obs, reward, terminated, truncated, _ = env.step(int(action) if agent.discrete else action)
+            actions.append(action)
+            total += reward
+            done = terminated or truncated
+            cap.check(len(actions), done)
+    finally:
+        agent.set_random_state(saved)
+    return np.asarray(actions), total
+
+
+def write_film(run_dir: str, env_id: str, record: dict, film: dict) -> None:
+    """The GIF of ``record``'s episode (whole, then renamed), then its record marked filmed (with a warning
+    line when the film is not the episode played)."""
+    from blocs.files import write_via_temporary
+    from experiments.episodes import owed
+
+    epoch = record["epoch"]
+    replay = replay_record(film, record["return"], record["length"])
+    if replay["diverged"]:
+        print(diverged_warning(env_id, epoch, replay), file=sys.stderr, flush=True)
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write(film["gif"])
+
+    with owed.naming(video_path(run_dir, epoch)):
+        write_via_temporary(video_path(run_dir, epoch), write)
+    owed.write_record(run_dir, owed.filmed_record(record, film["frames"], replay))
 
 
 def replay_record(film: dict, total: float, length: int) -> dict:

@@ -126,6 +126,32 @@ def train_in_folder(trainer, run_dir: str, *, checkpoints, resumed: bool = False
     return _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting, loggers, board, session)
 
 
+def _recorder(loggers):
+    """The run's :class:`~experiments.episodes.watch.Watcher` among ``loggers``, or None."""
+    from experiments.episodes.watch import Watcher
+
+    return next((each for each in loggers if isinstance(each, Watcher)), None)
+
+
+def _stopping(should_stop, recorder):
+    """What the training polls: the caller's ``should_stop``, and a recording that failed (the run then stops
+    after the epoch it failed in)."""
+    if recorder is None:
+        return should_stop
+    return lambda: recorder.stop_asked() or (should_stop is not None and should_stop())
+
+
+def _ended_early(trainer, checkpoints, recorder) -> bool:
+    """After the training returned: True when it was asked to stop, with ``last`` brought up to the last
+    completed epoch; a recording that failed is raised then, so that ``progress.csv`` and ``last`` agree."""
+    if trainer.epoch >= trainer.config.epochs and (recorder is None or recorder.failure is None):
+        return False
+    checkpoints.save_last_if_behind(trainer)
+    if recorder is not None and recorder.failure is not None:
+        raise recorder.failure
+    return True
+
+
 def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, watcher) -> tuple:
     """The run's session of ``run.json``, ``config.json`` (a new run), and its loggers: the console table,
     ``progress.csv``, the recorder of episodes (if on; closed before the event file it writes to), the event
@@ -173,11 +199,10 @@ def _train_logged(trainer, run_dir, checkpoints, should_stop, resumed, reporting
         if resumed:  # the final metrics are over the whole run, not only this session's epochs
             earlier = progress_numbers(run_dir)[:trainer.epoch]
     interrupted, status, reason, failing = False, "failure", None, True
+    recorder = _recorder(loggers)
     try:
-        trainer.train(callbacks=loggers, checkpoints=checkpoints, should_stop=should_stop)
-        if trainer.epoch < trainer.config.epochs:  # asked to stop: bring 'last' up to the last completed epoch
-            interrupted = True
-            checkpoints.save_last_if_behind(trainer)
+        trainer.train(callbacks=loggers, checkpoints=checkpoints, should_stop=_stopping(should_stop, recorder))
+        interrupted = _ended_early(trainer, checkpoints, recorder)
         status, failing = ("aborted" if interrupted else "success"), False
     except KeyboardInterrupt:
         interrupted, status, failing = True, "aborted", False

@@ -48,6 +48,7 @@ def execute(spec: RunSpec, run_dir: str | None = None, resume: bool = False, on_
 
 def _logged(spec: RunSpec, run_dir: str, resume: bool, on_saved, started: float, result: dict) -> None:
     """Train with the console in the run's ``console.log``; ``result`` updated with how it ended."""
+    from experiments.episodes.watch import RecordingFailed
     from experiments.runs import provenance
 
     with open(os.path.join(run_dir, CONSOLE_FILE), "a" if resume else "w", encoding="utf-8") as log:
@@ -58,7 +59,8 @@ def _logged(spec: RunSpec, run_dir: str, resume: bool, on_saved, started: float,
             result.update(status="interrupted", error="interrupted before the first epoch")
         except Exception as exc:  # one failed run must not stop the others: report it instead
             traceback.print_exc(file=sys.stdout)
-            result["error"] = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
+            result["error"] = str(exc) if isinstance(exc, (UsageError, RecordingFailed)) else \
+                f"{type(exc).__name__}: {exc}"
             if not provenance.read(run_dir):  # it failed before training began: say so in run.json too
                 provenance.Session(run_dir, spec.command or None, sweep_run=spec.key).end(
                     "failed", provenance.one_line(exc))

@@ -12,6 +12,7 @@ from blocs.config import Config
 from blocs.errors import CheckpointError, UsageError
 from experiments.cli.arguments import display_path
 from experiments.runs import CHECKPOINT_DIR, of_run
+from experiments.runs.resume import owes_films
 from experiments.sweep_lab.grid import RunSpec, parse_grid, run_keys
 
 SWEEP_FILE = "sweep.json"
@@ -35,7 +36,8 @@ class RunState:
 
 
 def run_state(spec: RunSpec) -> RunState:
-    """Finished, partial or missing; a folder without any checkpoint counts as missing (nothing to keep)."""
+    """Finished, partial or missing; a folder without any checkpoint counts as missing (nothing to keep), and
+    one trained to the end that owes the films of recorded episodes as partial (its resume films them)."""
     checkpoints = os.path.join(spec.run_dir, CHECKPOINT_DIR)
     if not os.path.isdir(spec.run_dir) or not os.path.exists(os.path.join(checkpoints, "last.json")):
         return RunState("missing")
@@ -45,6 +47,8 @@ def run_state(spec: RunSpec) -> RunState:
         return RunState("partial")
     epochs = spec.config["epochs"]
     kind = "finished" if last.epochs_done >= epochs else "partial"
+    if kind == "finished" and owes_films(spec.run_dir, Config.from_dict(spec.config), last.epochs_done):
+        kind = "partial"  # its resume films the recorded episodes whose films were never written
     return RunState(kind, last.epochs_done, last.env_steps)
 
 

@@ -218,10 +218,13 @@ def test_float_frames_in_zero_one_are_recorded_as_they_look(tmp_path):
                     "must be in [0, 1] (or return uint8 in [0, 255])"),
 ])
 def test_a_recording_run_refuses_frames_it_cannot_record_in_one_line(tmp_path, name, message):
-    """As a renderer that fails while it films: one line, exit code 2, no GIF that cannot be read."""
+    """As a renderer that fails while it films: one line naming the recording and the command that makes its
+    films once the env is fixed, exit code 2, no GIF that cannot be read."""
     result, run = train(tmp_path, name)
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
-    assert result.stderr.strip().splitlines()[-1] == f"python -m experiments.train: error: {message}"
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"python -m experiments.train: error: the episode recorded after epoch 0: {message}; ")
+    assert line.endswith(f" -m experiments.train --resume {run}")
     assert result.stderr.count("error") == 1  # before it, at most the line that says the films are being made
     assert glob.glob(os.path.join(run, "videos", "*.gif")) == []
 
