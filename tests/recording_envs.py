@@ -1,0 +1,63 @@
+"""Envs for the recordings' failures, registered on import (``tests.recording_envs:ID``).
+
+``Filmed-v0`` is CartPole-v0 (a time limit of 200) rendering ``rgb_array``; ``FilmedNoLimit-v0`` the same
+without the time limit. The variable :data:`FAULT` of the process environment (read at every call, so a
+spawned rendering process sees what its parent had when it started it) makes one thing fail:
+
+- ``slow-render``: each frame takes half a second to render (films that are not written before a kill);
+- ``render-raises``: ``render()`` raises (a renderer that fails while it films);
+- ``recorded-step-raises`` / ``recorded-never-ends``: in the episodes reset with a seed of 2**32 or more
+  (those a run records; the training's own resets use the run's seed, or none) ``step()`` raises, or the
+  episode never ends.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import gymnasium as gym
+
+FAULT = "RECORDING_ENVS_FAULT"
+RECORDED_SEEDS = 2 ** 32
+
+
+def fault() -> str:
+    return os.environ.get(FAULT, "")
+
+
+class FilmedEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, render_mode=None):
+        from gymnasium.envs.classic_control import CartPoleEnv
+
+        self.inner = CartPoleEnv(render_mode=render_mode)
+        self.observation_space, self.action_space = self.inner.observation_space, self.inner.action_space
+        self.render_mode = render_mode
+        self.recorded = False
+        self.obs = None
+
+    def reset(self, *, seed=None, options=None):
+        self.recorded = seed is not None and seed >= RECORDED_SEEDS
+        self.obs, info = self.inner.reset(seed=seed, options=options)
+        return self.obs, info
+
+    def step(self, action):
+        if self.recorded and fault() == "recorded-step-raises":
+            raise RuntimeError("the simulator crashed")
+        if self.recorded and fault() == "recorded-never-ends":
+            return self.obs.copy(), 1.0, False, False, {}
+        self.obs, reward, terminated, truncated, info = self.inner.step(action)
+        return self.obs, reward, terminated, truncated, info
+
+    def render(self):
+        if fault() == "render-raises":
+            raise RuntimeError("the renderer crashed")
+        if fault() == "slow-render":
+            time.sleep(0.5)
+        return self.inner.render()
+
+
+if "Filmed-v0" not in gym.registry:
+    gym.register("Filmed-v0", entry_point=FilmedEnv, max_episode_steps=200)
+    gym.register("FilmedNoLimit-v0", entry_point=FilmedEnv)
