@@ -18,8 +18,9 @@ import re
 import shutil
 from typing import Callable
 
-from agents.checkpoint_index import (KINDS, CheckpointInfo,  # noqa: F401 - CheckpointInfo is part of this API
-                                     index_path, info_of, kept_names, read_index, write_index)
+import numpy as np
+
+from agents.checkpoint_index import KINDS, CheckpointInfo, index_path, info_of, kept_names, read_index, write_index  # noqa: F401 - CheckpointInfo is part of this API
 from blocs.config import RUN_SETTINGS
 from blocs.errors import CheckpointError, WriteError
 from blocs.tf1 import tf, tf1
@@ -237,8 +238,6 @@ def numerics_verdict(checkpoints: Checkpoints, exc) -> tuple[CheckpointInfo | No
 
 def _finite_checkpoint(prefix: str) -> bool:
     """Whether every floating-point variable of the checkpoint at ``prefix`` is finite (False if unreadable)."""
-    import numpy as np
-
     try:
         reader = tf1.train.NewCheckpointReader(prefix)
         for name in reader.get_variable_to_shape_map():

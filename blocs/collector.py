@@ -13,7 +13,8 @@ import numpy as np
 
 from blocs.batch import PaddedBatch
 from blocs.checks import CheckError
-from blocs.envs import action_dtype, action_shape, env_label, non_finite, observation_dim, reset_envs, step_failure
+from blocs.envs import (action_dtype, action_shape, env_label, non_finite, observation_dim, reset_envs, resolve_env_id,
+                        step_failure)
 from blocs.errors import USER_ERRORS, UserCodeError, numerics_tensor, stopped_by_signal
 
 ActFn = Callable[[np.ndarray], np.ndarray]
@@ -300,8 +301,6 @@ class EpisodeCap(NamedTuple):
     def of(cls, env_id: str, batch_size: int) -> "EpisodeCap":
         """The env's registered ``max_episode_steps`` (its time limit ends the episode there), else the
         collector's cap for the run's ``batch_size``."""
-        from blocs.envs import resolve_env_id
-
         name = resolve_env_id(env_id)
         limit = gym.spec(name).max_episode_steps
         if limit is not None:

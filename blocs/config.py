@@ -2,7 +2,9 @@
 hyperparameters that decide its numbers and the run settings that may change when it is resumed."""
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
 import json
 import math
 from typing import Any, Mapping
@@ -279,9 +281,6 @@ def _check_type(config) -> None:
 
 def _field_docs() -> dict[str, str]:
     """Field docstrings, read from this module's source so they are written once."""
-    import ast
-    import inspect
-
     docs = {}
     for part in (Hyperparameters, RunSettings):
         body = ast.parse(inspect.getsource(part)).body[0].body

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from blocs.errors import ConfigError
+
 WINDOW = 5
 """Epochs in the moving average, unless a criterion says otherwise."""
 
@@ -23,8 +25,6 @@ class Criterion:
     window: int = WINDOW
 
     def __post_init__(self) -> None:
-        from blocs.errors import ConfigError
-
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
             raise ConfigError(f"invalid window={self.window!r}: must be an integer >= 1")
         if self.goal is not None and not math.isfinite(self.goal):

@@ -3,13 +3,19 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import importlib.machinery
 import os
+import site
+import sys
+import sysconfig
+import traceback
 import warnings
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
+from blocs.commands import pip_install
 from blocs.errors import USER_ERRORS, UsageError, UserCodeError, message_line, user_failure
 
 if "DISPLAY" not in os.environ and "WAYLAND_DISPLAY" not in os.environ:
@@ -53,11 +59,6 @@ def uninstalled_module(env_id: str) -> tuple[str, str] | None:
     what will be imported before it is: a run folder's ``config.json`` names its env, and importing a
     module runs it.
     """
-    import importlib.machinery
-    import site
-    import sys
-    import sysconfig
-
     if ":" not in env_id:
         return None
     module = env_id.split(":", 1)[0]
@@ -136,8 +137,6 @@ def env_failure(env, call: str, exc: BaseException) -> UsageError:
 def returned_value_problem(exc: BaseException) -> str | None:
     """What was wrong with what the env's code returned, when ``exc`` was raised by gymnasium's vector env
     storing it (a reward that is an array, say) rather than by the env's own code; None otherwise."""
-    import traceback
-
     if not isinstance(exc, (ValueError, TypeError)) or exc.__traceback__ is None:
         return None
     last = traceback.extract_tb(exc.__traceback__)[-1]
@@ -252,8 +251,6 @@ EXTRAS = {"gymnasium.envs.box2d": "box2d", "gymnasium.envs.mujoco": "mujoco"}
 
 def missing_extra_message(env_id: str, exc: Exception) -> str:
     """What to install when ``gym.make`` reports a missing dependency: the extra and the pip command."""
-    from blocs.commands import pip_install
-
     entry_point = str(gym.spec(env_id).entry_point)
     for prefix, extra in EXTRAS.items():
         if entry_point.startswith(prefix):

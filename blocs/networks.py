@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from typing import NamedTuple, Sequence
 
+from blocs.errors import UsageError
 from blocs.tf1 import tf, tf1
 
 ACTIVATION_FNS = {
@@ -65,8 +66,6 @@ def parameter_count(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> i
 
 def check_size(flag: str, in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> None:
     """UsageError when the network would have more than :data:`MAX_PARAMETERS` parameters."""
-    from blocs.errors import UsageError
-
     count = parameter_count(in_dim, hidden_sizes, out_dim)
     if count > MAX_PARAMETERS:
         raise UsageError(f"{flag} {','.join(map(str, hidden_sizes))}: the network would have {count:,} parameters, "

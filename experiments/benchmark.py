@@ -25,10 +25,12 @@ import os
 import sys
 
 from blocs.config import HYPERPARAMETERS
+from blocs.envs import check_env
 from blocs.errors import UsageError
 from experiments.benchmark_lab.suite import SCALING_EPOCHS, run
 from experiments.cli import stopping
 from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, int_list, run_failures
+from experiments.presets import get_preset
 
 PROG = "python -m experiments.benchmark"
 DEFAULT_NUM_ENVS = (1, 16, 25, 32, 64)
@@ -73,13 +75,11 @@ def check_args(args) -> tuple:
     if single_epochs < 1:
         raise UsageError(f"invalid --single-step-epochs {single_epochs}: must be >= 1 (the other designs are "
                          f"compared with its speed)")
-    from experiments.presets import get_preset
     full_epochs = args.full_run_epochs if args.full_run_epochs is not None else get_preset(args.config).epochs
     if args.json:
         folder = os.path.dirname(os.path.abspath(args.json))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
             raise UsageError(f"--json {args.json}: folder {folder!r} does not exist or is not writable")
-    from blocs.envs import check_env
     check_env(base.env_id)  # a bad env id, or an env whose reset fails, is a usage error before anything runs
     return base, single_epochs, full_epochs
 

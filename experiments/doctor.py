@@ -14,11 +14,19 @@ from __future__ import annotations
 import os
 import sys
 
+from blocs.config import SEED_LIMIT
 from blocs.errors import UsageError
-from experiments.cli import stopping
-from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_overrides, display_path, int_list
 from experiments.bisect_lab.plan import part_assignment
+from experiments.cli import stopping
+from experiments.cli.arguments import (ArgumentParser, add_config_arguments, config_from_args, config_from_run,
+                                       config_overrides, display_path, int_list)
+from experiments.doctor_lab import gradient_noise, probe_command, random_policy, report
 from experiments.doctor_lab.probe_command import PROBE_FIELDS
+from experiments.doctor_lab.records import is_run, read_records
+from experiments.doctor_lab.report import Verdict
+from experiments.doctor_lab.rules import Facts, diagnose
+from experiments.sweep_lab.state import SWEEP_FILE, read_sweep
+from experiments.sweep_lab.state import run_folders as sweep_runs
 
 PROG = "python -m experiments.doctor"
 STOPPED = "stopped by {signal}; nothing was written"
@@ -50,10 +58,6 @@ def build_parser() -> ArgumentParser:
 
 def probe(args) -> int:
     """``--probe``: the ladder on the configuration of the flags (on RUN_DIR's config when one is given)."""
-    from blocs.config import SEED_LIMIT
-    from experiments.cli.arguments import config_from_args, config_from_run
-    from experiments.doctor_lab import probe_command
-
     seeds = tuple(args.seeds)
     if not seeds or min(seeds) < 0 or max(seeds) >= SEED_LIMIT or len(set(seeds)) != len(seeds):
         shown = ",".join(map(str, seeds)) or "none"
@@ -75,9 +79,6 @@ def probe(args) -> int:
 
 def run_folders(folder: str) -> tuple[list[str], list[str], bool]:
     """(names, run folders, is a sweep) of ``folder``: the run itself, or every run of a sweep folder."""
-    from experiments.doctor_lab.records import is_run, read_records
-    from experiments.sweep_lab.state import SWEEP_FILE, read_sweep, run_folders as sweep_runs
-
     if is_run(folder) or not os.path.isfile(os.path.join(folder, SWEEP_FILE)):
         read_records(folder)  # a folder that is not a run: one line, before anything else
         return [os.path.basename(os.path.normpath(folder))], [folder], False
@@ -89,11 +90,6 @@ def run_folders(folder: str) -> tuple[list[str], list[str], bool]:
 
 
 def diagnose_folder(run_dir: str, randoms: dict):
-    from experiments.doctor_lab import gradient_noise, random_policy
-    from experiments.doctor_lab.records import read_records
-    from experiments.doctor_lab.report import Verdict
-    from experiments.doctor_lab.rules import Facts, diagnose
-
     records = read_records(run_dir)
     env_id = records.config.env_id
     if env_id not in randoms:
@@ -109,8 +105,6 @@ def check_json_out(path: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.doctor_lab import report
-
     args = build_parser().parse_args(argv)
     if args.json:
         check_json_out(args.json)

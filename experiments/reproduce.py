@@ -12,11 +12,17 @@ from __future__ import annotations
 import os
 import sys
 
-
 from blocs.errors import SignalInterrupt, UsageError
 from experiments.cli import stopping
 from experiments.cli.arguments import ArgumentParser, display_path
 from experiments.curves.results import machine_description, plot_curves, results_markdown, summarize
+from experiments.presets import PRESETS, TARGETS
+from experiments.runs import read_rows
+from experiments.runs.hparams import config_hparams
+from experiments.sweep_lab.backends.local import LocalBackend
+from experiments.sweep_lab.display import Progress
+from experiments.sweep_lab.grid import RunSpec, parse_seeds
+from experiments.sweep_lab.state import plan
 
 STOPPED = "stopped by {signal}; the completed epochs are kept: the same command continues"
 """What a stop by signal says."""
@@ -25,8 +31,6 @@ DEFAULT_SEEDS = (0, 1, 2)
 
 
 def build_parser() -> ArgumentParser:
-    from experiments.presets import PRESETS
-
     p = ArgumentParser(prog=PROG, description="Train every preset on several seeds; write a results table "
                                               "and learning curves.")
     p.add_argument("preset", nargs="*", metavar="PRESET",
@@ -50,8 +54,6 @@ def build_parser() -> ArgumentParser:
 
 
 def parse_presets(text: str) -> list[str]:
-    from experiments.presets import PRESETS, TARGETS
-
     names = [name.strip() for name in text.split(",") if name.strip()]
     unknown = [name for name in names if name not in PRESETS]
     if not names or unknown:
@@ -65,10 +67,6 @@ def parse_presets(text: str) -> list[str]:
 
 def run_specs(presets: list[str], seeds, logdir: str, epochs: int | None) -> list:
     """One run per preset and seed, in ``<logdir>/<preset>/seed-<s>/`` (every config validated)."""
-    from experiments.presets import PRESETS
-    from experiments.runs.hparams import config_hparams
-    from experiments.sweep_lab.grid import RunSpec
-
     specs = []
     for preset in presets:
         for seed in seeds:
@@ -81,10 +79,6 @@ def run_specs(presets: list[str], seeds, logdir: str, epochs: int | None) -> lis
 def train_all(specs: list, jobs: int) -> dict:
     """Train what is left of ``specs`` on the worker pool; {key: result}. UsageError naming the first run
     that failed; KeyboardInterrupt (their completed epochs kept) when stopped."""
-    from experiments.sweep_lab.backends.local import LocalBackend
-    from experiments.sweep_lab.display import Progress
-    from experiments.sweep_lab.state import plan
-
     todo, kept = plan(specs)
     progress = Progress(len(specs))
     for key, state in kept.items():
@@ -103,16 +97,11 @@ def train_all(specs: list, jobs: int) -> dict:
 
 def finished_run(spec, result: dict) -> dict:
     """A trained run as the summary reads it: its progress rows, and its wall-clock when trained now."""
-    from experiments.runs import read_rows
-
     return {"preset": spec.variant, "seed": spec.seed, "run_dir": spec.run_dir, "rows": read_rows(spec.run_dir),
             "wall": result.get("wall_seconds")}
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.presets import PRESETS
-    from experiments.sweep_lab.grid import parse_seeds
-
     args = build_parser().parse_args(argv)
     if args.preset and args.presets is not None:
         raise UsageError("name the presets either as arguments or with --presets, not both")

@@ -16,11 +16,14 @@ import os
 import sys
 import time
 
+from blocs.commands import path_argument, python_module
 from blocs.config import Config
 from blocs.errors import UsageError
+from experiments import runs
 from experiments.cli import stopping
 from experiments.cli.arguments import (ArgumentParser, add_config_arguments, config_from_args, display_path,
-                                      folder_name, folder_path)
+                                       folder_name, folder_path)
+from experiments.runs import RunLock
 from experiments.sweep_lab.backends import BACKENDS
 from experiments.sweep_lab.display import Progress, clock
 from experiments.sweep_lab.grid import NOT_IN_GRID, RunSpec, check_run_count, expand, parse_grid, parse_seeds
@@ -64,8 +67,6 @@ def build_parser() -> ArgumentParser:
 
 
 def resume_command(shown: str) -> str:
-    from blocs.commands import python_module
-
     return python_module("experiments.sweep", "--resume", shown)
 
 
@@ -111,8 +112,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.resume is None and os.path.exists(root):
         raise UsageError(f"sweep folder {display_path(root)} exists already; choose another --name")
     workers = args.workers or backend.default_workers()
-    from experiments.runs import RunLock
-
     # One driver per sweep: a second --resume (or one while the sweep runs) is refused whole, before any write.
     lock = RunLock(root, what="sweep folder") if args.resume is not None else None
     try:
@@ -130,15 +129,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def check_envs(specs) -> None:
     """Make each distinct env of the sweep once, as training will (id, import, spaces): UsageError first."""
-    from experiments import runs
-
     for env_id in dict.fromkeys(spec.config["env_id"] for spec in specs):
         runs.check_env(env_id)
 
 
 def run_sweep(args, backend, specs, root, seeds, grid, workers) -> int:
-    from experiments.runs import RunLock
-
     shown = display_path(root)
     if args.resume is None:
         write_sweep_file(args, specs, root, seeds, grid, backend.name, workers)
@@ -195,8 +190,6 @@ def report(specs: list[RunSpec], progress: Progress, complete: bool, shown: str,
         print(f"not started ({len(missing)}): {', '.join(missing)}")
     for result in failed:
         print(f"FAILED {result['key']}: {result['error']}", file=sys.stderr)
-    from blocs.commands import path_argument, python_module
-
     finished = [results[s.key] for s in specs if s.key in results and results[s.key]["status"] != "failed"]
     if finished:
         from experiments.doctor_lab.marks import top_findings

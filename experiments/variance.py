@@ -16,13 +16,15 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import tempfile
 from typing import Sequence
 
 from blocs.config import HYPERPARAMETERS
 from blocs.errors import UsageError
+from experiments import runs
 from experiments.cli import stopping
-from experiments.cli.arguments import ArgumentParser, add_config_arguments, config_from_args, display_path, int_list, \
-    run_failures
+from experiments.cli.arguments import (ArgumentParser, add_config_arguments, config_from_args, display_path, int_list,
+                                       run_failures)
 from experiments.variance_lab.estimators import DEFAULT_ESTIMATORS, parse_estimators
 from experiments.variance_lab.lab import GradientLab, measure_at
 from experiments.variance_lab.output import format_table, write_results
@@ -70,8 +72,6 @@ def check_args(args) -> None:
 
 def output_dir(args, config) -> str:
     """Make the output folder; only once the results are there to write, so a stopped lab leaves none."""
-    from experiments import runs
-
     if args.out is None:
         return runs.create_run_dir("tb_logs", "variance", runs.default_run_name(config))
     try:
@@ -83,8 +83,6 @@ def output_dir(args, config) -> str:
 
 def check_out(out: str | None) -> None:
     """Refuse, before any work, an ``--out`` that cannot become a folder (under a file, a read-only place)."""
-    import tempfile
-
     folder = os.path.abspath(out if out is not None else "tb_logs")
     while not os.path.exists(folder):
         folder = os.path.dirname(folder)

@@ -11,13 +11,11 @@ import numpy as np
 
 from blocs.baselines.base import Baseline
 from blocs.errors import USER_ERRORS, UserCodeError, message_line, user_failure
+from blocs.metrics import BASELINE_METRICS, BATCH_METRICS, GRAPH_METRICS, PROGRESS_COLUMNS, Metric
 
 
 def builtin_keys() -> dict:
     """{key: Metric} a user's metric must not take over (the baselines' shared ones excepted)."""
-    from blocs.metrics import PROGRESS_COLUMNS
-    from blocs.metrics import BASELINE_METRICS, BATCH_METRICS, GRAPH_METRICS
-
     keys = {key: None for key in PROGRESS_COLUMNS}
     keys.update({m.key: m for m in BATCH_METRICS + GRAPH_METRICS})
     for m in BASELINE_METRICS:
@@ -38,8 +36,6 @@ class GuardedBaseline(Baseline):
         return getattr(self.__dict__["inner"], attr)
 
     def _checked_metrics(self, metrics) -> tuple:
-        from blocs.metrics import Metric
-
         metrics = tuple(metrics)
         shadowed = builtin_keys()
         for m in metrics:

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from blocs.envs import step_failure
+from blocs.envs import make_vector_env, step_failure
 from blocs.errors import USER_ERRORS
 
 
@@ -20,8 +20,6 @@ def peak_rss_mb() -> float:
 
 # --- (a) and (a'): ceilings -------------------------------------------------------------------------------
 def bench_random(env_id: str, num_envs: int, env_steps: int, seed: int) -> dict:
-    from blocs.envs import make_vector_env
-
     env = make_vector_env(env_id, num_envs)
     vector_steps = max(1, env_steps // num_envs)
     rng = np.random.default_rng(seed)

@@ -8,6 +8,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from blocs.errors import USER_ERRORS
+
 
 class SingleStepGraph(NamedTuple):
     """The loop's graph: obs [None, obs_dim] fed one at a time for ``sample``, the batch at once for ``train_op``."""
@@ -49,8 +51,6 @@ def collect_batch(sess, g: SingleStepGraph, env, obs, batch_size: int, cap=None)
     :class:`blocs.collector.EpisodeCap`) stops an episode that does not end, as the collector does; a failure
     of the env's code is named in one line, as the collector names it."""
     from blocs.envs import env_failure
-    from blocs.errors import USER_ERRORS
-
     batch_obs, batch_act, batch_w, ep_rews = [], [], [], []
     while True:
         batch_obs.append(obs)

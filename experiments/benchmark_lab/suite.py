@@ -7,8 +7,10 @@ import platform
 import sys
 import tempfile
 
+import gymnasium
+
 from experiments.benchmark_lab.measurements import (bench_acting, bench_collect, bench_random, bench_train,
-                                            fastest_interleaved, peak_rss_mb)
+                                                    fastest_interleaved, peak_rss_mb)
 from experiments.benchmark_lab.single_step import bench_single_step
 
 SCALING_EPOCHS = 3
@@ -17,7 +19,6 @@ PARTS = ("random", "acting", "collect", "train")
 
 
 def machine() -> dict:
-    import gymnasium
 
     from blocs.tf1 import tf
 

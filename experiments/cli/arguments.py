@@ -11,7 +11,7 @@ import sys
 import textwrap
 from typing import Callable
 
-from blocs.errors import UsageError
+from blocs.errors import NumericsError, UsageError, UserCodeError, numerics_hint
 
 USAGE_EXIT = 2
 RUN_FAILED_EXIT = 3
@@ -34,8 +34,6 @@ def failure_line(exc: BaseException, stopped: str) -> str:
     """The report of ``exc`` (a :class:`blocs.errors.NumericsError` or a :class:`blocs.errors.UserCodeError`)
     that stopped a tool which writes its results only at the end: what failed (a NaN/Inf names its epoch and
     tensor), ``stopped``, that nothing was written, and what to do (a NaN/Inf's hint, as train gives it)."""
-    from blocs.errors import NumericsError, numerics_hint
-
     fix = numerics_hint(exc.tensor) if isinstance(exc, NumericsError) else "fix it, then run the command again"
     return f"{exc}; {stopped}, nothing was written; {fix}"
 
@@ -44,8 +42,6 @@ def failure_line(exc: BaseException, stopped: str) -> str:
 def run_failures(stopped: str):
     """Inside it, a NaN/Inf stop or the user's code failing becomes :class:`RunFailed` (one line, exit code
     :data:`RUN_FAILED_EXIT` through :func:`run_main`); ``stopped`` says what stopped (``the lab stopped``)."""
-    from blocs.errors import NumericsError, UserCodeError
-
     try:
         yield
     except (NumericsError, UserCodeError) as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections import Counter
 from typing import NamedTuple
 
 import numpy as np
@@ -11,7 +12,7 @@ import numpy as np
 from blocs.commands import python_module
 from blocs.errors import UsageError
 from experiments.cli.arguments import display_path
-from experiments.runs import CONFIG_FILE, PROGRESS_FILE, read_rows
+from experiments.runs import CONFIG_FILE, PROGRESS_FILE, provenance, read_rows
 
 
 class Run(NamedTuple):
@@ -88,9 +89,6 @@ def check_distinct_seeds(variants: dict[str, list[Run]], root: str) -> None:
 
 def ran_on(runs: list[Run]) -> str:
     """Where a variant's runs ran, from their ``run.json`` (last session): ``host (Ray node id) x2; ...``."""
-    from collections import Counter
-
-    from experiments.runs import provenance
 
     counts = Counter(provenance.where(provenance.last_session(r.path)) for r in runs)
     return "; ".join(f"{where} x{n}" for where, n in sorted(counts.items()))

@@ -10,11 +10,10 @@ import numpy as np
 
 from blocs.criterion import SOLVED_EPISODES, WINDOW
 from experiments.curves.statistics import solve_statistics, solved_env_steps
+from experiments.presets import PRESETS, TARGETS, epoch_reaching
 
 
 def summarize(preset: str, runs: list[dict]) -> dict:
-    from experiments.presets import PRESETS, TARGETS, epoch_reaching
-
     target = TARGETS[preset]
     finals = [target.criterion.moving_average([r["return_mean"] for r in run["rows"]])[-1] for run in runs]
     reached = [epoch_reaching(run["rows"], target) for run in runs]
@@ -98,8 +97,6 @@ def plot_curves(preset: str, runs: list[dict], path: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from experiments.presets import PRESETS, TARGETS
 
     target = TARGETS[preset]
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)

@@ -12,8 +12,16 @@ stalled (:func:`experiments.doctor_lab.rules.diagnose`); docs/doctor.md has the 
 from __future__ import annotations
 
 import dataclasses
+import os
+import time
 
 import numpy as np
+
+from experiments.runs.layout import CHECKPOINT_DIR
+from experiments.runs.run_checkpoints import of_run
+from experiments.runs.training import build_trainer
+from experiments.variance_lab.estimators import parse_estimators
+from experiments.variance_lab.lab import GradientLab, draw_samples
 
 BATCHES = 16
 """Batches drawn from the restored policy: enough for a ratio within about a factor 2 (docs/doctor.md)."""
@@ -83,14 +91,8 @@ class NotMeasured(Exception):
 def measure(run_dir: str, config, batches: int = BATCHES) -> Measurement:
     """The ratio of the run's estimator at ``run_dir``'s last checkpoint (``config``: the run's), on ``batches``
     batches of its batch size; NotMeasured when there is no checkpoint or it does not fit the config."""
-    import time
-
     t0 = time.perf_counter()
     info, prefix = _last_checkpoint(run_dir)
-    from experiments.runs.training import build_trainer
-    from experiments.variance_lab.estimators import parse_estimators
-    from experiments.variance_lab.lab import GradientLab, draw_samples
-
     name = estimator_name(config)
     estimators = [e for e in parse_estimators(f"{name},{REFERENCE}") if e.name in (name, REFERENCE)]
     trainer = build_trainer(config.replace(tf_threads=1))
@@ -122,15 +124,10 @@ def measure(run_dir: str, config, batches: int = BATCHES) -> Measurement:
 
 def _last_checkpoint(run_dir: str) -> tuple:
     """(the index entry, the ``Saver`` prefix) of ``run_dir``'s last checkpoint; NotMeasured without one."""
-    import os
-
-    from experiments.runs.layout import CHECKPOINT_DIR
 
     if not os.path.isfile(os.path.join(run_dir, CHECKPOINT_DIR, "last.json")):
         raise NotMeasured("it has no checkpoint")  # before TensorFlow is imported
     from agents.checkpoint_store import CheckpointError
-    from experiments.runs.run_checkpoints import of_run
-
     store = of_run(run_dir)
     try:
         info = store.latest("last")

@@ -7,8 +7,12 @@ import dataclasses
 import json
 import shlex
 
+from agents.reference.names import PART_NAMES
+from blocs.envs import check_env
 from blocs.errors import UsageError
+from experiments.bisect_lab.engine import load_factory
 from experiments.cli.arguments import display_path, flag_spellings
+from experiments.doctor_lab import probes
 from experiments.doctor_lab.probes import LADDER, Outcome, Probe
 
 PROBE_FIELDS = ("lr", "gamma", "hidden_sizes", "activation", "reward_to_go", "log_std_init", "normalize_obs",
@@ -34,8 +38,6 @@ class Subject:
 
 def subject(args, config) -> Subject:
     """The config and parts of ``--probe``'s flags; UsageError for parts or flags it cannot honour."""
-    from agents.reference.names import PART_NAMES
-
     given = [f"--{name}" for name in ("part", "inject")]
     user_parts = dict(args.part)
     if len(user_parts) != len(args.part):
@@ -57,17 +59,12 @@ def subject(args, config) -> Subject:
 
 
 def _check_env(env_id: str) -> None:
-    from blocs.envs import check_env
-
     check_env(env_id)  # a plug-in env's module imports, its spaces are supported: else one line, now
 
 
 def _parts(user_parts: dict, inject: str | None):
-    from agents.reference import project_parts
-    from agents.reference import harness
+    from agents.reference import harness, project_parts
     from agents.reference.injected_bugs import BUGS
-    from experiments.bisect_lab.engine import load_factory
-
     chosen = dict(project_parts.parts(True))
     flags = []
     if inject is not None:
@@ -133,8 +130,6 @@ def failure(probe: Probe, outcome: Outcome, seed: int, subject: Subject, seeds: 
 
 def run(args, config, seeds: tuple, out) -> int:
     """The ladder, printed to ``out`` as it goes; 0 every rung passed, 1 one failed."""
-    from experiments.doctor_lab import probes
-
     chosen = subject(args, config)
     rungs = [p for p in LADDER if chosen.parts is None or p.discrete]
     print(f"probe ladder: {chosen.label}; lr {config.lr:g}, hidden {','.join(map(str, config.hidden_sizes))}, "

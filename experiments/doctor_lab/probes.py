@@ -19,6 +19,8 @@ import dataclasses
 import math
 import time
 
+from blocs.criterion import Criterion
+from blocs.errors import NumericsError, UserCodeError
 from experiments.doctor_lab.probe_envs import env_id
 
 
@@ -90,8 +92,6 @@ def _best(returns: list, window: int) -> float:
 def train_config(probe: Probe, config, seed: int) -> Outcome:
     """``config`` (its hyperparameters) trained by the project's Trainer on ``probe``'s env and budget."""
     from agents.trainer import Trainer
-    from blocs.errors import NumericsError, UserCodeError
-
     start = time.perf_counter()
     run = config.replace(env_id=probe.env_id, batch_size=probe.batch_size, num_envs=probe.num_envs,
                          epochs=probe.epochs, seed=seed, name="probe", histogram_every=10 ** 6, record_every=0,
@@ -126,10 +126,8 @@ def _outcome(probe: Probe, returns: list, start: float, error: str) -> Outcome:
 def train_parts(probe: Probe, parts, config, seed: int) -> Outcome:
     """``parts`` (an :class:`agents.reference.harness.Parts`) in the bisect's reference loop on ``probe``'s env, with
     ``config``'s network, learning rate and discount."""
-    from agents.reference import harness, parts as reference_parts
-    from blocs.criterion import Criterion
-    from blocs.errors import NumericsError, UserCodeError
-
+    from agents.reference import harness
+    from agents.reference import parts as reference_parts
     start = time.perf_counter()
     settings = harness.Settings(env_id=probe.env_id, epochs=probe.epochs,
                                   criterion=Criterion(probe.goal, probe.window), batch_size=probe.batch_size,

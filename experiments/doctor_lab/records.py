@@ -12,9 +12,12 @@ import os
 
 import numpy as np
 
+from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments.cli.arguments import display_path
-from experiments.runs.layout import CONFIG_FILE, PROGRESS_FILE
+from experiments.presets import PRESETS, TARGETS
+from experiments.runs import provenance
+from experiments.runs.layout import CONFIG_FILE, PROGRESS_FILE, read_config
 
 MIN_EPOCHS = 2
 """A run of fewer epochs has no trend of any kind: it is refused rather than diagnosed."""
@@ -70,9 +73,6 @@ def is_run(folder: str) -> bool:
 def read_records(run_dir: str) -> Records:
     """The records of ``run_dir``; UsageError (one line) for a folder that is not a run, a damaged or empty
     ``progress.csv`` or a run of fewer than :data:`MIN_EPOCHS` epochs."""
-    from experiments.runs import provenance
-    from experiments.runs.layout import read_config
-
     shown = display_path(run_dir)
     if not os.path.isdir(run_dir):
         raise UsageError(f"{shown!r} is not a folder; pass a run folder such as tb_logs/<experiment>/<run>, or a "
@@ -142,15 +142,11 @@ def _row(header: list, fields: list) -> dict | None:
 def find_target(config) -> Target | None:
     """The preset's learning target when the run is a preset's on its own env, else the env's reward
     threshold (the 'solved' return of its spec), else None."""
-    from experiments.presets import PRESETS, TARGETS
-
     preset = PRESETS.get(config.name)
     if config.name in TARGETS and preset is not None and preset.env_id == config.env_id:
         target = TARGETS[config.name]
         return Target(target.threshold, target.window, f"preset {config.name}")
     threshold = env_threshold(config.env_id)
-    from blocs.criterion import WINDOW
-
     return None if threshold is None else Target(threshold, WINDOW, f"{config.env_id}'s reward_threshold")
 
 

@@ -8,6 +8,7 @@ import os
 
 import numpy as np
 
+from blocs.files import write_atomic
 from experiments.doctor_lab.rules import SPIKE, WINDOW, Facts, Finding, _spike
 
 REPORT_FILE = "doctor.md"
@@ -102,8 +103,6 @@ def markdown(verdict: Verdict) -> str:
 
 
 def write_json(path: str, verdicts: list[Verdict], summary_text: str | None) -> None:
-    from blocs.files import write_atomic
-
     write_atomic(path, json.dumps({"runs": [v.to_json() for v in verdicts], "summary": summary_text},
                                   indent=2) + "\n")
 
@@ -111,7 +110,6 @@ def write_json(path: str, verdicts: list[Verdict], summary_text: str | None) -> 
 def write_into_run(verdict: Verdict) -> None:
     """``doctor.md`` in the run folder, and the same text as a TensorBoard text summary (Text dashboard) in an
     event file of its own, at the run's last epoch."""
-    from blocs.files import write_atomic
     from blocs.tf1 import tf, tf1
 
     text = markdown(verdict)

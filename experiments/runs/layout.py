@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime
 import os
+import tempfile
 
 from blocs.config import Config
 from blocs.errors import ConfigError, UsageError
@@ -91,8 +92,6 @@ def runs_below(folder: str, depth: int = 2) -> list[str]:
 def check_writable(run_dir: str) -> None:
     """Refuse, before anything is written, a run folder whose files cannot be written (a read-only mount, no
     permission): the folder, its ``checkpoints/`` and ``progress.csv`` are tried for real."""
-    import tempfile
-
     path = run_dir
     try:
         for path in (run_dir, os.path.join(run_dir, CHECKPOINT_DIR)):

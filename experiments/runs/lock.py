@@ -1,6 +1,7 @@
 """The run lock: one writer per run folder, for the whole life of the process that writes it."""
 from __future__ import annotations
 
+import fcntl
 import os
 
 from blocs.errors import UsageError
@@ -21,8 +22,6 @@ class RunLock:
     """realpath -> [file descriptor, count] of the folders this process holds."""
 
     def __init__(self, run_dir: str, what: str = "run folder"):
-        import fcntl
-
         self._key = os.path.realpath(run_dir)
         held = RunLock._held.get(self._key)
         if held is not None:

@@ -7,8 +7,10 @@ import os
 import re
 
 from blocs import metrics
+from blocs.baselines.registry import is_reference
 from blocs.errors import UsageError
 from blocs.files import write_atomic
+from blocs.metrics import PROGRESS_COLUMNS
 from experiments.cli.arguments import display_path
 from experiments.runs.layout import PROGRESS_FILE
 
@@ -120,9 +122,6 @@ def _other_header(lines: list[str], columns, baseline: str) -> str | None:
 def _changed_columns(found: list[str], columns: list[str], baseline: str) -> str:
     """What differs between the header ``found`` and ``columns``, and why: the built-in columns of another
     version, or the metrics of the baseline (a user's module edited, or a built-in one of another version)."""
-    from blocs.baselines.registry import is_reference
-    from blocs.metrics import PROGRESS_COLUMNS
-
     gone = [name for name in found if name not in columns]
     new = [name for name in columns if name not in found]
     difference = "; ".join(part for part in (

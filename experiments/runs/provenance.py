@@ -17,7 +17,9 @@ import shlex
 import socket
 import subprocess
 import sys
+from importlib import metadata
 
+from blocs.errors import UsageError, message_line
 from blocs.files import write_atomic
 
 RUN_FILE = "run.json"
@@ -60,8 +62,6 @@ def git_state(folder: str | None = None) -> dict:
 
 
 def versions() -> dict:
-    from importlib import metadata
-
     found = {"python": platform.python_version()}
     for name in PACKAGES:
         try:
@@ -95,8 +95,6 @@ def read(run_dir: str) -> list[dict]:
 def check_readable(run_dir: str, shown: str | None = None) -> None:
     """UsageError when ``run_dir`` has a ``run.json`` that is not the sessions record this module writes:
     the earlier sessions' provenance is refused rather than replaced."""
-    from blocs.errors import UsageError
-
     path = os.path.join(run_dir, RUN_FILE)
     if not os.path.exists(path):
         return
@@ -156,8 +154,6 @@ def close_open_session(run_dir: str, status: str, reason: str) -> bool:
 
 def one_line(exc: BaseException) -> str:
     """An exception as the one line a session's ``reason`` keeps."""
-    from blocs.errors import UsageError, message_line
-
     text = message_line(exc, empty="")
     if isinstance(exc, UsageError):
         return text

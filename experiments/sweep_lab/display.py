@@ -4,6 +4,8 @@ from __future__ import annotations
 import sys
 import time
 
+from tqdm import tqdm
+
 from blocs.criterion import WINDOW
 
 
@@ -17,8 +19,6 @@ class Progress:
     """Runs done / running / failed, elapsed and ETA: a bar on a terminal, and one line per finished run."""
 
     def __init__(self, total: int, stream=None):
-        from tqdm import tqdm
-
         self.total = total
         self.stream = stream if stream is not None else sys.stdout
         self.running: set[str] = set()

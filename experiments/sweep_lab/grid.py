@@ -2,12 +2,15 @@
 :class:`RunSpec` (one run, its variant folder and seed)."""
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import itertools
 import os
 
-from blocs.config import SEED_LIMIT, Config
+from blocs.config import SEED_LIMIT, Config, field_names
 from blocs.errors import UsageError
+from experiments.cli.arguments import config_field, flag_spellings, parse_field_value
+from experiments.runs.hparams import config_hparams
 
 NO_GRID_VARIANT = "base"
 """Variant folder name of a sweep without ``--grid``."""
@@ -59,9 +62,6 @@ def check_run_count(seeds, grid) -> int:
 def grid_keys() -> dict[str, str]:
     """Every spelling ``--grid`` accepts -> the config field: the field's name and its flags' spellings (those
     that take a value or set the field True)."""
-    from blocs.config import field_names
-    from experiments.cli.arguments import flag_spellings
-
     keys = {}
     for name in field_names():
         keys[name] = name
@@ -82,8 +82,6 @@ def grid_texts(name: str, values: str) -> list[tuple[str, str]]:
 
 
 def _is_list(name: str) -> bool:
-    from experiments.cli.arguments import config_field
-
     return config_field(name).type.startswith("tuple")
 
 
@@ -93,9 +91,6 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[tuple[str, object]]]]:
     Each value is read by the parser of the field's flag (:func:`experiments.cli.arguments.parse_field_value`); the
     values of a list field are separated by ``;`` (``hidden_sizes=32;64,64``).
     """
-    import argparse
-
-    from experiments.cli.arguments import parse_field_value
 
     keys = grid_keys()
     grid: list[tuple[str, list[tuple[str, object]]]] = []
@@ -170,8 +165,6 @@ def run_keys(grid, seeds) -> list[str]:
 
 def expand(base: Config, grid, seeds, root: str, name: str, command: str = "") -> list[RunSpec]:
     """Preset x grid x seeds, every config validated (ConfigError names the first bad one)."""
-    from experiments.runs.hparams import config_hparams
-
     specs = []
     keys = [key for key, _ in grid]
     for combo in itertools.product(*(values for _, values in grid)):

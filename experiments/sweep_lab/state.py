@@ -6,12 +6,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 from typing import NamedTuple
 
 from blocs.config import Config
 from blocs.errors import CheckpointError, UsageError
 from experiments.cli.arguments import display_path
-from experiments.runs import CHECKPOINT_DIR, of_run
+from experiments.runs import CHECKPOINT_DIR, of_run, read_config
 from experiments.runs.resume import owes_films
 from experiments.sweep_lab.grid import RunSpec, parse_grid, run_keys
 
@@ -76,8 +77,6 @@ def recorded_grid(texts: dict) -> list:
 
 def plan(specs: list[RunSpec]) -> tuple[list[Job], dict[str, RunState]]:
     """What ``--resume`` does with each run: the jobs to run (continue or start) and the finished ones."""
-    import shutil
-
     jobs, kept = [], {}
     for spec in specs:
         state = run_state(spec)
@@ -148,8 +147,6 @@ def _trained_config(spec: RunSpec) -> dict | None:
     """The config the run was trained with: its ``config.json`` with the fields its last checkpoint records
     over it; None when the run has no checkpoint (it starts again), or either cannot be read (its resume says
     why)."""
-    from experiments.runs import read_config
-
     if not os.path.exists(os.path.join(spec.run_dir, CHECKPOINT_DIR, "last.json")):
         return None
     try:

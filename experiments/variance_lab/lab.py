@@ -1,10 +1,15 @@
 """The graph side of the lab: every estimator's policy-gradient vector on one batch, from a trained agent."""
 from __future__ import annotations
 
+import sys
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
+from tqdm import tqdm
 
+from blocs import returns
+from blocs.baselines import PolicyGraph, make_baseline
+from blocs.baselines.mean import mean_baseline
 from blocs.errors import UsageError
 from experiments.variance_lab.estimators import Estimator, is_plug_in
 from experiments.variance_lab.statistics import lab_rows
@@ -44,7 +49,6 @@ class GradientLab:
 
     def _plug_in(self, estimator: Estimator):
         """The estimator's baseline through :class:`blocs.baselines.Baseline`: built, initialised, started."""
-        from blocs.baselines import PolicyGraph, make_baseline
         from blocs.tf1 import tf1
 
         agent = self.agent
@@ -71,8 +75,6 @@ class GradientLab:
         return any(e.baseline == "value" for e in self.estimators)
 
     def _weights(self, estimator: Estimator, batch, raw: dict, values):
-        from blocs.baselines.mean import mean_baseline
-
         w = raw[estimator.reward_to_go]
         if estimator.baseline == "mean":
             w = mean_baseline(w, batch, not estimator.reward_to_go, estimator.leave_one_out)
@@ -88,8 +90,6 @@ class GradientLab:
         A NaN or an Inf in an estimator's weights (on a real step) or in its gradient is a
         :class:`blocs.errors.NumericsError` naming the estimator, at ``epoch`` (the policy's training epochs):
         a statistic over non-finite samples would be printed as ``-``, and read as a result."""
-        from blocs import returns
-
         agent, cfg = self.agent, self.agent.config
         raw = {rtg: returns.weights(batch.rew, batch.mask, cfg.gamma, rtg) for rtg in (False, True)}
         values = agent.session.run(self.value.predictions, self.value.feed(batch)) if self.uses_value else None
@@ -117,8 +117,6 @@ class GradientLab:
         """Fit the value net on ``batch`` (after its gradients were computed); returns the explained variance
         of the predictions made before the fit."""
         agent = self.agent
-        from blocs import returns
-
         targets = returns.reward_to_go(batch.rew, batch.mask, agent.config.gamma).astype(np.float32)
         feed = self.value.feed(batch, targets)
         explained = float(agent.session.run(self.value.explained_variance, feed))
@@ -150,9 +148,6 @@ def draw_samples(lab: GradientLab, trainer, batches: int, warmup: int, desc: str
     """Draw ``batches`` batches from the frozen policy (after ``warmup`` ones the value net alone learns from,
     if the lab has one) and compute every estimator's gradient on each; a progress bar on stderr.
     ``before_batch`` is called before each batch (a stop request raises there, between batches)."""
-    import sys
-
-    from tqdm import tqdm
 
     agent, config = trainer.agent, trainer.config
     samples = Samples({e.name: [] for e in lab.estimators}, [], [], [])

@@ -2,6 +2,7 @@
 TensorBoard run per estimator."""
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -51,8 +52,6 @@ def format_table(rows: Sequence[dict]) -> str:
 
 
 def write_csv(path: str, rows: Sequence[dict]) -> None:
-    import csv
-
     with open(path, "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(CSV_COLUMNS)
@@ -101,8 +100,8 @@ def tensorboard_scalars(row: dict) -> dict:
 def write_results(out_dir: str, command: str, args, config, estimators, rows: Sequence[dict]) -> None:
     """Every file of the lab in ``out_dir``: ``variance.csv``, ``variance.json`` (with ``command``, the config
     and the lab's flags), ``variance.png`` and one TensorBoard run per estimator."""
-    from experiments.runs.logger import TensorBoardWriter
     from blocs.summaries import python_scalars
+    from experiments.runs.logger import TensorBoardWriter
 
     write_csv(os.path.join(out_dir, "variance.csv"), rows)
     with open(os.path.join(out_dir, "variance.json"), "w", encoding="utf-8") as f:

@@ -7,6 +7,8 @@ import os
 import signal
 import sys
 
+from experiments.runs import provenance
+from experiments.runs.workers import JobInterrupted, WorkerDied, WorkerPool
 from experiments.sweep_lab.backends import Backend
 from experiments.sweep_lab.job import execute, unreported
 
@@ -22,8 +24,6 @@ class LocalBackend(Backend):
         return f"{workers} worker process(es)"
 
     def run(self, jobs: list, workers: int | None, progress) -> bool:
-        from experiments.runs.workers import WorkerPool
-
         pool = WorkerPool(workers or self.default_workers())
         try:
             return _run_on(pool, jobs, pool.size, progress)
@@ -35,9 +35,6 @@ def _run_on(pool, jobs: list, workers: int, progress) -> bool:
     """At most ``workers`` jobs submitted at once (so "running" means running). The first Ctrl-C stops
     submitting and stops the running runs, which keep their completed epochs; a second ends them at once.
     Returns False if interrupted."""
-    from experiments.runs import provenance
-    from experiments.runs.workers import JobInterrupted, WorkerDied
-
     pending = list(reversed(jobs))
     running: dict[concurrent.futures.Future, object] = {}
     interrupts = 0

@@ -4,12 +4,21 @@ directory on its node and reports the run folder to Tune's storage (``--storage`
 the sweep copies it from there into the sweep folder, so no node needs to see the sweep folder."""
 from __future__ import annotations
 
+import importlib.util
+import io
+import ipaddress
+import logging
 import os
+import shutil
 import socket
+import tarfile
+import tempfile
 import time
 
 from blocs.commands import pip_install
 from blocs.errors import UsageError, message_line
+from experiments.runs import provenance
+from experiments.runs.workers import first_session_as_a_command
 from experiments.sweep_lab.backends import Backend
 from experiments.sweep_lab.job import execute, unreported
 
@@ -62,8 +71,6 @@ class RayBackend(Backend):
 
 def _is_loopback(address: str) -> bool:
     """``127.0.0.1:6379``, ``localhost:6379``, ``[::1]:6379``: a cluster reachable from this machine only."""
-    import ipaddress
-
     host = address.rpartition(":")[0].strip("[]")
     if host == "localhost":
         return True
@@ -105,9 +112,6 @@ def check_storage(storage: str | None) -> str | None:
 
 def pack_folder(path: str) -> bytes:
     """A run folder as gzipped tar bytes, to hand it to a Ray trial on any node."""
-    import io
-    import tarfile
-
     buffer = io.BytesIO()
     with tarfile.open(fileobj=buffer, mode="w:gz") as tar:
         tar.add(path, arcname=".")
@@ -115,9 +119,6 @@ def pack_folder(path: str) -> bytes:
 
 
 def unpack_folder(data: bytes, path: str) -> None:
-    import io
-    import tarfile
-
     os.makedirs(path)
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
         tar.extractall(path, filter="data")
@@ -126,8 +127,6 @@ def unpack_folder(data: bytes, path: str) -> None:
 def collect(checkpoint, run_dir: str) -> None:
     """Copy a trial's reported run folder from Ray Tune's storage into the sweep folder, replacing the copy
     there only once the new one is complete (a crash leaves the old one, or the new one, never a mix)."""
-    import shutil
-
     parent, name = os.path.split(run_dir)
     os.makedirs(parent, exist_ok=True)
     incoming, old = os.path.join(parent, f".{name}.incoming"), os.path.join(parent, f".{name}.old")
@@ -153,8 +152,6 @@ def describe_trial_error(run_dir: str) -> str:
     it was Ray's: its node was lost (the node it ran on, by its run.json, is no longer alive), or its worker."""
     import ray
 
-    from experiments.runs import provenance
-
     node = (provenance.last_session(run_dir) or {}).get("ray_node_id") if os.path.isdir(run_dir) else None
     deadline = time.monotonic() + NODE_DEATH_SECONDS
     while node:  # the cluster may take a moment to notice that a node is gone
@@ -168,8 +165,6 @@ def describe_trial_error(run_dir: str) -> str:
 
 def connect_ray(workers: int | None, address: str | None):
     """Connect to the cluster at ``address``, or start a local Ray on 127.0.0.1; UsageError if it fails."""
-    import logging
-
     try:
         import ray
     except ImportError:
@@ -206,9 +201,6 @@ def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> b
     one trial to the next: :data:`REUSE_ACTORS`). Each trial trains in its own
     trial directory on its node and reports the run folder to Tune's ``storage`` after every checkpoint; the
     sweep copies it from there into its sweep folder. Returns False if interrupted."""
-    import logging
-    import shutil
-    import tempfile
 
     import ray
 
@@ -224,8 +216,6 @@ def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> b
     finally:
         if made_storage:
             shutil.rmtree(storage, ignore_errors=True)
-    from experiments.runs import provenance
-
     for spec in specs:  # trials that Tune stopped when the sweep was interrupted
         if spec.key not in progress.results and os.path.isdir(spec.run_dir):
             provenance.close_open_session(spec.run_dir, "stopped", "the sweep was interrupted; its trial was "
@@ -275,8 +265,6 @@ def _report_callback(specs: list, progress, storage: str):
                 progress.finished(run_result)
 
         def on_trial_error(self, iteration, trials, trial, **info):
-            from experiments.runs import provenance
-
             spec = specs[trial.config["index"]]
             error = describe_trial_error(spec.run_dir)
             if os.path.isdir(spec.run_dir):
@@ -287,8 +275,6 @@ def _report_callback(specs: list, progress, storage: str):
 
 
 def _has_ray_tune() -> bool:
-    import importlib.util
-
     try:
         return importlib.util.find_spec("ray.tune") is not None
     except ImportError:  # no ray at all
@@ -299,8 +285,6 @@ def _ray_trial(config: dict, jobs: list, blobs: dict) -> None:
     """One Ray Tune trial: the run trains in ``run/`` of the trial's working directory on whichever node it
     got (Tune gives each trial its own, and changes into it); only what it reports reaches the storage."""
     from ray import tune
-
-    from experiments.runs.workers import first_session_as_a_command
 
     first_session_as_a_command()  # in a new worker process, TensorFlow's thread pool is sized as a command's
     index = config["index"]
