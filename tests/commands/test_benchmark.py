@@ -56,6 +56,7 @@ def test_zero_single_step_epochs_is_refused_before_any_measurement():
     assert "measurement" not in result.stdout + result.stderr
 
 
+@pytest.mark.slow
 def test_a_user_baseline_that_breaks_its_promise_is_one_line_in_the_benchmark():
     result = run_cli("experiments.benchmark", "--baseline", "tests.user_baselines:short_weights", "--batch-size",
                      "100", "--hidden", "8", "--num-envs", "2", "--single-step-epochs", "1", "--full-run-epochs",
@@ -67,6 +68,7 @@ def test_a_user_baseline_that_breaks_its_promise_is_one_line_in_the_benchmark():
         "shape [")
 
 
+@pytest.mark.slow
 def test_an_env_whose_episodes_never_end_is_one_line_in_the_benchmark():
     result = run_cli("experiments.benchmark", "--env", "tests.envs:NeverEnding-v0", "--batch-size", "50", "--hidden",
                      "8", "--num-envs", "2", "--epochs", "1", "--full-run-epochs", "0", "--scaling", "", "--repeats",
@@ -125,6 +127,7 @@ USER_FIX = STOPPED + "fix it, then run the command again"
     (("--baseline", "tests.user_baselines:zeroes_batch_rewards"),
      "weights() modified the batch or an array it was given in place"),
 ])
+@pytest.mark.slow
 def test_a_failure_during_the_measurements_is_one_line_exit_3_nothing_written(tmp_path, args, message):
     out = tmp_path / "bench.json"
     result = run_cli("experiments.benchmark", *FAILING, *args, "--json", str(out))

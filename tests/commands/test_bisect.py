@@ -145,6 +145,7 @@ def user_folder(tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow
 def test_a_users_part_from_the_working_directory_is_used(user_folder):
     out = run_cli("experiments.bisect", *QUICK, "--order", "collector",
                   "--part", "collector=myparts:CountingCollector", cwd=user_folder)
@@ -216,6 +217,7 @@ def run_command(capsys, *args, pool=None, cache=None):
     ("policy=tests.user_parts:policy_without_action",
      "part 'policy': policy: expected an object with attribute(s) logp, action, variables, got dict without"),
 ])
+@pytest.mark.slow
 def test_a_part_that_breaks_its_signature_gets_a_clear_error(capsys, pool, cache, part, message):
     code, out, err = run_command(capsys, *QUICK, "--part", part, "--order", part.split("=")[0], pool=pool,
                                  cache=cache)
@@ -245,6 +247,7 @@ def test_a_part_that_exits_or_returns_nothing_is_a_failure_of_that_part(capsys, 
      "user code raised KeyboardInterrupt during the run (user tests.user_parts:InterruptingCollector); a part must "
      "return, or raise an Exception"),
 ])
+@pytest.mark.slow
 def test_a_part_that_raises_keyboard_interrupt_itself_is_a_failure_of_that_part(capsys, pool, cache, part,
                                                                                   message):
     """Not a stop by Ctrl-C: no signal came, so the part broke its signature, as with any other exception."""

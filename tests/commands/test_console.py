@@ -85,6 +85,7 @@ def user_folder(tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow
 def test_the_bisect_script_checks_an_exercise_solution_from_the_current_folder(user_folder):
     result = run_script("bisect", "--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200",
                         "--num-envs", "4", "--exercise", "returns=my_returns:returns", cwd=user_folder)
@@ -93,6 +94,7 @@ def test_the_bisect_script_checks_an_exercise_solution_from_the_current_folder(u
     assert "verdict: PASS" in result.stdout
 
 
+@pytest.mark.slow
 def test_the_train_script_trains_on_an_env_of_the_current_folder(user_folder):
     result = run_script("train", "--env", "mypkg.myenv:MyEnv-v0", *SMALL, "--logdir", "logs", "--name", "mine",
                         cwd=user_folder)
@@ -101,6 +103,7 @@ def test_the_train_script_trains_on_an_env_of_the_current_folder(user_folder):
     assert len(runs) == 1, list((user_folder / "logs").rglob("*"))
 
 
+@pytest.mark.slow
 def test_the_sweep_scripts_workers_import_an_env_of_the_current_folder(user_folder):
     """The runs train in spawned worker processes: they see the folder the command was typed in too."""
     result = run_script("sweep", "--env", "mypkg.myenv:MyEnv-v0", *SMALL, "--seeds", "0-1", "--workers", "1",

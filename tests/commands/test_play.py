@@ -115,6 +115,7 @@ def probe_run(tmp_path_factory):
     return logdir / "essay-cartpole@tests.envs-TensorFlowProbe-v0" / "probe"
 
 
+@pytest.mark.slow
 def test_the_rendering_env_process_never_loads_tensorflow(probe_run, tmp_path):
     """The probe pays +1 per step without TensorFlow in its process and -1 with it: recorded, the episodes
     are played in the env process (+3), unrendered next to the agent (-3). The recording is a real
@@ -176,6 +177,7 @@ def box_run(tmp_path_factory):
 
 
 @pytest.mark.parametrize("case", ["no-rgb-array", "unknown-backend", "backend-fails-at-render"])
+@pytest.mark.slow
 def test_a_failure_in_the_env_process_is_one_line(case, request, tmp_path):
     """The env process cannot make its env, or its renderer fails: one line, exit 2, no traceback from
     either process, and nothing written."""
@@ -202,6 +204,7 @@ def test_a_failure_in_the_env_process_is_one_line(case, request, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_ctrl_c_ends_play_and_its_env_process(finished_run, tmp_path):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while recording: one line, exit
     130, no file, and no process of the command is left."""
@@ -272,6 +275,7 @@ def never_ending_run(tmp_path_factory):
     return next(logdir.rglob("config.json")).parent
 
 
+@pytest.mark.slow
 def test_play_stops_an_episode_that_never_ends_at_the_cap_in_one_line(never_ending_run):
     import os
 

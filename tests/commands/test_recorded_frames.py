@@ -217,6 +217,7 @@ def test_float_frames_in_zero_one_are_recorded_as_they_look(tmp_path):
     ("HotFloat-v0", "env 'HotFloat-v0': render() returned a float64 frame with values in [200, 200]; float frames "
                     "must be in [0, 1] (or return uint8 in [0, 255])"),
 ])
+@pytest.mark.slow
 def test_a_recording_run_refuses_frames_it_cannot_record_in_one_line(tmp_path, name, message):
     """As a renderer that fails while it films: one line naming the recording and the command that makes its
     films once the env is fixed, exit code 2, no GIF that cannot be read."""

@@ -1,5 +1,6 @@
 """Stopping and resuming ``python -m experiments.train`` as a user does: real signals to a subprocess. What
 follows a stop (the resume, a reference run without one) runs in this process."""
+import pytest
 import json
 import os
 import shlex
@@ -56,6 +57,7 @@ def check_stopped_cleanly(result, run, code, name):
     return done, command
 
 
+@pytest.mark.slow
 def test_sigint_then_the_printed_resume_command_gives_the_uninterrupted_numbers(tmp_path):
     result, run = start_and_signal(tmp_path / "a", signal.SIGINT)
     done, command = check_stopped_cleanly(result, run, 130, "SIGINT")

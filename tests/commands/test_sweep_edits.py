@@ -69,6 +69,7 @@ def partial_sweep(tmp_path_factory):
     return logdir / "partial"
 
 
+@pytest.mark.slow
 def test_resume_of_a_partial_run_blames_sweep_json_not_its_config_json(partial_sweep, tmp_path):
     root = tmp_path / "partial"
     shutil.copytree(partial_sweep, root)
@@ -104,6 +105,7 @@ def test_a_run_folder_moved_out_of_the_sweep_lets_the_edited_grid_resume(local_s
     assert "2 finished run(s) kept, 0 continue from their last checkpoint, 0 start" in result.stdout
 
 
+@pytest.mark.slow
 def test_resume_of_a_grid_that_only_adds_values_starts_the_new_runs_and_keeps_the_others(local_sweep, tmp_path):
     root = copied(local_sweep, tmp_path)
     kept = {key: snapshot(root / key) for key in RUNS}

@@ -49,6 +49,7 @@ def served_run(finished_run):
         stop(proc)
 
 
+@pytest.mark.slow
 def test_tensorboard_serves_tags_and_graph(served_run):
     base, run, tags = served_run
     # Every epoch's scalars, and the final metrics written once for the HParams dashboard.

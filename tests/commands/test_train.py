@@ -10,6 +10,7 @@ from tests.helpers import assert_usage_error, run_cli, run_module
 SHORT = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
 
 
+@pytest.mark.slow
 def test_short_run_writes_the_run_folder_and_prints_how_to_look(tmp_path):
     """End to end: ``python -m experiments.train`` in a process of its own, as a user starts it."""
     result = run_module("experiments.train", *SHORT, "--logdir", str(tmp_path), "--run-name", "r")

@@ -76,6 +76,7 @@ def test_recording_changes_no_training_number_and_writes_the_scheduled_episodes(
         assert record["return"] == record["length"]  # CartPole: 1 per step
 
 
+@pytest.mark.slow
 def test_resume_continues_the_schedule(tmp_path):
     run = train(tmp_path, "r", "--epochs", "3", "--record-every", "2")
     result = run_cli("experiments.train", "--resume", str(run), "--epochs", "6")
@@ -105,6 +106,7 @@ def test_bad_recording_flags_are_one_line(tmp_path, flags, message):
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_the_film_strip_has_one_row_per_recorded_epoch(tmp_path):
     from PIL import Image
 
@@ -190,6 +192,7 @@ def test_a_sweep_records_in_every_run(tmp_path):
         assert recorded_steps(watch_events(run)) == [0, 2]
 
 
+@pytest.mark.slow
 def test_a_mujoco_env_records_headless_next_to_tensorflow(tmp_path):
     """MuJoCo renders in the rendering process, away from TensorFlow: no crash, and the film is the episode
     played in training's process (the same number of steps)."""
@@ -208,6 +211,7 @@ def test_a_mujoco_env_records_headless_next_to_tensorflow(tmp_path):
     assert frames[:, 20:].std() > 0  # a scene was drawn, not a blank
 
 
+@pytest.mark.slow
 def test_a_renderer_that_stops_answering_ends_the_run_in_one_line_with_its_training_kept(tmp_path, monkeypatch):
     """The second recorded episode's render() never returns: training finishes, then the wait for its film has a
     limit, says what it waits for, and ends in one line naming the env; every epoch is in the run's files."""

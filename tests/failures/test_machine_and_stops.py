@@ -275,6 +275,7 @@ def test_ctrl_c_of_bisect_is_one_line_and_ends_its_workers():
 
 
 @pytest.mark.parametrize("gap", [0.0, 0.001, 0.02])
+@pytest.mark.slow
 def test_two_quick_sigints_end_with_the_resume_command(tmp_path, gap):
     run = tmp_path / "essay-cartpole" / "r"
     proc = subprocess.Popen([sys.executable, "-m", "experiments.train", *SMALL, "--epochs", "100000", "--logdir",

@@ -78,6 +78,7 @@ def owed_line_of(stderr):
     return [line for line in stderr.splitlines() if line.startswith("filming ") and " owed " in line]
 
 
+@pytest.mark.slow
 def test_a_killed_recording_run_films_every_owed_episode_on_resume(tmp_path):
     run = tmp_path / "essay-cartpole@tests.recording_envs-Filmed-v0" / "k"
     kill_when(("experiments.train", *SMALL, "--env", ENV, "--epochs", "16", "--record-every", "3",
@@ -113,6 +114,7 @@ def last_error(result):
     return lines[-1]
 
 
+@pytest.mark.slow
 def test_a_renderer_that_fails_stops_the_run_with_its_files_agreeing_and_resume_makes_the_films(
         tmp_path, monkeypatch):
     monkeypatch.setenv(FAULT, "render-raises")
@@ -162,6 +164,7 @@ def test_a_run_trained_to_its_end_that_owes_films_makes_them_on_resume(tmp_path,
     ("recorded-never-ends", "FilmedNoLimit-v0", "env 'FilmedNoLimit-v0': an episode ran 10000 steps without "
                                                 "ending, past the cap of 10000"),
 ])
+@pytest.mark.slow
 def test_a_recorded_episode_that_fails_is_named_and_played_again_on_resume(tmp_path, monkeypatch, fault, env, said):
     """Only the recorded episode fails: its epoch is complete and saved (row, best and last agree), the line
     names the recording, exit code 3; once the env is fixed, resume plays that episode from the checkpoint."""
@@ -208,6 +211,7 @@ def read_only_videos(tmp_path):
     unmount()
 
 
+@pytest.mark.slow
 def test_a_record_that_cannot_be_written_stops_the_run_and_its_episode_is_played_again(tmp_path, read_only_videos):
     """videos/ read-only: the epoch whose record cannot be written is saved, the line names the file; once
     videos/ can be written, resume plays that epoch's episode again from the checkpoint: the very episode a run
