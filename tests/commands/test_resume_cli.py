@@ -1,6 +1,5 @@
 """Stopping and resuming ``python -m experiments.train`` as a user does: real signals to a subprocess. What
 follows a stop (the resume, a reference run without one) runs in this process."""
-import pytest
 import json
 import os
 import shlex
@@ -8,6 +7,8 @@ import signal
 import subprocess
 import sys
 import time
+
+import pytest
 
 from experiments.runs import CHECKPOINT_DIR, PROGRESS_FILE
 from tests.helpers import ROOT, deterministic_rows, run_cli, run_printed
