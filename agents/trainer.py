@@ -20,8 +20,8 @@ from blocs.collector import Collector
 from blocs.overlapped import OverlappedCollector
 from blocs.config import Config
 from blocs.criterion import Solved
-from blocs.envs import make_vector_env
-from blocs.errors import NumericsError, numerics_tensor
+from blocs.envs import env_failure, make_vector_env
+from blocs.errors import USER_ERRORS, NumericsError, numerics_tensor
 from blocs.metrics import batch_metrics, row_values
 from blocs.tf1 import tf, tf1
 
@@ -199,8 +199,13 @@ class Trainer:
         self.agent.restore(path)
 
     def close(self) -> None:
+        """Close the agent's session, then the env; an env whose ``close()`` raises is one line naming it (a
+        UserCodeError)."""
         self.agent.close()
-        self.env.close()
+        try:
+            self.env.close()
+        except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
+            raise env_failure(self.env, "close()", exc) from None
 
     def __enter__(self) -> "Trainer":
         return self

@@ -166,7 +166,7 @@ def train_run(trainer, run_dir: str, checkpoints, resumed: bool = False, watcher
                             exit_code=RUN_FAILED_EXIT if exc.user_code else USAGE_EXIT) from None
         except UserCodeError as exc:
             stop.armed = False
-            raise RunFailed(f"{exc}; training stopped, {user_failure_kept(checkpoints, shown)}") from None
+            raise RunFailed(f"{exc}; {user_failure_kept(checkpoints, shown, config.epochs)}") from None
         except (WriteError, OSError) as exc:
             stop.armed = False
             raise RunFailed(write_failure(exc, checkpoints, shown), exit_code=USAGE_EXIT) from None
@@ -221,12 +221,14 @@ def tool_command(tool: str, module: str) -> str:
     return shell_path(exe) if os.path.exists(exe) else f"{shell_path(sys.executable)} -m {module}"
 
 
-def user_failure_kept(checkpoints, shown: str) -> str:
+def user_failure_kept(checkpoints, shown: str, epochs: int) -> str:
     """What a run stopped by the user's code keeps, and how to go on, as a clause."""
     last = checkpoints.latest("last")
     if last is None:
-        return "no epoch completed, so the run cannot be resumed: fix it, then start the run again"
-    return (f"{last.epochs_done} completed epoch(s) are saved in {shown}; fix it, then resume with: "
+        return "training stopped, no epoch completed, so the run cannot be resumed: fix it, then start the run again"
+    if last.epochs_done >= epochs:  # the env's close() after the last epoch: nothing is left to resume
+        return f"after the run's last epoch: its {last.epochs_done} epoch(s) are complete and saved in {shown}"
+    return (f"training stopped, {last.epochs_done} completed epoch(s) are saved in {shown}; fix it, then resume with: "
             f"{resume_command(shown)}")
 
 

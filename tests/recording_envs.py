@@ -8,7 +8,10 @@ spawned rendering process sees what its parent had when it started it) makes one
 - ``render-raises``: ``render()`` raises (a renderer that fails while it films);
 - ``recorded-step-raises`` / ``recorded-never-ends``: in the episodes reset with a seed of 2**32 or more
   (those a run records; the training's own resets use the run's seed, or none) ``step()`` raises, or the
-  episode never ends.
+  episode never ends;
+- ``recorded-nan``: in those episodes the observations are NaN;
+- ``render-interrupts``: ``render()`` raises KeyboardInterrupt itself (no signal: the code's own raise);
+- ``close-raises``: ``close()`` raises.
 """
 from __future__ import annotations
 
@@ -48,14 +51,23 @@ class FilmedEnv(gym.Env):
         if self.recorded and fault() == "recorded-never-ends":
             return self.obs.copy(), 1.0, False, False, {}
         self.obs, reward, terminated, truncated, info = self.inner.step(action)
+        if self.recorded and fault() == "recorded-nan":
+            return self.obs * float("nan"), reward, terminated, truncated, info
         return self.obs, reward, terminated, truncated, info
 
     def render(self):
         if fault() == "render-raises":
             raise RuntimeError("the renderer crashed")
+        if fault() == "render-interrupts":
+            raise KeyboardInterrupt("the renderer raised it")
         if fault() == "slow-render":
             time.sleep(0.5)
         return self.inner.render()
+
+    def close(self):
+        self.inner.close()
+        if fault() == "close-raises":
+            raise RuntimeError("the simulator did not shut down")
 
 
 if "Filmed-v0" not in gym.registry:

@@ -112,7 +112,7 @@ class InProcessEnv:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self.env.close()
+            self._call("close()", self.env.close)
 
 
 class FilmOverdue(Exception):
@@ -273,7 +273,7 @@ def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) 
             conn.send(("ok", {"render_fps": env.metadata.get("render_fps"),
                               "render_modes": list(env.metadata.get("render_modes", [])),
                               "action_space": env.action_space}))
-        except Exception as exc:
+        except BaseException as exc:  # noqa: B902 - as in _answer
             conn.send(("error", failure_message(env_id, render_mode, "making the env", exc)))
             return
         check = frames.FrameCheck(env)  # play's frames: one recording, of one shape
@@ -319,12 +319,12 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
             frame = frames.scale_frame(check(env.render()), scale)
         else:
             frame = None  # "human" draws its window inside reset and step
-    except Exception as exc:
+    except BaseException as exc:  # noqa: B902 - the env's own KeyboardInterrupt or SystemExit: SIGINT is ignored here
         return "error", failure_message(env_id, render_mode, doing, exc)
     return "ok", reply + (frame,)
 
 
-def failure_message(env_id: str, render_mode: str | None, doing: str, exc: Exception) -> str:
+def failure_message(env_id: str, render_mode: str | None, doing: str, exc: BaseException) -> str:
     """One line for a failure in the child: a UsageError's own text, otherwise what failed and a fix."""
     from blocs.envs import gl_backend_message, is_mujoco
     from blocs.errors import UsageError, message_line

@@ -1,0 +1,54 @@
+"""An env's code failing where only a recording run calls it, one line each and no traceback: its ``close()``
+after the last epoch (the training's env and the recorded episodes' env), a ``KeyboardInterrupt`` raised by
+its ``render()`` in the rendering process (whose traceback that process would print), and NaN observations
+only in the episode a run records (which would reach the policy as a TensorFlow error naming a graph node)."""
+import os
+
+import pytest
+
+from tests.helpers import assert_run_failed, run_module
+from tests.recording_envs import FAULT
+
+ENV = "tests.recording_envs:Filmed-v0"
+SMALL = ("--epochs", "2", "--batch-size", "200", "--num-envs", "2", "--hidden", "8")
+
+
+def train_with(fault, tmp_path, *flags):
+    return run_module("experiments.train", "--env", ENV, *SMALL, *flags, "--logdir", str(tmp_path / "logs"),
+                      env={**os.environ, FAULT: fault})
+
+
+def run_folder(tmp_path):
+    (experiment,) = (tmp_path / "logs").iterdir()
+    (run,) = experiment.iterdir()
+    return run
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("flags", [(), ("--record-every", "1")], ids=["training", "recording"])
+def test_an_env_whose_close_raises_after_the_last_epoch_is_one_line_and_the_run_is_kept(tmp_path, flags):
+    result = train_with("close-raises", tmp_path, *flags)
+    assert_run_failed(result, "env 'Filmed-v0': close() raised RuntimeError: the simulator did not shut down; "
+                              "after the run's last epoch: its 2 epoch(s) are complete and saved in")
+    run = run_folder(tmp_path)
+    assert "resume" not in result.stderr  # nothing is left to resume
+    if flags:
+        assert sorted(p.name for p in (run / "videos").glob("*.gif")) == ["epoch-00000.gif", "epoch-00001.gif"]
+
+
+@pytest.mark.slow
+def test_a_keyboard_interrupt_raised_by_render_is_the_envs_failure_in_one_line(tmp_path):
+    result = train_with("render-interrupts", tmp_path, "--record-every", "1")
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    (error,) = [line for line in result.stderr.splitlines() if ": error: " in line]
+    assert "env 'Filmed-v0' failed while filming an episode" in error
+    assert "(KeyboardInterrupt: the renderer raised it)" in error
+
+
+@pytest.mark.slow
+def test_nan_observations_only_in_the_recorded_episode_are_named_as_the_envs(tmp_path):
+    result = train_with("recorded-nan", tmp_path, "--record-every", "1")
+    assert_run_failed(result, "the episode recorded after epoch 0: env 'Filmed-v0': step() returned NaN or Inf "
+                              "in the recorded episode; an env must return finite observations and rewards")
+    assert "CheckNumerics" not in result.stderr and "InvalidArgument" not in result.stderr
