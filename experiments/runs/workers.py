@@ -17,8 +17,10 @@ Signals: a worker ignores Ctrl-C between jobs; during one, its first SIGINT rais
 :class:`blocs.errors.SignalInterrupt`) in the job (training stops and keeps its completed epochs) and later
 ones are ignored; a plain KeyboardInterrupt that escapes a job is the job's own raise, so its error. The
 pool's owner decides: :meth:`WorkerPool.interrupt` passes a SIGINT to every busy worker,
-:meth:`WorkerPool.terminate` ends them at once. A worker also ends when the process that owns the pool is
-gone (its pipe closes, and on Linux the kernel sends it SIGTERM), so no run trains on as an orphan.
+:meth:`WorkerPool.terminate` ends them at once (``kill=True``: by SIGKILL, which no job's code can ignore). A
+worker also ends when the process that owns the pool is gone (its pipe closes, and on Linux the kernel sends it
+SIGTERM), so no run trains on as an orphan. A worker told to stop ends at once (``os._exit``): a thread a job
+left running, a user's non-daemon one included, does not keep it alive.
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 from multiprocessing.connection import wait
@@ -97,17 +100,25 @@ def _worker_main(connection, parent_pid: int, preload: tuple = ()) -> None:
         try:
             message = connection.recv()
         except (EOFError, OSError):
-            return  # the pool's owner is gone
+            message = None  # the pool's owner is gone
         if message is None:
-            return
+            _exit_now()
         try:
             connection.send(("started", None))  # a time limit counts from here, not from the worker's start
             reply = _run_job(*message)
             connection.send(reply)
         except (BrokenPipeError, OSError):
-            return
+            _exit_now()
         except Exception as exc:  # noqa: BLE001 - a result or an exception that does not pickle
             connection.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+def _exit_now() -> None:
+    """End the worker at once: a thread its jobs left running (a user's non-daemon one) cannot keep it alive."""
+    try:
+        sys.stdout.flush(), sys.stderr.flush()
+    finally:
+        os._exit(0)
 
 
 def _run_job(function, args) -> tuple:
@@ -242,13 +253,13 @@ class WorkerPool(concurrent.futures.Executor):
         for worker in [w for w in list(self._workers) if w.job is not None and w.process.is_alive()]:
             os.kill(worker.process.pid, signal.SIGINT)
 
-    def terminate(self) -> None:
-        """End every worker now, without waiting for its job (whose future fails with WorkerDied)."""
+    def terminate(self, kill: bool = False) -> None:
+        """End every worker now, not waiting for its job (its future fails with WorkerDied); ``kill``: by SIGKILL."""
         with self._lock:
             self._closing = True
             _cancel_all(self._queue)
         for worker in [w for w in list(self._workers) if w.process.is_alive()]:
-            worker.process.terminate()
+            (worker.process.kill if kill else worker.process.terminate)()
         _wake(self._wake_writer)
 
     # --- the pool's own thread ---------------------------------------------------------------------------------
@@ -378,5 +389,8 @@ def _stop(workers: list[_Worker]) -> None:
         worker.process.join(timeout=10)
         if worker.process.is_alive():
             worker.process.terminate()
+            worker.process.join(timeout=5)
+        if worker.process.is_alive():  # its code ignores SIGTERM
+            worker.process.kill()
             worker.process.join()
         worker.connection.close()
