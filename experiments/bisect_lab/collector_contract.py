@@ -11,7 +11,8 @@ import numpy as np
 
 from agents.reference import parts as reference
 from blocs import checks
-from experiments.bisect_lab.contract_base import ContractFailure, Report, call_part, close, expect, fmt, pair
+from experiments.bisect_lab.contract_base import (ContractFailure, Probe, Report, Seen, call_part, close, expect,
+                                                 fmt, pair)
 
 
 class CounterEnv(gym.Env):
@@ -36,41 +37,52 @@ class CounterEnv(gym.Env):
                 end and self.length == 7, {})
 
 
-def check_collector(fn: Callable, report: Report) -> None:
+def probe_collector(fn: Callable, probe: Probe) -> None:
     env = gym.vector.SyncVectorEnv([CounterEnv for _ in range(3)])
-    calls = []
 
     def act(obs):
         obs = np.asarray(obs)
         expect(obs.shape == (3, 2), f"collector: act() takes the observations of all sub-envs, [3, 2] here, got "
                                      f"shape {list(obs.shape)}", "[3, 2]", str(list(obs.shape)))
-        calls.append(len(obs))
         return (obs[:, 0].astype(np.int32) + 1) % 2  # a_t is a function of s_t, so the batch can be checked
 
     try:
-        collector = call_part(report, "the collector's constructor (env, seed=0)", fn, env, 0)
+        collector = call_part("the collector's constructor (env, seed=0)", fn, env, 0)
         expect(callable(getattr(collector, "collect", None)), f"collector: expected an object with a method "
                                                                 f"collect(act, batch_size), got a "
                                                                 f"{type(collector).__name__} without one",
                 "an object with a method collect", f"a {type(collector).__name__} without one")
         for call in (1, 2):
-            items = call_part(report, f"collect(act, batch_size=40), call {call}",  # a generator runs in it too
+            items = call_part(f"collect(act, batch_size=40), call {call}",  # a generator runs in it too
                               lambda: reference.as_trajectories(collector.collect(act, 40)))
-            try:
-                checks.trajectories(items, 2, where=f"collect() call {call}")
-            except checks.CheckError as exc:
-                raise ContractFailure(f"collector: {exc}", exc.expected, exc.got) from None
-            if call == 1:
-                report.passed.append("a list of (obs [L, 2], act [L], rew [L], terminated, truncated)")
-            steps = sum(len(tr.act) for tr in items)
-            expect(steps >= 40, f"collector: call {call}: expected at least batch_size = 40 steps, got {steps}",
-                    "at least batch_size = 40 steps", str(steps))
-            for i, tr in enumerate(items):
-                check_episode(tr, f"collector: call {call}, trajectory {i}")
-        report.passed.append("complete trajectories from a reset, s_t with a_t and the reward that followed")
-        report.passed.append("no autoreset step recorded, no episode carried over between calls")
+            _trajectories(items, call)
+            probe.value(items)
     finally:
         env.close()
+
+
+def _trajectories(items, call: int) -> None:
+    """The trajectories' signature: checked on the part's own objects where it ran, and again on the plain
+    arrays it sent."""
+    try:
+        checks.trajectories(items, 2, where=f"collect() call {call}")
+    except checks.CheckError as exc:
+        raise ContractFailure(f"collector: {exc}", exc.expected, exc.got) from None
+
+
+def judge_collector(seen: Seen, report: Report) -> None:
+    for call in (1, 2):
+        items = reference.as_trajectories(seen.next())
+        _trajectories(items, call)
+        if call == 1:
+            report.passed.append("a list of (obs [L, 2], act [L], rew [L], terminated, truncated)")
+        steps = sum(len(tr.act) for tr in items)
+        expect(steps >= 40, f"collector: call {call}: expected at least batch_size = 40 steps, got {steps}",
+                "at least batch_size = 40 steps", str(steps))
+        for i, tr in enumerate(items):
+            check_episode(tr, f"collector: call {call}, trajectory {i}")
+    report.passed.append("complete trajectories from a reset, s_t with a_t and the reward that followed")
+    report.passed.append("no autoreset step recorded, no episode carried over between calls")
 
 
 def check_episode(tr, where: str) -> None:

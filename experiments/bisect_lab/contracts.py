@@ -11,9 +11,10 @@ import numpy as np
 
 from agents.reference import parts as reference
 from blocs.tf1 import tf, tf1
-from experiments.bisect_lab.collector_contract import check_collector
-from experiments.bisect_lab.contract_base import (ContractFailure, Report, call_part, close, expect, fmt,
-                                                 from_part_error, pair)
+from experiments.bisect_lab.collector_contract import judge_collector, probe_collector
+from experiments.bisect_lab.policy_contract import judge_policy, probe_policy
+from experiments.bisect_lab.contract_base import (ContractFailure, Probe, Report, Seen, call_part, close, expect,
+                                                 fmt, from_part_error, pair)
 
 
 def _first_wrong_row(got: np.ndarray, want: np.ndarray) -> int:
@@ -61,11 +62,19 @@ def _check_rtg(got, rew, mask, gamma: float, check: str) -> None:
                           f"(Q_t = r_t + gamma Q_(t+1), 0 on padding), got {came}", expected, came)
 
 
-def check_returns(fn: Callable, report: Report) -> None:
-    rew = np.array([[1.0, 0.0, 2.0], [3.0, 7.0, 7.0]])  # row 1 has one real step; 7s on its padding
-    mask = np.array([[1, 1, 1], [1, 0, 0]], np.float32)
-    got = call_part(report, "returns(rew, mask, gamma=0.5)", fn, rew.copy(), mask.copy(), 0.5)
-    got = np.asarray(got)
+RETURNS_REW = np.array([[1.0, 0.0, 2.0], [3.0, 7.0, 7.0]])  # row 1 has one real step; 7s on its padding
+RETURNS_MASK = np.array([[1, 1, 1], [1, 0, 0]], np.float32)
+
+
+def probe_returns(fn: Callable, probe: Probe) -> None:
+    for gamma, text in ((0.5, "0.5"), (1.0, "1")):
+        probe.value(call_part(f"returns(rew, mask, gamma={text})", fn, RETURNS_REW.copy(), RETURNS_MASK.copy(),
+                              gamma))
+
+
+def judge_returns(seen: Seen, report: Report) -> None:
+    rew, mask = RETURNS_REW, RETURNS_MASK
+    got = np.asarray(seen.next())
     expect(got.shape == rew.shape, f"returns: expected weights of shape {list(rew.shape)} like rew, got shape "
                                     f"{list(got.shape)}", str(list(rew.shape)), str(list(got.shape)))
     expect(got.dtype.kind == "f", f"returns: expected float weights, got dtype {got.dtype}", "float",
@@ -79,23 +88,38 @@ def check_returns(fn: Callable, report: Report) -> None:
     report.passed.append("zero on padding")
     _check_rtg(got, rew, mask, 0.5, "rtg")
     report.passed.append("the reward-to-go of [1, 0, 2] at gamma 0.5 is [1.5, 1, 2]")
-    got = np.asarray(call_part(report, "returns(rew, mask, gamma=1)", fn, rew.copy(), mask.copy(), 1.0))
+    got = np.asarray(seen.next())
     _check_rtg(got, rew, mask, 1.0, "gamma")
     report.passed.append("gamma is the argument's: [3, 2, 2] at gamma 1")
 
 
 # --- batching -----------------------------------------------------------------------------------------------
 
-def check_batching(fn: Callable, report: Report) -> None:
+BATCH_FIELDS = ("obs", "act", "rew", "mask")
+
+
+def probe_batching(fn: Callable, probe: Probe) -> None:
     t0 = reference.Trajectory(np.array([[1, 1], [2, 2], [3, 3]], np.float32), np.array([1, 0, 1], np.int32),
-                    np.array([1.0, 2.0, 3.0]), True, False)
+                              np.array([1.0, 2.0, 3.0]), True, False)
     t1 = reference.Trajectory(np.array([[9, 9]], np.float32), np.array([1], np.int32), np.array([5.0]), False,
                               True)
-    batch = call_part(report, "batching(trajectories, obs_dim=2)", fn, [t0, t1], 2)
+    batch = call_part("batching(trajectories, obs_dim=2)", fn, [t0, t1], 2)
+    _batch_signature(batch)
+    probe.value({name: getattr(batch, name) for name in BATCH_FIELDS})
+
+
+def _batch_signature(batch) -> None:
+    """The batch's attributes, shapes and dtypes: checked on the part's own object where it ran, and again on
+    the plain arrays it sent."""
     try:
         reference.check_batch(batch, 2, 2)
     except reference.PartError as exc:
         raise from_part_error(exc, "part 'batching': ", "batching: ") from None
+
+
+def judge_batching(seen: Seen, report: Report) -> None:
+    batch = reference.Batch(**seen.next())
+    _batch_signature(batch)
     report.passed.append("obs [N, T, D] float32, act [N, T] int, rew [N, T] float, mask [N, T] float32")
     want_mask = [[1, 1, 1], [1, 0, 0]]
     expected, came = pair(want_mask, batch.mask)
@@ -119,22 +143,25 @@ PADDING_PROBE = 123.0
 """The log pi that the loss check puts on the padding steps: a loss that masks them does not change."""
 
 
-def check_loss(fn: Callable, report: Report) -> None:
-    logp0 = np.array([[-0.5, -1.0, -2.0], [-0.3, -4.0, -4.0]], np.float32)
-    q = np.array([[2.0, 1.0, 7.0], [3.0, 9.0, 9.0]], np.float32)  # 7, 9 and 9 on padding
-    mask = np.array([[1, 1, 0], [1, 0, 0]], np.float32)
-    inputs = f"logp {fmt(logp0)}, q_values {fmt(q)} and mask {fmt(mask)}"
+LOSS_LOGP = np.array([[-0.5, -1.0, -2.0], [-0.3, -4.0, -4.0]], np.float32)
+LOSS_Q = np.array([[2.0, 1.0, 7.0], [3.0, 9.0, 9.0]], np.float32)  # 7, 9 and 9 on padding
+LOSS_MASK = np.array([[1, 1, 0], [1, 0, 0]], np.float32)
+
+
+def probe_loss(fn: Callable, probe: Probe) -> None:
+    """The loss's value and gradient on the probe, and its value with log pi changed on the padding."""
+    logp0, q, mask = LOSS_LOGP, LOSS_Q, LOSS_MASK
     graph = tf.Graph()
     with graph.as_default():
         logp = tf1.Variable(logp0, name="logp")
         q_ph = tf1.placeholder(tf.float32, [None, None], name="q_values")
         mask_ph = tf1.placeholder(tf.float32, [None, None], name="mask")
-        value = call_part(report, "loss(logp, q_values, mask)", fn, tf.identity(logp), q_ph, mask_ph)
+        value = call_part("loss(logp, q_values, mask)", fn, tf.identity(logp), q_ph, mask_ph)
         expect(hasattr(value, "shape") and hasattr(value, "graph"),
                 f"loss: expected a graph tensor, got {type(value).__name__}", "a graph tensor", type(value).__name__)
         expect(value.shape.rank == 0, f"loss: expected a scalar (rank 0), got shape {value.shape}",
                 "a scalar (rank 0)", f"shape {value.shape}")
-        report.passed.append("a scalar tensor")
+        probe.passed("a scalar tensor")
         (grad,) = tf.gradients(value, [logp])
         expect(grad is not None, "loss: expected a gradient with respect to logp, got None: no gradient reaches "
                                   "logp, so the loss must depend on it (stop_gradient belongs on q_values)",
@@ -145,7 +172,13 @@ def check_loss(fn: Callable, report: Report) -> None:
             got_value, got_grad = session.run([value, grad], feed)
             session.run(logp.assign(np.where(mask > 0, logp0, PADDING_PROBE).astype(np.float32)))
             padded_value = session.run(value, feed)
-    _judge_loss(report, inputs, logp0, q, mask, got_value, got_grad, padded_value)
+    probe.value((got_value, got_grad, padded_value))
+
+
+def judge_loss(seen: Seen, report: Report) -> None:
+    inputs = f"logp {fmt(LOSS_LOGP)}, q_values {fmt(LOSS_Q)} and mask {fmt(LOSS_MASK)}"
+    got_value, got_grad, padded_value = seen.next()
+    _judge_loss(report, inputs, LOSS_LOGP, LOSS_Q, LOSS_MASK, got_value, got_grad, padded_value)
 
 
 def _judge_loss(report: Report, inputs: str, logp0, q, mask, got_value, got_grad, padded_value) -> None:
@@ -209,16 +242,17 @@ def _judge_normaliser(report: Report, inputs: str, mask, scale: float) -> None:
 
 # --- placeholders -------------------------------------------------------------------------------------------
 
-def check_placeholders(fn: Callable, report: Report) -> None:
+def probe_placeholders(fn: Callable, probe: Probe) -> None:
+    """Only graph objects to check, so all is checked where the part ran."""
     obs_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
     graph = tf.Graph()
     with graph.as_default():
-        ph = call_part(report, "placeholders(observation_space, action_space)", fn, obs_space, gym.spaces.Discrete(2))
+        ph = call_part("placeholders(observation_space, action_space)", fn, obs_space, gym.spaces.Discrete(2))
         try:
             reference.check_placeholders(ph, 4)
         except reference.PartError as exc:
             raise from_part_error(exc, "part 'placeholders': ", "") from None
-        report.passed.append("obs [N, T, 4] float32, act [N, T] int32, q_values and mask [N, T] float32")
+        probe.passed("obs [N, T, 4] float32, act [N, T] int32, q_values and mask [N, T] float32")
         for name in ("obs", "act", "q_values", "mask"):
             tensor = getattr(ph, name)
             expect(tensor.op.type == "Placeholder",
@@ -230,27 +264,36 @@ def check_placeholders(fn: Callable, report: Report) -> None:
                     f"placeholders.{name}: expected unknown N and T ([None, None, ...]: every batch has its own "
                     f"number of trajectories and longest length), got {tensor.shape}", "[None, None, ...]",
                     str(tensor.shape))
-    report.passed.append("placeholders with N and T left open")
+    probe.passed("placeholders with N and T left open")
+
+
+def judge_placeholders(seen: Seen, report: Report) -> None:
+    seen.finish()
 
 
 # --- optimizer ----------------------------------------------------------------------------------------------
 
-def check_optimizer(fn: Callable, report: Report) -> None:
+def probe_optimizer(fn: Callable, probe: Probe) -> None:
     graph = tf.Graph()
     with graph.as_default():
         theta = tf1.Variable([1.0, -2.0], name="theta")
         other = tf1.Variable([0.5], name="not_in_the_list")
         objective = tf.reduce_sum(tf.square(theta)) + tf.reduce_sum(tf.square(other))
-        step = call_part(report, "optimizer(loss, [theta], lr=0.1)", fn, objective, [theta], 0.1)
+        step = call_part("optimizer(loss, [theta], lr=0.1)", fn, objective, [theta], 0.1)
         expect(isinstance(step, (tf.Operation, tf.Tensor)),
                 f"optimizer: expected a graph op that takes one step when run, got {type(step).__name__}",
                 "a graph op", type(step).__name__)
-        report.passed.append("a graph op")
+        probe.passed("a graph op")
         with tf1.Session(graph=graph) as session:
             session.run(tf1.global_variables_initializer())
             before = session.run(objective)
             session.run(step)
             after, other_after = session.run([objective, other])
+    probe.value((before, after, other_after))
+
+
+def judge_optimizer(seen: Seen, report: Report) -> None:
+    before, after, other_after = seen.next()
     was, now = pair(before, after)
     expect(after < before, f"optimizer: one step must lower the loss (minimise it): on theta = [1, -2] "
                             f"(loss = sum(theta^2) + 0.5^2 = {was}) expected a loss below {was}, got {now}",
@@ -263,79 +306,37 @@ def check_optimizer(fn: Callable, report: Report) -> None:
     report.passed.append("only the variables it is given change")
 
 
-# --- policy -------------------------------------------------------------------------------------------------
-
-def check_policy(fn: Callable, report: Report) -> None:
-    num_actions, draws = 3, 6000
-    graph = tf.Graph()
-    with graph.as_default():
-        tf1.set_random_seed(0)
-        ph = reference.placeholders(gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32),
-                                    gym.spaces.Discrete(num_actions))
-        pi = call_part(report, "policy(obs, act, num_actions=3, hidden_sizes=(8,))", fn, ph.obs, ph.act, num_actions,
-                   (8,))
-        try:
-            reference.check_policy(pi)
-        except reference.PartError as exc:
-            raise from_part_error(exc, "part 'policy': ", "") from None
-        report.passed.append("logp [N, T] float32, action [N, T] int32 and a list of variables")
-        grads = tf.gradients(pi.logp, list(pi.variables))
-        missing = [v.name for v, g in zip(pi.variables, grads) if g is None]
-        expect(not missing, f"policy: logp must depend on every variable in policy.variables: expected a "
-                             f"gradient for every one, got none for {missing}", "a gradient for every one",
-                f"none for {missing}")
-        report.passed.append("every variable gets a gradient from logp")
-        init = tf1.global_variables_initializer()
-        with tf1.Session(graph=graph) as session:
-            session.run(init)
-            obs = np.random.default_rng(0).uniform(-1, 1, (2, 3, 4)).astype(np.float32)
-            logps = np.stack([session.run(pi.logp, {ph.obs: obs, ph.act: np.full((2, 3), a, np.int32)})
-                              for a in range(num_actions)])
-            state = np.repeat(obs[:1, :1], draws, axis=1)  # one state, drawn from `draws` times
-            sampled = session.run(pi.action, {ph.obs: state, ph.act: np.zeros((1, draws), np.int32)})
-            state_probs = np.exp(logps[:, 0, 0])
-    largest = fmt(logps.max(), 3)
-    expect(np.all(logps <= 1e-6), f"policy: logp is log pi(a|s), a log-probability, so it must be <= 0; got "
-                                   f"{largest}", "<= 0", largest)
-    total = np.exp(logps).sum(axis=0)
-    if not np.allclose(total, 1.0, atol=1e-4):
-        n, t = np.argwhere(~np.isclose(total, 1.0, atol=1e-4))[0]
-        expected, came = pair(1.0, total[n, t])
-        raise ContractFailure(f"policy: pi(a|s) summed over the {num_actions} actions must be 1 in every state: "
-                              f"in state obs[{n}, {t}] = {fmt(obs[n, t], 3)} expected {expected}, got {came} "
-                              f"(log_softmax of the logits, not the logits)", expected, came)
-    report.passed.append("pi(.|s) sums to 1 over the actions")
-    check_sampling(report, obs[0, 0], state_probs, sampled, num_actions)
+CHECKS = {"returns": (probe_returns, judge_returns), "batching": (probe_batching, judge_batching),
+          "loss": (probe_loss, judge_loss), "placeholders": (probe_placeholders, judge_placeholders),
+          "optimizer": (probe_optimizer, judge_optimizer), "policy": (probe_policy, judge_policy),
+          "collector": (probe_collector, judge_collector)}
+"""Part -> (its probe, run where the part is imported; its judge, run in the command's process)."""
 
 
-def check_sampling(report: Report, state: np.ndarray, state_probs: np.ndarray, sampled: np.ndarray,
-                   num_actions: int) -> None:
-    """The policy's actions drawn from one ``state`` lie in the action range and follow pi(.|s)."""
-    draws = sampled.size
-    got_range = f"{sampled.min()}..{sampled.max()}"
-    expect(sampled.min() >= 0 and sampled.max() < num_actions,
-            f"policy: sampled actions must lie in 0..{num_actions - 1}, got {got_range}", f"0..{num_actions - 1}",
-            got_range)
-    freq = np.bincount(sampled.ravel(), minlength=num_actions) / draws
-    tolerance = 5 * np.sqrt(state_probs * (1 - state_probs) / draws) + 1e-3
-    expected, came = pair(state_probs, freq)
-    expect(np.all(np.abs(freq - state_probs) <= tolerance),
-            f"policy: the sampled actions must follow pi(.|s): in state obs[0, 0] = {fmt(state, 3)} pi gives "
-            f"{expected}, {draws} draws gave frequencies {came}", expected, came)
-    report.passed.append("actions are sampled from pi(.|s)")
+def probe(part: str, fn: Callable, record: Probe | None = None) -> Probe:
+    """Run the probe of ``part`` on ``fn`` into ``record`` (a new one if None): the record, ending at the first
+    failure."""
+    record = Probe() if record is None else record
+    try:
+        CHECKS[part][0](fn, record)
+    except ContractFailure as exc:
+        record.failed(exc)
+    return record
 
 
-CHECKS = {"returns": check_returns, "batching": check_batching, "loss": check_loss,
-          "placeholders": check_placeholders, "optimizer": check_optimizer, "policy": check_policy,
-          "collector": check_collector}
-
-
-def check_contract(part: str, fn: Callable) -> Report:
-    """Every contract check of ``part`` on ``fn``; ContractFailure at the first that fails."""
+def judge(part: str, entries: list, error: ContractFailure | None = None) -> Report:
+    """The judge of ``part`` on a probe's record; ContractFailure at the first check that fails."""
     report = Report(part)
     try:
-        CHECKS[part](fn, report)
+        CHECKS[part][1](Seen(entries, report, error), report)
     except ContractFailure as exc:
         exc.passed = list(report.passed)
         raise
     return report
+
+
+def check_contract(part: str, fn: Callable) -> Report:
+    """Every contract check of ``part`` on ``fn`` in this process (the probe, then the judge on its record);
+    ContractFailure at the first that fails."""
+    record = probe(part, fn)
+    return judge(part, record.entries, record.error)

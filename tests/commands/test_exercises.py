@@ -11,7 +11,7 @@ import pytest
 
 from agents.reference.names import PART_NAMES
 from experiments import bisect
-from experiments.bisect_lab import collector_contract, contracts, exercises
+from experiments.bisect_lab import collector_contract, contracts, exercises, policy_contract
 from experiments.cli.arguments import run_main
 from tests import exercise_solutions as solutions
 from tests import misbehaving_solutions as misbehaving
@@ -113,7 +113,7 @@ def test_every_check_of_the_contracts_has_a_wrong_part_that_reaches_it():
     a part (an ``expect`` or a ``raise``) are exactly the lines that the wrong parts of WRONG reach: a new check
     needs a wrong part, and its test."""
     checks = set()
-    for path in (contracts.__file__, collector_contract.__file__):
+    for path in (contracts.__file__, collector_contract.__file__, policy_contract.__file__):
         with open(path, encoding="utf-8") as f:
             tree = ast.parse(f.read())
         for function in ast.walk(tree):
