@@ -27,10 +27,11 @@ from experiments.bisect_lab.report import EXIT_PASS
 PROG = flags.PROG
 """The command's name in its usage line and errors (the console script sets its own)."""
 EXERCISE_WARM = 0
-"""Workers started with an exercise's contract checks (None: all); the others start with its learning check.
-Measured on 2 shared cores (docs/performance.md, "The learner's loop"), workers started beside the
-contract checks took the cores those need: a wrong answer came back in 15-16 s instead of 6, and a right one
-no sooner; so none start before the contract checks are passed."""
+"""Workers of the learning check started with an exercise's command (None: all); the others start once the
+contract checks' own worker has started and imported the solution. Measured on 2 shared cores (docs/performance.md,
+"The learner's loop"), workers started beside the contract checks took the cores those need: a wrong answer came
+back in 15-16 s instead of 6 (30 s instead of 11 with the contract checks in a worker of their own), and a right
+one no sooner; so none start with the command."""
 
 
 def build_parser():
@@ -47,16 +48,11 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
         return EXIT_PASS
     # The workers start now, while the flags, the env and the user's modules are checked in this process: a
     # worker's start is paid before the first run is queued, not after (an exercise's: see EXERCISE_WARM).
-    with engine.worker_pool(planned_workers(args), pool,
-                            warm=EXERCISE_WARM if args.exercise is not None else None) as runs:
+    if args.exercise is not None:
+        return _exercise(args, pool)
+    with engine.worker_pool(planned_workers(args), pool) as runs:
         seeds, settings, user_parts = checked_args(args)
         workers = planned_workers(args)
-        if args.exercise is not None:
-            from experiments.bisect_lab import exercises
-
-            part, spec = args.exercise
-            return exercises.run(part, spec, settings, seeds, workers, sys.stdout, pool=runs,
-                                 time_limit=args.time_limit)
         candidates = candidate_sources(user_parts, args.inject)
         plan = plan_checks(args.order, candidates, args.one_at_a_time)
         mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
@@ -65,6 +61,19 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
         code, _ = engine.bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=runs,
                                 cache=cache, time_limit=args.time_limit)  # Ctrl-C: see entry()
     return code
+
+
+def _exercise(args, pool: futures.Executor | None) -> int:
+    """``--exercise``: its contract checks' worker starts at once, beside the checks of the flags here; the
+    learning check's workers start with the contract checks (:data:`EXERCISE_WARM`)."""
+    from experiments.bisect_lab import contract_stage, exercises
+
+    with contract_stage.stage_worker() as contract_pool, \
+            engine.worker_pool(planned_workers(args), pool, warm=EXERCISE_WARM) as runs:
+        seeds, settings, _ = checked_args(args)
+        part, spec = args.exercise
+        return exercises.run(part, spec, settings, seeds, planned_workers(args), sys.stdout, pool=runs,
+                             time_limit=args.time_limit, contract_pool=contract_pool)
 
 
 def entry(argv: list[str] | None = None) -> int:

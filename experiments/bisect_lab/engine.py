@@ -151,7 +151,8 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
         while len(queued) <= min(index, len(plan) - 1):
             check = plan[len(queued)]
             queued.append({seed: cache.get(key(check, seed)) or
-                           _submit(pool, time_limit, run_one, check.assignment, settings, seed) for seed in seeds})
+                           submit_limited(pool, time_limit, run_one, check.assignment, settings, seed)
+                           for seed in seeds})
 
     done: list[CheckResult] = []
     since = time.perf_counter()
@@ -187,7 +188,7 @@ def _cancel(queued: list[dict]) -> None:
                 task.cancel()
 
 
-def _submit(pool: futures.Executor, seconds: float | None, function, *args) -> futures.Future:
+def submit_limited(pool: futures.Executor, seconds: float | None, function, *args) -> futures.Future:
     """``pool.submit``, with the time limit where the pool can hold a job to one."""
     limited = getattr(pool, "submit_within", None)
     return limited(seconds, function, *args) if limited is not None else pool.submit(function, *args)

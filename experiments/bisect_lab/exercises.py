@@ -2,16 +2,18 @@
 
 A solution is checked in two stages, and the report speaks of the exercise, not of the harness:
 
-1. **Contract checks**, in this process, on small hand-made inputs whose answers are known: the shapes and
+1. **Contract checks**, on small hand-made inputs whose answers are known: the shapes and
    dtypes of the signature, and what the part must compute (the reward-to-go of ``[1, 0, 2]`` at gamma 0.5
    is ``[1.5, 1, 2]``; the loss's gradient is ``-mask * q / sum(mask)``; the collector records s_t with
-   a_t...). The first failed check ends the exercise with what was expected and what came.
+   a_t...). The first failed check ends the exercise with what was expected and what came. The solution runs
+   in a worker process of its own and the judge in this one (:mod:`experiments.bisect_lab.contract_stage`).
 2. **The learning check**: the part alone in the reference (:mod:`agents.reference`), on every seed (0, 1, 2
    by default), must reach the bisect's criterion. If it does not, the reference alone runs on the same
    seeds, to tell a part that does not learn from a criterion that cannot be met.
 
-A solution that never returns fails at the time limit (``--time-limit``, :mod:`experiments.bisect_lab.limits`),
-in either stage.
+A solution that never returns fails at the limit of the stage it is in (:mod:`experiments.bisect_lab.limits`):
+30 s for the contract checks, 20 times the reference's run of the budget for each run of the learning check,
+or ``--time-limit`` where it is shorter.
 
 The stubs to start from are ``docs/exercises/<part>.py``; the page ``docs/exercises.md`` lists them, easiest
 first, with hints. Solutions are not shipped.
@@ -22,7 +24,7 @@ from typing import Sequence
 
 from experiments.bisect_lab import engine, limits
 from experiments.bisect_lab.contract_base import ContractFailure
-from experiments.bisect_lab.contracts import check_contract
+from experiments.bisect_lab.contract_stage import contract_report
 from experiments.bisect_lab.plan import Check, Source
 from experiments.bisect_lab.report import Printer
 
@@ -40,20 +42,19 @@ class LearningPrinter(Printer):
 
 
 def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool=None,
-        time_limit: float | None = None) -> int:
+        time_limit: float | None = None, contract_pool=None) -> int:
     """The exercise command: contract checks, then the learning check; prints the report, returns the code.
-    User code past ``time_limit`` seconds (in either stage) fails the exercise, named."""
-    fn = engine.load_factory(spec, time_limit)
-    print(f"exercise {part} ({spec})", file=stream)
+    The contract checks run in ``contract_pool`` (None: a worker of their own), the learning check in ``pool``,
+    whose workers start (``pool.warm()``) once the contract checks' worker has started and imported the solution:
+    two processes importing TensorFlow at once on 2 cores, not three. User code past a stage's limit fails the
+    exercise, named."""
+    print(f"exercise {part} ({spec})", file=stream, flush=True)
     try:
-        with limits.within(time_limit):
-            report = check_contract(part, fn)
-    except (ContractFailure, limits.TimeLimitExceeded) as exc:
-        text = str(exc) if isinstance(exc, ContractFailure) else limits.overdue(
-            f"the contract checks of your {part}", exc.seconds, [Source("user", spec).label()])
-        for name in getattr(exc, "passed", ()):
+        report = contract_report(part, spec, time_limit, contract_pool, on_imported=getattr(pool, "warm", None))
+    except ContractFailure as exc:
+        for name in exc.passed:
             print(f"contract: ok    {name}", file=stream)
-        print(f"contract: FAIL: {text}", file=stream)
+        print(f"contract: FAIL: {exc}", file=stream)
         print(f"\nverdict: your {part} does not honour its contract yet; fix what the line above says and run the "
               f"same command again.", file=stream)
         return EXIT_FAIL
@@ -61,7 +62,8 @@ def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stre
         print(f"contract: ok    {name}", file=stream)
     print(f"learning: your {part} alone in the reference; pass = {settings.criterion.describe()} within "
           f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}", file=stream)
-    return _learning(part, spec, settings, seeds, workers, stream, pool, time_limit)
+    return _learning(part, spec, settings, seeds, workers, stream, pool,
+                     limits.learning_limit(time_limit, settings.epochs, settings.batch_size))
 
 
 def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool,

@@ -1,0 +1,122 @@
+"""An exercise's contract stage, where the learner's code cannot reach the judge: the solution's module is
+imported and every contract call made in a worker process of its own (:func:`import_part`, :func:`probe_part`),
+which sends back what the calls gave as plain data; the judge compares it with the right answers in the
+command's process, where the learner's code never ran (:mod:`experiments.bisect_lab.contract_base`).
+
+The worker is killed when the stage ends, and at the stage's limit (:func:`experiments.bisect_lab.limits.
+contract_limit`) if the solution is still running: a thread it started, a loop that catches everything, a
+solution that plays with SIGALRM or ends the process cannot keep the command alive or fake a verdict. A worker
+that ends without a reply (``os._exit``, a crash in native code) is named in one line, as a part that does not
+honour its signature is (exit code 2)."""
+from __future__ import annotations
+
+import concurrent.futures as futures
+import contextlib
+from typing import Callable, Iterator
+
+from blocs.errors import UsageError, message_line, stopped_by_signal
+from experiments.bisect_lab import contracts, limits
+from experiments.bisect_lab.contract_base import ContractFailure, Probe, Report
+from experiments.bisect_lab.engine import load_factory, submit_limited
+from experiments.bisect_lab.plan import Source
+from experiments.runs.workers import JobTimedOut, WorkerDied, WorkerPool
+
+STAGE_MODULES = ("experiments.bisect_lab.contract_stage",)
+"""What the stage's worker imports as it starts, before the learner's module: the contracts, numpy and
+TensorFlow are then the project's own when the probe's conversions are taken (``contract_base.plain``)."""
+
+
+# --- in the worker ------------------------------------------------------------------------------------------
+
+def import_part(spec: str) -> dict:
+    """Worker: import the learner's ``module:function``; ``{"usage": message}`` if that fails."""
+    try:
+        load_factory(spec)
+    except UsageError as exc:
+        return {"usage": str(exc)}
+    return {}
+
+
+def probe_part(part: str, spec: str) -> dict:
+    """Worker: the probe of ``part`` on the learner's function: ``{"entries": its record}``, plain data. What
+    breaks outside the learner's calls (the checks' own code, after the learner's changed what it shares with
+    them) ends the record as a failure naming it."""
+    record = Probe()
+    try:
+        contracts.probe(part, load_factory(spec), record)
+    except BaseException as exc:  # noqa: B902 - a user's SystemExit or KeyboardInterrupt included
+        if stopped_by_signal(exc):
+            raise
+        record.failed(ContractFailure(
+            f"the contract checks of your {part} raised {type(exc).__name__} outside its calls "
+            f"({message_line(exc, empty='no message')}): a solution must not change what it shares with the checks "
+            f"(numpy, TensorFlow, the project's modules)"))
+    return {"entries": record.entries}
+
+
+# --- in the command's process -------------------------------------------------------------------------------
+
+def start_worker() -> WorkerPool:
+    """The stage's worker, started now: its start overlaps what the command does before the stage."""
+    return WorkerPool(1, preload=STAGE_MODULES).warm()
+
+
+def end(pool: WorkerPool) -> None:
+    """Kill the stage's worker, whatever its code left running (again: a no-op)."""
+    pool.terminate(kill=True)
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextlib.contextmanager
+def stage_worker() -> Iterator[WorkerPool]:
+    """:func:`start_worker`, ended on leaving (the stage itself ends it as soon as it is over)."""
+    pool = start_worker()
+    try:
+        yield pool
+    finally:
+        end(pool)
+
+
+def contract_report(part: str, spec: str, time_limit: float | None, pool: WorkerPool | None = None,
+                    on_imported: Callable[[], None] | None = None) -> Report:
+    """The contract stage of exercise ``part`` on ``spec`` (``module:function``) in ``pool``, the worker of
+    :func:`start_worker` (None: one started now), which it ends: the judge's report. ``on_imported`` is called
+    once the solution's module is imported (the worker's start is then over).
+    UsageError for a module that does not import (or not within ``time_limit``) and for a worker that ended
+    without a reply; ContractFailure for a failed check and for contract checks past their limit."""
+    module = spec.partition(":")[0]
+    user = Source("user", spec).label()
+    what = f"the contract checks of your {part} ({user})"
+    runs = start_worker() if pool is None else pool
+    try:
+        reply = _result(submit_limited(runs, limits.named(time_limit), import_part, spec),
+                        lambda seconds: UsageError(limits.overdue(f"importing module {module!r}", seconds,
+                                                                  code="the module")),
+                        lambda code: UsageError(f"importing module {module!r} ended its process (exit code {code}) "
+                                                f"without a word: a module must not end the program that imports "
+                                                f"it (os._exit, a crash in native code)"))
+        if "usage" in reply:
+            raise UsageError(reply["usage"])
+        if on_imported is not None:
+            on_imported()
+        reply = _result(submit_limited(runs, limits.contract_limit(time_limit), probe_part, part, spec),
+                        lambda seconds: ContractFailure(limits.overdue(f"the contract checks of your {part}", seconds,
+                                                                       [user])),
+                        lambda code: UsageError(f"{what} ended their process (exit code {code}) with no verdict: a "
+                                                f"solution must return or raise, never end the process it runs in "
+                                                f"(os._exit, a crash in native code)"))
+    finally:
+        end(runs)
+    return contracts.judge(part, reply["entries"])
+
+
+def _result(future: futures.Future, timed_out: Callable[[float], Exception],
+            died: Callable[[int | None], Exception]) -> dict:
+    """The job's reply; past its limit, ``timed_out(seconds)`` is raised, and ``died(exit code)`` when its
+    worker ended without a reply."""
+    try:
+        return future.result()
+    except JobTimedOut as exc:
+        raise timed_out(exc.seconds) from None
+    except WorkerDied as exc:
+        raise died(exc.exitcode) from None
