@@ -128,9 +128,22 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def check_envs(specs) -> None:
-    """Make each distinct env of the sweep once, as training will (id, import, spaces): UsageError first."""
+    """Make each distinct env of the sweep once, as training will (id, import, spaces), and where its runs
+    record (``--record-every``, ``--render-training``) start its renderer as training will: UsageError first,
+    before the sweep folder exists, rather than every run failing alike."""
     for env_id in dict.fromkeys(spec.config["env_id"] for spec in specs):
         runs.check_env(env_id)
+    recording = {}
+    for spec in specs:
+        if spec.config.get("record_every", 0) > 0:
+            key = (spec.config["env_id"], bool(spec.config.get("render_training")))
+            recording.setdefault(key, Config.from_dict(spec.config))
+    for config in recording.values():
+        watcher = runs.start_watcher(config)
+        try:
+            watcher.wait_ready()  # an env that cannot render, no display for a window: one line now
+        finally:
+            watcher.close()
 
 
 def run_sweep(args, backend, specs, root, seeds, grid, workers) -> int:

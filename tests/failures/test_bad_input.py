@@ -124,6 +124,22 @@ def test_sweep_refuses_a_bad_env_before_writing(tmp_path, env, message):
     assert os.listdir(tmp_path) == []
 
 
+def test_sweep_refuses_an_env_its_runs_cannot_record_before_writing(tmp_path):
+    result = run_cli("experiments.sweep", "--env", "tests.envs:Counter-v0", "--record-every", "1", "--seeds", "0",
+                     "--logdir", str(tmp_path))
+    assert_usage_error(result, "env 'Counter-v0' cannot render 'rgb_array' (its render modes: none)")
+    assert os.listdir(tmp_path) == []
+
+
+def test_sweep_refuses_render_training_without_a_display_before_writing(tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    result = run_cli("experiments.sweep", "--record-every", "1", "--render-training", "--seeds", "0",
+                     "--logdir", str(tmp_path))
+    assert_usage_error(result, "--render-training needs a display and none is set")
+    assert os.listdir(tmp_path) == []
+
+
 @pytest.mark.parametrize("module, args", [
     ("experiments.variance", ("--out", "{tmp}/v")),
     ("experiments.bisect", ("--seeds", "0")),
