@@ -179,6 +179,7 @@ def run_exercise(capsys, *args):
     return code, out, err.strip().splitlines()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("part", list(CASES))
 def test_the_command_passes_a_correct_solution(capsys, part):
     spec = f"tests.exercise_solutions:{CASES[part][0]}"
@@ -188,6 +189,7 @@ def test_the_command_passes_a_correct_solution(capsys, part):
     assert "verdict: PASS" in out
 
 
+@pytest.mark.slow
 def test_the_command_names_the_contract_a_wrong_solution_breaks(capsys):
     code, out, err = run_exercise(capsys, *QUICK, "--exercise", "returns=tests.exercise_solutions:returns_full")
     assert code == 1, (out, err)
@@ -228,6 +230,7 @@ def test_a_collector_whose_generator_raises_fails_its_contract_naming_the_call()
         contracts.check_contract("collector", misbehaving.CollectorGenerator)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("part, solution, message", [
     ("returns", "returns_interrupting",
      "contract: FAIL: returns(rew, mask, gamma=0.5) raised KeyboardInterrupt: stop here"),
