@@ -13,7 +13,7 @@ import os
 import re
 
 from blocs.errors import CheckpointError
-from blocs.files import write_atomic
+from agents.files import write_atomic
 
 KINDS = ("last", "best")
 INT64_MAX = 2 ** 63 - 1

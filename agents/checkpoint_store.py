@@ -28,7 +28,7 @@ from blocs.tf1 import tf, tf1
 CHECKPOINT_FILE = re.compile(r"((?:last|best)-(?:0|[1-9][0-9]*))(?:\.index|\.data-[0-9]+-of-[0-9]+|_temp.*)")
 """A file (or a ``Saver``'s temporary folder) belonging to one checkpoint; group 1 is its name."""
 TEMPORARY_INDEX = re.compile(r"(last|best)\.json\.tmp([0-9]+)")
-"""What :func:`blocs.files.write_atomic` leaves of an index when its process is killed mid-write."""
+"""What :func:`agents.files.write_atomic` leaves of an index when its process is killed mid-write."""
 class Checkpoints:
     """Saves and finds the checkpoints of one folder, ``directory``.
 

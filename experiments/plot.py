@@ -28,7 +28,7 @@ from typing import Sequence
 
 from blocs.criterion import WINDOW
 from blocs.errors import UsageError
-from blocs.files import write_via_temporary
+from agents.files import write_via_temporary
 from experiments.cli import stopping
 from experiments.cli.arguments import ArgumentParser, display_path
 from experiments.runs import PROGRESS_FILE

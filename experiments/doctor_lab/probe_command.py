@@ -161,7 +161,7 @@ def run(args, config, seeds: tuple, out) -> int:
         print(f"  implicates: {found['implicates']}", file=out)
         print(f"  do: {found['suggestion']}", file=out)
     if args.json:
-        from blocs.files import write_atomic
+        from agents.files import write_atomic
 
         write_atomic(args.json, json.dumps({"rungs": results, "failed": found}, indent=2) + "\n")
         print(f"wrote {display_path(args.json)}", file=out)

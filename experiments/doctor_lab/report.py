@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 
-from blocs.files import write_atomic
+from agents.files import write_atomic
 from experiments.doctor_lab.rules import SPIKE, WINDOW, Facts, Finding, _spike
 
 REPORT_FILE = "doctor.md"

@@ -109,7 +109,7 @@ def write_film_strip(run_dir: str, out: str) -> tuple[int, list[str]]:
     from PIL import Image
 
     from blocs.errors import UsageError
-    from blocs.files import write_via_temporary
+    from agents.files import write_via_temporary
     from experiments.episodes.frames import CAPTION_HEIGHT
 
     check_out_path(out)

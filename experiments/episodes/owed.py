@@ -51,7 +51,7 @@ def record_path(run_dir: str, epoch: int) -> str:
 
 def write_record(run_dir: str, record: dict) -> None:
     """Write ``record`` (a temporary file, then renamed: old or new, never half)."""
-    from blocs.files import write_atomic
+    from agents.files import write_atomic
 
     path = record_path(run_dir, record["epoch"])
     with naming(path):

@@ -287,7 +287,7 @@ def _check_finite(env_id: str, call: str, obs, reward=0.0) -> None:
 def write_film(run_dir: str, env_id: str, record: dict, film: dict) -> None:
     """The GIF of ``record``'s episode (whole, then renamed), then its record marked filmed (with a warning
     line when the film is not the episode played)."""
-    from blocs.files import write_via_temporary
+    from agents.files import write_via_temporary
     from experiments.episodes import owed
 
     epoch = record["epoch"]

@@ -8,7 +8,7 @@ import tempfile
 
 from blocs.config import Config
 from blocs.errors import ConfigError, UsageError
-from blocs.files import write_atomic
+from agents.files import write_atomic
 
 CONFIG_FILE = "config.json"
 PROGRESS_FILE = "progress.csv"

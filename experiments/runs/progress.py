@@ -9,7 +9,7 @@ import re
 from blocs import metrics
 from blocs.baselines.registry import is_reference
 from blocs.errors import UsageError
-from blocs.files import write_atomic
+from agents.files import write_atomic
 from blocs.metrics import PROGRESS_COLUMNS
 from experiments.cli.arguments import display_path
 from experiments.runs.layout import PROGRESS_FILE

@@ -20,7 +20,7 @@ import sys
 from importlib import metadata
 
 from blocs.errors import UsageError, message_line
-from blocs.files import write_atomic
+from agents.files import write_atomic
 
 RUN_FILE = "run.json"
 PACKAGES = ("tensorflow", "gymnasium", "numpy")
