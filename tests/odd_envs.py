@@ -25,8 +25,9 @@ if "EmptyObservation-v0" not in gym.registry:
 
 
 class BlockingRenderEnv(gym.Env):
-    """A CartPole whose ``render()`` never returns from its second episode on: a renderer that stops
-    answering (the films of a recording run are made in a process of their own, one env for all of them)."""
+    """A CartPole whose ``render()`` never returns from its second filmed episode on: a renderer that stops
+    answering (the films of a recording run are made in a process of their own, one env for all of them, which
+    first probes one frame after a reset: that reset is not a filmed episode)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
@@ -46,7 +47,7 @@ class BlockingRenderEnv(gym.Env):
         return self.inner.step(action)
 
     def render(self):
-        if self.episodes >= 2:
+        if self.episodes >= 3:
             import time
 
             time.sleep(3600)

@@ -5,13 +5,17 @@ without the time limit. The variable :data:`FAULT` of the process environment (r
 spawned rendering process sees what its parent had when it started it) makes one thing fail:
 
 - ``slow-render``: each frame takes half a second to render (films that are not written before a kill);
-- ``render-raises``: ``render()`` raises (a renderer that fails while it films);
+- ``render-raises``: ``render()`` raises in a recorded episode (a renderer that fails while it films; the
+  frame the renderer probes at its start, after a reset with seed 0, is drawn);
 - ``recorded-step-raises`` / ``recorded-never-ends``: in the episodes reset with a seed of 2**32 or more
   (those a run records; the training's own resets use the run's seed, or none) ``step()`` raises, or the
   episode never ends;
 - ``recorded-nan``: in those episodes the observations are NaN;
-- ``render-interrupts``: ``render()`` raises KeyboardInterrupt itself (no signal: the code's own raise);
-- ``close-raises``: ``close()`` raises.
+- ``render-interrupts``: ``render()`` raises KeyboardInterrupt itself in a recorded episode (no signal: the
+  code's own raise);
+- ``close-raises``: ``close()`` raises;
+- ``render-none`` / ``render-five-channels``: ``render()`` returns None, or frames of 5 channels;
+- ``fps-zero`` / ``fps-string``: the metadata's ``render_fps`` is 0, or a string.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ import os
 import time
 
 import gymnasium as gym
+import numpy as np
 
 FAULT = "RECORDING_ENVS_FAULT"
 RECORDED_SEEDS = 2 ** 32
@@ -35,6 +40,8 @@ class FilmedEnv(gym.Env):
         from gymnasium.envs.classic_control import CartPoleEnv
 
         self.inner = CartPoleEnv(render_mode=render_mode)
+        fps = {"fps-zero": 0, "fps-string": "fast"}.get(fault(), 50)
+        self.metadata = {**FilmedEnv.metadata, "render_fps": fps}
         self.observation_space, self.action_space = self.inner.observation_space, self.inner.action_space
         self.render_mode = render_mode
         self.recorded = False
@@ -56,10 +63,14 @@ class FilmedEnv(gym.Env):
         return self.obs, reward, terminated, truncated, info
 
     def render(self):
-        if fault() == "render-raises":
+        if self.recorded and fault() == "render-raises":
             raise RuntimeError("the renderer crashed")
-        if fault() == "render-interrupts":
+        if self.recorded and fault() == "render-interrupts":
             raise KeyboardInterrupt("the renderer raised it")
+        if fault() == "render-none":
+            return None
+        if fault() == "render-five-channels":
+            return np.zeros((8, 8, 5), np.uint8)
         if fault() == "slow-render":
             time.sleep(0.5)
         return self.inner.render()

@@ -162,9 +162,11 @@ class ChildProcessEnv:
         self._ready = False
 
     def wait_ready(self) -> None:
-        """Wait until the child has made its env; its metadata and action space are then set."""
+        """Wait until the child has made its env (and, for ``rgb_array``, drawn the frame it probes); its
+        metadata and action space are then set."""
         if not self._ready:
-            info = self._receive("making the env")
+            info = self._receive("making the env" if self.render_mode != "rgb_array" else
+                                 "making the env and drawing its first frame")
             self.metadata = {"render_fps": info["render_fps"], "render_modes": info["render_modes"]}
             self.action_space = info["action_space"]
             self._ready = True
@@ -269,12 +271,15 @@ def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) 
     env = None
     try:
         try:
+            doing = "making the env"
             env = make_render_env(env_id, render_mode)
+            doing = "rendering a frame"
+            probe_rendering(env, render_mode)
             conn.send(("ok", {"render_fps": env.metadata.get("render_fps"),
                               "render_modes": list(env.metadata.get("render_modes", [])),
                               "action_space": env.action_space}))
         except BaseException as exc:  # noqa: B902 - as in _answer
-            conn.send(("error", failure_message(env_id, render_mode, "making the env", exc)))
+            conn.send(("error", failure_message(env_id, render_mode, doing, exc)))
             return
         check = frames.FrameCheck(env)  # play's frames: one recording, of one shape
 
@@ -298,6 +303,26 @@ def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) 
             except Exception:
                 pass
         conn.close()
+
+
+def probe_rendering(env, render_mode: str) -> None:
+    """Before anything is played or trained: an ``rgb_array`` env's ``render_fps`` and one frame (after a reset),
+    checked as a recording checks them, so that an env that cannot be filmed is refused while the command starts
+    (before a run folder exists), not after its first epoch. A UserCodeError names what is wrong."""
+    import math
+
+    from blocs.envs import env_label
+    from blocs.errors import UserCodeError
+
+    if render_mode != "rgb_array":
+        return
+    fps = env.metadata.get("render_fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps)
+                            or fps <= 0):
+        raise UserCodeError(f"{env_label(env)}: its metadata's render_fps is {fps!r}; it must be a positive number "
+                            f"of frames per second (a film shows each frame for 1/render_fps s)")
+    env.reset(seed=0)
+    frames.FrameCheck(env)(env.render())
 
 
 def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argument, check) -> tuple:

@@ -151,14 +151,15 @@ def test_the_env_process_is_spawned_not_forked():
 
 
 def test_a_crash_of_the_env_process_is_one_usage_error():
-    """A renderer that kills its process (as a segmentation fault would) gives a one-line error here."""
+    """A renderer that kills its process (as a segmentation fault would) gives a one-line error here, at the
+    first frame: the one the child draws as it starts."""
     from blocs.errors import UsageError
     from experiments.episodes.play_env import ChildProcessEnv
 
     env = ChildProcessEnv("tests.envs:KilledOnRender-v0", "rgb_array")
     try:
-        with pytest.raises(UsageError, match=r"rendering process ended while resetting the env \(killed by "
-                                             r"SIGKILL\)") as caught:
+        with pytest.raises(UsageError, match=r"rendering process ended while making the env and drawing its first "
+                                             r"frame \(killed by SIGKILL\)") as caught:
             env.reset(0)
         assert "\n" not in str(caught.value)
     finally:

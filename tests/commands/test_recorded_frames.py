@@ -211,11 +211,20 @@ def test_float_frames_in_zero_one_are_recorded_as_they_look(tmp_path):
     assert len(frames) == 16 and abs(float(scene.mean()) - 204) <= 2  # 0.8 x 255, not black
 
 
+def test_a_frame_that_cannot_be_recorded_from_the_start_is_refused_before_the_run_folder_exists(tmp_path):
+    """The renderer probes one frame as it starts (after a reset), while training has not: an env whose every
+    frame would be refused is refused then, in one line, exit code 2, with no run folder."""
+    result, run = train(tmp_path, "HotFloat-v0")
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert result.stderr.strip().splitlines()[-1] == (
+        "python -m experiments.train: error: env 'HotFloat-v0': render() returned a float64 frame with values in "
+        "[200, 200]; float frames must be in [0, 1] (or return uint8 in [0, 255])")
+    assert run is None and os.listdir(tmp_path) == []
+
+
 @pytest.mark.parametrize("name, message", [
     ("Growing-v0", "env 'Growing-v0': render() returned a frame of shape (20, 24, 3) after frames of shape "
                    "(16, 24, 3): every frame of a recording must have one shape"),
-    ("HotFloat-v0", "env 'HotFloat-v0': render() returned a float64 frame with values in [200, 200]; float frames "
-                    "must be in [0, 1] (or return uint8 in [0, 255])"),
 ])
 @pytest.mark.slow
 def test_a_recording_run_refuses_frames_it_cannot_record_in_one_line(tmp_path, name, message):

@@ -1,7 +1,8 @@
 """An env's code failing where only a recording run calls it, one line each and no traceback: its ``close()``
 after the last epoch (the training's env and the recorded episodes' env), a ``KeyboardInterrupt`` raised by
 its ``render()`` in the rendering process (whose traceback that process would print), and NaN observations
-only in the episode a run records (which would reach the policy as a TensorFlow error naming a graph node)."""
+only in the episode a run records (which would reach the policy as a TensorFlow error naming a graph node).
+An env that cannot be filmed at all is refused before its run folder exists, as one that cannot render."""
 import os
 
 import pytest
@@ -52,3 +53,19 @@ def test_nan_observations_only_in_the_recorded_episode_are_named_as_the_envs(tmp
     assert_run_failed(result, "the episode recorded after epoch 0: env 'Filmed-v0': step() returned NaN or Inf "
                               "in the recorded episode; an env must return finite observations and rewards")
     assert "CheckNumerics" not in result.stderr and "InvalidArgument" not in result.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault, message", [
+    ("render-none", "env 'Filmed-v0': render() returned None, not a frame"),
+    ("render-five-channels", "env 'Filmed-v0': render() returned a frame of shape (8, 8, 5); a frame is H x W x 3"),
+    ("fps-zero", "env 'Filmed-v0': its metadata's render_fps is 0; it must be a positive number"),
+    ("fps-string", "env 'Filmed-v0': its metadata's render_fps is 'fast'; it must be a positive number"),
+])
+def test_an_env_that_cannot_be_filmed_is_refused_before_the_run_folder_exists(tmp_path, fault, message):
+    result = train_with(fault, tmp_path, "--record-every", "1")
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("python -m experiments.train: error: ") and message in last, result.stderr
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
