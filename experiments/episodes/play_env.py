@@ -40,8 +40,16 @@ def make_render_env(env_id: str, render_mode: str | None):
     import warnings
 
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-    if render_mode != "human":
+    # Only where SDL draws, and only in the rendering child (never in a process that later starts a window's
+    # child, which would inherit the off-screen driver): an env made without rendering needs nothing.
+    if render_mode == "rgb_array":
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame draws off-screen
+    elif render_mode == "human" and not os.environ.get("XDG_RUNTIME_DIR"):
+        import tempfile  # SDL looks for a runtime folder as it opens a window, and complains when there is none
+
+        runtime = os.path.join(tempfile.gettempdir(), f"reinforce-blocs-sdl-{os.getuid()}")  # one per user, kept
+        os.makedirs(runtime, mode=0o700, exist_ok=True)
+        os.environ["XDG_RUNTIME_DIR"] = runtime
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     from blocs.envs import import_mujoco, is_mujoco, make_env, resolve_env_id
     from blocs.errors import UsageError
@@ -314,6 +322,9 @@ def probe_rendering(env, render_mode: str) -> None:
     from blocs.envs import env_label
     from blocs.errors import UserCodeError
 
+    if render_mode == "human":
+        env.reset(seed=0)  # a pygame env opens its window here (make_render_env gave SDL its runtime folder)
+        check_window()
     if render_mode != "rgb_array":
         return
     fps = env.metadata.get("render_fps")
@@ -323,6 +334,19 @@ def probe_rendering(env, render_mode: str) -> None:
                             f"of frames per second (a film shows each frame for 1/render_fps s)")
     env.reset(seed=0)
     frames.FrameCheck(env)(env.render())
+
+
+def check_window() -> None:
+    """UsageError when a ``human`` env's window went nowhere: pygame's SDL falls back to drawing off-screen
+    when nothing answers on ``DISPLAY`` (a display without a server), and the window would never be seen."""
+    from blocs.errors import UsageError
+
+    pygame = sys.modules.get("pygame")
+    if pygame is not None and pygame.display.get_init() and pygame.display.get_driver() in ("offscreen", "dummy"):
+        shown = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        raise UsageError(f"a window cannot open on the display {shown!r}: nothing answers there (the window would "
+                         f"be drawn off-screen); start its display server, or record headless with --record-every K "
+                         f"alone and look at the run folder's videos/")
 
 
 def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argument, check) -> tuple:

@@ -140,6 +140,16 @@ def test_sweep_refuses_render_training_without_a_display_before_writing(tmp_path
     assert os.listdir(tmp_path) == []
 
 
+def test_render_training_on_a_display_nothing_answers_is_refused_before_writing(tmp_path, monkeypatch):
+    """SDL draws off-screen when nothing answers on DISPLAY: the window would never be seen, so it is refused."""
+    display = next(n for n in range(90, 200) if not os.path.exists(f"/tmp/.X11-unix/X{n}"))
+    monkeypatch.setenv("DISPLAY", f":{display}")
+    result = run_cli("experiments.train", *SMALL, "--record-every", "1", "--render-training", "--logdir",
+                     str(tmp_path))
+    assert_usage_error(result, f"a window cannot open on the display ':{display}': nothing answers there")
+    assert os.listdir(tmp_path) == []
+
+
 @pytest.mark.parametrize("module, args", [
     ("experiments.variance", ("--out", "{tmp}/v")),
     ("experiments.bisect", ("--seeds", "0")),
