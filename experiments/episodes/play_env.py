@@ -24,6 +24,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 
 from experiments.episodes import frames
 
@@ -33,6 +34,13 @@ FILM_SECONDS = 120.0
 a thousand MuJoCo frames takes a few seconds): past it, a render() that blocks or a stopped process is named
 in one line instead of a wait without end."""
 """Seconds the parent gives the child to close its env and exit before it is terminated."""
+
+
+def quiet_env_checker() -> None:
+    """Silence gymnasium's passive env checker where the episodes are played and filmed: what it warns of (a
+    frame that is not an array, an observation outside its space) is checked here and said in one line, and
+    its warning would be printed beside that line."""
+    warnings.filterwarnings("ignore", category=UserWarning, module=r"gymnasium\.utils\.passive_env_checker")
 
 
 def make_render_env(env_id: str, render_mode: str | None):
@@ -113,7 +121,9 @@ class InProcessEnv:
         from blocs.errors import USER_ERRORS
 
         try:
-            return method(*args, **kwargs)
+            with warnings.catch_warnings():
+                quiet_env_checker()
+                return method(*args, **kwargs)
         except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
             raise env_failure(self.env, call, exc) from None
 
@@ -276,6 +286,7 @@ def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) 
     # A renderer that failed half-way can raise again in its finalizer ("Exception ignored in __del__"):
     # the parent already has the message, so those are not printed.
     sys.unraisablehook = lambda unraisable: None
+    quiet_env_checker()
     env = None
     try:
         try:

@@ -53,6 +53,7 @@ def test_nan_observations_only_in_the_recorded_episode_are_named_as_the_envs(tmp
     assert_run_failed(result, "the episode recorded after epoch 0: env 'Filmed-v0': step() returned NaN or Inf "
                               "in the recorded episode; an env must return finite observations and rewards")
     assert "CheckNumerics" not in result.stderr and "InvalidArgument" not in result.stderr
+    assert "WARN" not in result.stderr  # gymnasium's checker says nothing beside the line
 
 
 @pytest.mark.slow
@@ -66,6 +67,7 @@ def test_an_env_that_cannot_be_filmed_is_refused_before_the_run_folder_exists(tm
     result = train_with(fault, tmp_path, "--record-every", "1")
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
-    last = result.stderr.strip().splitlines()[-1]
-    assert last.startswith("python -m experiments.train: error: ") and message in last, result.stderr
+    lines = result.stderr.strip().splitlines()  # the one line, nothing beside it (no checker's warning)
+    assert len(lines) == 1 and lines[0].startswith("python -m experiments.train: error: "), result.stderr
+    assert message in lines[0]
     assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
