@@ -199,16 +199,19 @@ class Trainer:
         self.agent.restore(path)
 
     def close(self) -> None:
-        """Close the agent's session, then the env; an env whose ``close()`` raises is one line naming it (a
-        UserCodeError)."""
         self.agent.close()
-        try:
-            self.env.close()
-        except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
-            raise env_failure(self.env, "close()", exc) from None
+        close_env(self.env)
 
     def __enter__(self) -> "Trainer":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def close_env(env) -> None:
+    """``env.close()``; the env's code failing as one line naming it (a UserCodeError)."""
+    try:
+        env.close()
+    except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
+        raise env_failure(env, "close()", exc) from None

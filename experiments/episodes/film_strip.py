@@ -28,7 +28,7 @@ def recorded_epochs(run_dir: str) -> tuple[list[dict], list[str]]:
     """The recorded episodes of ``run_dir`` with a GIF, by epoch (their ``videos/epoch-N.json`` records, each
     with ``gif``, its path, added), and one line for each record that cannot be read (which is left out)."""
     from experiments.episodes.owed import FILM_OWED
-    from experiments.episodes.watch import VIDEOS_DIR, video_path
+    from experiments.episodes.videos import VIDEOS_DIR, video_path
 
     folder = os.path.join(run_dir, VIDEOS_DIR)
     records, damaged = [], []

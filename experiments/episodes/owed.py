@@ -44,7 +44,7 @@ def record_actions(record: dict):
 
 
 def record_path(run_dir: str, epoch: int) -> str:
-    from experiments.episodes.watch import video_path
+    from experiments.episodes.videos import video_path
 
     return video_path(run_dir, epoch, ".json")
 
@@ -70,7 +70,7 @@ def naming(path: str):
 def read_records(run_dir: str) -> dict[int, dict]:
     """The records of ``videos/`` that can be read, by epoch (a damaged one is left out: the film strip names
     it)."""
-    from experiments.episodes.watch import VIDEOS_DIR
+    from experiments.episodes.videos import VIDEOS_DIR
 
     folder = os.path.join(run_dir, VIDEOS_DIR)
     records = {}
@@ -99,7 +99,7 @@ def owed_films(run_dir: str, config, epochs_done: int) -> tuple[list[dict], int 
     record of a later epoch is left over from epochs that run again, and is recorded again), and the epoch
     whose episode must be played again from the checkpoint (``epochs_done - 1`` when it is recorded and has no
     record), or None."""
-    from experiments.episodes.watch import is_recorded
+    from experiments.episodes.videos import is_recorded
 
     if config.record_every <= 0:
         return [], None

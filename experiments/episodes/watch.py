@@ -27,8 +27,8 @@ import os
 import sys
 
 from blocs.errors import UsageError
+from experiments.episodes.videos import VIDEOS_DIR, is_recorded, video_path  # noqa: F401 - read from here too
 
-VIDEOS_DIR = "videos"
 IMAGE_TAG = "watch/episode"
 RETURN_TAG = "watch/return"
 LENGTH_TAG = "watch/length"
@@ -40,21 +40,12 @@ _STREAM_TAG = 0x7761746368
 """Mixed into the episode seeds ("watch"), so that they are not the training's."""
 
 
-def is_recorded(epoch: int, every: int, total: int) -> bool:
-    """Whether epoch ``epoch`` (from 0) of a run of ``total`` epochs is recorded with ``record_every`` ``every``."""
-    return every > 0 and (epoch % every == 0 or epoch == total - 1)
-
-
 def episode_seed(seed: int, epoch: int) -> int:
     """The seed of epoch ``epoch``'s recorded episode (env reset and action sampling), below 2**63."""
     import numpy as np
 
     state = np.random.SeedSequence([seed, epoch, _STREAM_TAG]).generate_state(2, np.uint32)
     return (int(state[0]) << 31) ^ int(state[1])
-
-
-def video_path(run_dir: str, epoch: int, ext: str = ".gif") -> str:
-    return os.path.join(run_dir, VIDEOS_DIR, f"epoch-{epoch:05d}{ext}")
 
 
 def check_display() -> None:
