@@ -15,12 +15,9 @@ from __future__ import annotations
 import concurrent.futures as futures
 import sys
 
-from agents.reference.names import PART_NAMES, REFERENCE_FIELDS  # noqa: F401 - the names the tests read here
 from experiments.cli import stopping
-from experiments.bisect_lab import engine
-from experiments.bisect_lab import flags
-from experiments.bisect_lab.flags import (bug_list, checked_args, default_settings, essay_settings,  # noqa: F401
-                                          planned_workers, settings_from_args)
+from experiments.bisect_lab import engine, flags
+from experiments.bisect_lab.flags import bug_list, checked_args, planned_workers
 from experiments.bisect_lab.plan import candidate_sources, plan_checks
 from experiments.bisect_lab.report import EXIT_PASS
 

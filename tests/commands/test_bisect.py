@@ -16,7 +16,7 @@ from agents.reference import harness
 from agents.reference.injected_bugs import BUGS
 from agents.reference.names import PART_NAMES
 from experiments import bisect
-from experiments.bisect_lab import engine, limits, report
+from experiments.bisect_lab import engine, flags, limits, report
 from experiments.bisect_lab.plan import CheckResult, Source, candidate_sources, plan_checks
 from experiments.cli.arguments import run_main
 from tests.helpers import ROOT, made_once, run_cli, run_module
@@ -73,7 +73,7 @@ def checked(plan, outcomes):
 
 
 def test_verdicts():
-    settings = bisect.default_settings()
+    settings = flags.default_settings()
     candidates = candidate_sources({}, None)
     plan = plan_checks(("policy", "loss", "returns"), candidates, one_at_a_time=False)
     code, text = report.verdict(checked(plan, [[True, True]] * 4), plan, settings, False)
@@ -97,14 +97,14 @@ def test_the_default_check_is_quick_and_the_essays_is_an_option():
     from experiments.bisect_lab.criteria import CHECKS, DEFAULT_CHECK
     from experiments.presets import PRESETS, TARGETS
 
-    quick, essay = bisect.default_settings(), bisect.essay_settings()
+    quick, essay = flags.default_settings(), flags.essay_settings()
     assert DEFAULT_CHECK == "quick"
     assert {name: getattr(quick, name) for name in CHECKS["quick"].changes} == CHECKS["quick"].changes
     assert (quick.criterion.goal, quick.criterion.window) == (CHECKS["quick"].goal, CHECKS["quick"].window)
     assert quick.epochs * quick.batch_size < essay.epochs * essay.batch_size / 3  # a fraction of the env steps
     assert (essay.epochs, essay.batch_size, essay.num_envs, essay.lr) == (50, 5000, 25, 0.01)
     assert (essay.criterion.goal, essay.criterion.window) == (195.0, 5)
-    from_preset = bisect.settings_from_args(bisect.build_parser().parse_args(["--config", "essay-cartpole"]))
+    from_preset = flags.settings_from_args(bisect.build_parser().parse_args(["--config", "essay-cartpole"]))
     assert from_preset == essay and TARGETS["essay-cartpole"].criterion == essay.criterion
     assert PRESETS["essay-cartpole"].epochs == essay.epochs
 
@@ -322,7 +322,7 @@ def test_bad_input_through_the_real_command_line():
 def run_bisect(pool, cache, order, one_at_a_time, inject=None):
     plan = plan_checks(order, candidate_sources({}, inject), one_at_a_time)
     stream = io.StringIO()
-    code, results = engine.bisect(plan, bisect.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
+    code, results = engine.bisect(plan, flags.default_settings(), SEEDS, pool=pool, one_at_a_time=one_at_a_time,
                                   stream=stream, cache=cache, time_limit=limits.DEFAULT_TIME_LIMIT)
     return code, results, stream.getvalue()
 

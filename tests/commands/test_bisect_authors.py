@@ -8,7 +8,7 @@ import pytest
 
 from agents.reference import harness
 from experiments import bisect
-from experiments.bisect_lab import engine, report
+from experiments.bisect_lab import engine, flags, report
 from experiments.bisect_lab.plan import candidate_sources, plan_checks
 
 
@@ -23,7 +23,7 @@ def test_the_seconds_column_adds_up_to_the_bisect(monkeypatch):
     plan = plan_checks(("policy", "loss"), candidate_sources({}, None), one_at_a_time=False)
     start = time.perf_counter()
     with futures.ThreadPoolExecutor(2) as pool:
-        results = engine.run_checks(plan, bisect.default_settings(), (0, 1, 2), pool, stop_at_first_failure=True,
+        results = engine.run_checks(plan, flags.default_settings(), (0, 1, 2), pool, stop_at_first_failure=True,
                                     printer=report.Printer(io.StringIO()), workers=2)
     elapsed = time.perf_counter() - start
     seconds = [r.seconds for r in results]

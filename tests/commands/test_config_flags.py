@@ -10,6 +10,7 @@ from blocs.config import RUN_SETTINGS, Config, field_names
 from blocs.criterion import Criterion
 from blocs.errors import ConfigError, UsageError
 from experiments import benchmark, bisect, play, sweep, train, variance
+from experiments.bisect_lab import flags as bisect_flags
 from experiments.cli import arguments as cli
 from experiments.sweep_lab import grid as sweep_grid
 from experiments.presets import PRESETS, TARGETS
@@ -42,7 +43,7 @@ def test_every_field_has_a_flag_whose_help_is_its_docstring(command):
 
 
 def test_bisect_and_play_have_the_flags_of_the_fields_they_honour():
-    assert set(config_actions(bisect.build_parser())) == set(bisect.REFERENCE_FIELDS) | {"check_numerics"}
+    assert set(config_actions(bisect.build_parser())) == set(bisect_flags.REFERENCE_FIELDS) | {"check_numerics"}
     assert set(config_actions(play.build_parser())) == set(play.PLAY_FIELDS)
 
 
@@ -157,15 +158,15 @@ def test_criterion_by_hand():
 def test_targets_and_bisect_use_the_criterion():
     assert TARGETS["cartpole-v1"].criterion == Criterion(475.0, 5)
     from agents.reference.harness import Settings
-    assert bisect.essay_settings() == Settings.from_config(PRESETS["essay-cartpole"], Criterion(195.0, 5))
-    settings = bisect.settings_from_args(parse("--config", "cartpole-v1", "--window", "3", "--lr", "0.02",
+    assert bisect_flags.essay_settings() == Settings.from_config(PRESETS["essay-cartpole"], Criterion(195.0, 5))
+    settings = bisect_flags.settings_from_args(parse("--config", "cartpole-v1", "--window", "3", "--lr", "0.02",
                                                command=bisect))
     assert (settings.env_id, settings.epochs, settings.criterion, settings.lr) == \
         ("CartPole-v1", 100, Criterion(475.0, 3), 0.02)
     with pytest.raises(UsageError, match="reward_to_go=False, which the reference"):
-        bisect.settings_from_args(parse("--config", "essay-cartpole-full-return", command=bisect))
+        bisect_flags.settings_from_args(parse("--config", "essay-cartpole-full-return", command=bisect))
     with pytest.raises(UsageError, match="invalid --epochs 4: must be >= 5"):
-        bisect.settings_from_args(parse("--epochs", "4", command=bisect))
+        bisect_flags.settings_from_args(parse("--epochs", "4", command=bisect))
 
 
 def test_the_reference_takes_its_fields_from_config():
