@@ -20,8 +20,8 @@ from blocs.collector import Collector
 from blocs.overlapped import OverlappedCollector
 from blocs.config import Config
 from blocs.criterion import Solved
-from blocs.envs import env_failure, make_vector_env
-from blocs.errors import USER_ERRORS, NumericsError, numerics_tensor
+from blocs.envs import close_env, make_vector_env
+from blocs.errors import NumericsError, numerics_tensor
 from blocs.metrics import batch_metrics, row_values
 from blocs.tf1 import tf, tf1
 
@@ -207,11 +207,3 @@ class Trainer:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def close_env(env) -> None:
-    """``env.close()``; the env's code failing as one line naming it (a UserCodeError)."""
-    try:
-        env.close()
-    except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
-        raise env_failure(env, "close()", exc) from None

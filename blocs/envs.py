@@ -175,6 +175,14 @@ def non_finite(env, call: str, what: str, count: int) -> UserCodeError:
                          f"finite observations and rewards")
 
 
+def close_env(env) -> None:
+    """``env.close()``; the env's code failing as one line naming it (a UserCodeError)."""
+    try:
+        env.close()
+    except USER_ERRORS as exc:  # noqa: BLE001 - the env's code failed (a stop by signal goes through)
+        raise env_failure(env, "close()", exc) from None
+
+
 def reset_envs(env, seed, named=None) -> np.ndarray:
     """``env.reset(seed=seed)``'s observations (a vector env's); a failure of the env's code, or an observation
     holding NaN or Inf, as one line naming it (or ``named``, the vector env ``env`` is a part of)."""

@@ -245,7 +245,7 @@ def play_episode(agent, env, config, seed: int):
     agent.set_sampling_stream(seed, 0)
     try:
         obs, _ = env.reset(seed)
-        _check_finite(config.env_id, "reset()", obs)
+        _check_finite(env, "reset()", obs)
         actions, total, done = [], 0.0, False
         while not done:
             batch = np.asarray(obs, np.float32).reshape(1, -1)
@@ -253,7 +253,7 @@ def play_episode(agent, env, config, seed: int):
             if not agent.discrete:  # clipped as the env receives it, as in training
                 action = np.clip(action, env.action_space.low, env.action_space.high)
             obs, reward, terminated, truncated, _ = env.step(int(action) if agent.discrete else action)
-            _check_finite(config.env_id, "step()", obs, reward)
+            _check_finite(env, "step()", obs, reward)
             actions.append(action)
             total += reward
             done = terminated or truncated
@@ -263,16 +263,18 @@ def play_episode(agent, env, config, seed: int):
     return np.asarray(actions), total
 
 
-def _check_finite(env_id: str, call: str, obs, reward=0.0) -> None:
-    """One line (a UserCodeError, as the collector's) for a NaN or an Inf in what the recorded episode's env
-    returned, before the policy is fed it (where it would be a TensorFlow error naming a graph node)."""
+def _check_finite(env, call: str, obs, reward=0.0) -> None:
+    """One line, the collector's (:func:`blocs.envs.non_finite`), for a NaN or an Inf in what the recorded
+    episode's env (an InProcessEnv) returned, before the policy is fed it (where it would be a TensorFlow
+    error naming a graph node)."""
     import numpy as np
 
-    from blocs.errors import UserCodeError
+    from blocs.envs import non_finite
 
-    if not (np.all(np.isfinite(np.asarray(obs, np.float64))) and np.all(np.isfinite(np.asarray(reward, np.float64)))):
-        raise UserCodeError(f"env {env_id.split(':', 1)[-1]!r}: {call} returned NaN or Inf in the recorded "
-                            f"episode; an env must return finite observations and rewards")
+    for what, values in (("observation value(s)", obs), ("reward(s)", reward)):
+        bad = int(np.count_nonzero(~np.isfinite(np.asarray(values, np.float64))))
+        if bad:
+            raise non_finite(env.env, call, f"{what} of the recorded episode", bad)
 
 
 def write_film(run_dir: str, env_id: str, record: dict, film: dict) -> None:

@@ -51,7 +51,8 @@ def test_a_keyboard_interrupt_raised_by_render_is_the_envs_failure_in_one_line(t
 def test_nan_observations_only_in_the_recorded_episode_are_named_as_the_envs(tmp_path):
     result = train_with("recorded-nan", tmp_path, "--record-every", "1")
     assert_run_failed(result, "the episode recorded after epoch 0: env 'Filmed-v0': step() returned NaN or Inf "
-                              "in the recorded episode; an env must return finite observations and rewards")
+                              "in 4 observation value(s) of the recorded episode; an env must return finite "
+                              "observations and rewards")
     assert "CheckNumerics" not in result.stderr and "InvalidArgument" not in result.stderr
     assert "WARN" not in result.stderr  # gymnasium's checker says nothing beside the line
 
