@@ -1,5 +1,6 @@
 """The console scripts as a learner runs them: the installed ``reinforce-<tool>`` beside this interpreter, from
 a folder of the learner's own, and the modules such a folder holds."""
+import inspect
 import os
 import subprocess
 import sys
@@ -8,21 +9,12 @@ import textwrap
 import pytest
 
 from experiments.cli import tools
+from tests import exercise_solutions
 
 
-MY_RETURNS = textwrap.dedent('''
-    """A learner's answer to the returns exercise, in a module of their own folder."""
-    import numpy as np
-
-
-    def returns(rew, mask, gamma):
-        q = np.zeros(rew.shape)
-        running = np.zeros(rew.shape[0])
-        for t in range(rew.shape[1] - 1, -1, -1):
-            running = rew[:, t] * mask[:, t] + gamma * running
-            q[:, t] = running * mask[:, t]
-        return q
-''')
+MY_RETURNS = ('"""A learner\'s answer to the returns exercise, in a module of their own folder."""\n'
+              "import numpy as np\n\n\n" + inspect.getsource(exercise_solutions.returns))
+"""The right returns of tests/exercise_solutions.py, as a module of the learner's folder."""
 
 
 MY_ENV = textwrap.dedent('''
