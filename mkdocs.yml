@@ -54,6 +54,7 @@ hooks:
 extra_javascript:
   - javascripts/essay-source.js
 
+# The site's styles, and the math font its formulas are drawn in (docs/fonts/, with its licence).
 extra_css:
   - stylesheets/extra.css
 

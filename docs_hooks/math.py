@@ -4,8 +4,10 @@ script to see it.
 pymdownx.arithmatex (generic mode) leaves every formula as ``\\(...\\)`` in a ``span.arithmatex`` or
 ``\\[...\\]`` in a ``div.arithmatex``. This hook hands each one to KaTeX, whose command-line program ships
 inside the ``markdown-katex`` wheel (a Python package of the docs extra: nothing to fetch at build time), and
-puts KaTeX's MathML in its place. Chromium, Firefox and Safari draw MathML themselves: no style sheet, font
-or script is needed in the page. A formula KaTeX cannot parse fails the build.
+puts KaTeX's MathML in its place. Chromium, Firefox and Safari draw MathML themselves, with no script; the
+site's style sheet draws it in the math font the site carries (docs/fonts/), whose OpenType MATH table
+stretches braces, centres hats over their letters and spaces a sum's limits. A formula KaTeX cannot parse
+fails the build.
 """
 import html
 import platform

@@ -14,23 +14,6 @@ import yaml
 
 from tests.helpers import ROOT
 
-ENV = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
-
-
-def build(config_file, site_dir):
-    return subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file", str(config_file),
-                           "--site-dir", str(site_dir)], cwd=os.path.dirname(str(config_file)),
-                          capture_output=True, text=True, timeout=300, env=ENV)
-
-
-@pytest.fixture(scope="module")
-def site(tmp_path_factory):
-    """The project's site, built once for the tests of this module that read it."""
-    site_dir = tmp_path_factory.mktemp("docs") / "site"
-    result = build(os.path.join(ROOT, "mkdocs.yml"), site_dir)
-    assert result.returncode == 0, result.stderr
-    return site_dir
-
 
 def pages(site_dir):
     return sorted(glob.glob(os.path.join(str(site_dir), "**", "*.html"), recursive=True))
@@ -78,7 +61,7 @@ def test_the_essay_page_math_is_rendered_when_the_site_is_built(site):
                 assert not re.match(r"([a-z]+:)?//", src), f"{path} loads {src} from the network"
 
 
-def test_a_broken_anchor_fails_the_build(tmp_path):
+def test_a_broken_anchor_fails_the_build(tmp_path, mkdocs_build):
     """The project's validation settings turn a link to a missing anchor or page into a failed build."""
     with open(os.path.join(ROOT, "mkdocs.yml"), encoding="utf-8") as f:
         config = yaml.safe_load(f)
@@ -93,14 +76,14 @@ def test_a_broken_anchor_fails_the_build(tmp_path):
 
     (docs / "index.md").write_text("# Home\n\n[fine](other.md#a-section)\n", encoding="utf-8")
     config_file.write_text(yaml.safe_dump(config), encoding="utf-8")
-    assert build(config_file, tmp_path / "site").returncode == 0
+    assert mkdocs_build(config_file, tmp_path / "site").returncode == 0
 
     (docs / "index.md").write_text("# Home\n\n[broken](other.md#no-such-section)\n", encoding="utf-8")
-    result = build(config_file, tmp_path / "site")
+    result = mkdocs_build(config_file, tmp_path / "site")
     assert result.returncode != 0 and "no-such-section" in result.stderr
 
     (docs / "index.md").write_text("# Home\n\n[missing](missing.md)\n", encoding="utf-8")
-    result = build(config_file, tmp_path / "site")
+    result = mkdocs_build(config_file, tmp_path / "site")
     assert result.returncode != 0 and "missing.md" in result.stderr
 
 
@@ -310,7 +293,8 @@ window.addEventListener("load", () => setTimeout(() => {
     math: maths.length, drawn: maths.filter((m) => m.getBoundingClientRect().width > 0).length,
     raw: text.includes("\\\\(") || text.includes("\\\\["), errors: window.__errors,
     height: document.documentElement.scrollHeight, wrapped: wrappedRows(), broken: brokenWords(),
-    unshaded: unshadedTables(), pictures: [...document.images].filter((i) => !i.naturalWidth).map((i) => i.src)}));
+    unshaded: unshadedTables(), pictures: [...document.images].filter((i) => !i.naturalWidth).map((i) => i.src),
+    mathFont: [...document.fonts].filter((f) => f.family.includes("Latin Modern Math")).map((f) => f.status)}));
 }, 300));
 // A sample in columns whose rows take more lines than it has: a row wrapped.
 function wrappedRows() {
@@ -364,7 +348,7 @@ def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throw
     """The built site served on loopback only, each page loaded in headless Chromium with a probe: the math
     elements are laid out (not left as TeX), no script raises, no page is taller than 10,000 px at 1280 px
     wide, no sample in columns wraps a row, no table cell breaks a word, a table too wide for the page
-    scrolls with a shade on the side it hides, and every picture loads."""
+    scrolls with a shade on the side it hides, every picture loads, and the essay pages load the math font."""
     import json
     import shutil
     import socket
@@ -413,6 +397,8 @@ def test_in_chromium_with_no_network_the_essay_math_is_drawn_and_no_script_throw
             assert probe["pictures"] == [], f"{name}: pictures that do not load: {probe['pictures']}"
             if name.startswith("essay"):
                 assert probe["math"] > 30, (name, probe)
+                # the site's math font (an OpenType MATH table: stretched braces, hats over their letters)
+                assert probe["mathFont"] == ["loaded"], (name, probe["mathFont"])
     finally:
         server.terminate()
         server.wait(timeout=10)
