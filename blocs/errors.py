@@ -80,7 +80,7 @@ def user_failure(who: str, call: str, exc: BaseException) -> UserCodeError:
     if isinstance(exc, SystemExit):
         return UserCodeError(f"{who}: {call} called sys.exit({exc.code!r}); user code must raise or return, "
                              f"not exit the process")
-    return UserCodeError(f"{who}: {call} raised {type(exc).__name__}: {message_line(exc, '(no message)')}")
+    return UserCodeError(f"{who}: {call} raised {exception_line(exc, '(no message)')}")
 
 
 class NumericsError(RuntimeError):
@@ -141,10 +141,37 @@ def numerics_tensor(error_text: str) -> str | None:
     return f"{name} ({match.group(3)})"
 
 
+UNPRINTABLE = "its message could not be printed"
+"""What stands for the message of an exception whose ``__str__`` itself raises."""
+
+
 def message_line(exc: BaseException, empty: str | None = None) -> str:
     """The first line of an exception's message; ``empty`` (default: the exception's type name) when it has
-    none. What a one-line error quotes of an exception from a library or a user's code."""
-    text = str(exc).strip()
+    none, :data:`UNPRINTABLE` when its ``__str__`` raises. What a one-line error quotes of
+    an exception from a library or a user's code."""
+    text = _message(exc)
+    if text is None:
+        return UNPRINTABLE
     if text:
         return text.splitlines()[0]
     return type(exc).__name__ if empty is None else empty
+
+
+def exception_line(exc: BaseException, empty: str = "") -> str:
+    """``Name: first line of its message`` (``empty`` for a message that is empty; ``Name`` alone if that is
+    too), or ``Name (its message could not be printed)``: what a one-line error says an exception was."""
+    name, text = type(exc).__name__, _message(exc)
+    if text is None:
+        return f"{name} ({UNPRINTABLE})"
+    line = text.splitlines()[0] if text else empty
+    return f"{name}: {line}" if line else name
+
+
+def _message(exc: BaseException) -> str | None:
+    """``str(exc)`` stripped, or None when that raises (a user's exception with a broken ``__str__``)."""
+    try:
+        return str(exc).strip()
+    except BaseException as error:  # noqa: B902 - whatever a user's __str__ raises, but a stop by signal
+        if stopped_by_signal(error):
+            raise
+        return None

@@ -21,7 +21,7 @@ from agents.reference.parts import (Collector, PartError, as_trajectories, batch
 from agents.reference.names import REFERENCE_FIELDS
 from blocs import checks
 from blocs.callables import SessionCallable
-from blocs.errors import message_line, stopped_by_signal
+from blocs.errors import exception_line, stopped_by_signal
 from blocs.config import Config
 from blocs.criterion import Criterion
 from blocs.envs import make_vector_env
@@ -255,8 +255,7 @@ def _call(part: str, fn: Callable, *args):
         raise
     except checks.CheckError as exc:
         raise PartError(part, str(exc)) from None
-    except (Exception, KeyboardInterrupt) as exc:  # any failure inside a user's part is reported against it
-        if stopped_by_signal(exc):  # a KeyboardInterrupt the part did not raise itself: a stop
+    except BaseException as exc:  # noqa: B902 - any failure inside a user's part is reported against it
+        if stopped_by_signal(exc) or isinstance(exc, SystemExit):  # a stop; sys.exit: named by the run (run_one)
             raise
-        text = message_line(exc, empty="")
-        raise PartError(part, f"raised {type(exc).__name__}: {text}") from None
+        raise PartError(part, f"raised {exception_line(exc)}") from None

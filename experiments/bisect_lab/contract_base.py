@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from agents.reference import parts as reference
-from blocs.errors import message_line, stopped_by_signal
+from blocs.errors import exception_line, stopped_by_signal
 
 
 class ContractFailure(Exception):
@@ -143,11 +143,10 @@ def call_part(what: str, fn: Callable, *args):
     except SystemExit as exc:
         raise ContractFailure(f"{what} called sys.exit({exc.code!r}); a solution must raise or return, not exit "
                               f"the process") from None
-    except (Exception, KeyboardInterrupt) as exc:
+    except BaseException as exc:  # noqa: B902 - GeneratorExit and a solution's own BaseException subclasses too
         if stopped_by_signal(exc):  # a KeyboardInterrupt the solution did not raise itself: a stop
             raise
-        text = message_line(exc, empty="")
-        raise ContractFailure(f"{what} raised {type(exc).__name__}: {text}") from None
+        raise ContractFailure(f"{what} raised {exception_line(exc)}") from None
 
 
 def close(got, want, atol=1e-5) -> bool:

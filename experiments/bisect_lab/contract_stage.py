@@ -17,7 +17,7 @@ from typing import Callable, Iterator
 from blocs.errors import UsageError, message_line, stopped_by_signal
 from experiments.bisect_lab import contracts, limits
 from experiments.bisect_lab.contract_base import ContractFailure, Probe, Report
-from experiments.bisect_lab.engine import load_factory, submit_limited
+from experiments.bisect_lab.engine import load_factory, submit_limited, watch_threads
 from experiments.bisect_lab.plan import Source
 from experiments.runs.workers import JobTimedOut, WorkerDied, WorkerPool
 
@@ -30,6 +30,7 @@ TensorFlow are then the project's own when the probe's conversions are taken (``
 
 def import_part(spec: str) -> dict:
     """Worker: import the learner's ``module:function``; ``{"usage": message}`` if that fails."""
+    watch_threads()  # the threads of the module and of its part: their failure is the probe's (probe_part)
     try:
         load_factory(spec)
     except UsageError as exc:
@@ -41,7 +42,7 @@ def probe_part(part: str, spec: str) -> dict:
     """Worker: the probe of ``part`` on the learner's function: ``{"entries": its record}``, plain data. What
     breaks outside the learner's calls (the checks' own code, after the learner's changed what it shares with
     them) ends the record as a failure naming it."""
-    record = Probe()
+    record, thread_errors = Probe(), watch_threads(keep=True)  # and those since the import
     try:
         contracts.probe(part, load_factory(spec), record)
     except BaseException as exc:  # noqa: B902 - a user's SystemExit or KeyboardInterrupt included
@@ -51,6 +52,9 @@ def probe_part(part: str, spec: str) -> dict:
             f"the contract checks of your {part} raised {type(exc).__name__} outside its calls "
             f"({message_line(exc, empty='no message')}): a solution must not change what it shares with the checks "
             f"(numpy, TensorFlow, the project's modules)"))
+    if record.error is None and thread_errors:
+        record.failed(ContractFailure(f"a thread that your {part} started raised {thread_errors[0]}; what a part's "
+                                      f"threads raise is the part's failure"))
     return {"entries": record.entries}
 
 

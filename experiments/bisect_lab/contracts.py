@@ -327,8 +327,10 @@ def probe(part: str, fn: Callable, record: Probe | None = None) -> Probe:
 def judge(part: str, entries: list, error: ContractFailure | None = None) -> Report:
     """The judge of ``part`` on a probe's record; ContractFailure at the first check that fails."""
     report = Report(part)
+    seen = Seen(entries, report, error)
     try:
-        CHECKS[part][1](Seen(entries, report, error), report)
+        CHECKS[part][1](seen, report)
+        seen.finish()  # what the probe recorded after the last value the judge read (a thread's failure)
     except ContractFailure as exc:
         exc.passed = list(report.passed)
         raise

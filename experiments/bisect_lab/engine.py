@@ -8,10 +8,11 @@ import concurrent.futures as futures
 import contextlib
 import importlib
 import sys
+import threading
 import time
 from typing import Callable, Iterator, Sequence
 
-from blocs.errors import USER_ERRORS, UsageError, message_line, stopped_by_signal
+from blocs.errors import UsageError, exception_line, stopped_by_signal
 from experiments.bisect_lab.limits import TimeLimitExceeded, overdue, overdue_run, within
 from experiments.bisect_lab.plan import Check, CheckResult, Source
 from experiments.bisect_lab.report import Printer, table, verdict
@@ -29,10 +30,10 @@ def load_factory(spec: str, time_limit: float | None = None) -> Callable:
             module = importlib.import_module(module_name)
     except TimeLimitExceeded as exc:
         raise UsageError(overdue(f"importing module {module_name!r}", exc.seconds, code="the module")) from None
-    except USER_ERRORS as exc:  # the user's module failing at import: a usage problem, one line
+    except BaseException as exc:  # noqa: B902 - the user's module failing at import (GeneratorExit, SystemExit...)
         if stopped_by_signal(exc):
             raise
-        raise UsageError(f"cannot import module {module_name!r} ({type(exc).__name__}: {exc}); check that it is "
+        raise UsageError(f"cannot import module {module_name!r} ({exception_line(exc)}); check that it is "
                          f"importable from the current directory") from None
     target = module
     for piece in attr.split("."):
@@ -61,7 +62,7 @@ def run_one(assignment: tuple, settings, seed: int) -> dict:
     """Worker: build the parts of ``assignment`` into the reference and run the criterion on one seed."""
     from agents.reference import harness, parts as reference_parts
 
-    start = time.time()
+    start, thread_errors = time.time(), watch_threads()
     hint = "" if settings.checks else " (checks are off: without --no-checks the part at fault is named)"
     try:
         parts = harness.Parts(**{name: resolve(name, source, settings.checks) for name, source in assignment})
@@ -72,19 +73,48 @@ def run_one(assignment: tuple, settings, seed: int) -> dict:
         return {"seed": seed, "error": f"{exc}{where}{hint}", "start": start, "end": time.time()}
     except UsageError as exc:
         return {"seed": seed, "error": str(exc), "start": start, "end": time.time()}
-    except (SystemExit, KeyboardInterrupt) as exc:  # user code ending the process, or raising KeyboardInterrupt
+    except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
+        return {"seed": seed, "error": f"a run failed with {exception_line(exc)}{hint}", "start": start,
+                "end": time.time()}
+    except BaseException as exc:  # noqa: B902 - user code ending the process, or raising KeyboardInterrupt
         if stopped_by_signal(exc):  # itself (outside a part's call): the parts' failure, not a pass nor a stop
             raise
+        return {"seed": seed, "error": _escaped(exc, assignment), "start": start, "end": time.time()}
+    if thread_errors:
         users = ", ".join(user_labels(assignment)) or "no user part"
-        what = f"called sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else "raised KeyboardInterrupt"
-        must = "raise or return, not exit" if isinstance(exc, SystemExit) else "return, or raise an Exception"
-        return {"seed": seed, "error": f"user code {what} during the run ({users}); a part must {must}",
+        return {"seed": seed, "error": f"a thread that user code started ({users}) raised {thread_errors[0]} during "
+                                       f"the run; what a part's threads raise is the part's failure",
                 "start": start, "end": time.time()}
-    except Exception as exc:  # e.g. TensorFlow refusing a feed: reported on one line, not as a trace
-        text = message_line(exc, empty="")
-        return {"seed": seed, "error": f"a run failed with {type(exc).__name__}: {text}{hint}", "start": start,
-                "end": time.time()}
     return {"seed": seed, "result": result, "start": start, "end": time.time()}
+
+
+_THREAD_ERRORS: list[str] = []
+"""What the threads of this worker raised since :func:`watch_threads`, one line each."""
+
+
+def watch_threads(keep: bool = False) -> list[str]:
+    """Worker: from now on a thread that raises (one that user code started) is recorded in the list returned,
+    emptied now unless ``keep``, instead of being printed as a traceback on the command's stderr."""
+    if not keep:
+        _THREAD_ERRORS.clear()
+    threading.excepthook = _record_thread_error
+    return _THREAD_ERRORS
+
+
+def _record_thread_error(args) -> None:
+    """threading's excepthook while :func:`watch_threads` watches (SystemExit ends a thread quietly, as with
+    Python's own hook)."""
+    if not issubclass(args.exc_type, SystemExit):
+        _THREAD_ERRORS.append(args.exc_type.__name__ if args.exc_value is None else exception_line(args.exc_value))
+
+
+def _escaped(exc: BaseException, assignment: tuple) -> str:
+    """The error of a run that user code ended with ``exc``, not an Exception (sys.exit, its own
+    KeyboardInterrupt or BaseException) outside a part's call."""
+    users = ", ".join(user_labels(assignment)) or "no user part"
+    what = f"called sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else f"raised {exception_line(exc)}"
+    must = "raise or return, not exit" if isinstance(exc, SystemExit) else "return, or raise an Exception"
+    return f"user code {what} during the run ({users}); a part must {must}"
 
 
 def user_labels(assignment: tuple) -> list[str]:
