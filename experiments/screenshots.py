@@ -13,7 +13,8 @@ node), so each scope becomes a small graph of its own: the scope's ops with the 
 they are drawn opened, at the top level) and, drawn closed under their own scope names, the ops outside it
 that feed it. Each small graph is written as a run named after its scope and shown with ``#graphs&run=``;
 nothing is trained, the graph is the one ``build_graph`` makes from the preset's config (the one a run of it
-writes), with ``baseline=optimal`` for the ``baseline`` scope.
+writes), with ``baseline=optimal`` for the ``baseline`` scope. Its TensorBoard lets an op's label run to its
+full name and spaces the nodes of a row so that the labels do not overlap (:data:`GRAPH_LAYOUT`).
 
     python -m experiments.screenshots                     # writes docs/images/tensorboard-*.png
     python -m experiments.screenshots --scopes all        # writes docs/images/graph-<scope>.png
@@ -78,6 +79,26 @@ SCOPE_SIDEBAR, SCOPE_TITLE = 302, 114
 MINIMAP = (340, 200)
 """CSS width and height of the minimap in the bottom right corner."""
 MARGIN = 12
+GRAPH_LAYOUT = {
+    # what TensorBoard's page script says -> what the scopes' pictures are drawn with
+    "op:{width:15,height:6,radius:3,labelOffset:-8,maxLabelWidth:30}":
+        "op:{width:15,height:6,radius:3,labelOffset:-8,maxLabelWidth:80}",
+    "graph:{meta:{nodeSep:5,rankSep:25,edgeSep:5}": "graph:{meta:{nodeSep:40,rankSep:25,edgeSep:5}",
+}
+"""The Graphs dashboard cuts an op's label to 30 units of its drawing (``CheckNu...``) and sets the nodes of
+a row 5 units apart, so that neighbouring labels overlap (``Sum_1`` over ``mean_en...``): a scope's picture
+is drawn by a TensorBoard whose page script (its assets, as ``tensorboard/main.py`` allows) lets a label take
+80 units and keeps the nodes of a row 40 apart. The ops, their edges and TensorBoard's drawing are otherwise
+as a user's TensorBoard shows them."""
+SERVE_WITH_ASSETS = """import sys
+from tensorboard import default, main_lib, program
+assets = sys.argv.pop(1)
+main_lib.global_init()
+board = program.TensorBoard(plugins=default.get_plugins(), assets_zip_provider=lambda: open(assets, "rb"))
+board.configure(sys.argv)
+sys.exit(board.main())
+"""
+"""TensorBoard's own ``main``, with the assets (the web page) of a zip file given first."""
 
 
 def build_parser() -> ArgumentParser:
@@ -88,8 +109,8 @@ def build_parser() -> ArgumentParser:
                    help="folder for the PNGs (default: docs/images)")
     p.add_argument("--chromium", metavar="PATH", help="the Chromium executable (default: chromium on the PATH)")
     p.add_argument("--size", default="1400,900", metavar="W,H", help="window size in pixels (default: 1400,900)")
-    p.add_argument("--budget", type=int, default=15000, metavar="MS",
-                   help="virtual time Chromium gives each page to load and draw (default: 15000)")
+    p.add_argument("--budget", type=int, default=30000, metavar="MS",
+                   help="virtual time Chromium gives each page to load and draw (default: 30000)")
     p.add_argument("--scopes", metavar="NAMES",
                    help="instead of the dashboards, one picture graph-<scope>.png per graph scope: 'all' ("
                         + ", ".join(SCOPES) + ") or a comma-separated list of them; nothing is trained")
@@ -218,11 +239,37 @@ def train_run(logdir: str) -> str:
     return os.path.join(logdir, "essay-cartpole", "seed0")
 
 
-def serve(logdir: str, port: int) -> subprocess.Popen:
-    """TensorBoard on 127.0.0.1:``port``, returned once it answers and has loaded the run."""
+def graph_layout_assets(folder: str) -> str:
+    """A copy of TensorBoard's assets in ``folder`` whose page script draws with :data:`GRAPH_LAYOUT`."""
+    import zipfile
+
+    import tensorboard
+
+    source = os.path.join(os.path.dirname(tensorboard.__file__), "webfiles.zip")
+    out = os.path.join(folder, "webfiles.zip")
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "index.js":
+                script = data.decode("utf-8")
+                missing = [said for said in GRAPH_LAYOUT if script.count(said) != 1]
+                if missing:
+                    raise SystemExit(f"{PROG}: TensorBoard {tensorboard.__version__}'s page script does not say "
+                                     f"{missing[0]!r} once; GRAPH_LAYOUT needs updating for this version")
+                for said, drawn in GRAPH_LAYOUT.items():
+                    script = script.replace(said, drawn)
+                data = script.encode("utf-8")
+            zout.writestr(item, data)
+    return out
+
+
+def serve(logdir: str, port: int, assets: str | None = None) -> subprocess.Popen:
+    """TensorBoard on 127.0.0.1:``port``, returned once it answers and has loaded the run; with ``assets``,
+    the web page of that zip file (:func:`graph_layout_assets`)."""
     # Started in the log folder's parent with a relative --logdir: the page shows "tb_logs", no temporary path.
     parent, name = os.path.split(os.path.abspath(logdir))
-    proc = subprocess.Popen([sys.executable, "-m", "tensorboard.main", "--logdir", name, "--host", "127.0.0.1",
+    program = ["-m", "tensorboard.main"] if assets is None else ["-c", SERVE_WITH_ASSETS, os.path.abspath(assets)]
+    proc = subprocess.Popen([sys.executable, *program, "--logdir", name, "--host", "127.0.0.1",
                              "--port", str(port), "--reload_interval", "1"], cwd=parent,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + STARTUP_TIMEOUT
@@ -308,10 +355,11 @@ def shoot_scopes(chromium: str, scopes: list[str], tmp: str, out_dir: str, budge
     """One TensorBoard per scope, serving that scope's run alone: the dashboard shows the first run it lists,
     and its URL's ``run`` is not reliably applied before the page is drawn."""
     write_scope_runs(tmp, scopes)
+    assets = graph_layout_assets(tmp)
     for scope in scopes:
         logdir = os.path.join(tmp, scope)
         port = free_port()
-        proc = serve(logdir, port)
+        proc = serve(logdir, port, assets)
         try:
             out = os.path.join(out_dir, f"graph-{scope}.png")
             shoot(chromium, f"http://127.0.0.1:{port}/#graphs&run={scope}", out, SCOPE_SIZE, budget_ms, SCOPE_SCALE)
