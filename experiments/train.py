@@ -163,7 +163,7 @@ def train_run(trainer, run_dir: str, checkpoints, resumed: bool = False, watcher
         except RecordingFailed as exc:
             stop.armed = False
             raise RunFailed(recording_failure(exc, config, checkpoints, run_dir, shown),
-                            exit_code=RUN_FAILED_EXIT if exc.user_code else USAGE_EXIT) from None
+                            exit_code=USAGE_EXIT if exc.unwritable else RUN_FAILED_EXIT) from None
         except UserCodeError as exc:
             stop.armed = False
             raise RunFailed(f"{exc}; {user_failure_kept(checkpoints, shown, config.epochs)}") from None

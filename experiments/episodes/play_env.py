@@ -29,11 +29,13 @@ import warnings
 from experiments.episodes import frames
 
 JOIN_SECONDS = 5.0
+"""Seconds the parent gives the child to close its env and exit before it is terminated."""
 FILM_SECONDS = 120.0
 """The longest the rendering process may go without an answer while it films one recorded episode (a film of
 a thousand MuJoCo frames takes a few seconds): past it, a render() that blocks or a stopped process is named
 in one line instead of a wait without end."""
-"""Seconds the parent gives the child to close its env and exit before it is terminated."""
+PLAY_ADVICE = ("play without --record/--render", "record headless with --record OUT.gif")
+"""How a failing renderer's line ends (:attr:`ChildProcessEnv.advice`): the command without it, and without a window."""
 
 
 def quiet_env_checker() -> None:
@@ -45,8 +47,6 @@ def quiet_env_checker() -> None:
 
 def make_render_env(env_id: str, render_mode: str | None):
     """One gymnasium env of ``env_id``, rendering in ``render_mode``; headless-safe for ``rgb_array``."""
-    import warnings
-
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     # Only where SDL draws, and only in the rendering child (never in a process that later starts a window's
     # child, which would inherit the off-screen driver): an env made without rendering needs nothing.
@@ -147,13 +147,13 @@ class ChildProcessEnv:
     ``JOIN_SECONDS``, then terminates it.
     """
 
-    def __init__(self, env_id: str, render_mode: str, scale: float = 1.0, niceness: int = 0):
-        """``niceness`` is added to the child's (``os.nice``): a child that films while training goes on
-        yields the CPU to the training."""
+    def __init__(self, env_id: str, render_mode: str, scale: float = 1.0, niceness: int = 0,
+                 advice: tuple[str, str] | None = PLAY_ADVICE):
+        """``niceness`` is added to the child's (``os.nice``): filming yields the CPU to the training. ``advice``
+        (:data:`PLAY_ADVICE`; None: the caller's own line says how to go on) ends the line of a failing renderer."""
         import multiprocessing
 
-        self.env_id = env_id
-        self.render_mode = render_mode
+        self.env_id, self.render_mode, self.advice = env_id, render_mode, advice
         self.metadata: dict = {}
         self.action_space = None
         context = multiprocessing.get_context("spawn")
@@ -211,7 +211,9 @@ class ChildProcessEnv:
         except (EOFError, OSError):
             raise UsageError(self._death_message(doing)) from None
         if kind == "error":
-            raise UsageError(payload)
+            line, fixable = payload
+            raise UsageError(f"{line}; {self.advice[0]}, or fix the env's renderer" if fixable and self.advice
+                             else line)
         return payload
 
     def _death_message(self, doing: str) -> str:
@@ -226,12 +228,12 @@ class ChildProcessEnv:
             how = f"exit code {code}" if code is not None else "no exit code"
         name = self.env_id.split(":", 1)[-1]
         if self.render_mode == "human":
-            fix = (f"check that the display works (DISPLAY={os.environ.get('DISPLAY', '')!r}), or record "
-                   f"headless with --record OUT.gif")
+            fix, instead = f"check that the display works (DISPLAY={os.environ.get('DISPLAY', '')!r})", 1
         else:
-            fix = ("a crash in the renderer may go away with another backend (MuJoCo: MUJOCO_GL=egl or "
-                   "osmesa), or play without --record")
-        return f"env {name!r}: its rendering process ended while {doing} ({how}); {fix}"
+            fix, instead = ("a crash in the renderer may go away with another backend (MuJoCo: MUJOCO_GL=egl or "
+                            "osmesa)"), 0
+        return f"env {name!r}: its rendering process ended while {doing} ({how}); {fix}" + \
+            (f", or {self.advice[instead]}" if self.advice else "")
 
     def send_film(self, seed: int, actions, title: str) -> None:
         """Ask the child to replay ``actions`` from ``reset(seed)`` and film it (:func:`film`); returns at once.
@@ -254,9 +256,8 @@ class ChildProcessEnv:
         return self._receive("filming an episode")
 
     def close(self) -> None:
-        """Ask the child to close its env and exit; terminate it if it has not within ``JOIN_SECONDS``.
-
-        Closing again does nothing."""
+        """Ask the child to close its env and exit; terminate it if it has not within ``JOIN_SECONDS``. Closing
+        again does nothing."""
         if self._conn.closed:
             return
         try:
@@ -276,10 +277,8 @@ class ChildProcessEnv:
 
 
 def serve(conn, env_id: str, render_mode: str, scale: float, niceness: int = 0) -> None:
-    """The child's loop: make the env, then answer reset/step/close from the parent until it closes.
-
-    Every failure goes back to the parent as ``("error", one-line message)``; nothing is printed here.
-    """
+    """The child's loop: make the env, then answer reset/step/close from the parent until it closes. Every failure
+    goes back to the parent as ``("error", (line, fixable))`` (:func:`failure_message`); nothing is printed here."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it then closes us
     if niceness:
         os.nice(niceness)
@@ -384,16 +383,16 @@ def _answer(env, env_id: str, render_mode: str, scale: float, kind: str, argumen
     return "ok", reply + (frame,)
 
 
-def failure_message(env_id: str, render_mode: str | None, doing: str, exc: BaseException) -> str:
-    """One line for a failure in the child: a UsageError's own text, otherwise what failed and a fix."""
+def failure_message(env_id: str, render_mode: str | None, doing: str, exc: BaseException) -> tuple[str, bool]:
+    """One line for a failure in the child, and whether the parent adds its advice to it
+    (:attr:`ChildProcessEnv.advice`): a UsageError's own text and a MuJoCo backend's line say what to do."""
     from blocs.envs import gl_backend_message, is_mujoco
     from blocs.errors import UsageError, message_line
 
     if isinstance(exc, UsageError):
-        return str(exc)
+        return str(exc), False
     name = env_id.split(":", 1)[-1]
     if (doing == "rendering a frame" or render_mode == "human") and is_mujoco(env_id):
-        return gl_backend_message(name, exc)
+        return gl_backend_message(name, exc), False
     detail = message_line(exc, empty="")
-    return (f"env {name!r} failed while {doing} with render mode {render_mode!r} "
-            f"({type(exc).__name__}: {detail}); play without --record/--render, or fix the env's renderer")
+    return f"env {name!r} failed while {doing} with render mode {render_mode!r} ({type(exc).__name__}: {detail})", True

@@ -36,6 +36,9 @@ SCALE = 0.5
 """Size of the recorded frames relative to the env's, as ``play --record``'s default."""
 NICENESS = 10
 """The filming child's ``os.nice``: it films while the next epochs train, and yields the CPU to them."""
+ADVICE = ("leave out --record-every", "record headless with --record-every K alone")
+"""How a failing renderer's line ends before training starts (the command is refused); once it has started, the
+run's own line says how to make the films (:func:`experiments.train.recording_failure`)."""
 _STREAM_TAG = 0x7761746368
 """Mixed into the episode seeds ("watch"), so that they are not the training's."""
 
@@ -72,8 +75,8 @@ class Watcher:
         self.config = config
         if config.render_training:
             check_display()
-        self.film_env = ChildProcessEnv(config.env_id, "rgb_array", SCALE, niceness=NICENESS)
-        self.window_env = ChildProcessEnv(config.env_id, "human") if config.render_training else None
+        self.film_env = ChildProcessEnv(config.env_id, "rgb_array", SCALE, niceness=NICENESS, advice=ADVICE)
+        self.window_env = ChildProcessEnv(config.env_id, "human", advice=ADVICE) if config.render_training else None
         self._pending: collections.deque = collections.deque()  # the records being filmed, in order
         self._window_busy = self._closed = False
         self.failure: RecordingFailed | None = None
@@ -89,6 +92,9 @@ class Watcher:
         from experiments.episodes.play_env import InProcessEnv
 
         self.wait_ready()
+        for child in (self.film_env, self.window_env):
+            if child is not None:
+                child.advice = None  # from now on a failure stops the run, whose line says how to get the films
         self.trainer, self.run_dir, self.writer = trainer, run_dir, writer
         os.makedirs(os.path.join(run_dir, VIDEOS_DIR), exist_ok=True)
         if self.env is None:
@@ -219,11 +225,10 @@ class RecordingFailed(Exception):
         self.cause, self.epoch = cause, epoch
 
     @property
-    def user_code(self) -> bool:
-        """Whether the env's own code failed while the episode was played (not its renderer)."""
-        from blocs.errors import UserCodeError
-
-        return isinstance(self.cause, UserCodeError)
+    def unwritable(self) -> bool:
+        """Whether a file of ``videos/`` could not be written (a full disk, a read-only folder), rather than the
+        env's code failing (its ``step()`` or ``reset()`` in the episode played, or its renderer)."""
+        return isinstance(self.cause, OSError)
 
 
 def cause_text(exc: BaseException) -> str:

@@ -229,9 +229,9 @@ def test_a_frame_that_cannot_be_recorded_from_the_start_is_refused_before_the_ru
 @pytest.mark.slow
 def test_a_recording_run_refuses_frames_it_cannot_record_in_one_line(tmp_path, name, message):
     """As a renderer that fails while it films: one line naming the recording and the command that makes its
-    films once the env is fixed, exit code 2, no GIF that cannot be read."""
+    films once the env is fixed, exit code 3 (the env's render() failed), no GIF that cannot be read."""
     result, run = train(tmp_path, name)
-    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert result.returncode == 3 and "Traceback" not in result.stderr, result.stderr
     line = result.stderr.strip().splitlines()[-1]
     assert line.startswith(f"python -m experiments.train: error: the episode recorded after epoch 0: {message}; ")
     assert line.endswith(f" -m experiments.train --resume {run}")

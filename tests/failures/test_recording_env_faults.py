@@ -40,7 +40,7 @@ def test_an_env_whose_close_raises_after_the_last_epoch_is_one_line_and_the_run_
 @pytest.mark.slow
 def test_a_keyboard_interrupt_raised_by_render_is_the_envs_failure_in_one_line(tmp_path):
     result = train_with("render-interrupts", tmp_path, "--record-every", "1")
-    assert result.returncode == 2, result.stderr
+    assert result.returncode == 3, result.stderr  # the env's code, once training ran
     assert "Traceback" not in result.stderr
     (error,) = [line for line in result.stderr.splitlines() if ": error: " in line]
     assert "env 'Filmed-v0' failed while filming an episode" in error
@@ -72,3 +72,24 @@ def test_an_env_that_cannot_be_filmed_is_refused_before_the_run_folder_exists(tm
     assert len(lines) == 1 and lines[0].startswith("python -m experiments.train: error: "), result.stderr
     assert message in lines[0]
     assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
+
+
+@pytest.mark.parametrize("advice, ending", [
+    (None, "(MuJoCo: MUJOCO_GL=egl or osmesa)"),
+    ("play", "(MuJoCo: MUJOCO_GL=egl or osmesa), or play without --record/--render"),
+    ("train", "(MuJoCo: MUJOCO_GL=egl or osmesa), or leave out --record-every"),
+])
+def test_a_renderer_that_dies_is_told_the_way_out_of_the_command_it_failed_in(advice, ending):
+    """play's flags in play's line; a recording run's own before it trains; none once it trains (the run's line
+    then says how to make the films)."""
+    from blocs.errors import UsageError
+    from experiments.episodes import play_env, watch
+
+    chosen = {"play": play_env.PLAY_ADVICE, "train": watch.ADVICE}.get(advice)
+    env = play_env.ChildProcessEnv("tests.envs:KilledOnRender-v0", "rgb_array", advice=chosen)
+    try:
+        with pytest.raises(UsageError, match=r"its rendering process ended while") as caught:
+            env.reset(0)
+        assert str(caught.value).endswith(f"; a crash in the renderer may go away with another backend {ending}")
+    finally:
+        env.close()

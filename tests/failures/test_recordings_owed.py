@@ -121,10 +121,11 @@ def test_a_renderer_that_fails_stops_the_run_with_its_files_agreeing_and_resume_
     result = run_cli("experiments.train", *SMALL, "--env", ENV, "--epochs", "8", "--record-every", "1",
                      "--logdir", str(tmp_path), "--run-name", "r")
     run = tmp_path / "essay-cartpole@tests.recording_envs-Filmed-v0" / "r"
-    assert result.returncode == 2
+    assert result.returncode == 3  # the env's render() failed once training ran: not a refusal (2)
     line = last_error(result)
-    assert "the episode recorded after epoch 0: env 'Filmed-v0' failed while filming an episode" in line, line
-    assert "RuntimeError: the renderer crashed" in line
+    assert "the episode recorded after epoch 0: env 'Filmed-v0' failed while filming an episode with render mode " \
+           "'rgb_array' (RuntimeError: the renderer crashed); training stopped, " in line, line
+    assert "play without" not in line and "--record/--render" not in line  # play's flags, not train's
     assert progress_rows(run) == epochs_done(run) > 0  # the files agree
     assert f"the films of epoch(s) {', '.join(map(str, range(epochs_done(run))))} were not written" in line
     assert line.endswith(f" -m experiments.train --resume {run}"), line
@@ -141,9 +142,10 @@ def test_a_run_trained_to_its_end_that_owes_films_makes_them_on_resume(tmp_path,
     result = run_cli("experiments.train", *SMALL, "--env", ENV, "--epochs", "1", "--record-every", "1",
                      "--logdir", str(tmp_path), "--run-name", "r")
     run = tmp_path / "essay-cartpole@tests.recording_envs-Filmed-v0" / "r"
-    assert result.returncode == 2
+    assert result.returncode == 3
     line = last_error(result)
-    assert "; the training is kept; the films of epoch(s) 0 were not written: fix it, then make them with: " in line
+    assert "(RuntimeError: the renderer crashed); the training is kept; the films of epoch(s) 0 were not written: " \
+           "fix it, then make them with: " in line, line
     assert line.endswith(f" -m experiments.train --resume {run}"), line
     assert progress_rows(run) == epochs_done(run) == 1
     strip = run_cli("experiments.play", str(run), "--film-strip", str(tmp_path / "s.png"))
