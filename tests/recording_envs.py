@@ -15,6 +15,8 @@ spawned rendering process sees what its parent had when it started it) makes one
   code's own raise);
 - ``close-raises``: ``close()`` raises;
 - ``render-none`` / ``render-five-channels``: ``render()`` returns None, or frames of 5 channels;
+- ``inner-without-mode``: the CartPole inside is made without the render mode (a wrapper that does not pass it
+  on): its ``render()`` returns None, with gymnasium's warning that no render mode was given;
 - ``fps-zero`` / ``fps-string``: the metadata's ``render_fps`` is 0, or a string.
 """
 from __future__ import annotations
@@ -39,7 +41,8 @@ class FilmedEnv(gym.Env):
     def __init__(self, render_mode=None):
         from gymnasium.envs.classic_control import CartPoleEnv
 
-        self.inner = CartPoleEnv(render_mode=render_mode)
+        self.inner = gym.make("CartPole-v0").unwrapped if fault() == "inner-without-mode" else \
+            CartPoleEnv(render_mode=render_mode)
         fps = {"fps-zero": 0, "fps-string": "fast"}.get(fault(), 50)
         self.metadata = {**FilmedEnv.metadata, "render_fps": fps}
         self.observation_space, self.action_space = self.inner.observation_space, self.inner.action_space

@@ -39,10 +39,12 @@ PLAY_ADVICE = ("play without --record/--render", "record headless with --record 
 
 
 def quiet_env_checker() -> None:
-    """Silence gymnasium's passive env checker where the episodes are played and filmed: what it warns of (a
-    frame that is not an array, an observation outside its space) is checked here and said in one line, and
-    its warning would be printed beside that line."""
+    """Silence gymnasium's passive env checker where the episodes are played and filmed, and its envs' warning
+    that render() was called with no render mode (it then returns None): what they warn of (a frame that is not
+    an array, an observation outside its space) is checked here and said in one line, and their warning would
+    be printed beside that line."""
     warnings.filterwarnings("ignore", category=UserWarning, module=r"gymnasium\.utils\.passive_env_checker")
+    warnings.filterwarnings("ignore", r".*calling render method without specifying any render mode", UserWarning)
 
 
 def make_render_env(env_id: str, render_mode: str | None):

@@ -60,6 +60,7 @@ def test_nan_observations_only_in_the_recorded_episode_are_named_as_the_envs(tmp
 @pytest.mark.slow
 @pytest.mark.parametrize("fault, message", [
     ("render-none", "env 'Filmed-v0': render() returned None, not a frame"),
+    ("inner-without-mode", "env 'Filmed-v0': render() returned None, not a frame"),  # without gymnasium's warning
     ("render-five-channels", "env 'Filmed-v0': render() returned a frame of shape (8, 8, 5); a frame is H x W x 3"),
     ("fps-zero", "env 'Filmed-v0': its metadata's render_fps is 0; it must be a positive number"),
     ("fps-string", "env 'Filmed-v0': its metadata's render_fps is 'fast'; it must be a positive number"),
