@@ -22,14 +22,15 @@ WAIT = 200  # seconds: a guard against a command that hangs, not a timing assert
 pytestmark = pytest.mark.slow  # every test starts a command, its contract worker and its learning worker
 
 
-def run_exercise(solution: str, *flags: str, part: str = "returns"):
+def run_exercise(solution: str, *flags: str, part: str = "returns", env: dict | None = None):
     """``python -m experiments.bisect --exercise`` in a session of its own: (exit code, stdout, stderr lines,
     seconds, the processes of its session left alive 10 s after it ended). A command still running after WAIT
-    seconds is killed, and its exit code is None."""
+    seconds is killed, and its exit code is None. ``solution`` None: ``flags`` are the whole command line."""
     start = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "experiments.bisect", *flags, "--exercise", f"{part}={solution}"],
+    exercise = () if solution is None else ("--exercise", f"{part}={solution}")
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.bisect", *flags, *exercise],
                             cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True, env=env)
     try:
         out, err = proc.communicate(timeout=WAIT)
         code = proc.returncode
