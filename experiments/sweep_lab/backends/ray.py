@@ -10,6 +10,7 @@ import ipaddress
 import logging
 import os
 import shutil
+import signal
 import socket
 import tarfile
 import tempfile
@@ -55,7 +56,12 @@ class RayBackend(Backend):
         os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")  # the run folders are the results
         os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # the legacy reporter honours verbose=0
         os.environ.setdefault("TUNE_PRINT_ALL_TRIAL_ERRORS", "0")  # a failed run is reported in one line
-        self.started_ray = connect_ray(workers, self.args.ray_address)  # a bad address stops here
+        kept = signal.getsignal(signal.SIGTERM)
+        try:
+            self.started_ray = connect_ray(workers, self.args.ray_address)  # a bad address stops here
+        finally:  # ray.init takes SIGTERM over (a C++ stack dump, then exit code 15): the sweep's stop again
+            if kept is not None:
+                signal.signal(signal.SIGTERM, kept)
 
     def where(self, workers: int | None) -> str:
         return f"Ray ({self.args.ray_address or 'local, started for this sweep'})"
@@ -208,12 +214,14 @@ def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> b
     specs = [job.spec for job in jobs]
     made_storage = storage is None
     storage = storage or tempfile.mkdtemp(prefix="sweep-ray-")
+    kept = signal.signal(signal.SIGTERM, _stop_tune(progress))
     try:
         concurrent = workers or int(ray.cluster_resources().get("CPU", 1))
         _tuner(jobs, concurrent, storage, _report_callback(specs, progress, storage)).fit()
     except KeyboardInterrupt:
         pass
     finally:
+        signal.signal(signal.SIGTERM, kept)
         if made_storage:
             shutil.rmtree(storage, ignore_errors=True)
     for spec in specs:  # trials that Tune stopped when the sweep was interrupted
@@ -221,6 +229,17 @@ def run_ray(jobs: list, workers: int | None, storage: str | None, progress) -> b
             provenance.close_open_session(spec.run_dir, "stopped", "the sweep was interrupted; its trial was "
                                                                     "stopped by Ray")
     return all(spec.key in progress.results for spec in specs)
+
+
+def _stop_tune(progress):
+    """SIGTERM's handler while Tune runs: Tune stops its trials on SIGINT only, so SIGTERM is passed on to this
+    process as SIGINT (a second one stops them at once, as a second Ctrl-C does), and the sweep exits 143."""
+    def handle(signum, frame):
+        if progress.stopped_by is None:
+            progress.stopped_by = signum
+        os.kill(os.getpid(), signal.SIGINT)
+
+    return handle
 
 
 def _tuner(jobs: list, concurrent: int, storage: str, callback):
