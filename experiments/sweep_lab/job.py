@@ -61,7 +61,8 @@ def _logged(spec: RunSpec, run_dir: str, resume: bool, on_saved, started: float,
             traceback.print_exc(file=sys.stdout)
             result["error"] = str(exc) if isinstance(exc, (UsageError, RecordingFailed)) else \
                 f"{type(exc).__name__}: {exc}"
-            if not provenance.read(run_dir):  # it failed before training began: say so in run.json too
+            if not os.path.exists(os.path.join(run_dir, provenance.RUN_FILE)):  # it failed before training began:
+                # say so in run.json too (a damaged one, which failed the run, is left as it is)
                 provenance.Session(run_dir, spec.command or None, sweep_run=spec.key).end(
                     "failed", provenance.one_line(exc))
         finally:

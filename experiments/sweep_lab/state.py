@@ -144,16 +144,18 @@ def check_base_config(root: str, specs: list[RunSpec]) -> None:
 
 
 def _trained_config(spec: RunSpec) -> dict | None:
-    """The config the run was trained with: its ``config.json`` with the fields its last checkpoint records
-    over it; None when the run has no checkpoint (it starts again), or either cannot be read (its resume says
-    why)."""
+    """The config the run was trained with: its ``config.json``, whose fields its last checkpoint records agree
+    with it; None when the run has no checkpoint (it starts again), or either cannot be read or they disagree (a
+    damaged run file fails that run alone, in its own job, whose resume says why)."""
     if not os.path.exists(os.path.join(spec.run_dir, CHECKPOINT_DIR, "last.json")):
         return None
     try:
         ran, last = read_config(spec.run_dir).to_dict(), of_run(spec.run_dir).latest("last")
     except UsageError:
         return None
-    return None if last is None else {**ran, **(last.config or {})}
+    if last is None or any(ran.get(key) != value for key, value in (last.config or {}).items()):
+        return None
+    return ran
 
 
 def sweep_run_keys(root: str) -> set[str] | None:
