@@ -123,6 +123,8 @@ def env_failure(env, call: str, exc: BaseException) -> UsageError:
     to check when it is a shape the vector env could not take."""
     from blocs.errors import user_failure
 
+    if isinstance(exc, ReturnedValueError):
+        return exc
     returned = returned_value_problem(exc)
     if returned:
         return UserCodeError(f"{env_label(env)}: {call} returned {returned}")
@@ -147,6 +149,22 @@ def returned_value_problem(exc: BaseException) -> str | None:
             return (f"{what} that is not a single number, which its vector env cannot store ({exc}); step() must "
                     f"return a float reward and bool flags")
     return None
+
+
+class ReturnedValueError(UserCodeError):
+    """What a sub-env's ``step()`` returned is not what a vector env stores (:class:`ScalarReward`)."""
+
+
+class ScalarReward(gym.Wrapper):
+    """A sub-env of a sync vector env, whose reward is checked as ``step()`` returns it: one that is not a scalar
+    (``np.array([1.0])``) is named with its shape, where the vector env would fail storing it."""
+
+    def step(self, action):
+        result = self.env.step(action)
+        if type(result[1]) not in (float, int, np.float64, np.float32) and np.ndim(result[1]) != 0:
+            raise ReturnedValueError(f"{env_label(self)}: step() returned a reward of shape {np.shape(result[1])} "
+                                     f"({type(result[1]).__name__}), expected a scalar (a float)")
+        return result
 
 
 def stepping_call(exc: BaseException) -> str:
@@ -220,7 +238,8 @@ def make_vector_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
     The collector relies on next-step autoreset; any other mode is refused.
     """
     name = resolve_env_id(env_id)
-    env = _make(gym.make_vec, name, num_envs=num_envs)
+    own = gym.spec(name).vector_entry_point is not None  # vectorised by its authors: its rewards are an array
+    env = _make(gym.make_vec, name, num_envs=num_envs, **({} if own else {"wrappers": [ScalarReward]}))
     mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
     if mode != AutoresetMode.NEXT_STEP:
         env.close()

@@ -354,12 +354,18 @@ if "HangingStep-v0" not in gym.registry:
 
 
 class ArrayRewardEnv(CounterEnv):
-    """Counter-v0 whose ``step()`` returns its reward as an array of two: its vector env cannot store it."""
+    """Counter-v0 whose ``step()`` returns its reward as an array of ``size`` (default two): its vector env cannot
+    store it."""
+
+    def __init__(self, size=2):
+        super().__init__()
+        self.size = size
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        return obs, np.array([reward, reward]), terminated, truncated, info
+        return obs, np.full(self.size, reward), terminated, truncated, info
 
 
 if "ArrayReward-v0" not in gym.registry:
     gym.register("ArrayReward-v0", entry_point=ArrayRewardEnv)
+    gym.register("ArrayRewardOfOne-v0", entry_point=ArrayRewardEnv, kwargs={"size": 1})

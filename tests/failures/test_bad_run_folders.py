@@ -287,7 +287,9 @@ def test_an_env_whose_episodes_never_end_is_stopped_at_the_cap_naming_the_env_an
     assert "register the env with max_episode_steps, or wrap it in gymnasium.wrappers.TimeLimit" in line
 
 
-def test_a_reward_that_is_an_array_is_named_as_what_step_returned_not_as_what_it_raised(tmp_path):
-    result, line = train_on_env(tmp_path, "ArrayReward-v0", exit_code=3)
-    assert "env 'ArrayReward-v0': step() returned a reward that is not a single number" in line, line
-    assert "step() raised" not in line
+@pytest.mark.parametrize("env_id, shape", [("ArrayReward-v0", "(2,)"), ("ArrayRewardOfOne-v0", "(1,)")])
+def test_a_reward_that_is_an_array_is_named_as_what_step_returned_not_as_what_it_raised(tmp_path, env_id, shape):
+    result, line = train_on_env(tmp_path, env_id, exit_code=3)
+    assert f"env '{env_id}': step() returned a reward of shape {shape} (ndarray), expected a scalar (a float); " \
+           f"training stopped, " in line, line
+    assert "step() raised" not in line and "setting an array element" not in line
