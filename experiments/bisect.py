@@ -43,12 +43,13 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
     if args.inject == "list":
         print(bug_list())
         return EXIT_PASS
-    # The workers start now, while the flags, the env and the user's modules are checked in this process: a
-    # worker's start is paid before the first run is queued, not after (an exercise's: see EXERCISE_WARM).
+    # The workers start now, while the flags and the env are checked in this process: a worker's start is paid
+    # before the first run is queued, not after (an exercise's: see EXERCISE_WARM). The user's modules are
+    # imported in the first worker that is ready, out of reach of this process.
     if args.exercise is not None:
         return _exercise(args, pool)
     with engine.worker_pool(planned_workers(args), pool) as runs:
-        seeds, settings, user_parts = checked_args(args)
+        seeds, settings, user_parts = checked_args(args, runs)
         workers = planned_workers(args)
         candidates = candidate_sources(user_parts, args.inject)
         plan = plan_checks(args.order, candidates, args.one_at_a_time)
@@ -67,7 +68,7 @@ def _exercise(args, pool: futures.Executor | None) -> int:
 
     with contract_stage.stage_worker() as contract_pool, \
             engine.worker_pool(planned_workers(args), pool, warm=EXERCISE_WARM) as runs:
-        seeds, settings, _ = checked_args(args)
+        seeds, settings, _ = checked_args(args, runs)
         part, spec = args.exercise
         return exercises.run(part, spec, settings, seeds, planned_workers(args), sys.stdout, pool=runs,
                              time_limit=args.time_limit, contract_pool=contract_pool)

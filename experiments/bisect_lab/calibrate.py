@@ -76,14 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="OUT.json", help="append one JSON line per subject to this file")
     parser.set_defaults(seeds=tuple(range(32)))
     args = parser.parse_args(argv)
-    seeds, settings, _ = flags.checked_args(args)
-    workers = args.workers or 2
-    check = args.check or (f"--config {args.config}" if args.config else DEFAULT_CHECK)
-    print(f"{check}: {settings.criterion.describe()} within {settings.epochs} epochs of {settings.batch_size} "
-          f"steps, {settings.num_envs} sub-envs, lr {settings.lr:g}, hidden {settings.hidden_sizes}; "
-          f"seeds {seeds[0]}-{seeds[-1]}", flush=True)
-    start = time.perf_counter()
-    with WorkerPool(workers) as pool:
+    with WorkerPool(args.workers or 2) as pool:  # its first worker imports the --part modules (checked_args)
+        seeds, settings, _ = flags.checked_args(args, pool)
+        check = args.check or (f"--config {args.config}" if args.config else DEFAULT_CHECK)
+        print(f"{check}: {settings.criterion.describe()} within {settings.epochs} epochs of {settings.batch_size} "
+              f"steps, {settings.num_envs} sub-envs, lr {settings.lr:g}, hidden {settings.hidden_sizes}; "
+              f"seeds {seeds[0]}-{seeds[-1]}", flush=True)
+        start = time.perf_counter()
         for label, assignment in subjects_from(args.subject):
             tasks = [pool.submit(engine.run_one, assignment, settings, seed) for seed in seeds]
             outcomes = [task.result() for task in tasks]

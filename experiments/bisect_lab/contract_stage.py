@@ -1,7 +1,8 @@
 """An exercise's contract stage, where the learner's code cannot reach the judge: the solution's module is
-imported and every contract call made in a worker process of its own (:func:`import_part`, :func:`probe_part`),
-which sends back what the calls gave as plain data; the judge compares it with the right answers in the
-command's process, where the learner's code never ran (:mod:`experiments.bisect_lab.contract_base`).
+imported and every contract call made in a worker process of its own (:func:`experiments.bisect_lab.engine.
+imported`, :func:`probe_part`), which sends back what the calls gave as plain data; the judge compares it with
+the right answers in the command's process, where the learner's code never ran
+(:mod:`experiments.bisect_lab.contract_base`).
 
 The worker is killed when the stage ends, and at the stage's limit (:func:`experiments.bisect_lab.limits.
 contract_limit`) if the solution is still running: a thread it started, a loop that catches everything, a
@@ -17,7 +18,7 @@ from typing import Callable, Iterator
 from blocs.errors import UsageError, message_line, stopped_by_signal
 from experiments.bisect_lab import contracts, limits
 from experiments.bisect_lab.contract_base import ContractFailure, Probe, Report
-from experiments.bisect_lab.engine import load_factory, submit_limited, watch_threads
+from experiments.bisect_lab.engine import imported, load_factory, submit_limited, watch_threads
 from experiments.bisect_lab.plan import Source
 from experiments.runs.workers import JobTimedOut, WorkerDied, WorkerPool
 
@@ -27,16 +28,6 @@ TensorFlow are then the project's own when the probe's conversions are taken (``
 
 
 # --- in the worker ------------------------------------------------------------------------------------------
-
-def import_part(spec: str) -> dict:
-    """Worker: import the learner's ``module:function``; ``{"usage": message}`` if that fails."""
-    watch_threads()  # the threads of the module and of its part: their failure is the probe's (probe_part)
-    try:
-        load_factory(spec)
-    except UsageError as exc:
-        return {"usage": str(exc)}
-    return {}
-
 
 def probe_part(part: str, spec: str) -> dict:
     """Worker: the probe of ``part`` on the learner's function: ``{"entries": its record}``, plain data. What
@@ -88,19 +79,11 @@ def contract_report(part: str, spec: str, time_limit: float | None, pool: Worker
     once the solution's module is imported (the worker's start is then over).
     UsageError for a module that does not import (or not within ``time_limit``) and for a worker that ended
     without a reply; ContractFailure for a failed check and for contract checks past their limit."""
-    module = spec.partition(":")[0]
     user = Source("user", spec).label()
     what = f"the contract checks of your {part} ({user})"
     runs = start_worker() if pool is None else pool
     try:
-        reply = _result(submit_limited(runs, limits.named(time_limit), import_part, spec),
-                        lambda seconds: UsageError(limits.overdue(f"importing module {module!r}", seconds,
-                                                                  code="the module")),
-                        lambda code: UsageError(f"importing module {module!r} ended its process (exit code {code}) "
-                                                f"without a word: a module must not end the program that imports "
-                                                f"it (os._exit, a crash in native code)"))
-        if "usage" in reply:
-            raise UsageError(reply["usage"])
+        imported(runs, spec, time_limit)  # what its threads raised is the probe's (probe_part)
         if on_imported is not None:
             on_imported()
         reply = _result(submit_limited(runs, limits.contract_limit(time_limit), probe_part, part, spec),

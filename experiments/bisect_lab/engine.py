@@ -13,7 +13,7 @@ import time
 from typing import Callable, Iterator, Sequence
 
 from blocs.errors import UsageError, exception_line, stopped_by_signal
-from experiments.bisect_lab.limits import TimeLimitExceeded, overdue, overdue_run, within
+from experiments.bisect_lab.limits import TimeLimitExceeded, named, overdue, overdue_run, within
 from experiments.bisect_lab.plan import Check, CheckResult, Source
 from experiments.bisect_lab.report import Printer, table, verdict
 from experiments.runs.workers import JobTimedOut, WorkerDied, WorkerPool
@@ -44,6 +44,35 @@ def load_factory(spec: str, time_limit: float | None = None) -> Callable:
         raise UsageError(f"{spec!r} is not callable (it is a {type(target).__name__} value); name a function or a "
                          f"class")
     return target
+
+
+def import_part(spec: str) -> dict:
+    """Worker: import a user's ``module:factory`` (:func:`load_factory`); ``{"usage": message}`` if that fails,
+    else ``{"threads": what the threads of the module raised meanwhile}``."""
+    thread_errors = watch_threads()  # the module's threads: their failure is the part's
+    try:
+        load_factory(spec)
+    except UsageError as exc:
+        return {"usage": str(exc)}
+    return {"threads": list(thread_errors)}
+
+
+def imported(pool: futures.Executor, spec: str, time_limit: float | None) -> list[str]:
+    """Import ``spec`` in a worker of ``pool`` (:func:`import_part`), where the module's code cannot reach this
+    process: what its threads raised meanwhile. UsageError for a module that does not import, or not within
+    ``time_limit``, and for one that ended its worker without a reply."""
+    module = spec.partition(":")[0]
+    try:
+        reply = submit_limited(pool, named(time_limit), import_part, spec).result()
+    except JobTimedOut as exc:
+        raise UsageError(overdue(f"importing module {module!r}", exc.seconds, code="the module")) from None
+    except WorkerDied as exc:
+        raise UsageError(f"importing module {module!r} ended its process (exit code {exc.exitcode}) without a word: "
+                         f"a module must not end the program that imports it (os._exit, a crash in native code)"
+                         ) from None
+    if "usage" in reply:
+        raise UsageError(reply["usage"])
+    return reply["threads"]
 
 
 def resolve(name: str, source: Source, check_numerics: bool) -> Callable:

@@ -137,8 +137,9 @@ def planned_workers(args) -> int:
     return args.workers or max(1, min(len(seeds), os.cpu_count() or 1))
 
 
-def checked_args(args) -> tuple:
-    """(seeds, the reference's settings, part -> module:factory) from the flags; UsageError for what cannot run."""
+def checked_args(args, pool) -> tuple:
+    """(seeds, the reference's settings, part -> module:factory) from the flags; UsageError for what cannot run.
+    A user's module is imported in a worker of ``pool`` (the runs'), never in this process."""
     from agents.reference.injected_bugs import BUGS
 
     if args.inject is not None and args.inject not in BUGS:
@@ -169,6 +170,9 @@ def checked_args(args) -> tuple:
                                       or args.order != PART_NAMES):
         raise UsageError("--exercise checks one part alone: it cannot be combined with --part, --inject, --order "
                          "or --one-at-a-time")
-    for spec in user_parts.values():
-        engine.load_factory(spec, args.time_limit)  # fails now, on one line, rather than in every worker
+    for spec in user_parts.values():  # fails now, on one line, rather than in every run
+        thread_errors = engine.imported(pool, spec, args.time_limit)
+        if thread_errors:
+            raise UsageError(f"a thread that module {spec.partition(':')[0]!r} started at import raised "
+                             f"{thread_errors[0]}; what a part's threads raise is the part's failure")
     return seeds, settings, user_parts

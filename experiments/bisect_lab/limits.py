@@ -1,11 +1,12 @@
 """The time limit on user code (``--time-limit``): a part or an exercise's solution that never returns ends the
 bisect with one line naming it, instead of hanging it with no word.
 
-- A run of a check (one seed, in a worker process) is given the limit by the pool, which kills its worker
-  past it and starts another (:meth:`experiments.runs.workers.WorkerPool.submit_within`).
-- User code called in the command's own process (importing a user's module for ``--part``, making the env) is
-  interrupted there by SIGALRM (:func:`within`): Python code stops at once, wherever it is looping or sleeping;
-  a single call into native code (one TensorFlow op) is only stopped once it returns.
+- A run of a check (one seed, in a worker process) and the import of a user's module for ``--part`` (in the
+  first worker ready, before the runs) are given the limit by the pool, which kills its worker past it and
+  starts another (:meth:`experiments.runs.workers.WorkerPool.submit_within`).
+- User code called in the command's own process (making the env) is interrupted there by SIGALRM
+  (:func:`within`): Python code stops at once, wherever it is looping or sleeping; a single call into native
+  code (one TensorFlow op) is only stopped once it returns.
 - An exercise's solution never runs in the command's process: its import and its contract checks run in a
   worker of their own, killed at the stage's limit (:func:`contract_limit`), its learning check in the pool's
   workers, each run held to :func:`learning_limit`. Each stage's limit fits what a right part takes there, and

@@ -119,3 +119,43 @@ def test_a_solution_that_closes_its_stdout_or_leaves_a_thread_is_still_judged_an
     assert code == 0, (code, out, err)
     assert "verdict: PASS" in out
     _clean(err, left)
+
+
+RUDE_AT_IMPORT = {
+    "stdout": "import sys\n\nsys.stdout.close()\n",
+    "fd 1": "import os\n\nos.close(1)\n",
+    "thread": "import threading\nimport time\n\n"
+              "threading.Thread(target=lambda: time.sleep(10_000), daemon=False).start()\n",
+}
+"""A module that, at import, closes its process's stdout (sys.stdout, or file descriptor 1) or starts a thread
+that never ends."""
+
+
+@pytest.mark.parametrize("rude", RUDE_AT_IMPORT)
+def test_a_part_whose_module_closes_stdout_or_leaves_a_thread_at_import_is_bisected_and_the_command_ends(
+        tmp_path, rude):
+    """Its module is imported in the bisect's workers only, never in the command's process."""
+    env = _solution(tmp_path, "rude", RUDE_AT_IMPORT[rude] + "\nreturns = right\n")
+    code, out, err, _, left = run_exercise(None, *QUICK, "--order", "returns", "--part", "returns=rude:returns",
+                                           env=env)
+    assert code == 0, (code, out, err)
+    assert [ln for ln in out.splitlines() if ln.startswith("verdict")] == ["verdict: all parts pass."], out
+    _clean(err, left)
+
+
+@pytest.mark.parametrize("module, body, message", [
+    ("threads", THREAD + "_thread()\nreturns = right\n",
+     "a thread that module 'threads' started at import raised ValueError: from a thread; what a part's threads "
+     "raise is the part's failure"),
+    ("ending", "import os\n\nos._exit(0)\n",
+     "importing module 'ending' ended its process (exit code 0) without a word: a module must not end the program "
+     "that imports it (os._exit, a crash in native code)"),
+])
+def test_a_part_whose_module_fails_in_its_own_process_at_import_is_refused_in_one_line(tmp_path, module, body,
+                                                                                        message):
+    env = _solution(tmp_path, module, body)
+    code, out, err, _, left = run_exercise(None, *QUICK, "--order", "returns", "--part", f"returns={module}:returns",
+                                           env=env)
+    assert code == 2, (code, out, err)
+    assert err == [f"python -m experiments.bisect: error: {message}"], err
+    assert "verdict" not in out and "Traceback" not in out and left == ""
