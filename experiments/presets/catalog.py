@@ -37,10 +37,10 @@ PRESETS: dict[str, Config] = {
 }
 
 # Plain REINFORCE tuned for sample efficiency (docs/presets.md, "Solving CartPole in few env steps"): the
-# reward-to-go, no learned critic; small batches, a per-step mean baseline and normalised weights. The epochs
-# cover at least 60k (v0) and 120k (v1) env steps, the caps the measurement of steps-to-solve used.
-FAST = dict(num_envs=2, lr=0.05, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=True,
-            baseline="mean", normalize_advantages=True)
+# reward-to-go, no learned critic; small batches, a per-step mean baseline, normalised weights and normalised
+# observations. The epochs cover at least 48k (v0) and 80k (v1) env steps, more than any seed measured needs.
+FAST = dict(num_envs=2, lr=0.01, gamma=1.0, hidden_sizes=(64,), activation="tanh", reward_to_go=True,
+            baseline="mean", normalize_advantages=True, normalize_obs=True)
 PRESETS["fast-cartpole"] = Config(name="fast-cartpole", env_id="CartPole-v0", epochs=160, batch_size=300, seed=0,
                                   **FAST)
 PRESETS["fast-cartpole-v1"] = Config(name="fast-cartpole-v1", env_id="CartPole-v1", epochs=400, batch_size=200,

@@ -164,9 +164,9 @@ def test_rgb_array_rendering_works_headless(env_id):
     assert result.stdout.split() == ["3", "3", "True", "True"]
 
 
-FAST_SEEDS = (100, 101, 102)
-"""The fast presets' guard: three of the tuning seeds, on which the presets meet their targets (docs/presets.md
-has every seed, the held-out ones 0-9 too, where they do not all do); each run stops once solved."""
+FAST_SEEDS = (0, 1, 2)
+"""The fast presets' guard: three of the seeds that chose nothing (docs/presets.md has every seed measured, the
+tuning ones 100-119 and the held-out ones 0-9 and 200-219); each run stops once solved."""
 
 
 @pytest.mark.slow
