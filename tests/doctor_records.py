@@ -24,12 +24,13 @@ def write_run(folder, returns, entropy, grad_norm, extra=None, status="finished"
                     batch_size=1000, **changes)
     with open(os.path.join(folder, "config.json"), "w") as f:
         f.write(config.to_json())
-    extra = extra or {}
-    header = COLUMNS + list(extra)
+    extra = extra or {}  # a column of COLUMNS given here replaces the written one
+    header = COLUMNS + [k for k in extra if k not in COLUMNS]
     lines = [",".join(header)]
     for t, (r, h, g) in enumerate(zip(returns, entropy, grad_norm)):
-        values = [t, 1000 * (t + 1), 10, r, 1, r, r, r, 1.0, h, t, g] + [extra[k][t] for k in extra]
-        lines.append(",".join(str(v) for v in values))
+        row = dict(zip(COLUMNS, [t, 1000 * (t + 1), 10, r, 1, r, r, r, 1.0, h, t, g]))
+        row.update({k: extra[k][t] for k in extra})
+        lines.append(",".join(str(row[k]) for k in header))
     with open(os.path.join(folder, "progress.csv"), "w") as f:
         f.write("\n".join(lines) + "\n")
     with open(os.path.join(folder, "run.json"), "w") as f:

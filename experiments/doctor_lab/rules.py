@@ -123,11 +123,18 @@ def numerics(f: Facts) -> Finding | None:
 
 
 def no_gradient(f: Facts) -> Finding | None:
-    median = float(np.nanmedian(f.grad_norm))
+    """Only the epochs whose episodes' returns differ count: when every episode of a batch has the same
+    return (a solved CartPole's 200s), a baseline leaves weights of 0, and no gradient is the right answer."""
+    spread = f.records.column("return_std")
+    counted = f.grad_norm[~(spread == 0)]  # a record without the column (NaN) counts every epoch
+    if counted.size == 0:
+        return None
+    median = float(np.nanmedian(counted))
     if not median < NO_GRADIENT:
         return None
     return Finding("no-gradient", "error", "The policy receives no gradient: its weights are (nearly) all zero.",
-                   f"grad_norm: median {median:.2g} over {f.epochs} epochs (below {NO_GRADIENT:g})",
+                   f"grad_norm: median {median:.2g} over {counted.size} epochs whose episodes' returns differ "
+                   f"(below {NO_GRADIENT:g})",
                    {"grad_norm_median": median},
                    "print the weights of one batch: a baseline equal to the weights, or a broadcast that "
                    "averages them away ([N] against [N, 1]), leaves nothing to learn from")

@@ -63,6 +63,21 @@ def test_each_rule_finds_its_cause_first(tmp_path, name):
     assert found and found[0] == name, found
 
 
+def test_a_solved_run_whose_batches_leave_nothing_to_learn_has_no_gradient_finding(tmp_path):
+    """Once every episode of a batch lasts 200 steps, the mean baseline leaves weights of 0 and the gradient is
+    0 (fast-cartpole's runs: most of their epochs): those epochs say nothing about a broken gradient."""
+    epochs = np.arange(30)
+    returns = np.minimum(22 + 30 * epochs, 200.0)
+    solved = returns == 200.0
+    grads, spread = np.where(solved, 0.0, 1.5), np.where(solved, 0.0, 20.0)
+    run = write_run(tmp_path / "run", returns, 0.693 - 0.004 * epochs, grads, {"return_std": spread},
+                    baseline="mean")
+    assert findings_of(run) == []
+    broken = write_run(tmp_path / "broken", np.full(30, 22.0), np.full(30, 0.693), np.where(solved, 0.0, 1e-17),
+                       {"return_std": np.where(solved, 0.0, 12.0)})
+    assert findings_of(broken)[0] == "no-gradient"
+
+
 def test_a_fitting_value_baseline_and_large_rewards_alone_are_no_finding(tmp_path):
     returns, entropy, grads = healthy_curve()
     fit = write_run(tmp_path / "fit", returns, entropy, grads, {"explained_variance": np.full(30, 0.5)},
