@@ -33,6 +33,13 @@ COLLAPSE_KEPT = 0.5
 """A run that reached progress :data:`LEARNED` and whose last moving average keeps less than this share of its
 best gain (over random) has collapsed (broken runs 0.35-0.36; healthy runs at least 0.75)."""
 LEARNED = 0.3
+DETERMINISTIC = 0.05
+"""Share of its first entropy under which the last :data:`WINDOW` epochs' policy is nearly deterministic
+(fast-cartpole at lr x5, seed 107, stalled: 0.032-0.046 from epoch 83 on; runs that went on to solve, while
+below progress :data:`FAR`: at least 0.16, 0.06 with an entropy bonus)."""
+FAR = 0.5
+"""A nearly deterministic policy whose last moving average is below this progress is stuck far from its
+target (the stalled run: at most 0.19; a solving run whose entropy dipped under :data:`DETERMINISTIC`: 0.88)."""
 SPIKE = 30.0
 """An update whose gradient norm is this many times the median of the epochs before it, followed by a
 collapse (the weights without an epsilon: 170; the highest of any other corpus run: see docs/doctor.md)."""
@@ -201,6 +208,30 @@ def collapse_after_learning(f: Facts) -> Finding | None:
                    f"learning stable, lower --lr (it is {lr:g}) or add --baseline mean --normalize-advantages")
 
 
+def deterministic_too_early(f: Facts) -> Finding | None:
+    """A run that never learned (best progress under :data:`NOT_LEARNING`) is not-learning's: a lost minus
+    sign drives the policy deterministic too."""
+    target = f.records.target
+    if target is None or f.epochs < ENOUGH_EPOCHS or not f.entropy[0] > 0:
+        return None
+    entropy = float(np.nanmean(f.entropy[-WINDOW:]))
+    left, progress = entropy / f.entropy[0], f.progress(f.last)
+    if not left < DETERMINISTIC or progress >= FAR or f.progress(f.best) < NOT_LEARNING:
+        return None
+    lr = _config_flag(f, "lr")
+    return Finding("deterministic-too-early", "error", "The policy became nearly deterministic far below its "
+                   "target: it no longer explores, so its gradient cannot bring it back.",
+                   f"entropy {f.entropy[0]:.3f} at epoch 0, {entropy:.3f} over the last {WINDOW} epochs ({left:.1%} "
+                   f"of it, under {DETERMINISTIC:.0%}); {WINDOW}-epoch average return {f.last:.1f} at the last epoch "
+                   f"(best {f.best:.1f} at epoch {f.best_epoch}): {progress:.2f} of the way from random "
+                   f"({f.random.mean:.1f}) to the target {target.threshold:g}",
+                   {"entropy_start": float(f.entropy[0]), "entropy_last": entropy, "entropy_left": left,
+                    "last": f.last, "best": f.best, "progress": progress, "lr": lr},
+                   f"train it again from the start (resuming keeps the deterministic policy) with a lower learning "
+                   f"rate: --lr {lr / 5:g} (it is {lr:g}), or an entropy bonus that keeps it exploring "
+                   f"(--entropy-coef 0.01; it is {_config_flag(f, 'entropy_coef'):g})")
+
+
 def _value_fit(f: Facts) -> float | None:
     if _config_flag(f, "baseline") != "value":
         return None
@@ -329,13 +360,15 @@ def high_variance_gradient(f: Facts, m) -> Finding | None:
 
 
 RULES: tuple[Callable[[Facts], Finding | None], ...] = (
-    numerics, no_gradient, exploding_gradients, learning_rate_too_high, collapse_after_learning, reward_scale,
-    baseline_not_fitting, learning_rate_too_low, not_learning, slow_but_learning)
+    numerics, no_gradient, exploding_gradients, learning_rate_too_high, collapse_after_learning,
+    deterministic_too_early, reward_scale, baseline_not_fitting, learning_rate_too_low, not_learning, slow_but_learning)
 """In rank order."""
 
 
-HIDES = {"no-gradient": {"learning-rate-too-low", "not-learning"}, "learning-rate-too-high": {"not-learning"},
-         "learning-rate-too-low": {"not-learning"}, "reward-scale": {"baseline-not-fitting"}}
+HIDES = {"no-gradient": {"learning-rate-too-low", "not-learning"},
+         "learning-rate-too-high": {"not-learning", "deterministic-too-early"},
+         "deterministic-too-early": {"slow-but-learning"}, "learning-rate-too-low": {"not-learning"},
+         "reward-scale": {"baseline-not-fitting"}}
 """A cause that explains another one's symptom hides it: the lower one would only restate it."""
 
 

@@ -29,7 +29,8 @@ def test_healthy_records_have_no_finding(tmp_path):
 
 @pytest.mark.parametrize("name", ["not-learning", "learning-rate-too-high", "learning-rate-too-low",
                                   "collapse-after-learning", "exploding-gradients", "no-gradient", "numerics",
-                                  "baseline-not-fitting", "reward-scale", "slow-but-learning"])
+                                  "baseline-not-fitting", "reward-scale", "slow-but-learning",
+                                  "deterministic-too-early"])
 def test_each_rule_finds_its_cause_first(tmp_path, name):
     returns, entropy, grads = healthy_curve()
     epochs = np.arange(30)
@@ -59,8 +60,33 @@ def test_each_rule_finds_its_cause_first(tmp_path, name):
     elif name == "slow-but-learning":
         returns = 22 + 3 * epochs
         kwargs = {"epochs": 40}
+    elif name == "deterministic-too-early":
+        returns, entropy = _stuck_deterministic()
     found = findings_of(write_run(tmp_path / "run", returns, entropy, grads, extra, **kwargs))
     assert found and found[0] == name, found
+
+
+def _stuck_deterministic():
+    """fast-cartpole's stall at lr x5: up to about 60, then 45, the entropy 13% lost by epoch 3 and then
+    (nearly) 0."""
+    epochs = np.arange(30)
+    return np.r_[np.linspace(22, 60, 20), np.full(10, 45.0)], np.maximum(0.693 - 0.03 * epochs, 0.005)
+
+
+def test_deterministic_too_early_only_far_below_the_target(tmp_path):
+    returns, entropy = _stuck_deterministic()
+    stuck = rules.Facts.of(read_records(str(write_run(tmp_path / "stuck", returns, entropy, np.ones(30)))), RANDOM)
+    top = rules.diagnose(stuck)[0]
+    assert top.id == "deterministic-too-early" and top.severity == "error"
+    assert "(0.7% of it, under 5%)" in top.evidence and "--lr 0.002 (it is 0.01)" in top.suggestion
+    assert math.isclose(top.evidence_numbers["entropy_left"], 0.005 / 0.693)
+    solved = write_run(tmp_path / "solved", np.minimum(22 + 8 * np.arange(30), 200.0), entropy, np.ones(30))
+    assert findings_of(solved) == []  # deterministic at the target: done, not stuck
+    rising = write_run(tmp_path / "rising", np.r_[returns[:20], np.linspace(45, 60, 10)], entropy, np.ones(30),
+                       epochs=100)
+    assert findings_of(rising) == ["deterministic-too-early"]  # it hides slow-but-learning: more epochs won't do
+    never = write_run(tmp_path / "never", np.full(30, 10.0), entropy, np.ones(30))
+    assert findings_of(never) == ["not-learning"]  # a run that never learned is not-learning's, for the bisect
 
 
 def test_a_solved_run_whose_batches_leave_nothing_to_learn_has_no_gradient_finding(tmp_path):
