@@ -21,6 +21,9 @@ from blocs.config import Config
 BASE = Config(name="corpus", env_id="CartPole-v0", epochs=30, batch_size=1000, num_envs=8, seed=0, lr=2e-2,
               hidden_sizes=(32,), histogram_every=1000)
 """A small healthy CartPole run: about 3 s, and it reaches 195 within its 30 epochs."""
+FAST_CARTPOLE = dict(batch_size=300, num_envs=2, hidden_sizes=(64,), activation="tanh", baseline="mean",
+                     normalize_advantages=True, normalize_obs=True)
+"""The fast-cartpole preset's set-up (experiments/presets/catalog.py) over :data:`BASE`."""
 
 
 @contextlib.contextmanager
@@ -142,9 +145,11 @@ class Case:
     """() -> a context manager active while the run trains."""
     fails: bool = False
     """The run stops with a failure (exit 3 in train); its folder is still diagnosed."""
+    seed: int = 0
+    """The seed it is trained on unless one is given: a fault that shows on some seeds only names one."""
 
-    def config(self, seed: int = 0) -> Config:
-        return BASE.replace(seed=seed, **self.changes)
+    def config(self, seed: int | None = None) -> Config:
+        return BASE.replace(seed=self.seed if seed is None else seed, **self.changes)
 
 
 CASES = [
@@ -194,12 +199,15 @@ CASES = [
          "the target (its gradient's signal-to-noise is healthy)", {"epochs": 10}),
     Case("lr-10x-low", "not-learning", "lr 2e-3: the return and the entropy move too little to be told from a "
                                        "bug from the records alone", {"lr": 2e-3}),
+    Case("fast-lr-5x", "deterministic-too-early", "fast-cartpole's set-up at lr 0.05 (x5), 100 epochs: nearly "
+         "deterministic by epoch 83 at a return of about 40", {**FAST_CARTPOLE, "lr": 0.05, "epochs": 100}, seed=107),
 ]
 BY_NAME = {case.name: case for case in CASES}
 
 
-def train(case: Case, folder: str, seed: int = 0) -> str:
-    """Train ``case`` on ``seed`` into a new run folder under ``folder`` with its fault active; the folder."""
+def train(case: Case, folder: str, seed: int | None = None) -> str:
+    """Train ``case`` on ``seed`` (its own by default) into a new run folder under ``folder`` with its fault
+    active; the folder."""
     from blocs.errors import NumericsError, UserCodeError
     from experiments import runs
     from experiments.runs.training import Reporting
@@ -207,7 +215,7 @@ def train(case: Case, folder: str, seed: int = 0) -> str:
     import tests.doctor_envs  # noqa: F401  (registers the corpus's envs)
 
     config = case.config(seed).replace(name=case.name)
-    run_dir = runs.create_run_dir(folder, case.name, f"seed{seed}")
+    run_dir = runs.create_run_dir(folder, case.name, f"seed{config.seed}")
     with case.patch() if case.patch else contextlib.nullcontext():
         trainer = runs.build_trainer(config)
         try:
@@ -224,14 +232,15 @@ def main(argv: list[str]) -> int:
     from experiments.runs.progress import read_rows
 
     out, names = argv[0], argv[1:] or [case.name for case in CASES]
-    seeds = [0]
+    seeds = [None]
     if names and names[0].startswith("seeds="):
         seeds = [int(s) for s in names.pop(0)[6:].split(",")]
     for name in names or [case.name for case in CASES]:
         for seed in seeds:
             run_dir = train(BY_NAME[name], out, seed)
             rows = read_rows(run_dir)
-            print(f"{name} seed {seed}: " + " ".join(f"{r['return_mean']:.0f}" for r in rows), flush=True)
+            print(f"{name} seed {BY_NAME[name].config(seed).seed}: "
+                  + " ".join(f"{r['return_mean']:.0f}" for r in rows), flush=True)
     return 0
 
 
