@@ -198,6 +198,21 @@ def test_plot_on_a_disk_that_cannot_take_it_leaves_no_partial_file(tmp_path, tmp
     assert sorted(os.listdir(mount)) == before
 
 
+@pytest.mark.slow  # a recording run: its renderer is a process of its own
+@pytest.mark.parametrize("case, message", [("read-only", "is not writable; choose another path"),
+                                           ("full", "No space left on device")])
+def test_a_film_strip_on_a_disk_that_cannot_take_it_leaves_no_partial_file(tmp_path, tmpfs, case, message):
+    result = run_cli("experiments.train", *SMALL, "--epochs", "2", "--record-every", "1", "--logdir",
+                     str(tmp_path), "--run-name", "r")
+    assert result.returncode == 0, result.stderr
+    mount = tmpfs("256k")
+    read_only(mount) if case == "read-only" else fill(mount)
+    before = sorted(os.listdir(mount))
+    run = tmp_path / "essay-cartpole" / "r"
+    assert_usage_error(run_cli("experiments.play", str(run), "--film-strip", str(mount / "strip.png")), message)
+    assert sorted(os.listdir(mount)) == before
+
+
 # --- 13. Ctrl-C and SIGTERM -------------------------------------------------------------------------------
 def start(module, *args, ready, new_session=False):
     """Start ``module``; return once a stdout line holds ``ready`` (the process is doing its work)."""
