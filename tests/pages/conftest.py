@@ -1,12 +1,12 @@
-"""What the tests of the pages share: a strict MkDocs build, and the project's site built by it once per
-worker, with the settings of ``make docs``."""
+"""What the tests of the pages share: a strict MkDocs build, and the project's site built by it once in the
+whole test run, with the settings of ``make docs``."""
 import os
 import subprocess
 import sys
 
 import pytest
 
-from tests.helpers import ROOT
+from tests.helpers import ROOT, made_once
 
 ENV = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
 
@@ -25,8 +25,12 @@ def mkdocs_build():
 
 @pytest.fixture(scope="session")
 def site(tmp_path_factory):
-    """The project's site, built once for the tests that read it."""
-    site_dir = tmp_path_factory.mktemp("docs") / "site"
-    result = build(os.path.join(ROOT, "mkdocs.yml"), site_dir)
-    assert result.returncode == 0, result.stderr
-    return site_dir
+    """The project's site, built once in the whole test run for the tests that read it (under pytest-xdist the
+    workers share the build, see :func:`tests.helpers.made_once`): do not change it (copy it with
+    ``shutil.copytree``)."""
+    def make(folder):
+        result = build(os.path.join(ROOT, "mkdocs.yml"), folder / "site")
+        assert result.returncode == 0, result.stderr
+
+    folder, _ = made_once(tmp_path_factory, "docs-site", make)
+    return folder / "site"
