@@ -1,5 +1,7 @@
 """Every estimator against the closed-form gradient of ConstantChain-v0: means, the O(1/N) bias of in-batch
 baselines, and the variance ordering the essay claims. Fixed seeds; thresholds far from the measured values."""
+import pickle
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from experiments.variance_lab.estimators import parse_estimators
 from experiments.variance_lab.lab import GradientLab
 from experiments.variance_lab.statistics import lab_rows
 from tests.envs import chain_logit_gradient
+from tests.helpers import made_once
 
 N = 16          # trajectories per batch (16 sub-envs, one 3-step episode each)
 M = 600         # independent batches from the frozen policy
@@ -21,7 +24,19 @@ UNBIASED = ("full", "rtg", "full+mean-loo", "full+optimal-loo", "rtg+value")
 
 
 @pytest.fixture(scope="module")
-def measured():
+def measured(tmp_path_factory):
+    """(true gradient, {estimator: its M gradients}, {estimator: the lab's row}), measured once in the whole test
+    run (under pytest-xdist the workers share it, see :func:`tests.helpers.made_once`)."""
+    def make(folder):
+        with open(folder / "measured.pickle", "wb") as f:
+            pickle.dump(measure(), f)
+
+    folder, _ = made_once(tmp_path_factory, "estimators-measured", make)
+    with open(folder / "measured.pickle", "rb") as f:
+        return pickle.load(f)
+
+
+def measure():
     config = Config(name="chain", env_id="tests.envs:ConstantChain-v0", batch_size=3 * N, num_envs=N,
                     hidden_sizes=(4,), seed=3, value_iters=5)
     with Trainer(config) as trainer:
