@@ -302,8 +302,10 @@ def test_a_reference_that_cannot_pass_stops_the_bisect_with_exit_3(capsys, pool,
     (("--time-limit", "1e7"), "invalid --time-limit 10000000: must be > 0 and at most 1,000,000 seconds"),
     (("--time-limit", "nan"), "invalid --time-limit nan"),
 ])
-def test_bad_input_is_one_line_and_exit_2(capsys, args, message):
-    code, out, err = run_command(capsys, *args)
+def test_bad_input_is_one_line_and_exit_2(capsys, pool, args, message):
+    """On the shared worker pool: a --part's module is imported in one of its workers (a pool of the command's
+    own is started, and a bad module refused there, in tests/failures/test_bad_input.py)."""
+    code, out, err = run_command(capsys, *args, pool=pool)
     assert code == 2, err
     assert len(err) == 1 and "Traceback" not in err[0]
     assert message in err[0]
