@@ -59,14 +59,16 @@ def small_config():
 
 @pytest.fixture(scope="session")
 def finished_run(tmp_path_factory):
-    """A run folder written by ``experiments.train`` (in-process): 3 short epochs, done. Do not modify it:
-    copy it (``shutil.copytree``) to change anything."""
-    from tests.helpers import run_cli
+    """A run folder written by ``experiments.train`` (in-process): 3 short epochs, done, made once for every test
+    of the run. Do not modify it: copy it (``shutil.copytree``) to change anything."""
+    from tests.helpers import made_once, run_cli
 
-    logdir = tmp_path_factory.mktemp("finished")
-    result = run_cli("experiments.train", "--epochs", "3", "--batch-size", "300", "--num-envs", "4",
-                     "--hidden", "8", "--logdir", str(logdir), "--run-name", "done")
-    assert result.returncode == 0, result.stderr
+    def make(logdir):
+        result = run_cli("experiments.train", "--epochs", "3", "--batch-size", "300", "--num-envs", "4",
+                         "--hidden", "8", "--logdir", str(logdir), "--run-name", "done")
+        assert result.returncode == 0, result.stderr
+
+    logdir, _ = made_once(tmp_path_factory, "finished-run", make)
     return logdir / "essay-cartpole" / "done"
 
 

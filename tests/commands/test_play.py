@@ -4,7 +4,7 @@ import re
 import numpy as np
 import pytest
 
-from tests.helpers import assert_usage_error, run_cli, run_module
+from tests.helpers import assert_usage_error, made_once, run_cli, run_module
 
 ROW = re.compile(r"^\s+(\d+)\s+(-?\d+\.\d)\s+(\d+)$")
 
@@ -66,11 +66,14 @@ def test_the_most_probable_action_is_played(finished_run, monkeypatch):
 
 @pytest.fixture(scope="module")
 def pendulum_run(tmp_path_factory):
-    """A tiny InvertedPendulum-v5 (MuJoCo) run: one epoch of about 100 steps, so its episodes are short."""
-    logdir = tmp_path_factory.mktemp("pendulum")
-    result = run_cli("experiments.train", "--config", "inverted-pendulum", "--epochs", "1", "--batch-size",
-                     "100", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir), "--run-name", "ip")
-    assert result.returncode == 0, result.stderr
+    """A tiny InvertedPendulum-v5 (MuJoCo) run: one epoch of about 100 steps, so its episodes are short (made
+    once for every test of the run: do not change it)."""
+    def make(logdir):
+        result = run_cli("experiments.train", "--config", "inverted-pendulum", "--epochs", "1", "--batch-size",
+                         "100", "--num-envs", "2", "--hidden", "8", "--logdir", str(logdir), "--run-name", "ip")
+        assert result.returncode == 0, result.stderr
+
+    logdir, _ = made_once(tmp_path_factory, "pendulum-run", make)
     return logdir / "inverted-pendulum" / "ip"
 
 

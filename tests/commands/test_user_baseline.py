@@ -8,7 +8,7 @@ import pytest
 
 from blocs.config import Config
 from blocs.errors import ConfigError, UsageError
-from tests.helpers import assert_usage_error, run_cli, run_module, snapshot
+from tests.helpers import assert_usage_error, made_once, run_cli, run_module, snapshot
 
 
 def test_a_user_baseline_trains_and_reports_like_the_built_in_ones(tmp_path):
@@ -199,12 +199,15 @@ def write_user_median(folder, fed):
 
 @pytest.fixture(scope="module")
 def user_median_run(tmp_path_factory):
-    """A 2-epoch run with ``--baseline user_median:make`` declaring baseline_value and above_median: copy it."""
-    folder = tmp_path_factory.mktemp("user-median")
-    write_user_median(folder, "(BASELINE_VALUE, ABOVE)")
-    result = run_cli("experiments.train", "--epochs", "2", *SMALL, "--baseline", "user_median:make", "--logdir",
-                     str(folder / "logs"), "--run-name", "r", cwd=folder)
-    assert result.returncode == 0, result.stderr
+    """A 2-epoch run with ``--baseline user_median:make`` declaring baseline_value and above_median, made once for
+    every test of the run: copy it."""
+    def make(folder):
+        write_user_median(folder, "(BASELINE_VALUE, ABOVE)")
+        result = run_cli("experiments.train", "--epochs", "2", *SMALL, "--baseline", "user_median:make", "--logdir",
+                         str(folder / "logs"), "--run-name", "r", cwd=folder)
+        assert result.returncode == 0, result.stderr
+
+    folder, _ = made_once(tmp_path_factory, "user-median-run", make)
     return folder / "logs" / "essay-cartpole" / "r"
 
 

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from tests.helpers import run_cli
+from tests.helpers import made_once, run_cli
 
 SMALL = ("--batch-size", "300", "--num-envs", "2", "--hidden", "8")
 TIME_COLUMNS = ("seconds", "time_sampling", "time_weights", "time_update")
@@ -245,8 +245,11 @@ def test_a_recording_run_says_where_its_films_are_and_how_to_see_them_at_once(tm
 
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
-    """A run with three recorded epochs (0, 1, 2). Copy it to damage anything."""
-    return train(tmp_path_factory.mktemp("recorded"), "r", "--epochs", "3", "--record-every", "1")
+    """A run with three recorded epochs (0, 1, 2), made once for every test of the run. Copy it to damage
+    anything."""
+    logdir, _ = made_once(tmp_path_factory, "recorded-run",
+                          lambda logdir: str(train(logdir, "r", "--epochs", "3", "--record-every", "1")))
+    return logdir / "essay-cartpole" / "r"
 
 
 DAMAGES = {  # what is done to epoch 1's files -> what the line says of them
