@@ -39,6 +39,9 @@ class CheckpointInfo:
     config: dict | None = None
     """For ``last``: the config fields that decide the numbers, as the checkpoint was trained with them
     (None in indexes written before they were recorded)."""
+    epochs_total: int | None = None
+    """For ``last``: the total of epochs the run was training toward when it saved the checkpoint (a resume
+    may raise it; None in indexes written before it was recorded)."""
 
 
 def index_path(directory: str, kind: str) -> str:
@@ -70,7 +73,8 @@ def info_of(directory: str, kind: str, data: dict) -> CheckpointInfo:
     return CheckpointInfo(kind=kind, prefix=os.path.join(directory, data["checkpoint"]),
                           epochs_done=data["epochs_done"], env_steps=data["env_steps"],
                           seconds=float(data["seconds"]), return_mean=data.get("return_mean"),
-                          random_state=data.get("random_state"), config=data.get("config"))
+                          random_state=data.get("random_state"), config=data.get("config"),
+                          epochs_total=data.get("epochs_total"))
 
 
 def kept_names(data: dict | None) -> list[str]:
@@ -113,7 +117,8 @@ def index_problem(kind: str, data) -> str | None:
 
 
 def _state_problem(data: dict) -> str | None:
-    """What is wrong with an index's ``random_state`` and ``config`` (both optional), or None."""
+    """What is wrong with an index's ``random_state``, ``config`` and ``epochs_total`` (all optional), or
+    None."""
     if "random_state" in data:
         state = data["random_state"]
         if not isinstance(state, dict) or "env" not in state:
@@ -123,6 +128,10 @@ def _state_problem(data: dict) -> str | None:
             return f"random_state.sample_calls={calls!r} is not an integer in [0, 2**63)"
     if "config" in data and not isinstance(data["config"], dict):
         return "config is not an object"
+    if "epochs_total" in data:
+        total = data["epochs_total"]
+        if not _is_int(total) or not data["epochs_done"] <= total <= INT64_MAX:
+            return f"epochs_total={total!r} is not an integer in [epochs_done, 2**63)"
     return None
 
 

@@ -110,6 +110,7 @@ class Checkpoints:
         if kind == "last":
             info["random_state"] = trainer.completed_state
             info["config"] = number_fields(trainer.config.to_dict())
+            info["epochs_total"] = trainer.config.epochs  # which epoch was its run's last: a recorded one
         try:
             write_index(self.directory, kind, info)
         except OSError as exc:

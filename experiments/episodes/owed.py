@@ -8,7 +8,8 @@ run stopped in any way (a SIGKILL too) keeps every recorded episode that has no 
 
 One more episode can be owed with no record at all: the one recorded after the checkpoint's last epoch, when
 playing it or writing its record failed (the run then stopped, its ``last`` checkpoint at that epoch). Its
-policy is that checkpoint's, so a resume plays it again from its seed.
+policy is that checkpoint's, so a resume plays it again from its seed; the checkpoint's ``epochs_total`` says
+whether that epoch was recorded as its run's last one, when a resume to more epochs makes it a middle one.
 
 No TensorFlow here.
 """
@@ -98,7 +99,9 @@ def owed_films(run_dir: str, config, epochs_done: int) -> tuple[list[dict], int 
     """What a run of ``config`` at ``epochs_done`` epochs owes: the owed records of its completed epochs (a
     record of a later epoch is left over from epochs that run again, and is recorded again), and the epoch
     whose episode must be played again from the checkpoint (``epochs_done - 1`` when it is recorded and has no
-    record), or None."""
+    record), or None. That epoch is recorded when it is in the schedule of ``config.epochs`` or in that of the
+    total its run trained toward (:func:`trained_total`): the last epoch of a run resumed to more epochs is
+    no longer the last one, but was recorded as such."""
     from experiments.episodes.videos import is_recorded
 
     if config.record_every <= 0:
@@ -106,9 +109,27 @@ def owed_films(run_dir: str, config, epochs_done: int) -> tuple[list[dict], int 
     records = read_records(run_dir)
     owed = [records[epoch] for epoch in sorted(records) if epoch < epochs_done and is_owed(records[epoch])]
     last = epochs_done - 1
-    again = last if last >= 0 and last not in records and is_recorded(last, config.record_every, config.epochs) \
-        else None
+    recorded = any(is_recorded(last, config.record_every, total)
+                   for total in (config.epochs, trained_total(run_dir, epochs_done)))
+    again = last if last >= 0 and last not in records and recorded else None
     return owed, again
+
+
+def trained_total(run_dir: str, epochs_done: int) -> int:
+    """The total of epochs the run was training toward when it saved its ``last`` checkpoint at ``epochs_done``
+    epochs (a resume to more epochs writes the new total to ``config.json`` before it films what is owed);
+    0 when the checkpoint does not say (an older one, or one that cannot be read)."""
+    from agents.checkpoint_index import read_index
+    from blocs.errors import CheckpointError
+    from experiments.runs.layout import CHECKPOINT_DIR
+
+    try:
+        data = read_index(os.path.join(run_dir, CHECKPOINT_DIR), "last")
+    except CheckpointError:
+        return 0
+    if data is None or data["epochs_done"] != epochs_done:
+        return 0
+    return data.get("epochs_total", 0)
 
 
 def owed_epochs(run_dir: str, config, epochs_done: int) -> list[int]:

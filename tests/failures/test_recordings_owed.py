@@ -245,3 +245,47 @@ def test_a_record_that_cannot_be_written_stops_the_run_and_its_episode_is_played
                             for folder in (run, tmp_path / "essay-cartpole" / "straight"))
         assert {k: replayed[k] for k in ("seed", "return", "length", "actions")} == \
                {k: played[k] for k in ("seed", "return", "length", "actions")}
+
+
+def run_process(module, *args, fault=None):
+    """``python -m MODULE ARGS`` in a process of its own, with the recording envs' ``fault`` (none by default)."""
+    env = {key: value for key, value in os.environ.items() if key != FAULT}
+    return subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=ROOT, capture_output=True, text=True,
+                          env={**env, **({FAULT: fault} if fault else {})}, timeout=WAIT_LIMIT)
+
+
+def last_epoch_failed(tmp_path, fault, env):
+    """A run of 2 epochs recording every 3rd (epochs 0 and 1 filmed), resumed to 3 with ``fault``: the episode
+    recorded after epoch 2, the run's last, fails while it is played. Returns the run and the resume's line."""
+    first = run_process("experiments.train", *SMALL, "--env", f"tests.recording_envs:{env}", "--epochs", "2",
+                        "--record-every", "3", "--logdir", tmp_path, "--run-name", "r")
+    assert first.returncode == 0, first.stderr
+    run = tmp_path / f"essay-cartpole@tests.recording_envs-{env}" / "r"
+    assert filmed(run) == [0, 1]
+    failed = run_process("experiments.train", "--resume", run, "--epochs", "3", fault=fault)
+    assert failed.returncode == 3, failed.stderr
+    return run, last_error(failed)
+
+
+@pytest.mark.parametrize("fault, env, said, total", [
+    ("recorded-step-raises", "Filmed-v0", "env 'Filmed-v0': step() raised RuntimeError: the simulator crashed", 3),
+    ("recorded-step-raises", "Filmed-v0", "env 'Filmed-v0': step() raised RuntimeError: the simulator crashed", 5),
+    ("recorded-never-ends", "FilmedNoLimit-v0", "env 'FilmedNoLimit-v0': an episode ran 10000 steps without "
+                                                "ending, past the cap of 10000", 5),
+])
+@pytest.mark.slow
+def test_the_failed_recording_of_a_runs_last_epoch_is_filmed_by_a_resume_to_as_many_or_more_epochs(
+        tmp_path, fault, env, said, total):
+    """Epoch 2 was recorded as the run's last; a resume with --epochs 3 films it, and so does one with --epochs 5,
+    where epoch 2 is no longer the last (nor on the every-3rd schedule), then trains on."""
+    run, line = last_epoch_failed(tmp_path, fault, env)
+    assert f"error: the episode recorded after epoch 2: {said}" in line, line
+    assert "; the training is kept; the films of epoch(s) 2 were not written: fix it, then make them with: " in line
+    assert line.endswith(f" -m experiments.train --resume {run}"), line
+    assert progress_rows(run) == epochs_done(run) == 3 and not (run / "videos" / "epoch-00002.json").exists()
+    resumed = run_process("experiments.train", "--resume", run, "--epochs", total)
+    assert resumed.returncode == 0, resumed.stderr
+    assert owed_line_of(resumed.stderr) == ["filming 1 owed episode(s): epoch(s) 2"]
+    assert filmed(run) == films_on_disk(run) == [0, 1, 2] + [e for e in scheduled(3, total) if e > 2]
+    assert progress_rows(run) == epochs_done(run) == total
+
