@@ -155,13 +155,13 @@ def _ended_early(trainer, checkpoints, recorder) -> bool:
 def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, watcher) -> tuple:
     """The run's session of ``run.json``, ``config.json`` (a new run), and its loggers: the console table,
     ``progress.csv``, the recorder of episodes (if on; closed before the event file it writes to), the event
-    file. Closes the trainer and what was opened when one of them fails."""
+    file. Closes the trainer and what was opened when one of them fails (the session then ends as failed)."""
     from experiments.runs.logger import ConsolePrinter, ProgressCsv, TensorBoardWriter
     from experiments.runs import provenance
     from experiments.episodes.watch import start_watcher
 
     config = trainer.config
-    loggers = []
+    loggers, session = [], None
     try:
         if watcher is None:
             watcher = start_watcher(config)
@@ -179,8 +179,10 @@ def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, wa
                    ProgressCsv(os.path.join(run_dir, PROGRESS_FILE), progress_columns(trainer))] + loggers + [board]
         if watcher is not None:
             watcher.attach(trainer, run_dir, board.writer)
-    except BaseException:
-        _close_all(_closers(loggers + [trainer]), failing=True)
+    except BaseException as exc:  # filming what a resume owes may fail once the session is in run.json
+        how = ("stopped", None) if isinstance(exc, KeyboardInterrupt) else ("failed", provenance.one_line(exc))
+        ending = [] if session is None else [lambda: session.end(*how)]
+        _close_all(ending + _closers(loggers + [trainer]), failing=True)
         raise
     return loggers, board, session
 

@@ -289,3 +289,24 @@ def test_the_failed_recording_of_a_runs_last_epoch_is_filmed_by_a_resume_to_as_m
     assert filmed(run) == films_on_disk(run) == [0, 1, 2] + [e for e in scheduled(3, total) if e > 2]
     assert progress_rows(run) == epochs_done(run) == total
 
+
+@pytest.mark.slow
+def test_a_resume_to_more_epochs_whose_env_still_fails_the_last_epochs_recording_keeps_it_owed(tmp_path):
+    """The resume plays epoch 2's episode again before training on: it fails again, in one line, with nothing
+    trained and the session recorded as failed; the resume after the fix films it and trains to the new total."""
+    run, _ = last_epoch_failed(tmp_path, "recorded-step-raises", "Filmed-v0")
+    again = run_process("experiments.train", "--resume", run, "--epochs", "5", fault="recorded-step-raises")
+    assert again.returncode == 3, again.stderr
+    assert owed_line_of(again.stderr) == ["filming 1 owed episode(s): epoch(s) 2"]
+    line = last_error(again)
+    assert "error: the episode recorded after epoch 2: env 'Filmed-v0': step() raised RuntimeError: the simulator " \
+           "crashed; training stopped, 3 completed epoch(s) are saved in " in line, line
+    assert "the films of epoch(s) 2 were not written: fix it, then make them and train on with: " in line, line
+    assert progress_rows(run) == epochs_done(run) == 3
+    session = json.loads((run / "run.json").read_text())["sessions"][-1]
+    assert session["status"] == "failed" and "the episode recorded after epoch 2: " in session["reason"], session
+    resumed = run_process("experiments.train", "--resume", run)
+    assert resumed.returncode == 0, resumed.stderr
+    assert owed_line_of(resumed.stderr) == ["filming 1 owed episode(s): epoch(s) 2"]
+    assert filmed(run) == films_on_disk(run) == [0, 1, 2, 3, 4]
+    assert progress_rows(run) == epochs_done(run) == 5
