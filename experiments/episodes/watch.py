@@ -64,9 +64,8 @@ class Watcher:
     """The recorder of one run: an epoch callback of :meth:`agents.trainer.Trainer.train`.
 
     Construction starts the rendering child(ren) and returns (they make their env while TensorFlow loads);
-    :meth:`wait_ready` raises a one-line UsageError when the env cannot render. :meth:`attach` gives it the
-    trainer, the run folder and the event file's writer. :meth:`close` collects the films still coming and
-    ends the children.
+    :meth:`wait_ready` raises a one-line UsageError when the env cannot render. :meth:`attach` gives it the trainer,
+    the run folder and the event file's writer. :meth:`close` collects the films still coming and ends the children.
     """
 
     def __init__(self, config):
@@ -146,9 +145,8 @@ class Watcher:
                 self._window_busy = True
 
     def _catch_up(self) -> None:
-        """Film what the run owes (:func:`~experiments.episodes.owed.owed_films`) before it trains on: the owed
-        records are sent to be filmed, and the episode of the checkpoint's last epoch that has no record is
-        played again, from the restored policy."""
+        """Film what the run owes (:func:`~experiments.episodes.owed.owed_films`) before it trains on: its records
+        are sent to be filmed, and the checkpoint's last epoch without a record is played again by its policy."""
         from experiments.episodes import owed
 
         records, again = owed.owed_films(self.run_dir, self.config, self.trainer.epoch)
