@@ -34,7 +34,8 @@ EXPECTED = {"exercise, right answer": 0, "exercise, wrong (contract)": 1, "exerc
             "default bisect": 0, "sweep, 6 runs, 2 workers": 0}
 TARGETS = {"exercise, right answer": 15.0, "exercise, wrong (contract)": 8.0, "exercise, wrong (learning)": 8.0,
            "default bisect": 20.0}
-"""Seconds of wall clock (issue 30); the sweep's target is an efficiency of 0.75."""
+"""Seconds of wall clock each command is meant to take at most (docs/learners-loop.md); the sweep's target is an
+efficiency of 0.75."""
 
 
 def timed(tree: str, words: list[str]) -> tuple[float, int, str]:
