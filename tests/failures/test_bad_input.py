@@ -265,7 +265,9 @@ def test_a_module_that_raises_keyboard_interrupt_at_import_is_named(tmp_path, co
     (("--baseline", "value", "--value-hidden", "8000,8000"), "--value-hidden 8000,8000: the network would have"),
 ])
 def test_train_refuses_a_network_too_large_to_build_before_building_it(tmp_path, flags, message):
-    result = run_cli("experiments.train", *flags, "--epochs", "1", "--logdir", str(tmp_path))
+    # a process of its own: if the check ever let such a network through, it would try to build it there,
+    # under the test's time limit, not in the test worker
+    result = run_module("experiments.train", *flags, "--epochs", "1", "--logdir", str(tmp_path))
     assert_usage_error(result, message)
     assert "more than the 50,000,000 it may have" in result.stderr
     assert not any(tmp_path.iterdir())
