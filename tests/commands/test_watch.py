@@ -222,7 +222,7 @@ def test_a_renderer_that_stops_answering_ends_the_run_in_one_line_with_its_train
     result = run_cli("experiments.train", *SMALL, "--env", "tests.odd_envs:BlockingRender-v0", "--epochs", "3",
                      "--record-every", "1", "--logdir", str(tmp_path), "--run-name", "r")
     assert time.monotonic() - started < 60
-    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert result.returncode == 3 and "Traceback" not in result.stderr, result.stderr  # the env fails, training ran
     lines = result.stderr.strip().splitlines()
     assert lines[-2].startswith("filming the recorded episode(s) of epoch(s) ")
     assert "'BlockingRender-v0': its rendering process gave no answer in 3 s while filming an episode" in lines[-1]
