@@ -249,7 +249,7 @@ def recording_failure(exc, config, checkpoints, run_dir: str, shown: str) -> str
     done = last.epochs_done >= config.epochs
     kept = "the training is kept" if done else \
         f"training stopped, {last.epochs_done} completed epoch(s) are saved in {shown}"
-    owed = owed_epochs(run_dir, config, last.epochs_done)
+    owed = owed_epochs(run_dir, config, last.epochs_done, checkpoints.directory)
     films = f"the films of epoch(s) {epochs_text(owed)} were not written" if owed else "no film is owed"
     then = "make them" if done else ("make them and train on" if owed else "train on")
     return f"{exc}; {kept}; {films}: {fix}, then {then} with: {resume_command(shown)}"

@@ -95,13 +95,14 @@ def is_owed(record: dict) -> bool:
         and isinstance(record.get("seed"), int) and isinstance(record.get("action_dtype"), str)
 
 
-def owed_films(run_dir: str, config, epochs_done: int) -> tuple[list[dict], int | None]:
+def owed_films(run_dir: str, config, epochs_done: int,
+               checkpoint_dir: str | None = None) -> tuple[list[dict], int | None]:
     """What a run of ``config`` at ``epochs_done`` epochs owes: the owed records of its completed epochs (a
     record of a later epoch is left over from epochs that run again, and is recorded again), and the epoch
     whose episode must be played again from the checkpoint (``epochs_done - 1`` when it is recorded and has no
     record), or None. That epoch is recorded when it is in the schedule of ``config.epochs`` or in that of the
-    total its run trained toward (:func:`trained_total`): the last epoch of a run resumed to more epochs is
-    no longer the last one, but was recorded as such."""
+    total its run trained toward (:func:`trained_total` of ``checkpoint_dir``): the last epoch of a run resumed
+    to more epochs is no longer the last one, but was recorded as such."""
     from experiments.episodes.videos import is_recorded
 
     if config.record_every <= 0:
@@ -110,21 +111,23 @@ def owed_films(run_dir: str, config, epochs_done: int) -> tuple[list[dict], int 
     owed = [records[epoch] for epoch in sorted(records) if epoch < epochs_done and is_owed(records[epoch])]
     last = epochs_done - 1
     recorded = any(is_recorded(last, config.record_every, total)
-                   for total in (config.epochs, trained_total(run_dir, epochs_done)))
+                   for total in (config.epochs, trained_total(checkpoint_dir, epochs_done)))
     again = last if last >= 0 and last not in records and recorded else None
     return owed, again
 
 
-def trained_total(run_dir: str, epochs_done: int) -> int:
-    """The total of epochs the run was training toward when it saved its ``last`` checkpoint at ``epochs_done``
-    epochs (a resume to more epochs writes the new total to ``config.json`` before it films what is owed);
-    0 when the checkpoint does not say (an older one, or one that cannot be read)."""
+def trained_total(checkpoint_dir: str | None, epochs_done: int) -> int:
+    """The total of epochs the run was training toward when it saved its ``last`` checkpoint (in the folder
+    ``checkpoint_dir``) at ``epochs_done`` epochs (a resume to more epochs writes the new total to
+    ``config.json`` before it films what is owed); 0 when the checkpoint does not say (an older one, or one that
+    cannot be read) or no folder is given."""
     from agents.checkpoint_index import read_index
     from blocs.errors import CheckpointError
-    from experiments.runs.layout import CHECKPOINT_DIR
 
+    if checkpoint_dir is None:
+        return 0
     try:
-        data = read_index(os.path.join(run_dir, CHECKPOINT_DIR), "last")
+        data = read_index(checkpoint_dir, "last")
     except CheckpointError:
         return 0
     if data is None or data["epochs_done"] != epochs_done:
@@ -132,9 +135,9 @@ def trained_total(run_dir: str, epochs_done: int) -> int:
     return data.get("epochs_total", 0)
 
 
-def owed_epochs(run_dir: str, config, epochs_done: int) -> list[int]:
+def owed_epochs(run_dir: str, config, epochs_done: int, checkpoint_dir: str | None = None) -> list[int]:
     """The epochs of :func:`owed_films`, in order."""
-    owed, again = owed_films(run_dir, config, epochs_done)
+    owed, again = owed_films(run_dir, config, epochs_done, checkpoint_dir)
     return sorted([record["epoch"] for record in owed] + ([again] if again is not None else []))
 
 

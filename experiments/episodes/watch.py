@@ -80,21 +80,21 @@ class Watcher:
         self._window_busy = self._closed = False
         self.failure: RecordingFailed | None = None
         """What made recording fail during training (raised once the epoch it failed after is saved)."""
-        self.env = self.trainer = self.run_dir = self.writer = None
+        self.env = self.trainer = self.run_dir = self.writer = self.checkpoint_dir = None
 
     def wait_ready(self) -> None:
         for child in (self.film_env, self.window_env):
             if child is not None:
                 child.wait_ready()
 
-    def attach(self, trainer, run_dir: str, writer) -> None:
+    def attach(self, trainer, run_dir: str, writer, checkpoint_dir: str | None = None) -> None:
         from experiments.episodes.play_env import InProcessEnv
 
         self.wait_ready()
         for child in (self.film_env, self.window_env):
             if child is not None:
                 child.advice = None  # from now on a failure stops the run, whose line says how to get the films
-        self.trainer, self.run_dir, self.writer = trainer, run_dir, writer
+        self.trainer, self.run_dir, self.writer, self.checkpoint_dir = trainer, run_dir, writer, checkpoint_dir
         os.makedirs(os.path.join(run_dir, VIDEOS_DIR), exist_ok=True)
         if self.env is None:
             self.env = InProcessEnv(self.config.env_id)
@@ -149,8 +149,8 @@ class Watcher:
         are sent to be filmed, and the checkpoint's last epoch without a record is played again by its policy."""
         from experiments.episodes import owed
 
-        records, again = owed.owed_films(self.run_dir, self.config, self.trainer.epoch)
-        epochs = owed.owed_epochs(self.run_dir, self.config, self.trainer.epoch)
+        records, again = owed.owed_films(self.run_dir, self.config, self.trainer.epoch, self.checkpoint_dir)
+        epochs = owed.owed_epochs(self.run_dir, self.config, self.trainer.epoch, self.checkpoint_dir)
         if not epochs:
             return
         print(owed.owed_line(epochs), file=sys.stderr, flush=True)

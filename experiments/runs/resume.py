@@ -15,7 +15,7 @@ import os
 
 from blocs.config import Config
 from blocs.errors import UsageError
-from experiments.runs.layout import CONFIG_FILE, check_writable, write_config
+from experiments.runs.layout import CHECKPOINT_DIR, CONFIG_FILE, check_writable, write_config
 from experiments.runs.progress import check_progress, keep_progress_rows
 from experiments.runs.run_checkpoints import of_run
 from experiments.runs.training import announce_env_module, build_trainer, progress_columns
@@ -78,4 +78,4 @@ def owes_films(run_dir: str, config: Config, epochs_done: int) -> bool:
     """Whether the run recorded episodes whose films were never written (a resume films them first)."""
     from experiments.episodes.owed import owed_epochs
 
-    return bool(owed_epochs(run_dir, config, epochs_done))
+    return bool(owed_epochs(run_dir, config, epochs_done, os.path.join(run_dir, CHECKPOINT_DIR)))

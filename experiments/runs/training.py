@@ -5,7 +5,7 @@ import dataclasses
 import os
 
 from blocs.config import Config
-from experiments.runs.layout import PROGRESS_FILE, write_config
+from experiments.runs.layout import CHECKPOINT_DIR, PROGRESS_FILE, write_config
 from experiments.runs.lock import RunLock
 from experiments.runs.progress import progress_numbers
 
@@ -178,7 +178,7 @@ def _open_loggers(trainer, run_dir: str, resumed: bool, reporting: Reporting, wa
                                   progress_bar=reporting.progress_bar),
                    ProgressCsv(os.path.join(run_dir, PROGRESS_FILE), progress_columns(trainer))] + loggers + [board]
         if watcher is not None:
-            watcher.attach(trainer, run_dir, board.writer)
+            watcher.attach(trainer, run_dir, board.writer, os.path.join(run_dir, CHECKPOINT_DIR))
     except BaseException as exc:  # filming what a resume owes may fail once the session is in run.json
         how = ("stopped", None) if isinstance(exc, KeyboardInterrupt) else ("failed", provenance.one_line(exc))
         ending = [] if session is None else [lambda: session.end(*how)]
