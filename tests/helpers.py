@@ -2,6 +2,7 @@
 or, where the process boundary is not what a test is about, the same command in this process (:func:`run_cli`),
 which spares the test a TensorFlow import of a few seconds."""
 import contextlib
+import csv
 import importlib
 import io
 import os
@@ -188,3 +189,13 @@ def made_once(tmp_path_factory, name, make):
                 raise
             record.write_text(json.dumps(value))
         return folder, json.loads(record.read_text())
+
+
+def rows_done(run_dir):
+    """The epochs a run folder's ``progress.csv`` holds so far (0 while it has none): what a test that stops a
+    running sweep waits for."""
+    try:
+        with open(os.path.join(run_dir, "progress.csv"), newline="") as f:
+            return len(list(csv.DictReader(f)))
+    except OSError:
+        return 0

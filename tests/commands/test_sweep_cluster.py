@@ -2,7 +2,6 @@
 run through), a two-node Ray cluster on loopback with a storage folder apart from the log dir, a node lost
 mid-run, and every Ray server on 127.0.0.1."""
 import collections
-import csv
 import json
 import os
 import shutil
@@ -16,7 +15,7 @@ import pytest
 
 from experiments.runs.provenance import RUN_FILE
 from tests.helpers import ROOT, assert_complete_run, assert_usage_error, deterministic_rows, made_once, run_cli, \
-    run_module
+    rows_done, run_module
 
 pytest.importorskip("ray.tune")
 psutil = pytest.importorskip("psutil")
@@ -32,14 +31,6 @@ RUNS = [f"{VARIANT}/seed-0", f"{VARIANT}/seed-1"]
 
 def sweep_command(*args):
     return [sys.executable, "-m", "experiments.sweep", *args]
-
-
-def rows_done(run_dir):
-    try:
-        with open(os.path.join(run_dir, "progress.csv"), newline="") as f:
-            return len(list(csv.DictReader(f)))
-    except OSError:
-        return 0
 
 
 def sessions(run_dir):

@@ -1,7 +1,6 @@
 """A sweep's driver stopped by a signal, on either backend: SIGINT exits 130, SIGTERM 143 and speaks of SIGTERM
 (Ray takes SIGTERM over as it starts, with a bare exit and a C++ stack dump of its own, and Tune stops its
 trials on SIGINT only). The local backend's SIGTERM is tested in tests/commands/test_sweep_cluster.py."""
-import csv
 import os
 import shutil
 import signal
@@ -12,19 +11,11 @@ import time
 
 import pytest
 
-from tests.helpers import ROOT
+from tests.helpers import ROOT, rows_done
 
 pytest.importorskip("ray.tune")
 
 SMALL = ("--batch-size", "200", "--num-envs", "4", "--hidden", "8")
-
-
-def rows_done(run_dir):
-    try:
-        with open(os.path.join(run_dir, "progress.csv"), newline="") as f:
-            return len(list(csv.DictReader(f)))
-    except OSError:
-        return 0
 
 
 @pytest.fixture
