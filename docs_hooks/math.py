@@ -8,11 +8,19 @@ puts KaTeX's MathML in its place. Chromium, Firefox and Safari draw MathML thems
 site's style sheet draws it in the math font the site carries (docs/fonts/), whose OpenType MATH table
 stretches braces, centres hats over their letters and spaces a sum's limits. A formula KaTeX cannot parse
 fails the build.
+
+KaTeX is one short process per formula, and a build has hundreds of them, so what it gave is kept in
+``.cache/katex/`` at the project's root (ignored by git; delete it at will): one file per formula, named by a
+hash of the KaTeX program's name (its version), the mode and the source. A formula met again, in the same
+build or a later one, is read from there.
 """
+import hashlib
 import html
+import os
 import platform
 import re
 import subprocess
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -41,17 +49,49 @@ def katex_command():
     return [str(programs[-1]), "--format", "mathml"]
 
 
+CACHE = Path(__file__).resolve().parent.parent / ".cache" / "katex"
+"""Where KaTeX's answers are kept between builds (see the module's text)."""
+
+
 def render(command, tex, display, where):
     """One formula (its TeX source, HTML entities undone) as KaTeX's MathML, in the element arithmatex used."""
     source = html.unescape(tex).strip()
+    tag, kind = ("div", "math-display") if display else ("span", "math-inline")
+    return f'<{tag} class="{kind}">{mathml_of(command, source, display, where)}</{tag}>'
+
+
+def mathml_of(command, source, display, where):
+    """KaTeX's MathML for ``source``, from the cache when it holds it; a formula KaTeX refuses is not kept."""
+    key = hashlib.sha256(repr((Path(command[0]).name, command[1:], display, source)).encode()).hexdigest()
+    kept = CACHE / key[:2] / key
+    try:
+        return kept.read_text(encoding="utf-8")
+    except OSError:
+        pass
     result = subprocess.run(command + (["--display-mode"] if display else []), input=source,
                             capture_output=True, text=True, timeout=60)
     if result.returncode != 0:
         raise PluginError(f"{where}: KaTeX could not render {source!r}: {katex_reason(result.stderr)}")
-    tag, kind = ("div", "math-display") if display else ("span", "math-inline")
     # KaTeX keeps the TeX source in an annotation; the site's search would index it, and show it, as text.
     mathml = ANNOTATION.sub("", result.stdout.strip())
-    return f'<{tag} class="{kind}">{mathml}</{tag}>'
+    _keep(kept, mathml)
+    return mathml
+
+
+def _keep(path, text):
+    """Write ``text`` to ``path`` whole or not at all (two builds at once may write the same formula); a cache
+    that cannot be written (a read-only checkout) is no error: the formula is rendered again next time."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("w", encoding="utf-8", dir=path.parent, delete=False) as out:
+            try:
+                out.write(text)
+            except OSError:
+                os.unlink(out.name)
+                raise
+        os.replace(out.name, path)
+    except OSError:
+        pass
 
 
 def katex_reason(stderr):

@@ -416,3 +416,32 @@ def test_a_formula_katex_cannot_parse_fails_the_build_in_one_line_naming_the_pag
     message = str(failure.value)
     assert "\n" not in message and "katex.js" not in message, message
     assert message.startswith("training.md: KaTeX could not render '\\\\frac{1}{': Unexpected end of input")
+
+
+def test_katex_renders_a_formula_once_and_the_next_builds_read_it_from_the_cache(tmp_path, monkeypatch):
+    """The cache holds what KaTeX gave, keyed by program, mode and source; a refused formula is not kept."""
+    pytest.importorskip("markdown_katex")
+    import subprocess
+
+    from mkdocs.exceptions import PluginError
+
+    from docs_hooks import math as math_hook
+
+    monkeypatch.setattr(math_hook, "CACHE", tmp_path / "katex")
+    command = math_hook.katex_command()
+    first = math_hook.render(command, r"\hat{Q}_t", False, "essay.md")
+    kept = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert first.startswith('<span class="math-inline"><span class="katex"><math') and len(kept) == 1
+
+    def no_katex(*args, **kwargs):
+        raise AssertionError("KaTeX was run for a formula the cache holds")
+
+    monkeypatch.setattr(subprocess, "run", no_katex)
+    assert math_hook.render(command, r"\hat{Q}_t", False, "essay.md") == first
+    monkeypatch.undo()
+    monkeypatch.setattr(math_hook, "CACHE", tmp_path / "katex")
+    display = math_hook.render(command, r"\hat{Q}_t", True, "essay.md")  # another mode, another entry
+    assert display.startswith('<div class="math-display">') and display != first
+    with pytest.raises(PluginError):
+        math_hook.render(command, r"\frac{1}{", False, "training.md")
+    assert len([p for p in tmp_path.rglob("*") if p.is_file()]) == 2
