@@ -11,7 +11,8 @@ future fails with :class:`JobTimedOut`: code that never returns cannot hold the 
 
 Numbers: TensorFlow sizes its CPU thread pool from the first session a process makes, so each worker makes
 that session as a command does (:func:`first_session_as_a_command`) before its first job. A run in a worker
-therefore has the numbers of the same run made by ``python -m experiments.train``, bit for bit.
+therefore has the numbers of the same run made by ``python -m experiments.train``, bit for bit. (A pool made
+with ``tensorflow=False``, for jobs that need none, such as a numpy part's contract checks, makes no session.)
 
 Signals: a worker ignores Ctrl-C between jobs; during one, its first SIGINT raises KeyboardInterrupt (a
 :class:`blocs.errors.SignalInterrupt`) in the job (training stops and keeps its completed epochs) and later
@@ -88,12 +89,13 @@ def _interrupt_once(signum, frame):
     raise SignalInterrupt
 
 
-def _worker_main(connection, parent_pid: int, preload: tuple = ()) -> None:
+def _worker_main(connection, parent_pid: int, preload: tuple = (), tensorflow: bool = True) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _end_with_parent()
     if os.getppid() != parent_pid:  # the parent died before the request above was made
         return
-    first_session_as_a_command()
+    if tensorflow:
+        first_session_as_a_command()
     for name in preload:  # the modules the jobs will import, while the pool's owner is still busy elsewhere
         importlib.import_module(name)
     while True:
@@ -140,10 +142,10 @@ class _Worker:
     """One worker process and the pipe to it; ``job`` is the (future, function, args, time limit) it runs, if
     any, and ``deadline`` the monotonic time past which it is killed (once the job has started, with a limit)."""
 
-    def __init__(self, context, preload: tuple = ()):
+    def __init__(self, context, preload: tuple = (), tensorflow: bool = True):
         self.connection, child = context.Pipe(duplex=True)
-        self.process = context.Process(target=_worker_main, args=(child, os.getpid(), preload), daemon=True,
-                                       name="reinforce-blocs worker")
+        self.process = context.Process(target=_worker_main, args=(child, os.getpid(), preload, tensorflow),
+                                       daemon=True, name="reinforce-blocs worker")
         self.process.start()
         child.close()
         self.job = None
@@ -185,13 +187,15 @@ class _Worker:
 class WorkerPool(concurrent.futures.Executor):
     """``workers`` spawned processes (TensorFlow does not survive a fork) that run submitted jobs one after
     another. Started lazily, a worker when there is a job for it, unless :meth:`warm` starts them all at once.
-    Each worker imports the modules of ``preload`` after its first session, before its first job."""
+    Each worker imports the modules of ``preload`` after its first session, before its first job
+    (``tensorflow=False``: no session, and no TensorFlow unless a module or a job imports it)."""
 
-    def __init__(self, workers: int, preload: tuple = ()):
+    def __init__(self, workers: int, preload: tuple = (), tensorflow: bool = True):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.size = workers
         self._preload = tuple(preload)
+        self._tensorflow = tensorflow
         self._warm = 0
         """Workers :meth:`warm` asked for that the pool's thread has not started yet."""
         self._context = multiprocessing.get_context("spawn")
@@ -224,9 +228,9 @@ class WorkerPool(concurrent.futures.Executor):
 
     def warm(self, count: int | None = None) -> "WorkerPool":
         """Start ``count`` workers (None: all of them) now, without waiting for a job: their start (an
-        interpreter, TensorFlow's import, the first session, ``preload``) then overlaps what the pool's owner
-        does before it submits; the others start when there is a job for them. A worker that never gets a job
-        is ended at shutdown without being waited for."""
+        interpreter, TensorFlow's import and first session if they make one, ``preload``) then overlaps what the
+        pool's owner does before it submits; the others start when there is a job for them. A worker that never
+        gets a job is ended at shutdown without being waited for."""
         with self._lock:
             self._warm = self.size if count is None else max(0, min(count, self.size))
             _wake(self._wake_writer)
@@ -309,7 +313,7 @@ class WorkerPool(concurrent.futures.Executor):
                 job[0].set_exception(WorkerDied(worker.process.exitcode))
 
     def _start_worker(self) -> _Worker:
-        worker = _Worker(self._context, self._preload)
+        worker = _Worker(self._context, self._preload, self._tensorflow)
         self._workers.append(worker)
         return worker
 
