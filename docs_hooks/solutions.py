@@ -14,9 +14,9 @@ EXERCISES = {1: "returns", 2: "batching", 3: "loss", 4: "placeholders", 5: "opti
              7: "collector"}
 SOLUTIONS = {
     "blocs.returns.reward_to_go": 1,
-    "agents.reference.parts.returns": 1,
+    "agents.reference.numpy_parts.returns": 1,
     "blocs.batch.pad_trajectories": 2,
-    "agents.reference.parts.batching": 2,
+    "agents.reference.numpy_parts.batching": 2,
     "blocs.loss.pseudo_loss": 3,
     "agents.reference.parts.loss": 3,
     "blocs.placeholders.make_inputs": 4,
@@ -27,7 +27,7 @@ SOLUTIONS = {
     "blocs.policy.categorical_logp": 6,
     "agents.reference.parts.policy": 6,
     "blocs.collector.Collector.collect": 7,
-    "agents.reference.parts.Collector.collect": 7,
+    "agents.reference.numpy_parts.Collector.collect": 7,
 }
 
 HEADING = re.compile(r'<h\d id="([\w.]+)" class="doc doc-heading"')

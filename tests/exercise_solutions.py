@@ -1,8 +1,9 @@
 """Solutions of the exercises, for their tests only (the project ships none): for every part one that is
-right and one with a typical mistake. Importable by the bisect's worker processes."""
+right and one with a typical mistake. Importable by the bisect's worker processes; the module imports no
+TensorFlow (the graph parts' solutions import it when called), as a learner's solution of a numpy part need not."""
 import numpy as np
 
-from agents.reference import parts as reference_parts
+from agents.reference import numpy_parts
 
 
 # --- returns ----------------------------------------------------------------------------------------------
@@ -30,7 +31,7 @@ def batching(trajectories, obs_dim):
     for i, tr in enumerate(trajectories):
         steps = len(tr[1])
         obs[i, :steps], act[i, :steps], rew[i, :steps], mask[i, :steps] = tr[0], tr[1], tr[2], 1
-    return reference_parts.Batch(obs, act, rew, mask)
+    return numpy_parts.Batch(obs, act, rew, mask)
 
 
 def batching_front_padded(trajectories, obs_dim):
@@ -41,7 +42,7 @@ def batching_front_padded(trajectories, obs_dim):
         steps = len(tr[1])
         obs[i, -steps:], act[i, -steps:] = tr[0], tr[1]
         rew[i, :steps] = tr[2]
-    return reference_parts.Batch(obs, act, rew, good.mask)
+    return numpy_parts.Batch(obs, act, rew, good.mask)
 
 
 # --- loss -------------------------------------------------------------------------------------------------
@@ -60,6 +61,7 @@ def loss_ascending(logp, q_values, mask):
 
 # --- placeholders -----------------------------------------------------------------------------------------
 def placeholders(observation_space, action_space):
+    from agents.reference import parts as reference_parts
     from blocs.tf1 import tf, tf1
 
     dim = observation_space.shape[0]
@@ -106,6 +108,7 @@ def _logits(obs, weights):
 
 
 def _policy(obs, act, num_actions, hidden_sizes, normalise=True, stale=False, greedy=False):
+    from agents.reference import parts as reference_parts
     from blocs.tf1 import tf, tf1
 
     with tf1.variable_scope("my_policy") as scope:

@@ -13,7 +13,8 @@ moving average of the batch mean return over a window of epochs (5 in the preset
 the environment itself (:class:`~agents.reference.harness.EpisodeReturns`), not by any part, so a broken
 collector or batching cannot fool it. Training stops as soon as the criterion holds.
 
-This package holds everything only the bisect uses. Its ``__init__`` imports nothing, so that
-:mod:`agents.reference.names` (read by ``--help`` and the flag errors) loads without TensorFlow: import
+This package holds everything only the bisect uses. Its ``__init__`` imports nothing, so that what needs no
+TensorFlow loads without it: :mod:`agents.reference.names` (read by ``--help`` and the flag errors) and
+:mod:`~agents.reference.numpy_parts` (the numpy parts, and the checks an exercise of one of them runs). Import
 :mod:`~agents.reference.harness` or :mod:`~agents.reference.parts` for the rest.
 """
