@@ -1,7 +1,8 @@
 """The collector's contract: a purpose-built env whose observation is its own step counter (and episode
 length) and whose reward names the step and the action, so that every trajectory the learner's collector
 returns can be checked step by step: s_t with a_t, the reward that followed, whole episodes from a reset, no
-autoreset step, the env's own terminated and truncated."""
+autoreset step, the env's own terminated and truncated. Like the other numpy parts' contracts
+(:mod:`experiments.bisect_lab.numpy_contracts`), it imports no TensorFlow."""
 from __future__ import annotations
 
 from typing import Callable
@@ -9,7 +10,7 @@ from typing import Callable
 import gymnasium as gym
 import numpy as np
 
-from agents.reference import parts as reference
+from agents.reference import numpy_parts as reference
 from blocs import checks
 from experiments.bisect_lab.contract_base import (ContractFailure, Probe, Report, Seen, call_part, close, expect,
                                                  fmt, pair)
@@ -120,3 +121,9 @@ def check_episode(tr, where: str) -> None:
     expect(want_flags == got_flags, f"{where}: terminated and truncated must be the env's flags at the episode's "
                                      f"last step (an episode of {length} steps): expected {want_flags}, got "
                                      f"{got_flags}", want_flags, got_flags)
+
+
+PROBES = {"collector": probe_collector}
+"""Part -> its probe, run where the part is imported."""
+JUDGES = {"collector": judge_collector}
+"""Part -> its judge, run in the command's process."""

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from agents.reference import parts as reference
+from agents.reference import numpy_parts as reference
 from blocs.errors import exception_line, stopped_by_signal
 
 

@@ -2,7 +2,8 @@
 imported and every contract call made in a worker process of its own (:func:`experiments.bisect_lab.engine.
 imported`, :func:`probe_part`), which sends back what the calls gave as plain data; the judge compares it with
 the right answers in the command's process, where the learner's code never ran
-(:mod:`experiments.bisect_lab.contract_base`).
+(:mod:`experiments.bisect_lab.contract_base`). Neither imports TensorFlow for a numpy part (returns, batching,
+collector): the worker of such a part makes no session (:func:`start_worker`), and no judge needs it.
 
 The worker is killed when the stage ends, and at the stage's limit (:func:`experiments.bisect_lab.limits.
 contract_limit`) if the solution is still running: a thread it started, a loop that catches everything, a
@@ -15,16 +16,13 @@ import concurrent.futures as futures
 import contextlib
 from typing import Callable, Iterator
 
+from agents.reference.names import GRAPH_PARTS
 from blocs.errors import UsageError, message_line, stopped_by_signal
 from experiments.bisect_lab import contracts, limits
 from experiments.bisect_lab.contract_base import ContractFailure, Probe, Report
 from experiments.bisect_lab.engine import imported, load_factory, submit_limited, watch_threads
 from experiments.bisect_lab.plan import Source
 from experiments.runs.workers import JobTimedOut, WorkerDied, WorkerPool
-
-STAGE_MODULES = ("experiments.bisect_lab.contract_stage",)
-"""What the stage's worker imports as it starts, before the learner's module: the contracts, numpy and
-TensorFlow are then the project's own when the probe's conversions are taken (``contract_base.plain``)."""
 
 
 # --- in the worker ------------------------------------------------------------------------------------------
@@ -51,9 +49,21 @@ def probe_part(part: str, spec: str) -> dict:
 
 # --- in the command's process -------------------------------------------------------------------------------
 
-def start_worker() -> WorkerPool:
-    """The stage's worker, started now: its start overlaps what the command does before the stage."""
-    return WorkerPool(1, preload=STAGE_MODULES).warm()
+def stage_modules(part: str | None) -> tuple:
+    """What the stage's worker of ``part`` imports as it starts, before the learner's module: this module and the
+    part's probe (:data:`~experiments.bisect_lab.contracts.PROBE_MODULES`; None: every part's), with TensorFlow
+    for a graph part (whose worker makes its first session before them). The contracts, numpy and TensorFlow are
+    then the project's own when the probe's conversions are taken (``contract_base.plain``)."""
+    probes = contracts.PROBE_MODULES.values() if part is None else [contracts.PROBE_MODULES[part]]
+    return ("experiments.bisect_lab.contract_stage", *sorted(set(probes)))
+
+
+def start_worker(part: str | None = None) -> WorkerPool:
+    """The stage's worker of exercise ``part``, started now: its start overlaps what the command does before the
+    stage. A graph part's worker imports TensorFlow and makes its first session as the runs' workers do; a
+    numpy part's imports no TensorFlow (unless the learner's module does). None: a worker for any part (as a
+    graph part's, with every part's probe)."""
+    return WorkerPool(1, preload=stage_modules(part), tensorflow=part is None or part in GRAPH_PARTS).warm()
 
 
 def end(pool: WorkerPool) -> None:
@@ -63,9 +73,9 @@ def end(pool: WorkerPool) -> None:
 
 
 @contextlib.contextmanager
-def stage_worker() -> Iterator[WorkerPool]:
-    """:func:`start_worker`, ended on leaving (the stage itself ends it as soon as it is over)."""
-    pool = start_worker()
+def stage_worker(part: str | None = None) -> Iterator[WorkerPool]:
+    """:func:`start_worker` of ``part``, ended on leaving (the stage itself ends it as soon as it is over)."""
+    pool = start_worker(part)
     try:
         yield pool
     finally:
@@ -75,13 +85,13 @@ def stage_worker() -> Iterator[WorkerPool]:
 def contract_report(part: str, spec: str, time_limit: float | None, pool: WorkerPool | None = None,
                     on_imported: Callable[[], None] | None = None) -> Report:
     """The contract stage of exercise ``part`` on ``spec`` (``module:function``) in ``pool``, the worker of
-    :func:`start_worker` (None: one started now), which it ends: the judge's report. ``on_imported`` is called
-    once the solution's module is imported (the worker's start is then over).
+    :func:`start_worker` of ``part`` (None: one started now), which it ends: the judge's report.
+    ``on_imported`` is called once the solution's module is imported (the worker's start is then over).
     UsageError for a module that does not import (or not within ``time_limit``) and for a worker that ended
     without a reply; ContractFailure for a failed check and for contract checks past their limit."""
     user = Source("user", spec).label()
     what = f"the contract checks of your {part} ({user})"
-    runs = start_worker() if pool is None else pool
+    runs = start_worker(part) if pool is None else pool
     try:
         imported(runs, spec, time_limit)  # what its threads raised is the probe's (probe_part)
         if on_imported is not None:

@@ -4,6 +4,7 @@ say they are not filled in yet. The contract checks run in this process; the lea
 trivial criterion here, and on the real one in the slow tests."""
 import ast
 import concurrent.futures as futures
+import importlib
 import importlib.util
 import os
 
@@ -11,7 +12,7 @@ import pytest
 
 from agents.reference.names import PART_NAMES
 from experiments import bisect
-from experiments.bisect_lab import collector_contract, contracts, exercises, policy_contract
+from experiments.bisect_lab import contracts, exercises
 from experiments.cli.arguments import run_main
 from tests import exercise_solutions as solutions
 from tests import misbehaving_solutions as misbehaving
@@ -82,7 +83,8 @@ QUICK = ("--seeds", "0", "--epochs", "5", "--goal", "0", "--batch-size", "200", 
 
 
 def test_every_part_is_an_exercise_with_a_stub():
-    assert sorted(exercises.ORDER) == sorted(PART_NAMES) == sorted(CASES) == sorted(contracts.CHECKS)
+    assert sorted(exercises.ORDER) == sorted(PART_NAMES) == sorted(CASES) == sorted(contracts.PROBE_MODULES) \
+        == sorted(contracts.JUDGE_MODULES)
     for part in exercises.ORDER:
         assert os.path.isfile(os.path.join(ROOT, "docs", "exercises", f"{part}.py")), part
 
@@ -109,11 +111,12 @@ def test_a_wrong_part_is_told_what_was_expected_and_what_came_and_they_differ(pa
 
 
 def test_every_check_of_the_contracts_has_a_wrong_part_that_reaches_it():
-    """The lines of the contract modules (experiments/bisect_lab/contracts.py, collector_contract.py) that fail
-    a part (an ``expect`` or a ``raise``) are exactly the lines that the wrong parts of WRONG reach: a new check
-    needs a wrong part, and its test."""
+    """The lines of the contract modules (the probes' and the judges' of experiments/bisect_lab/contracts.py) that
+    fail a part (an ``expect`` or a ``raise``) are exactly the lines that the wrong parts of WRONG reach: a new
+    check needs a wrong part, and its test."""
     checks = set()
-    for path in (contracts.__file__, collector_contract.__file__, policy_contract.__file__):
+    modules = sorted(set(contracts.PROBE_MODULES.values()) | set(contracts.JUDGE_MODULES.values()))
+    for path in [importlib.import_module(name).__file__ for name in modules]:
         with open(path, encoding="utf-8") as f:
             tree = ast.parse(f.read())
         for function in ast.walk(tree):
