@@ -19,16 +19,34 @@ WINDOW = 5
 
 @dataclasses.dataclass(frozen=True)
 class Criterion:
-    """``window`` consecutive epochs whose mean batch return reaches ``goal`` (None: no goal, averages only)."""
+    """``window`` consecutive epochs whose mean batch return reaches ``goal`` (None: no goal, averages only).
+
+    ``floors`` are the milestones on the way, for a run that stops as soon as its verdict is known (the bisect's
+    learning check): ``(epochs, average)`` pairs, each saying that a run whose best moving average after
+    ``epochs`` epochs is below ``average`` has failed. They are measured for one setting of the training (the
+    reference's runs on many seeds all clear them with room), so they hold only for that setting."""
 
     goal: float | None = None
     window: int = WINDOW
+    floors: tuple = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
             raise ConfigError(f"invalid window={self.window!r}: must be an integer >= 1")
         if self.goal is not None and not math.isfinite(self.goal):
             raise ConfigError(f"invalid goal={self.goal!r}: must be finite")
+        for epochs, average in self.floors:
+            if not (isinstance(epochs, int) and epochs >= self.window and math.isfinite(average)):
+                raise ConfigError(f"invalid floor ({epochs!r}, {average!r}): needs at least {self.window} epochs "
+                                  f"(the window) and a finite average")
+
+    def below_floor(self, epochs: int, best: float) -> tuple | None:
+        """The floor (epochs, average) that a run with best moving average ``best`` after ``epochs`` epochs fails
+        (a NaN best, no full window of finite returns, fails it too), or None."""
+        for floor in self.floors:
+            if floor[0] == epochs and not best >= floor[1]:
+                return floor
+        return None
 
     def first_epoch(self, returns) -> int | None:
         """Last epoch of the first full window whose mean reaches the goal, or None (also without a goal)."""
@@ -55,6 +73,13 @@ class Criterion:
     def describe(self) -> str:
         goal = "" if self.goal is None else f" >= {self.goal:g}"
         return f"{self.window}-epoch average{goal}"
+
+    def describe_floors(self) -> str:
+        """The floors as a clause to end a sentence with ("" without floors)."""
+        if not self.floors:
+            return ""
+        floors = " or ".join(f"{average:g} after {epochs} epochs" for epochs, average in self.floors)
+        return f"; a run whose best average is below {floors} stops there, failed"
 
 
 SOLVED_EPISODES = 100

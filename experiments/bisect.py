@@ -55,7 +55,8 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
         plan = plan_checks(args.order, candidates, args.one_at_a_time)
         mode = "each part alone in the reference" if args.one_at_a_time else "parts inserted cumulatively"
         print(f"bisect on {settings.env_id}: {mode}; pass = {settings.criterion.describe()} within "
-              f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}; {workers} worker process(es)")
+              f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}{settings.criterion.describe_floors()}; "
+              f"{workers} worker process(es)")
         code, _ = engine.bisect(plan, settings, seeds, workers=workers, one_at_a_time=args.one_at_a_time, pool=runs,
                                 cache=cache, time_limit=args.time_limit)  # Ctrl-C: see entry()
     return code

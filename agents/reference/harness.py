@@ -93,6 +93,9 @@ class Result:
     seconds: float
     env_steps: int = 0
     """Env steps taken over the epochs run (every sub-env's, counted on the env like the returns)."""
+    below: tuple | None = None
+    """The criterion's floor ``(epochs, average)`` the run stopped at, failed, before its budget; None if it ran
+    until it passed or to the end of its budget."""
 
 
 class EpisodeReturns(gym.vector.VectorWrapper):
@@ -162,7 +165,8 @@ def build_graph(parts: Parts, settings: Settings, env: gym.vector.VectorEnv, see
 
 def train(parts: Parts, settings: Settings, seed: int,
           on_epoch: Callable[[int, float], None] | None = None) -> Result:
-    """The essay's Algorithm 2 (REINFORCE with reward-to-go), stopping as soon as the criterion holds."""
+    """The essay's Algorithm 2 (REINFORCE with reward-to-go), stopping as soon as its verdict is known: the
+    criterion holds, or the run is below one of the criterion's floors."""
     start = time.perf_counter()
     env = EpisodeReturns(make_vector_env(settings.env_id, settings.num_envs))
     obs_dim = int(np.prod(env.single_observation_space.shape))
@@ -201,6 +205,10 @@ def train(parts: Parts, settings: Settings, seed: int,
                 best = max(best, average) if np.isfinite(average) else best
                 if average >= settings.criterion.goal:
                     return Result(seed, True, epoch, average, history, time.perf_counter() - start, env.steps)
+            below = settings.criterion.below_floor(epoch + 1, best)
+            if below is not None:  # its verdict is known: the rest of the budget would be spent for nothing
+                return Result(seed, False, None, float(best) if np.isfinite(best) else float("nan"), history,
+                              time.perf_counter() - start, env.steps, below)
     finally:
         session.close()
         env.close()

@@ -14,7 +14,7 @@ from typing import Callable, Iterator, Sequence
 
 from blocs.errors import UsageError, exception_line, stopped_by_signal
 from experiments.bisect_lab.limits import TimeLimitExceeded, named, overdue, overdue_run, within
-from experiments.bisect_lab.plan import Check, CheckResult, Source
+from experiments.bisect_lab.plan import Check, CheckResult, NotRun, Source
 from experiments.bisect_lab.report import Printer, table, verdict
 from experiments.runs.workers import JobTimedOut, WorkerDied, WorkerPool
 
@@ -166,18 +166,16 @@ def worker_pool(workers: int, pool: futures.Executor | None = None,
                 warm: int | None = None) -> Iterator[futures.Executor]:
     """The processes the runs go to: ``pool`` when the caller shares one (it stays open), else ``workers``
     workers of :class:`experiments.runs.workers.WorkerPool` of their own, ``warm`` of them (None: all) started
-    at once (their start overlaps what the command does before its first run), shut down on leaving and ended
-    at once on Ctrl-C or an error (a broken part, a run past the time limit: the runs still going are moot)."""
+    at once (their start overlaps what the command does before its first run), ended at once on leaving: the
+    runs still going then are moot (a check another seed decided, a broken part, Ctrl-C)."""
     if pool is not None:
         yield pool
         return
     own = WorkerPool(workers, preload=RUN_MODULES).warm(warm)
     try:
         yield own
-    except BaseException:
+    finally:  # a run still going now is moot (its check was decided by another seed): not waited for
         own.terminate()
-        raise
-    finally:
         own.shutdown(wait=True, cancel_futures=True)
 
 
@@ -194,7 +192,9 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
 
     Checks that do not depend on each other (each part alone) are all queued at once. Cumulative checks are
     queued one ahead only when the seeds leave a worker idle (3 seeds on 2 workers), so little work is
-    thrown away when a check fails. Runs are deterministic (one TF thread, seeded graph and env), so
+    thrown away when a check fails; with ``stop_at_first_failure``, the first seed that fails decides its
+    check, and the seeds not finished then are :class:`~experiments.bisect_lab.plan.NotRun`. Runs are
+    deterministic (one TF thread, seeded graph and env), so
     ``cache`` may carry results between calls: a run with the same parts, seed and settings is not repeated.
     A run still going ``time_limit`` seconds after it started is ended (when ``pool`` can end it: a
     :class:`~experiments.runs.workers.WorkerPool`), and the check's user parts are named as broken.
@@ -220,14 +220,15 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
             queue_until(index + ahead)
             tasks = queued[index]
             printer.start(index, len(plan), check, seeds)
-            outcomes = _wait_for(tasks, printer, check.label, user_code(check, settings))
-            errors = [o for o in outcomes.values() if "error" in o]
+            outcomes = _wait_for(tasks, printer, check.label, user_code(check, settings), stop_at_first_failure)
+            errors = [o for o in outcomes.values() if isinstance(o, dict) and "error" in o]
             now = time.perf_counter()
-            result = CheckResult(check, [outcomes[s].get("result", outcomes[s]) for s in seeds], now - since)
+            result = CheckResult(check, [_result_of(outcomes[s]) for s in seeds], now - since)
             since = now
             if not errors:
                 for seed in seeds:
-                    cache[key(check, seed)] = outcomes[seed]
+                    if not isinstance(outcomes[seed], NotRun):
+                        cache[key(check, seed)] = outcomes[seed]
             printer.end(index, len(plan), result)
             done.append(result)
             if errors:
@@ -253,16 +254,19 @@ def submit_limited(pool: futures.Executor, seconds: float | None, function, *arg
     return limited(seconds, function, *args) if limited is not None else pool.submit(function, *args)
 
 
-def _wait_for(tasks: dict, printer: Printer, label: str, users: list[str]) -> dict:
+def _wait_for(tasks: dict, printer: Printer, label: str, users: list[str], first_failure_decides: bool) -> dict:
     """Seed -> outcome of one check's runs (a cached outcome, or a run's as it ends), each shown as it comes;
-    a run ended at the time limit names the user code it runs (``users``) and check ``label``."""
+    a run ended at the time limit names the user code it runs (``users``) and check ``label``. With
+    ``first_failure_decides``, a seed that fails (or errs) ends the wait: the runs not started are cancelled,
+    and every seed not finished is :class:`NotRun`."""
     outcomes = {}
     pending = {task: seed for seed, task in tasks.items() if isinstance(task, futures.Future)}
     for seed, task in tasks.items():
         if not isinstance(task, futures.Future):
             outcomes[seed] = task
             printer.seed_done(seed, task)
-    for task in futures.as_completed(pending):
+    decided = first_failure_decides and any(_failed(o) for o in outcomes.values())
+    for task in [] if decided else futures.as_completed(pending):
         seed = pending[task]
         try:
             outcomes[seed] = task.result()
@@ -271,7 +275,24 @@ def _wait_for(tasks: dict, printer: Printer, label: str, users: list[str]) -> di
         except JobTimedOut as exc:  # its worker was killed at the limit, and replaced
             outcomes[seed] = {"seed": seed, "error": overdue_run(label, seed, exc.seconds, users)}
         printer.seed_done(seed, outcomes[seed])
+        if first_failure_decides and _failed(outcomes[seed]):
+            break
+    for task, seed in pending.items():
+        if seed not in outcomes:
+            task.cancel()
+            outcomes[seed] = NotRun(seed)
+            printer.seed_done(seed, outcomes[seed])
     return outcomes
+
+
+def _failed(outcome: dict) -> bool:
+    """Whether a run's outcome is an error or a failing result."""
+    return "error" in outcome or not outcome["result"].passed
+
+
+def _result_of(outcome):
+    """What a check's results hold for one seed: the run's Result, its error (a dict), or NotRun."""
+    return outcome if isinstance(outcome, NotRun) else outcome.get("result", outcome)
 
 
 def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, one_at_a_time: bool = False,
@@ -287,8 +308,8 @@ def bisect(plan: list[Check], settings, seeds: Sequence[int], workers: int = 2, 
                                  printer=Printer(stream), cache=cache, workers=workers, time_limit=time_limit)
         except BrokenPart as exc:
             raise UsageError(str(exc)) from None
-        # The report comes before the pool's shutdown, which waits for any run already started for a check
-        # that a failure made moot; the time is that of the checks, the sum of the seconds column.
+        # The report comes before the pool is left (a pool of the bisect's own then ends any run still going,
+        # for a check a failure made moot); the time is that of the checks, the sum of the seconds column.
         code, sentence = verdict(results, plan, settings, one_at_a_time)
         print("", file=stream)
         print(table(results, seeds), file=stream)

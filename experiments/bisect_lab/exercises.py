@@ -8,8 +8,8 @@ A solution is checked in two stages, and the report speaks of the exercise, not 
    a_t...). The first failed check ends the exercise with what was expected and what came. The solution runs
    in a worker process of its own and the judge in this one (:mod:`experiments.bisect_lab.contract_stage`).
 2. **The learning check**: the part alone in the reference (:mod:`agents.reference`), on every seed (0, 1, 2
-   by default), must reach the bisect's criterion. If it does not, the reference alone runs on the same
-   seeds, to tell a part that does not learn from a criterion that cannot be met.
+   by default), must reach the bisect's criterion. The first seed that fails decides; the reference alone then
+   runs on the seeds that failed, to tell a part that does not learn from a criterion that cannot be met.
 
 A solution that never returns fails at the limit of the stage it is in (:mod:`experiments.bisect_lab.limits`):
 30 s for the contract checks, 20 times the reference's run of the budget for each run of the learning check,
@@ -26,7 +26,7 @@ from experiments.bisect_lab import engine, limits
 from experiments.bisect_lab.contract_base import ContractFailure
 from experiments.bisect_lab.contract_stage import contract_report
 from experiments.bisect_lab.plan import Check, Source
-from experiments.bisect_lab.report import Printer
+from experiments.bisect_lab.report import Printer, finished_failures
 
 ORDER = ("returns", "batching", "loss", "placeholders", "optimizer", "policy", "collector")
 """The exercises, easiest first (the order of the docs page)."""
@@ -61,14 +61,16 @@ def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stre
     for name in report.passed:
         print(f"contract: ok    {name}", file=stream)
     print(f"learning: your {part} alone in the reference; pass = {settings.criterion.describe()} within "
-          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}", file=stream)
+          f"{settings.epochs} epochs on seeds {','.join(map(str, seeds))}{settings.criterion.describe_floors()}",
+          file=stream)
     return _learning(part, spec, settings, seeds, workers, stream, pool,
                      limits.learning_limit(time_limit, settings.epochs, settings.batch_size))
 
 
 def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stream, pool,
               time_limit: float | None) -> int:
-    """The part alone in the reference on every seed; if it fails, the reference alone on the same seeds."""
+    """The part alone in the reference on every seed, until one fails; then the reference alone on the seeds
+    that failed."""
     check = Check(f"your {part}", (part,), ((part, Source("user", spec)),))
     reference_check = Check("reference alone", (), ())
     try:
@@ -79,7 +81,8 @@ def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int
                 print(f"\nverdict: PASS. Your {part} honours its contract and the reference learns with it on "
                       f"every seed.", file=stream)
                 return EXIT_PASS
-            (alone,) = engine.run_checks([reference_check], settings, seeds, workers_pool,
+            failed = [r.seed for r in finished_failures(result.results)]
+            (alone,) = engine.run_checks([reference_check], settings, failed, workers_pool,
                                          stop_at_first_failure=True, printer=LearningPrinter(stream),
                                          workers=workers, time_limit=time_limit)
     except engine.BrokenPart as exc:
@@ -89,9 +92,17 @@ def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int
         print(f"\nverdict: the reference alone does not meet this criterion either, so it says nothing about your "
               f"{part}: use the default --epochs, --goal and sizes.", file=stream)
         return EXIT_REFERENCE_FAILS
-    failing = [r for r in result.results if not getattr(r, "passed", False)]
-    best = ", ".join(f"seed {r.seed}: best average {r.best_average:.1f}" for r in failing)
+    best = ", ".join(_failure(r) for r in finished_failures(result.results))
     print(f"\nverdict: FAIL. Your {part} passes every contract check, but the reference does not learn with it "
-          f"({best}; the reference alone passes): it computes something subtly different. Compare it with the "
-          f"contract in its stub, step by step, on a batch of your own.", file=stream)
+          f"({best}; the reference alone passes on {'that seed' if len(failed) == 1 else 'those seeds'}): it "
+          f"computes something subtly different. Compare it with the contract in its stub, step by step, on a batch "
+          f"of your own.", file=stream)
     return EXIT_FAIL
+
+
+def _failure(result) -> str:
+    """One failing seed for the verdict: its best average, and the floor it stopped at, if one."""
+    if result.below is None:
+        return f"seed {result.seed}: best average {result.best_average:.1f}"
+    return (f"seed {result.seed}: best average {result.best_average:.1f} after {result.below[0]} epochs, below "
+            f"{result.below[1]:g}")

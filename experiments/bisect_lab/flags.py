@@ -13,7 +13,7 @@ from blocs.criterion import WINDOW
 from blocs.errors import UsageError
 from experiments.cli.arguments import ArgumentParser, add_config_arguments, int_list
 from experiments.bisect_lab import engine, limits
-from experiments.bisect_lab.criteria import CHECKS, DEFAULT_CHECK
+from experiments.bisect_lab.criteria import CHECKS, DEFAULT_CHECK, FLOOR_FIELDS
 from experiments.bisect_lab.plan import part_assignment
 
 PROG = "python -m experiments.bisect"
@@ -92,7 +92,8 @@ def learning_check(args):
                              f"own budget and learning target)")
         return get_preset(args.config), TARGETS[args.config].criterion, CHECKS[DEFAULT_CHECK].seeds
     check = CHECKS[args.check or DEFAULT_CHECK]
-    return (get_preset(check.preset).replace(**check.changes), Criterion(check.goal, check.window), check.seeds)
+    return (get_preset(check.preset).replace(**check.changes), Criterion(check.goal, check.window, check.floors),
+            check.seeds)
 
 
 def settings_from_args(args):
@@ -116,7 +117,8 @@ def settings_from_args(args):
         raise UsageError(f"invalid --window {window}: must be >= 1")
     if config.epochs < window:
         raise UsageError(f"invalid --epochs {config.epochs}: must be >= {window} (the criterion's window)")
-    return Settings.from_config(config, Criterion(goal, window))
+    same = window == target.window and all(getattr(config, name) == getattr(base, name) for name in FLOOR_FIELDS)
+    return Settings.from_config(config, Criterion(goal, window, target.floors if same else ()))
 
 
 def default_settings():

@@ -46,11 +46,19 @@ class Check:
     """``(part, Source)`` pairs for the parts that are not the reference's."""
 
 
+class NotRun(NamedTuple):
+    """A seed of a check whose run was not waited for: the failure of another seed had decided the check."""
+
+    seed: int
+    passed: bool = False
+
+
 @dataclasses.dataclass
 class CheckResult:
     check: Check
     results: list
-    """One ``agents.reference.Result`` per seed (or a dict with an ``error`` for a broken part)."""
+    """One ``agents.reference.Result`` per seed (or a dict with an ``error`` for a broken part, or
+    :class:`NotRun`)."""
     seconds: float
     """Wall-clock from the end of the previous check (for check 0: from the start) to the end of this one:
     how long the bisect waited for it. Runs queued ahead overlap earlier checks, so this is not a run's

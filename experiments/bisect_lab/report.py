@@ -6,7 +6,7 @@ import math
 import sys
 from typing import Sequence
 
-from experiments.bisect_lab.plan import Check, CheckResult
+from experiments.bisect_lab.plan import Check, CheckResult, NotRun
 
 EXIT_PASS, EXIT_SUSPECT, EXIT_REFERENCE_FAILS = 0, 1, 3  # bad usage: 2, from experiments.cli.arguments.run_main
 
@@ -16,10 +16,18 @@ def seed_cell(outcome) -> str:
         outcome = outcome.get("result", outcome)
     if isinstance(outcome, dict):
         return "error"
+    if isinstance(outcome, NotRun):
+        return "-"
     if outcome.passed:
         return f"pass@{outcome.epoch}"
     best = outcome.best_average
-    return f"fail {best:.1f}" if math.isfinite(best) else "fail"
+    where = "fail" if outcome.below is None else f"fail@{len(outcome.returns) - 1}"  # stopped below a floor
+    return f"{where} {best:.1f}" if math.isfinite(best) else where
+
+
+def finished_failures(results: list) -> list:
+    """The runs of a check's seeds that ended failing (not those with an error, nor those not waited for)."""
+    return [r for r in results if not isinstance(r, (dict, NotRun)) and not r.passed]
 
 
 class Printer:
@@ -76,7 +84,7 @@ def verdict(results: list[CheckResult], plan: list[Check], settings, one_at_a_ti
     """(exit code, the sentence that ends the report)."""
     reference = results[0]
     if not reference.passed:
-        failing = [o for o in reference.results if not o.passed]
+        failing = finished_failures(reference.results)
         best = ", ".join(f"seed {o.seed}: best {o.best_average:.1f}" for o in failing)
         return EXIT_REFERENCE_FAILS, (
             f"verdict: the reference alone fails the criterion (a {settings.criterion.window}-epoch average of "
