@@ -14,7 +14,8 @@ the environment itself (:class:`~agents.reference.harness.EpisodeReturns`), not 
 collector or batching cannot fool it. Training stops as soon as the criterion holds.
 
 This package holds everything only the bisect uses. Its ``__init__`` imports nothing, so that what needs no
-TensorFlow loads without it: :mod:`agents.reference.names` (read by ``--help`` and the flag errors) and
+TensorFlow loads without it: :mod:`agents.reference.names` (read by ``--help`` and the flag errors),
+:mod:`~agents.reference.settings` (the settings the flags are checked into) and
 :mod:`~agents.reference.numpy_parts` (the numpy parts, and the checks an exercise of one of them runs). Import
 :mod:`~agents.reference.harness` or :mod:`~agents.reference.parts` for the rest.
 """

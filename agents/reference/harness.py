@@ -1,10 +1,12 @@
 """The integration test the bisect runs: the reference's loop (:func:`train`, the essay's Algorithm 2) built
-from one implementation per part (:class:`Parts`), with its settings (:class:`Settings`) and its pass criterion.
+from one implementation per part (:class:`Parts`), with its settings and its pass criterion
+(:class:`agents.reference.settings.Settings`); what one seed gave is a
+:class:`~agents.reference.settings.Result`. Both are names of this module too.
 
 The returns the criterion is judged on are counted by the harness on the environment itself
 (:class:`EpisodeReturns`), not by any part, so a broken collector or batching cannot fool it. Every part's
 output is checked (:mod:`agents.reference.parts`) and a failure inside a part is reported against it
-(:class:`~agents.reference.parts.PartError`).
+(:class:`~agents.reference.numpy_parts.PartError`).
 """
 from __future__ import annotations
 
@@ -18,12 +20,10 @@ import numpy as np
 from agents.reference.parts import (Collector, PartError, as_trajectories, batching, blame, check_batch,
                                     check_placeholders, check_policy, loss, optimizer, placeholders, policy,
                                     returns)
-from agents.reference.names import REFERENCE_FIELDS
+from agents.reference.settings import ALGORITHM, Result, Settings  # noqa: F401 - the harness's names too
 from blocs import checks
 from blocs.callables import SessionCallable
 from blocs.errors import exception_line, stopped_by_signal
-from blocs.config import Config
-from blocs.criterion import Criterion
 from blocs.envs import make_vector_env
 from blocs.tf1 import tf, tf1
 
@@ -39,63 +39,6 @@ class Parts:
     collector: Callable = Collector
     returns: Callable = returns
     batching: Callable = batching
-
-
-ALGORITHM = {"reward_to_go": True, "activation": "tanh", "normalize_obs": False, "baseline": "none",
-             "normalize_advantages": False}
-"""The Config values that are the reference's algorithm: it has no part for any other."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Settings:
-    """The integration test: what the reference takes from a :class:`blocs.config.Config`, and the pass
-    criterion. ``experiments.bisect`` builds it from a preset and the preset's learning target."""
-
-    env_id: str
-    """gymnasium id, or ``package.module:EnvName-v0`` to import a module first."""
-    epochs: int
-    """Epoch budget of the criterion."""
-    criterion: Criterion
-    """The moving average of the batch mean return over ``criterion.window`` epochs must reach its goal."""
-    batch_size: int
-    """Minimum env steps per batch (complete trajectories)."""
-    num_envs: int
-    """Sub-environments of the vector env."""
-    hidden_sizes: tuple
-    """Hidden layers of the policy MLP."""
-    lr: float
-    """Adam learning rate."""
-    gamma: float
-    """Discount of the reward-to-go (1: undiscounted, as in the essay)."""
-    checks: bool = True
-    """Check every part's outputs each epoch (shapes, dtypes, mask, finiteness) with blocs.checks."""
-
-    @classmethod
-    def from_config(cls, config: Config, criterion: Criterion) -> "Settings":
-        """The reference's settings from ``config`` (its :data:`~agents.reference.names.REFERENCE_FIELDS`;
-        ``check_numerics`` gives ``checks``)."""
-        return cls(**{name: getattr(config, name) for name in REFERENCE_FIELDS}, criterion=criterion,
-                   checks=config.check_numerics)
-
-
-@dataclasses.dataclass
-class Result:
-    """What one seed of the integration test gave."""
-
-    seed: int
-    passed: bool
-    epoch: int | None
-    """The epoch at which the moving average first reached the goal (0-based), or None."""
-    best_average: float
-    """The best moving average seen (over the epochs run)."""
-    returns: list
-    """Batch mean return of each epoch run."""
-    seconds: float
-    env_steps: int = 0
-    """Env steps taken over the epochs run (every sub-env's, counted on the env like the returns)."""
-    below: tuple | None = None
-    """The criterion's floor ``(epochs, average)`` the run stopped at, failed, before its budget; None if it ran
-    until it passed or to the end of its budget."""
 
 
 class EpisodeReturns(gym.vector.VectorWrapper):

@@ -13,5 +13,5 @@ GRAPH_PARTS = ("placeholders", "policy", "loss", "optimizer")
 are numpy, and what checks them imports no TensorFlow (``agents.reference.numpy_parts``)."""
 
 REFERENCE_FIELDS = ("env_id", "epochs", "batch_size", "num_envs", "hidden_sizes", "lr", "gamma")
-"""The Config fields the reference takes (the fields of ``agents.reference.harness.Settings`` that are Config fields;
-``check_numerics`` gives its ``checks``)."""
+"""The Config fields the reference takes (the fields of ``agents.reference.settings.Settings`` that are Config
+fields; ``check_numerics`` gives its ``checks``)."""

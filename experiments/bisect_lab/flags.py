@@ -99,7 +99,7 @@ def learning_check(args):
 def settings_from_args(args):
     """The reference's settings: the ``--config`` preset with the flags given, and its target's criterion
     (``--goal``, ``--window`` override it); UsageError if the preset is not the reference's algorithm."""
-    from agents.reference.harness import ALGORITHM, Settings
+    from agents.reference.settings import ALGORITHM, Settings
     from blocs.criterion import Criterion
     from experiments.cli.arguments import config_from_run
 
@@ -141,11 +141,9 @@ def planned_workers(args) -> int:
 
 def checked_args(args, pool) -> tuple:
     """(seeds, the reference's settings, part -> module:factory) from the flags; UsageError for what cannot run.
-    A user's module is imported in a worker of ``pool`` (the runs'), never in this process."""
-    from agents.reference.injected_bugs import BUGS
-
-    if args.inject is not None and args.inject not in BUGS:
-        raise UsageError(f"unknown bug {args.inject!r}; choose one of {', '.join(BUGS)} (or list)")
+    A user's module is imported in a worker of ``pool`` (the runs'), never in this process. Of the project's
+    code, only ``--inject``'s bugs (graph code) import TensorFlow here: an exercise's flags are checked without."""
+    bugs = _bugs(args.inject)
     seeds = tuple(args.seeds) if args.seeds is not None else learning_check(args)[2]
     if not seeds or min(seeds) < 0 or max(seeds) >= SEED_LIMIT or len(set(seeds)) != len(seeds):
         raise UsageError(f"--seeds: expected distinct seeds >= 0 and < 2**63, "
@@ -157,8 +155,8 @@ def checked_args(args, pool) -> tuple:
     user_parts = dict(args.part)
     if len(user_parts) != len(args.part):
         raise UsageError("--part: a part is given twice")
-    if args.inject is not None and BUGS[args.inject].part in user_parts:
-        raise UsageError(f"--inject {args.inject} breaks the {BUGS[args.inject].part} part, which --part replaces")
+    if args.inject is not None and bugs[args.inject].part in user_parts:
+        raise UsageError(f"--inject {args.inject} breaks the {bugs[args.inject].part} part, which --part replaces")
     from blocs.envs import check_env
 
     import gymnasium as gym
@@ -178,3 +176,15 @@ def checked_args(args, pool) -> tuple:
             raise UsageError(f"a thread that module {spec.partition(':')[0]!r} started at import raised "
                              f"{thread_errors[0]}; what a part's threads raise is the part's failure")
     return seeds, settings, user_parts
+
+
+def _bugs(inject: str | None) -> dict:
+    """The known bugs of ``--inject`` (none when it is not given: they import TensorFlow); UsageError for an
+    unknown one."""
+    if inject is None:
+        return {}
+    from agents.reference.injected_bugs import BUGS
+
+    if inject not in BUGS:
+        raise UsageError(f"unknown bug {inject!r}; choose one of {', '.join(BUGS)} (or list)")
+    return BUGS
