@@ -67,10 +67,10 @@ def _exercise(args, pool: futures.Executor | None) -> int:
     learning check's workers start with the contract checks (:data:`EXERCISE_WARM`)."""
     from experiments.bisect_lab import contract_stage, exercises
 
-    with contract_stage.stage_worker() as contract_pool, \
+    part, spec = args.exercise
+    with contract_stage.stage_worker(part) as contract_pool, \
             engine.worker_pool(planned_workers(args), pool, warm=EXERCISE_WARM) as runs:
         seeds, settings, _ = checked_args(args, runs)
-        part, spec = args.exercise
         return exercises.run(part, spec, settings, seeds, planned_workers(args), sys.stdout, pool=runs,
                              time_limit=args.time_limit, contract_pool=contract_pool)
 

@@ -49,21 +49,19 @@ def probe_part(part: str, spec: str) -> dict:
 
 # --- in the command's process -------------------------------------------------------------------------------
 
-def stage_modules(part: str | None) -> tuple:
+def stage_modules(part: str) -> tuple:
     """What the stage's worker of ``part`` imports as it starts, before the learner's module: this module and the
-    part's probe (:data:`~experiments.bisect_lab.contracts.PROBE_MODULES`; None: every part's), with TensorFlow
-    for a graph part (whose worker makes its first session before them). The contracts, numpy and TensorFlow are
-    then the project's own when the probe's conversions are taken (``contract_base.plain``)."""
-    probes = contracts.PROBE_MODULES.values() if part is None else [contracts.PROBE_MODULES[part]]
-    return ("experiments.bisect_lab.contract_stage", *sorted(set(probes)))
+    part's probe (:data:`~experiments.bisect_lab.contracts.PROBE_MODULES`), with TensorFlow for a graph part
+    (whose worker makes its first session before them). The contracts, numpy and TensorFlow are then the
+    project's own when the probe's conversions are taken (``contract_base.plain``)."""
+    return "experiments.bisect_lab.contract_stage", contracts.PROBE_MODULES[part]
 
 
-def start_worker(part: str | None = None) -> WorkerPool:
+def start_worker(part: str) -> WorkerPool:
     """The stage's worker of exercise ``part``, started now: its start overlaps what the command does before the
     stage. A graph part's worker imports TensorFlow and makes its first session as the runs' workers do; a
-    numpy part's imports no TensorFlow (unless the learner's module does). None: a worker for any part (as a
-    graph part's, with every part's probe)."""
-    return WorkerPool(1, preload=stage_modules(part), tensorflow=part is None or part in GRAPH_PARTS).warm()
+    numpy part's imports no TensorFlow (unless the learner's module does)."""
+    return WorkerPool(1, preload=stage_modules(part), tensorflow=part in GRAPH_PARTS).warm()
 
 
 def end(pool: WorkerPool) -> None:
@@ -73,7 +71,7 @@ def end(pool: WorkerPool) -> None:
 
 
 @contextlib.contextmanager
-def stage_worker(part: str | None = None) -> Iterator[WorkerPool]:
+def stage_worker(part: str) -> Iterator[WorkerPool]:
     """:func:`start_worker` of ``part``, ended on leaving (the stage itself ends it as soon as it is over)."""
     pool = start_worker(part)
     try:

@@ -7,6 +7,8 @@ import concurrent.futures as futures
 import importlib
 import importlib.util
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -199,6 +201,34 @@ def test_the_command_names_the_contract_a_wrong_solution_breaks(capsys):
     assert "contract: FAIL: returns: step t must be weighted by the rewards from t on" in out
     assert "contract: ok    zero on padding\ncontract: FAIL: " in out  # the checks passed before it, listed
     assert "learning:" not in out  # a broken contract is reported before any training
+
+
+WITHOUT_TENSORFLOW = ("import runpy, sys; sys.modules['tensorflow'] = None; sys.argv[0] = 'bisect'; "
+                      "runpy.run_module('experiments.bisect', run_name='__main__')")
+"""The command with TensorFlow made unimportable in its own process (its worker processes import what they need)."""
+
+
+@pytest.mark.parametrize("part", ["returns", "batching", "collector", pytest.param("loss", marks=pytest.mark.slow)])
+def test_the_commands_own_process_checks_the_flags_and_judges_without_tensorflow(part):
+    """The flags, the settings and the judge need no TensorFlow, for any part; a numpy part's worker needs none
+    either (tests/units/test_contract_stage.py), so a wrong answer to one comes back at once."""
+    wrong, message = CASES[part][1:]
+    out = subprocess.run([sys.executable, "-c", WITHOUT_TENSORFLOW, "--exercise",
+                          f"{part}=tests.exercise_solutions:{wrong}"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=200)
+    assert out.returncode == 1, out.stderr
+    assert "contract: FAIL: " in out.stdout and message in out.stdout, out.stdout
+    assert out.stderr == ""
+
+
+@pytest.mark.slow
+def test_a_passing_exercise_reads_its_learning_checks_results_without_tensorflow():
+    """The learning check's workers import TensorFlow; what they send back (the runs' results) does not need it."""
+    out = subprocess.run([sys.executable, "-c", WITHOUT_TENSORFLOW, *QUICK, "--exercise",
+                          "returns=tests.exercise_solutions:returns"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=200)
+    assert out.returncode == 0, out.stderr
+    assert "verdict: PASS" in out.stdout and out.stderr == ""
 
 
 def test_exercise_is_one_part_alone(capsys):
