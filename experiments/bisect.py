@@ -23,12 +23,14 @@ from experiments.bisect_lab.report import EXIT_PASS
 
 PROG = flags.PROG
 """The command's name in its usage line and errors (the console script sets its own)."""
-EXERCISE_WARM = 0
+EXERCISE_WARM = 1
 """Workers of the learning check started with an exercise's command (None: all); the others start once the
-contract checks' own worker has started and imported the solution. Measured on 2 shared cores (docs/performance.md,
-"The learner's loop"), workers started beside the contract checks took the cores those need: a wrong answer came
-back in 15-16 s instead of 6 (30 s instead of 11 with the contract checks in a worker of their own), and a right
-one no sooner; so none start with the command."""
+contract checks' own worker has started and imported the solution. Measured on 2 nearly idle cores
+(docs/learners-loop.md): with one started at once, a graph part refused by the learning check came back in
+7.5-7.7 s instead of 10.0-10.6 s and a right one in 9.3-9.4 s instead of 10.5-10.6 s, while a graph part's contract
+refusal (its worker imports TensorFlow too) stayed at 4.2-4.3 s; with both, that refusal took 6.2-6.4 s (three
+processes importing TensorFlow on two cores). A numpy part's stage imports no TensorFlow: one worker more costs
+its contract refusal 0.05-0.1 s (0.6 s in all)."""
 
 
 def build_parser():
@@ -63,8 +65,8 @@ def main(argv: list[str] | None = None, pool: futures.Executor | None = None, ca
 
 
 def _exercise(args, pool: futures.Executor | None) -> int:
-    """``--exercise``: its contract checks' worker starts at once, beside the checks of the flags here; the
-    learning check's workers start with the contract checks (:data:`EXERCISE_WARM`)."""
+    """``--exercise``: its contract checks' worker starts at once, beside the checks of the flags here, and so
+    do :data:`EXERCISE_WARM` of the learning check's workers; the others start once the solution is imported."""
     from experiments.bisect_lab import contract_stage, exercises
 
     part, spec = args.exercise

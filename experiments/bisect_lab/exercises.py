@@ -45,9 +45,9 @@ def run(part: str, spec: str, settings, seeds: Sequence[int], workers: int, stre
         time_limit: float | None = None, contract_pool=None) -> int:
     """The exercise command: contract checks, then the learning check; prints the report, returns the code.
     The contract checks run in ``contract_pool`` (None: a worker of their own), the learning check in ``pool``,
-    whose workers start (``pool.warm()``) once the contract checks' worker has started and imported the solution:
-    two processes importing TensorFlow at once on 2 cores, not three. User code past a stage's limit fails the
-    exercise, named."""
+    whose workers not started yet (the command starts one, ``experiments.bisect.EXERCISE_WARM``) start
+    (``pool.warm()``) once the contract checks' worker has imported the solution: at most two processes import
+    TensorFlow at once on 2 cores, not three. User code past a stage's limit fails the exercise, named."""
     print(f"exercise {part} ({spec})", file=stream, flush=True)
     try:
         report = contract_report(part, spec, time_limit, contract_pool, on_imported=getattr(pool, "warm", None))
