@@ -20,7 +20,7 @@ from blocs.config import Config
 from blocs.envs import check_spaces, is_discrete
 from blocs.errors import CheckpointError
 from blocs.metrics import batch_metrics
-from blocs.networks import check_size
+from blocs.sizes import check_network_sizes
 from blocs.tf1 import tf, tf1
 
 
@@ -50,11 +50,7 @@ class ReinforceAgent:
                  session: tf1.Session | None = None):
         check_spaces(observation_space, action_space, config.env_id)
         self.discrete = is_discrete(action_space)
-        obs_dim = int(observation_space.shape[0])
-        check_size("--hidden", obs_dim, config.hidden_sizes,
-                   int(action_space.n) if self.discrete else int(action_space.shape[0]))
-        if config.baseline == "value":
-            check_size("--value-hidden", obs_dim, config.value_hidden_sizes, 1)
+        check_network_sizes(config, observation_space, action_space)
         self.checks = checks.active(config.check_numerics)  # off: the checks are never called
         self.config = config if self.checks == config.check_numerics else config.replace(check_numerics=False)
         self.graph = session.graph if session is not None else tf.Graph()

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from typing import NamedTuple, Sequence
 
-from blocs.errors import UsageError
 from blocs.tf1 import tf, tf1
 
 ACTIVATION_FNS = {
@@ -50,24 +49,3 @@ def mlp(x: tf.Tensor, hidden_sizes: Sequence[int], activation: str, out_dim: int
     for i, units in enumerate(hidden_sizes):
         x = dense(x, units, f"dense_{i}", activation=fn, layers=layers)
     return dense(x, out_dim, "out", kernel_scale=out_scale, layers=layers)
-
-
-MAX_PARAMETERS = 50_000_000
-"""The most weights a network of the agent may have: 200 MB of float32, about 600 MB with Adam's two slots.
-Checked from the sizes before anything is built, so ``--hidden 100000,100000`` is refused in one line instead of
-failing inside TensorFlow (or allocating gigabytes)."""
-
-
-def parameter_count(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> int:
-    """Weights and biases of :func:`mlp` from ``in_dim`` through ``hidden_sizes`` to ``out_dim``."""
-    sizes = [in_dim, *hidden_sizes, out_dim]
-    return sum(a * b + b for a, b in zip(sizes, sizes[1:]))
-
-
-def check_size(flag: str, in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> None:
-    """UsageError when the network would have more than :data:`MAX_PARAMETERS` parameters."""
-    count = parameter_count(in_dim, hidden_sizes, out_dim)
-    if count > MAX_PARAMETERS:
-        raise UsageError(f"{flag} {','.join(map(str, hidden_sizes))}: the network would have {count:,} parameters, "
-                         f"more than the {MAX_PARAMETERS:,} it may have (4 bytes each, three times over with "
-                         f"Adam's slots); use smaller layers")

@@ -24,6 +24,14 @@ def run_module(module, *args, cwd=ROOT, timeout=300, env=None):
                           timeout=timeout, env=env)
 
 
+def without_tensorflow(module: str, prog: str) -> str:
+    """``python -c`` code that runs ``module`` as ``python -m`` does (its usage line naming ``prog``) with
+    TensorFlow made unimportable in that process: any import of it fails there with a traceback (the command's
+    worker processes still import what they need)."""
+    return (f"import runpy, sys; sys.modules['tensorflow'] = None; sys.argv[0] = {prog!r}; "
+            f"runpy.run_module({module!r}, run_name='__main__')")
+
+
 @contextlib.contextmanager
 def signal_dispositions_kept():
     """SIGINT and SIGTERM get back the handlers they had on entry (a command may leave them ignored on its way

@@ -49,12 +49,19 @@ def check_env(env_id: str) -> None:
 
 
 def build_trainer(config: Config, first_reset: bool = True):
-    """The vector env (id and spaces checked before TensorFlow loads), then the trainer with its agent, then
-    (``first_reset``) the first epoch's env reset (:meth:`agents.trainer.Trainer.first_reset`): an env whose
-    reset fails is refused before anything is written. The trainer is closed when one of them fails."""
-    from blocs.envs import make_vector_env
+    """The vector env (id, spaces and the networks' sizes checked before TensorFlow loads), then the trainer with
+    its agent, then (``first_reset``) the first epoch's env reset (:meth:`agents.trainer.Trainer.first_reset`): an
+    env whose reset fails is refused before anything is written. The trainer is closed when one of them fails."""
+    from blocs.envs import check_spaces, make_vector_env
+    from blocs.sizes import check_network_sizes
 
     env = make_vector_env(config.env_id, config.num_envs)
+    try:  # the spaces and the networks' sizes, in a second: TensorFlow is not imported yet
+        check_spaces(env.single_observation_space, env.single_action_space, config.env_id)
+        check_network_sizes(config, env.single_observation_space, env.single_action_space)
+    except BaseException:
+        env.close()
+        raise
     from agents.trainer import Trainer
 
     trainer = Trainer(config, env=env)

@@ -19,7 +19,7 @@ from experiments import bisect
 from experiments.bisect_lab import engine, flags, limits, report
 from experiments.bisect_lab.plan import CheckResult, Source, candidate_sources, plan_checks
 from experiments.cli.arguments import run_main
-from tests.helpers import ROOT, made_once, run_cli, run_module
+from tests.helpers import ROOT, made_once, run_cli, run_module, without_tensorflow
 
 SEEDS = (0, 1)
 """Seeds of the slow tests: fixed, and every one must pass (or fail) for the check to pass (or fail)."""
@@ -35,8 +35,7 @@ def test_the_part_names_are_the_fields_of_parts():
     assert PART_NAMES == tuple(f.name for f in dataclasses.fields(harness.Parts))
 
 
-WITHOUT_TENSORFLOW = ("import runpy, sys; sys.modules['tensorflow'] = None; sys.argv[0] = 'bisect'; "
-                      "runpy.run_module('experiments.bisect', run_name='__main__')")
+WITHOUT_TENSORFLOW = without_tensorflow("experiments.bisect", "bisect")
 """The command with TensorFlow made unimportable: any import of it fails with a traceback."""
 
 

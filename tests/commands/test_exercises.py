@@ -18,7 +18,7 @@ from experiments.bisect_lab import contracts, exercises
 from experiments.cli.arguments import run_main
 from tests import exercise_solutions as solutions
 from tests import misbehaving_solutions as misbehaving
-from tests.helpers import ROOT
+from tests.helpers import ROOT, without_tensorflow
 
 CASES = {
     # part: (correct solution, wrong solution, what the report says about the wrong one)
@@ -203,8 +203,7 @@ def test_the_command_names_the_contract_a_wrong_solution_breaks(capsys):
     assert "learning:" not in out  # a broken contract is reported before any training
 
 
-WITHOUT_TENSORFLOW = ("import runpy, sys; sys.modules['tensorflow'] = None; sys.argv[0] = 'bisect'; "
-                      "runpy.run_module('experiments.bisect', run_name='__main__')")
+WITHOUT_TENSORFLOW = without_tensorflow("experiments.bisect", "bisect")
 """The command with TensorFlow made unimportable in its own process (its worker processes import what they need)."""
 
 

@@ -1,12 +1,14 @@
 """Bad input anywhere is one line naming the problem and the fix, exit code 2, nothing written."""
 import os
 import shlex
+import subprocess
+import sys
 
 import pytest
 
 from blocs.config import Config
 from blocs.errors import ConfigError
-from tests.helpers import assert_usage_error, run_cli, run_module
+from tests.helpers import ROOT, assert_usage_error, run_cli, run_module, without_tensorflow
 
 HUGE = str(2 ** 70)
 TRAIN_SHORT = ("--epochs", "2", "--batch-size", "200", "--num-envs", "4")
@@ -265,9 +267,11 @@ def test_a_module_that_raises_keyboard_interrupt_at_import_is_named(tmp_path, co
     (("--baseline", "value", "--value-hidden", "8000,8000"), "--value-hidden 8000,8000: the network would have"),
 ])
 def test_train_refuses_a_network_too_large_to_build_before_building_it(tmp_path, flags, message):
-    # a process of its own: if the check ever let such a network through, it would try to build it there,
-    # under the test's time limit, not in the test worker
-    result = run_module("experiments.train", *flags, "--epochs", "1", "--logdir", str(tmp_path))
+    """Before TensorFlow is imported, in a process of its own where it cannot be: a check that let such a network
+    through would fail there with a traceback, not build it (in the test worker, or for minutes)."""
+    result = subprocess.run([sys.executable, "-c", without_tensorflow("experiments.train", "train"),
+                             *flags, "--epochs", "1", "--logdir", str(tmp_path)], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120)
     assert_usage_error(result, message)
     assert "more than the 50,000,000 it may have" in result.stderr
     assert not any(tmp_path.iterdir())
