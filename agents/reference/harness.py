@@ -115,10 +115,7 @@ def train(parts: Parts, settings: Settings, seed: int,
     obs_dim = int(np.prod(env.single_observation_space.shape))
     # 1. Initialise pi_theta.
     g = build_graph(parts, settings, env, seed)
-    # One thread for large ops; every op in the calling thread (-1), which keeps a call short.
-    session = tf1.Session(graph=g.graph, config=tf1.ConfigProto(intra_op_parallelism_threads=1,
-                                                                 inter_op_parallelism_threads=-1))
-    session.run(g.init)
+    session = _session(g)
     act = _acting(session, g)
     collector = _call("collector", parts.collector, env, seed)
     with blame("collector"):
@@ -150,13 +147,26 @@ def train(parts: Parts, settings: Settings, seed: int,
                     return Result(seed, True, epoch, average, history, time.perf_counter() - start, env.steps)
             below = settings.criterion.below_floor(epoch + 1, best)
             if below is not None:  # its verdict is known: the rest of the budget would be spent for nothing
-                return Result(seed, False, None, float(best) if np.isfinite(best) else float("nan"), history,
-                              time.perf_counter() - start, env.steps, below)
+                return _failed(seed, best, history, time.perf_counter() - start, env.steps, below)
     finally:
         session.close()
         env.close()
-    return Result(seed, False, None, float(best) if np.isfinite(best) else float("nan"), history,
-                  time.perf_counter() - start, env.steps)
+    return _failed(seed, best, history, time.perf_counter() - start, env.steps)
+
+
+def _session(g: Graph):
+    """The run's session, its variables initialised: one thread for large ops, every op in the calling thread
+    (-1), which keeps a call short."""
+    session = tf1.Session(graph=g.graph, config=tf1.ConfigProto(intra_op_parallelism_threads=1,
+                                                                 inter_op_parallelism_threads=-1))
+    session.run(g.init)
+    return session
+
+
+def _failed(seed: int, best: float, history: list, seconds: float, env_steps: int, below=None) -> Result:
+    """A run that did not pass: at the end of its budget, or below the floor ``below``."""
+    return Result(seed, False, None, float(best) if np.isfinite(best) else float("nan"), history, seconds,
+                  env_steps, below)
 
 
 def _acting(session, g: Graph) -> Callable[[np.ndarray], np.ndarray]:

@@ -194,8 +194,8 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
     queued one ahead only when the seeds leave a worker idle (3 seeds on 2 workers), so little work is
     thrown away when a check fails; with ``stop_at_first_failure``, the first seed that fails decides its
     check, and the seeds not finished then are :class:`~experiments.bisect_lab.plan.NotRun`. Runs are
-    deterministic (one TF thread, seeded graph and env), so
-    ``cache`` may carry results between calls: a run with the same parts, seed and settings is not repeated.
+    deterministic (one TF thread, seeded graph and env), so ``cache`` may carry results between calls: a run
+    with the same parts, seed and settings is not repeated.
     A run still going ``time_limit`` seconds after it started is ended (when ``pool`` can end it: a
     :class:`~experiments.runs.workers.WorkerPool`), and the check's user parts are named as broken.
     """
@@ -203,13 +203,10 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
     ahead = len(plan) if not stop_at_first_failure else (1 if len(seeds) % workers else 0)
     queued: list[dict] = []
 
-    def key(check, seed):
-        return tuple(sorted(check.assignment)), seed, settings
-
     def queue_until(index):
         while len(queued) <= min(index, len(plan) - 1):
             check = plan[len(queued)]
-            queued.append({seed: cache.get(key(check, seed)) or
+            queued.append({seed: cache.get(_key(check, seed, settings)) or
                            submit_limited(pool, time_limit, run_one, check.assignment, settings, seed)
                            for seed in seeds})
 
@@ -226,9 +223,8 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
             result = CheckResult(check, [_result_of(outcomes[s]) for s in seeds], now - since)
             since = now
             if not errors:
-                for seed in seeds:
-                    if not isinstance(outcomes[seed], NotRun):
-                        cache[key(check, seed)] = outcomes[seed]
+                cache.update({_key(check, s, settings): outcomes[s] for s in seeds
+                              if not isinstance(outcomes[s], NotRun)})
             printer.end(index, len(plan), result)
             done.append(result)
             if errors:
@@ -238,6 +234,11 @@ def run_checks(plan: list[Check], settings, seeds: Sequence[int], pool: futures.
     finally:
         _cancel(queued)
     return done
+
+
+def _key(check: Check, seed: int, settings) -> tuple:
+    """What makes two runs the same run (the cache's key): the parts, the seed and the settings."""
+    return tuple(sorted(check.assignment)), seed, settings
 
 
 def _cancel(queued: list[dict]) -> None:

@@ -194,10 +194,8 @@ class WorkerPool(concurrent.futures.Executor):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.size = workers
-        self._preload = tuple(preload)
-        self._tensorflow = tensorflow
-        self._warm = 0
-        """Workers :meth:`warm` asked for that the pool's thread has not started yet."""
+        self._start = (tuple(preload), tensorflow)  # what each worker is started with (_Worker)
+        self._warm = 0  # workers that warm() asked for and the pool's thread has not started yet
         self._context = multiprocessing.get_context("spawn")
         self._workers: list[_Worker] = []
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -313,7 +311,7 @@ class WorkerPool(concurrent.futures.Executor):
                 job[0].set_exception(WorkerDied(worker.process.exitcode))
 
     def _start_worker(self) -> _Worker:
-        worker = _Worker(self._context, self._preload, self._tensorflow)
+        worker = _Worker(self._context, *self._start)
         self._workers.append(worker)
         return worker
 
