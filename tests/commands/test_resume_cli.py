@@ -78,6 +78,7 @@ def test_sigint_then_the_printed_resume_command_gives_the_uninterrupted_numbers(
     assert json.loads((run / "config.json").read_text())["epochs"] == total
 
 
+@pytest.mark.slow
 def test_sigterm_stops_cleanly_with_exit_143(tmp_path):
     result, run = start_and_signal(tmp_path, signal.SIGTERM)
     done, command = check_stopped_cleanly(result, run, 143, "SIGTERM")

@@ -150,6 +150,7 @@ def test_hparams_summaries_are_in_each_run_event_file(local_sweep):
     assert values["summary/env_steps"].simple_value == float(rows[-1]["env_steps"])
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_reported_and_the_others_complete(tmp_path):
     # Every env is made and reset once before anything is written, so the failure comes during training: rewards
     # whose weights overflow float32.
@@ -203,6 +204,7 @@ def test_an_existing_sweep_folder_is_never_reused(tmp_path):
     assert os.listdir(tmp_path / "taken") == []
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_sweep_and_keeps_completed_epochs(tmp_path):
     args = [sys.executable, "-m", "experiments.sweep", "--epochs", "500", "--batch-size", "200", "--num-envs",
             "4", "--seeds", "0-1", "--workers", "1", "--logdir", str(tmp_path), "--name", "stop"]

@@ -140,6 +140,7 @@ def test_plot_of_a_sweep_whose_grid_only_adds_values_shows_its_runs(local_sweep,
     assert "| lr=0.01 | 2 |" in result.stdout and "| lr=0.02 | 2 |" in result.stdout
 
 
+@pytest.mark.slow
 def test_a_damaged_checkpoint_index_fails_only_its_run_and_names_no_flag_sweep_lacks(local_sweep, tmp_path):
     """One rule for a run's damaged files: a damaged last.json fails that run (as a damaged run.json does), in one
     line that says what to do with it; the other runs are kept."""

@@ -248,8 +248,9 @@ def test_a_module_that_exits_at_import_is_named(tmp_path):
     (("experiments.train", *SMALL, "--baseline", "interrupting_module:make", "--logdir", "logs"),
      "baseline 'interrupting_module:make': importing module 'interrupting_module' raised KeyboardInterrupt: at "
      "import"),
-    (("experiments.bisect", "--part", "returns=interrupting_module:make"),
-     "cannot import module 'interrupting_module' (KeyboardInterrupt: at import)"),
+    pytest.param(("experiments.bisect", "--part", "returns=interrupting_module:make"),
+                 "cannot import module 'interrupting_module' (KeyboardInterrupt: at import)",
+                 marks=pytest.mark.slow),  # the import waits for a worker's start (TensorFlow's import)
 ])
 def test_a_module_that_raises_keyboard_interrupt_at_import_is_named(tmp_path, command, message):
     """Its own raise, not a Ctrl-C: a usage error naming the module, not a stop by SIGINT."""

@@ -236,6 +236,7 @@ def finish(proc):
     return proc.returncode, err
 
 
+@pytest.mark.slow
 def test_ctrl_c_of_variance_is_one_line_and_leaves_no_out(tmp_path):
     out = tmp_path / "lab"
     proc = start("experiments.variance", "--train-epochs", "0", "--batches", "500", "--batch-size", "200",
@@ -250,6 +251,7 @@ def test_ctrl_c_of_variance_is_one_line_and_leaves_no_out(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id, code, name", [("SwallowsSigint-v0", 130, "SIGINT"),
                                                 ("SwallowsSigterm-v0", 143, "SIGTERM")])
 def test_a_stop_during_library_code_that_swallows_exceptions_still_stops_the_variance_lab(tmp_path, env_id,

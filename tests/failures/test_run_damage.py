@@ -189,6 +189,7 @@ def test_resume_removes_the_stale_files_before_it_trains(finished_run, tmp_path)
     assert not [n for n in names if n.startswith("last-1.") or ".tmp" in n], names
 
 
+@pytest.mark.slow
 # --- 2. one writer per run folder -------------------------------------------------------------------------
 def test_resume_of_a_run_that_is_still_training_is_refused_naming_the_process(tmp_path):
     run = tmp_path / "essay-cartpole" / "r"

@@ -30,6 +30,7 @@ def made_partial(run):
     return index
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["unreadable", "another config", "run.json"])
 def test_a_damaged_run_file_fails_only_its_run(local_sweep, tmp_path, damage):
     root = copied(local_sweep, tmp_path)
