@@ -7,6 +7,7 @@ from typing import Sequence
 
 import gymnasium as gym
 
+from blocs.envs import is_discrete
 from blocs.errors import UsageError
 
 MAX_PARAMETERS = 50_000_000
@@ -34,7 +35,7 @@ def check_network_sizes(config, observation_space: gym.Space, action_space: gym.
     """UsageError when the policy (``--hidden``) or the value baseline's network (``--value-hidden``) of
     ``config`` would be too large for these spaces (already checked by ``blocs.envs.check_spaces``)."""
     obs_dim = int(observation_space.shape[0])
-    out_dim = int(action_space.n) if isinstance(action_space, gym.spaces.Discrete) else int(action_space.shape[0])
+    out_dim = int(action_space.n) if is_discrete(action_space) else int(action_space.shape[0])
     check_size("--hidden", obs_dim, config.hidden_sizes, out_dim)
     if config.baseline == "value":
         check_size("--value-hidden", obs_dim, config.value_hidden_sizes, 1)

@@ -81,8 +81,8 @@ def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int
                 print(f"\nverdict: PASS. Your {part} honours its contract and the reference learns with it on "
                       f"every seed.", file=stream)
                 return EXIT_PASS
-            failed = [r.seed for r in finished_failures(result.results)]
-            (alone,) = engine.run_checks([reference_check], settings, failed, workers_pool,
+            failed = finished_failures(result.results)
+            (alone,) = engine.run_checks([reference_check], settings, [r.seed for r in failed], workers_pool,
                                          stop_at_first_failure=True, printer=LearningPrinter(stream),
                                          workers=workers, time_limit=time_limit)
     except engine.BrokenPart as exc:
@@ -92,7 +92,7 @@ def _learning(part: str, spec: str, settings, seeds: Sequence[int], workers: int
         print(f"\nverdict: the reference alone does not meet this criterion either, so it says nothing about your "
               f"{part}: use the default --epochs, --goal and sizes.", file=stream)
         return EXIT_REFERENCE_FAILS
-    best = ", ".join(_failure(r) for r in finished_failures(result.results))
+    best = ", ".join(_failure(r) for r in failed)
     print(f"\nverdict: FAIL. Your {part} passes every contract check, but the reference does not learn with it "
           f"({best}; the reference alone passes on {'that seed' if len(failed) == 1 else 'those seeds'}): it "
           f"computes something subtly different. Compare it with the contract in its stub, step by step, on a batch "
